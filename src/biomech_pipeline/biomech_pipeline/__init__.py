@@ -1,0 +1,1 @@
+"""Musculoskeletal pipeline: model, IK, ID, EMG processing, static optimization."""

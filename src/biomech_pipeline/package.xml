@@ -1,0 +1,20 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>biomech_pipeline</name>
+  <version>0.1.0</version>
+  <description>Upper-limb musculoskeletal pipeline on labelled markers: model, scaling, EKF inverse kinematics, inverse dynamics with the hand force, EMG processing, EMG-informed static optimization, validation against an optoelectronic reference.</description>
+  <maintainer email="maintainers@rgbd-upper-limb.invalid">RGBD upper-limb maintainers</maintainer>
+  <license>MIT</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rgbd_msgs</exec_depend>
+  <exec_depend>rgbd_camera</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,29 @@
+"""colcon (ament_python) build of biomech_pipeline; executables install to lib/<package>."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "biomech_pipeline"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.json")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="RGBD upper-limb maintainers",
+    maintainer_email="maintainers@rgbd-upper-limb.invalid",
+    description="Upper-limb musculoskeletal pipeline: IK, ID, EMG, static optimization.",
+    license="MIT",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [],
+    },
+)

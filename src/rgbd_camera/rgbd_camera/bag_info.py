@@ -1,0 +1,110 @@
+"""Summarize a rosbag2 (mcap or sqlite3) bag, like `ros2 bag info`, without ROS.
+
+Usage: `python -m rgbd_camera.bag_info BAG [--decode]`
+(or `ros2 run rgbd_camera bag_info BAG`).
+
+Prints duration, start/end and, per topic, type, message count and mean rate.
+`--decode` also deserializes every message with the project's typestore
+(rgbd_msgs included) and reports the messages that fail to decode; the exit
+status is then 1 if any failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from rosbags.highlevel import AnyReader
+
+from rgbd_camera.typestore import rgbd_typestore
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    """Per-topic counts of a bag; rate_hz is NaN with fewer than two messages."""
+
+    topic: str
+    msgtype: str
+    count: int
+    rate_hz: float
+    decode_failures: int
+
+
+@dataclass(frozen=True)
+class BagSummary:
+    """What `summarize` found in a bag; first and last message times in nanoseconds."""
+
+    path: Path
+    start_ns: int
+    end_ns: int
+    topics: tuple[TopicSummary, ...]
+
+    @property
+    def duration_s(self) -> float:
+        """Time between first and last message (s)."""
+        return (self.end_ns - self.start_ns) / 1e9
+
+
+def summarize(path: Path, *, decode: bool = False) -> BagSummary:
+    """Read a bag and count its messages per topic (optionally decoding each)."""
+    typestore = rgbd_typestore()
+    counts: dict[str, list[int]] = {}
+    failures: dict[str, int] = {}
+    with AnyReader([Path(path)], default_typestore=typestore) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        for connection, timestamp, raw in reader.messages():
+            counts.setdefault(connection.topic, []).append(timestamp)
+            if decode:
+                try:
+                    reader.deserialize(raw, connection.msgtype)
+                except Exception:  # any decoding error counts as a failure of that message
+                    failures[connection.topic] = failures.get(connection.topic, 0) + 1
+    topics = []
+    for topic in sorted(types):
+        stamps = counts.get(topic, [])
+        span = (max(stamps) - min(stamps)) / 1e9 if len(stamps) > 1 else 0.0
+        rate = (len(stamps) - 1) / span if span > 0 else float("nan")
+        topics.append(TopicSummary(topic, types[topic], len(stamps), rate, failures.get(topic, 0)))
+    stamps = [s for per_topic in counts.values() for s in per_topic]
+    start, end = (min(stamps), max(stamps)) if stamps else (0, 0)
+    return BagSummary(Path(path), start, end, tuple(topics))
+
+
+def format_summary(summary: BagSummary) -> str:
+    """Human-readable table of a `BagSummary`."""
+    lines = [
+        f"bag:      {summary.path}",
+        f"duration: {summary.duration_s:.3f} s",
+        f"messages: {sum(t.count for t in summary.topics)}",
+        "",
+        f"{'topic':40s} {'type':36s} {'count':>7s} {'rate Hz':>8s} {'bad':>4s}",
+    ]
+    for t in summary.topics:
+        lines.append(
+            f"{t.topic:40s} {t.msgtype:36s} {t.count:7d} {t.rate_hz:8.2f} {t.decode_failures:4d}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point."""
+    parser = argparse.ArgumentParser(prog="bag_info", description=__doc__.splitlines()[0])
+    parser.add_argument("bag", type=Path, help="rosbag2 folder (or .mcap / .db3 file)")
+    parser.add_argument("--decode", action="store_true", help="deserialize every message")
+    args = parser.parse_args(argv)
+    if not args.bag.exists():
+        print(f"bag_info: {args.bag} does not exist", file=sys.stderr)
+        return 2
+    try:
+        summary = summarize(args.bag, decode=args.decode)
+    except Exception as err:  # unreadable bag: report it, no traceback
+        print(f"bag_info: cannot read {args.bag}: {err}", file=sys.stderr)
+        return 2
+    print(format_summary(summary))
+    return 1 if any(t.decode_failures for t in summary.topics) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,487 @@
+"""Conversions between the numpy containers of `rgbd_camera.frames` and messages.
+
+The one place where arrays become ROS messages and back, used by every node and
+every offline tool. It works on two kinds of message objects with the same
+field names:
+
+- rclpy-generated classes (`sensor_msgs.msg.Image`, ...) — `RclpyBackend`;
+- `rosbags` typestore classes (bag reading/writing without ROS) —
+  `RosbagsBackend(typestore)`.
+
+Readers (`*_from_msg`) accept either kind: they only read fields.
+Writers (`*_to_msg`) take a backend that builds the message objects.
+Every failure raises `ConversionError` saying what was expected and received.
+
+Image layout: row-major, `step` bytes per row, `is_bigendian` for the byte
+order of multi-byte pixels. Readers return a view of the message buffer when
+no byte swap or de-padding is needed (`copy=True` for an independent array).
+"""
+
+from __future__ import annotations
+
+import array
+import importlib
+import sys
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+import numpy as np
+
+from rgbd_camera.frames import (
+    CameraIntrinsics,
+    EmgBlock,
+    FrameError,
+    JointSample,
+    LabelledMarkers,
+    RgbdFrame,
+    Wrench,
+)
+
+_NATIVE_BIG_ENDIAN = sys.byteorder == "big"
+
+# encoding -> (numpy dtype, channels). The first five are what writers produce.
+IMAGE_ENCODINGS: dict[str, tuple[np.dtype, int]] = {
+    "bgr8": (np.dtype(np.uint8), 3),
+    "rgb8": (np.dtype(np.uint8), 3),
+    "mono8": (np.dtype(np.uint8), 1),
+    "16UC1": (np.dtype(np.uint16), 1),
+    "32FC1": (np.dtype(np.float32), 1),
+    # read-only aliases with the same memory layout
+    "8UC1": (np.dtype(np.uint8), 1),
+    "8UC3": (np.dtype(np.uint8), 3),
+    "mono16": (np.dtype(np.uint16), 1),
+}
+COLOR_ENCODINGS = ("bgr8", "rgb8")
+DEPTH_ENCODINGS = ("16UC1", "mono16")
+
+
+class ConversionError(ValueError):
+    """A message or array could not be converted (wrong encoding, size, field)."""
+
+
+class MessageBackend(Protocol):
+    """Builds message objects of one message library."""
+
+    def new(self, type_name: str, **fields: Any) -> Any:
+        """Instantiate `type_name` (e.g. `sensor_msgs/msg/Image`) with all its fields."""
+
+    def uint8_sequence(self, data: np.ndarray) -> Any:
+        """Value for a `uint8[]` field from a contiguous uint8 array."""
+
+    def float64_sequence(self, values: np.ndarray) -> Any:
+        """Value for a `float64[]` field."""
+
+
+class RclpyBackend:
+    """Builds rclpy-generated message objects (needs the ROS environment sourced)."""
+
+    def __init__(self) -> None:
+        self._classes: dict[str, type] = {}
+
+    def message_class(self, type_name: str) -> type:
+        """The generated class of `pkg/msg/Name`, imported once."""
+        cls = self._classes.get(type_name)
+        if cls is None:
+            package, kind, name = _split_type_name(type_name)
+            try:
+                module = importlib.import_module(f"{package}.{kind}")
+                cls = getattr(module, name)
+            except (ImportError, AttributeError) as err:
+                raise ConversionError(
+                    f"message type {type_name} is not importable; is the workspace built and"
+                    " its environment sourced (source env.sh)?"
+                ) from err
+            self._classes[type_name] = cls
+        return cls
+
+    def new(self, type_name: str, **fields: Any) -> Any:
+        """Instantiate an rclpy message class with keyword fields."""
+        return self.message_class(type_name)(**fields)
+
+    def uint8_sequence(self, data: np.ndarray) -> array.array:
+        """`array.array('B')` sharing no memory with `data` (fast bulk copy)."""
+        return array.array("B", data.tobytes())
+
+    def float64_sequence(self, values: np.ndarray) -> array.array:
+        """`array.array('d')` built by one bulk copy."""
+        return array.array("d", np.ascontiguousarray(values, dtype=np.float64).tobytes())
+
+
+class RosbagsBackend:
+    """Builds `rosbags` message objects of a typestore (see `rgbd_camera.typestore`)."""
+
+    def __init__(self, typestore: Any) -> None:
+        self.typestore = typestore
+
+    def new(self, type_name: str, **fields: Any) -> Any:
+        """Instantiate a typestore dataclass; every field must be given."""
+        try:
+            cls = self.typestore.types[type_name]
+        except KeyError as err:
+            raise ConversionError(
+                f"message type {type_name} is not in the typestore; build it with"
+                " rgbd_camera.typestore.rgbd_typestore()"
+            ) from err
+        return cls(**fields)
+
+    def uint8_sequence(self, data: np.ndarray) -> np.ndarray:
+        """rosbags stores `uint8[]` as a uint8 numpy array."""
+        return np.ascontiguousarray(data, dtype=np.uint8).reshape(-1)
+
+    def float64_sequence(self, values: np.ndarray) -> np.ndarray:
+        """rosbags stores `float64[]` as a float64 numpy array."""
+        return np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+
+
+def _split_type_name(type_name: str) -> tuple[str, str, str]:
+    parts = type_name.split("/")
+    if len(parts) != 3 or parts[1] not in ("msg", "srv"):
+        raise ConversionError(f"type name {type_name!r}; expected 'package/msg/Name'")
+    return parts[0], parts[1], parts[2]
+
+
+# ----------------------------------------------------------------- headers
+
+
+def stamp_from_msg(msg: Any) -> int:
+    """Nanoseconds of a message's `header.stamp`."""
+    stamp = msg.header.stamp
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def header_to_msg(stamp_ns: int, frame_id: str, backend: MessageBackend) -> Any:
+    """A `std_msgs/Header` for `stamp_ns` nanoseconds (>= 0, fits int32 seconds)."""
+    stamp_ns = int(stamp_ns)
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    if not 0 <= sec < 2**31:
+        raise ConversionError(f"stamp {stamp_ns} ns is outside the ROS time range [0, 2^31) s")
+    stamp = backend.new("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec)
+    return backend.new("std_msgs/msg/Header", stamp=stamp, frame_id=frame_id)
+
+
+# ------------------------------------------------------------------ images
+
+
+def image_to_msg(
+    image: np.ndarray,
+    encoding: str,
+    backend: MessageBackend,
+    *,
+    stamp_ns: int = 0,
+    frame_id: str = "",
+) -> Any:
+    """A `sensor_msgs/Image` holding `image` (H x W, or H x W x 3 for bgr8/rgb8).
+
+    The dtype must match the encoding (uint8 for bgr8/rgb8/mono8, uint16 for
+    16UC1, float32 for 32FC1). Rows are written without padding, in native
+    byte order (`is_bigendian` set to match).
+    """
+    if encoding not in IMAGE_ENCODINGS or encoding in ("8UC1", "8UC3", "mono16"):
+        raise ConversionError(
+            f"cannot write encoding {encoding!r}; expected one of bgr8, rgb8, mono8, 16UC1, 32FC1"
+        )
+    dtype, channels = IMAGE_ENCODINGS[encoding]
+    expected_ndim = 3 if channels > 1 else 2
+    if image.ndim != expected_ndim or (channels > 1 and image.shape[2] != channels):
+        layout = "(height, width, 3)" if channels > 1 else "(height, width)"
+        raise ConversionError(f"{encoding} image has shape {image.shape}; expected {layout}")
+    if image.dtype != dtype:
+        raise ConversionError(f"{encoding} image has dtype {image.dtype}; expected {dtype}")
+    height, width = image.shape[:2]
+    contiguous = np.ascontiguousarray(image)
+    return backend.new(
+        "sensor_msgs/msg/Image",
+        header=header_to_msg(stamp_ns, frame_id, backend),
+        height=height,
+        width=width,
+        encoding=encoding,
+        is_bigendian=int(_NATIVE_BIG_ENDIAN and dtype.itemsize > 1),
+        step=width * channels * dtype.itemsize,
+        data=backend.uint8_sequence(contiguous.view(np.uint8).reshape(-1)),
+    )
+
+
+def image_from_msg(
+    msg: Any, *, encodings: Sequence[str] | None = None, copy: bool = False
+) -> np.ndarray:
+    """The pixels of a `sensor_msgs/Image` as (H, W) or (H, W, 3) native-order array.
+
+    `encodings` restricts the accepted encodings (e.g. `DEPTH_ENCODINGS`).
+    Raises `ConversionError` for an unknown encoding, a step shorter than a
+    row, or a data length other than step * height.
+    """
+    encoding = msg.encoding
+    if encoding not in IMAGE_ENCODINGS or (encodings is not None and encoding not in encodings):
+        allowed = ", ".join(encodings if encodings is not None else IMAGE_ENCODINGS)
+        raise ConversionError(f"image encoding {encoding!r} is not supported; expected {allowed}")
+    dtype, channels = IMAGE_ENCODINGS[encoding]
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    row_bytes = width * channels * dtype.itemsize
+    if step < row_bytes:
+        raise ConversionError(
+            f"{encoding} image step is {step} bytes; a {width}-pixel row needs {row_bytes}"
+        )
+    buffer = np.frombuffer(msg.data, dtype=np.uint8)
+    if buffer.size != step * height:
+        raise ConversionError(
+            f"{encoding} image of {height}x{width} with step {step} needs {step * height} bytes;"
+            f" received {buffer.size}"
+        )
+    rows = buffer.reshape(height, step)[:, :row_bytes]
+    swapped = bool(msg.is_bigendian) != _NATIVE_BIG_ENDIAN and dtype.itemsize > 1
+    stored = dtype.newbyteorder(">" if msg.is_bigendian else "<") if dtype.itemsize > 1 else dtype
+    if not rows.flags.c_contiguous:
+        rows = np.ascontiguousarray(rows)
+    pixels = rows.view(stored).reshape(
+        (height, width, channels) if channels > 1 else (height, width)
+    )
+    if swapped:
+        return pixels.astype(dtype)
+    if copy:
+        return pixels.astype(dtype, copy=True)
+    return pixels.view(dtype)
+
+
+# ------------------------------------------------------------- camera info
+
+
+def camera_info_to_msg(
+    intrinsics: CameraIntrinsics, backend: MessageBackend, *, stamp_ns: int = 0, frame_id: str = ""
+) -> Any:
+    """A `sensor_msgs/CameraInfo` with K, P (no rectification: R = I) and distortion."""
+    k = intrinsics.matrix
+    p = np.zeros((3, 4))
+    p[:, :3] = k
+    roi = backend.new(
+        "sensor_msgs/msg/RegionOfInterest",
+        x_offset=0,
+        y_offset=0,
+        height=0,
+        width=0,
+        do_rectify=False,
+    )
+    return backend.new(
+        "sensor_msgs/msg/CameraInfo",
+        header=header_to_msg(stamp_ns, frame_id, backend),
+        height=intrinsics.height,
+        width=intrinsics.width,
+        distortion_model=intrinsics.distortion_model,
+        d=backend.float64_sequence(np.asarray(intrinsics.distortion_coeffs, dtype=np.float64)),
+        k=k.reshape(-1),
+        r=np.eye(3).reshape(-1),
+        p=p.reshape(-1),
+        binning_x=0,
+        binning_y=0,
+        roi=roi,
+    )
+
+
+def intrinsics_from_camera_info(msg: Any) -> CameraIntrinsics:
+    """`CameraIntrinsics` from a `sensor_msgs/CameraInfo` (reads K, size, D)."""
+    k = np.asarray(msg.k, dtype=np.float64).reshape(-1)
+    if k.size != 9:
+        raise ConversionError(f"CameraInfo.k has {k.size} values; expected 9")
+    if k[1] != 0.0 or k[3] != 0.0 or k[6] != 0.0 or k[7] != 0.0 or k[8] != 1.0:
+        raise ConversionError(
+            f"CameraInfo.k = {k.tolist()} is not a pinhole matrix [fx 0 ppx; 0 fy ppy; 0 0 1]"
+        )
+    try:
+        return CameraIntrinsics(
+            width=int(msg.width),
+            height=int(msg.height),
+            fx=float(k[0]),
+            fy=float(k[4]),
+            ppx=float(k[2]),
+            ppy=float(k[5]),
+            distortion_model=str(msg.distortion_model),
+            distortion_coeffs=tuple(float(c) for c in msg.d),
+        )
+    except FrameError as err:
+        raise ConversionError(f"invalid CameraInfo: {err}") from err
+
+
+# -------------------------------------------------------------------- RGBD
+
+
+def rgbd_to_msg(frame: RgbdFrame, backend: MessageBackend) -> Any:
+    """An `rgbd_msgs/RGBD` message of one frame (color, aligned depth, color intrinsics)."""
+    stamp, frame_id = frame.stamp_ns, frame.frame_id
+    return backend.new(
+        "rgbd_msgs/msg/RGBD",
+        header=header_to_msg(stamp, frame_id, backend),
+        frame_number=int(frame.frame_number),
+        color=image_to_msg(
+            frame.color, frame.color_encoding, backend, stamp_ns=stamp, frame_id=frame_id
+        ),
+        depth=image_to_msg(frame.depth, "16UC1", backend, stamp_ns=stamp, frame_id=frame_id),
+        depth_scale=float(frame.depth_scale_m),
+        camera_info=camera_info_to_msg(
+            frame.intrinsics, backend, stamp_ns=stamp, frame_id=frame_id
+        ),
+    )
+
+
+def rgbd_from_msg(msg: Any, *, copy: bool = False) -> RgbdFrame:
+    """An `RgbdFrame` from an `rgbd_msgs/RGBD` message; checks sizes and encodings."""
+    intrinsics = intrinsics_from_camera_info(msg.camera_info)
+    color = image_from_msg(msg.color, encodings=COLOR_ENCODINGS, copy=copy)
+    depth = image_from_msg(msg.depth, encodings=DEPTH_ENCODINGS, copy=copy)
+    if color.shape[:2] != depth.shape:
+        raise ConversionError(
+            f"depth is {depth.shape}, color is {color.shape[:2]}; expected the same size"
+            " (depth aligned to color)"
+        )
+    try:
+        return RgbdFrame(
+            stamp_ns=stamp_from_msg(msg),
+            frame_number=int(msg.frame_number),
+            color=color,
+            depth=depth,
+            depth_scale_m=float(msg.depth_scale),
+            intrinsics=intrinsics,
+            frame_id=str(msg.header.frame_id),
+            color_encoding=str(msg.color.encoding),
+        )
+    except FrameError as err:
+        raise ConversionError(f"invalid RGBD message: {err}") from err
+
+
+# ----------------------------------------------------------------- markers
+
+
+def markers_to_msg(markers: LabelledMarkers, backend: MessageBackend) -> Any:
+    """An `rgbd_msgs/MarkerArray` from labelled markers."""
+    items = []
+    for i, name in enumerate(markers.names):
+        x, y, z = (float(c) for c in markers.positions_m[i])
+        items.append(
+            backend.new(
+                "rgbd_msgs/msg/Marker",
+                name=name,
+                u=float(markers.pixels[i, 0]),
+                v=float(markers.pixels[i, 1]),
+                position=backend.new("geometry_msgs/msg/Point", x=x, y=y, z=z),
+                status=int(markers.status[i]),
+                confidence=float(markers.confidence[i]),
+            )
+        )
+    return backend.new(
+        "rgbd_msgs/msg/MarkerArray",
+        header=header_to_msg(markers.stamp_ns, markers.frame_id, backend),
+        frame_number=int(markers.frame_number),
+        markers=items,
+    )
+
+
+def markers_from_msg(msg: Any) -> LabelledMarkers:
+    """`LabelledMarkers` from an `rgbd_msgs/MarkerArray` (an empty array is valid)."""
+    items = list(msg.markers)
+    return LabelledMarkers(
+        stamp_ns=stamp_from_msg(msg),
+        frame_number=int(msg.frame_number),
+        names=tuple(str(m.name) for m in items),
+        pixels=np.array([(m.u, m.v) for m in items], dtype=np.float64).reshape(-1, 2),
+        positions_m=np.array(
+            [(m.position.x, m.position.y, m.position.z) for m in items], dtype=np.float64
+        ).reshape(-1, 3),
+        status=np.array([m.status for m in items], dtype=np.uint8),
+        confidence=np.array([m.confidence for m in items], dtype=np.float32),
+        frame_id=str(msg.header.frame_id),
+    )
+
+
+# ------------------------------------------------------------ joint states
+
+
+def joint_state_to_msg(sample: JointSample, backend: MessageBackend) -> Any:
+    """A `sensor_msgs/JointState` (position, velocity, effort; empty arrays allowed)."""
+    return backend.new(
+        "sensor_msgs/msg/JointState",
+        header=header_to_msg(sample.stamp_ns, sample.frame_id, backend),
+        name=list(sample.names),
+        position=backend.float64_sequence(sample.position),
+        velocity=backend.float64_sequence(sample.velocity),
+        effort=backend.float64_sequence(sample.effort),
+    )
+
+
+def joint_state_from_msg(msg: Any) -> JointSample:
+    """A `JointSample` from a `sensor_msgs/JointState`; array lengths are checked."""
+    try:
+        return JointSample(
+            stamp_ns=stamp_from_msg(msg),
+            names=tuple(str(n) for n in msg.name),
+            position=np.array(msg.position, dtype=np.float64),
+            velocity=np.array(msg.velocity, dtype=np.float64),
+            effort=np.array(msg.effort, dtype=np.float64),
+            frame_id=str(msg.header.frame_id),
+        )
+    except FrameError as err:
+        raise ConversionError(f"invalid JointState: {err}") from err
+
+
+# ------------------------------------------------------------------ wrench
+
+
+def wrench_to_msg(wrench: Wrench, backend: MessageBackend) -> Any:
+    """A `geometry_msgs/WrenchStamped` in the sensor frame."""
+    fx, fy, fz = (float(c) for c in wrench.force_n)
+    tx, ty, tz = (float(c) for c in wrench.torque_nm)
+    body = backend.new(
+        "geometry_msgs/msg/Wrench",
+        force=backend.new("geometry_msgs/msg/Vector3", x=fx, y=fy, z=fz),
+        torque=backend.new("geometry_msgs/msg/Vector3", x=tx, y=ty, z=tz),
+    )
+    return backend.new(
+        "geometry_msgs/msg/WrenchStamped",
+        header=header_to_msg(wrench.stamp_ns, wrench.frame_id, backend),
+        wrench=body,
+    )
+
+
+def wrench_from_msg(msg: Any) -> Wrench:
+    """A `Wrench` from a `geometry_msgs/WrenchStamped`."""
+    force, torque = msg.wrench.force, msg.wrench.torque
+    return Wrench(
+        stamp_ns=stamp_from_msg(msg),
+        force_n=np.array([force.x, force.y, force.z], dtype=np.float64),
+        torque_nm=np.array([torque.x, torque.y, torque.z], dtype=np.float64),
+        frame_id=str(msg.header.frame_id),
+    )
+
+
+# --------------------------------------------------------------------- EMG
+
+
+def emg_to_msg(block: EmgBlock, backend: MessageBackend) -> Any:
+    """An `rgbd_msgs/EmgSamples` block (channel-major samples)."""
+    return backend.new(
+        "rgbd_msgs/msg/EmgSamples",
+        header=header_to_msg(block.stamp_ns, block.frame_id, backend),
+        sample_rate_hz=float(block.sample_rate_hz),
+        channel_names=list(block.channel_names),
+        samples_per_channel=int(block.samples_v.shape[1]),
+        samples=backend.float64_sequence(block.samples_v.reshape(-1)),
+    )
+
+
+def emg_from_msg(msg: Any) -> EmgBlock:
+    """An `EmgBlock` from `rgbd_msgs/EmgSamples`; checks the sample count."""
+    names = tuple(str(n) for n in msg.channel_names)
+    n_samples = int(msg.samples_per_channel)
+    samples = np.array(msg.samples, dtype=np.float64)
+    if samples.size != len(names) * n_samples:
+        raise ConversionError(
+            f"EmgSamples has {samples.size} samples; expected {len(names)} channels x"
+            f" {n_samples} samples = {len(names) * n_samples}"
+        )
+    try:
+        return EmgBlock(
+            stamp_ns=stamp_from_msg(msg),
+            sample_rate_hz=float(msg.sample_rate_hz),
+            channel_names=names,
+            samples_v=samples.reshape(len(names), n_samples),
+            frame_id=str(msg.header.frame_id),
+        )
+    except FrameError as err:
+        raise ConversionError(f"invalid EmgSamples: {err}") from err
