@@ -1,0 +1,120 @@
+"""Fixtures for workspace-level tests: isolated ROS domains and node processes.
+
+Every test that talks over DDS gets its own ROS_DOMAIN_ID and keeps discovery
+on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), in this process and in
+the node processes it starts.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+WORKSPACE = Path(__file__).resolve().parents[1]
+TESTS_DIR = Path(__file__).resolve().parent
+NODES_DIR = TESTS_DIR / "nodes"
+sys.path.insert(0, str(TESTS_DIR))
+
+# The network rule holds however pytest is started: loopback discovery, and a
+# random domain unless the runner (scripts/run_tests.sh) already picked one.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
+# Domains 1..100 are safe with Fast DDS's default port mapping; each test gets
+# the run's domain plus an offset.
+_BASE_DOMAIN = int(os.environ["ROS_DOMAIN_ID"])
+_domains = itertools.count()
+
+
+@pytest.fixture
+def ros_domain_id() -> int:
+    """A ROS domain for this test alone."""
+    return 1 + (_BASE_DOMAIN + next(_domains)) % 100
+
+
+@pytest.fixture
+def ros_env(ros_domain_id: int) -> dict[str, str]:
+    """Environment for node processes: same domain, loopback discovery, field checks."""
+    env = dict(os.environ)
+    env.update(
+        ROS_DOMAIN_ID=str(ros_domain_id),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_PYTHON_CHECK_FIELDS="1",
+        PYTHONUNBUFFERED="1",
+        PYTHONPATH=os.pathsep.join([str(TESTS_DIR), *filter(None, [os.environ.get("PYTHONPATH")])]),
+    )
+    return env
+
+
+@pytest.fixture
+def ros_context(ros_domain_id: int) -> Iterator[Context]:
+    """An rclpy context on the test's domain (loopback discovery), shut down afterwards."""
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    try:
+        yield context
+    finally:
+        context.try_shutdown()
+
+
+def spin_until(
+    executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_s: float
+) -> bool:
+    """Spin `executor` until `done()` or the timeout; returns `done()`."""
+    deadline = time.monotonic() + timeout_s
+    while not done() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    return done()
+
+
+class NodeProcess:
+    """A node script run in its own Python process; stopped with SIGINT like Ctrl-C."""
+
+    def __init__(self, script: Path, env: dict[str, str], *args: str) -> None:
+        self.process = subprocess.Popen(
+            [sys.executable, str(script), *args],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        self.output = ""
+
+    def stop(self, timeout_s: float = 15.0) -> int:
+        """SIGINT, wait, return the exit code (kills after the timeout)."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+        try:
+            self.output, _ = self.process.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.output, _ = self.process.communicate()
+        return self.process.returncode
+
+
+@pytest.fixture
+def start_node(ros_env: dict[str, str]) -> Iterator[Callable[..., NodeProcess]]:
+    """Start node scripts of tests/nodes; any still running at the end is killed."""
+    started: list[NodeProcess] = []
+
+    def start(script_name: str, *args: str) -> NodeProcess:
+        node = NodeProcess(NODES_DIR / script_name, ros_env, *args)
+        started.append(node)
+        return node
+
+    yield start
+    for node in started:
+        if node.process.poll() is None:
+            node.process.kill()
+            node.process.communicate()

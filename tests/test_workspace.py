@@ -1,0 +1,194 @@
+"""The workspace's shape: manifests, dependencies, executables, layout rules.
+
+These checks keep the packages installable on a full Jazzy install (rosdep,
+colcon, ros2 run) while they are only ever built here from PyPI wheels.
+"""
+
+import ast
+import configparser
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from catkin_pkg.package import parse_package
+
+WORKSPACE = Path(__file__).resolve().parents[1]
+SRC = WORKSPACE / "src"
+PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / "package.xml").exists())
+PYTHON_PACKAGES = [p for p in PACKAGES if (SRC / p / "setup.py").exists()]
+DESIGN_PACKAGES = {"rgbd_msgs", "rgbd_camera", "marker_tracker", "biomech_pipeline"}
+
+# Top-level Python module -> rosdep key that provides it (Ubuntu 24.04 / rosdistro).
+# A module missing here fails the dependency test: add it here and to package.xml.
+MODULE_KEYS = {
+    "rclpy": "rclpy",
+    "ament_index_python": "ament_index_python",
+    "rgbd_msgs": "rgbd_msgs",
+    "rgbd_camera": "rgbd_camera",
+    "marker_tracker": "marker_tracker",
+    "biomech_pipeline": "biomech_pipeline",
+    "builtin_interfaces": "builtin_interfaces",
+    "std_msgs": "std_msgs",
+    "sensor_msgs": "sensor_msgs",
+    "geometry_msgs": "geometry_msgs",
+    "numpy": "python3-numpy",
+    "scipy": "python3-scipy",
+    "cv2": "python3-opencv",
+    "yaml": "python3-yaml",
+    "matplotlib": "python3-matplotlib",
+    "tqdm": "python3-tqdm",
+    "rosbags": "python3-rosbags-pip",
+}
+# Keys of the public rosdep database this workspace uses; others must be in rosdep.yaml.
+PUBLIC_KEYS = {
+    "python3-numpy", "python3-scipy", "python3-opencv", "python3-yaml",
+    "python3-matplotlib", "python3-tqdm", "python3-pytest",
+}  # fmt: skip
+# Allowed package-to-package dependencies (ARCHITECTURE.md §2).
+ALLOWED_INTERNAL = {
+    "rgbd_msgs": set(),
+    "rgbd_camera": {"rgbd_msgs"},
+    "marker_tracker": {"rgbd_msgs", "rgbd_camera"},
+    "biomech_pipeline": {"rgbd_msgs", "rgbd_camera", "marker_tracker"},
+}
+
+
+def python_sources(package):
+    """Runtime modules of an ament_python package (its tests excluded)."""
+    return sorted((SRC / package / package).rglob("*.py"))
+
+
+def imported_modules(path):
+    """Top-level names of every import in a file, including importlib.import_module('x')."""
+    tree = ast.parse(path.read_text(), str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+def declared(package, kinds=("exec_depends", "build_export_depends")):
+    manifest = parse_package(SRC / package)
+    return {d.name for kind in kinds for d in getattr(manifest, kind)}
+
+
+def console_scripts(package):
+    """(executable, module, function) from setup.py's entry points."""
+    text = (SRC / package / "setup.py").read_text()
+    return re.findall(r'"([\w-]+) = ([\w.]+):(\w+)"', text)
+
+
+def test_the_design_packages_exist():
+    assert set(PACKAGES) == DESIGN_PACKAGES
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_manifest_validates(package):
+    warnings = []
+    manifest = parse_package(SRC / package, warnings=warnings)
+    assert warnings == []
+    assert manifest.package_format == 3
+    assert manifest.name == package
+    build_type = manifest.get_build_type()
+    assert build_type == ("ament_cmake" if package == "rgbd_msgs" else "ament_python")
+    assert manifest.licenses == ["MIT"]
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_every_import_is_a_declared_dependency(package):
+    needed = set()
+    for path in python_sources(package):
+        for module in imported_modules(path):
+            if module in sys.stdlib_module_names or module == package:
+                continue
+            assert module in MODULE_KEYS, f"{path}: import {module} has no rosdep key"
+            needed.add(MODULE_KEYS[module])
+    missing = needed - declared(package)
+    assert not missing, f"{package}/package.xml lacks <exec_depend> for {sorted(missing)}"
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_message_packages_loaded_by_name_are_declared(package):
+    """conversions.py imports message modules from type-name strings."""
+    needed = set()
+    for path in python_sources(package):
+        needed.update(re.findall(r'"(\w+_msgs|builtin_interfaces)/msg/\w+"', path.read_text()))
+    assert needed <= declared(package)
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_dependency_direction(package):
+    internal = declared(package, ("build_depends", "exec_depends", "build_export_depends"))
+    assert internal & DESIGN_PACKAGES <= ALLOWED_INTERNAL[package]
+
+
+def test_non_public_rosdep_keys_are_defined_in_rosdep_yaml():
+    custom = yaml.safe_load((WORKSPACE / "rosdep.yaml").read_text())
+    for package in PACKAGES:
+        manifest = parse_package(SRC / package)
+        for dep in manifest.exec_depends + manifest.test_depends + manifest.build_depends:
+            if dep.name.startswith("python3-") and dep.name not in PUBLIC_KEYS:
+                assert dep.name in custom, f"{package}: rosdep key {dep.name} is defined nowhere"
+                assert custom[dep.name]["ubuntu"]["pip"]["packages"]
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_setup_cfg_installs_executables_where_ros2_run_looks(package):
+    config = configparser.ConfigParser()
+    config.read(SRC / package / "setup.cfg")
+    assert config["develop"]["script_dir"] == f"$base/lib/{package}"
+    assert config["install"]["install_scripts"] == f"$base/lib/{package}"
+    assert (SRC / package / "resource" / package).exists()
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_cores_are_ros_free(package):
+    """Only node modules (`*_node.py`) may import rclpy; everything else runs without ROS."""
+    for path in python_sources(package):
+        if path.name.endswith("_node.py"):
+            continue
+        assert "rclpy" not in imported_modules(path), f"{path} imports rclpy outside a node"
+
+
+EXECUTABLES = [(p, *entry) for p in PYTHON_PACKAGES for entry in console_scripts(p)]
+
+
+@pytest.mark.parametrize(("package", "executable", "module", "function"), EXECUTABLES)
+def test_executable_runs_both_ways(package, executable, module, function):
+    """`ros2 run`'s file in install/<pkg>/lib/<pkg> and `python -m` both start it."""
+    installed = WORKSPACE / "install" / package / "lib" / package / executable
+    assert installed.exists(), f"{installed} missing: rebuild (make setup)"
+    for command in ([str(installed), "--help"], [sys.executable, "-m", module, "--help"]):
+        result = subprocess.run(command, capture_output=True, text=True, timeout=60)
+        assert result.returncode == 0, result.stderr
+        assert "usage:" in result.stdout
+
+
+def test_colcon_meta_names_existing_packages():
+    meta = json.loads((WORKSPACE / "colcon.meta").read_text())
+    assert set(meta["names"]) <= set(PACKAGES)
+
+
+def test_generated_folders_are_ignored():
+    ignored = (WORKSPACE / ".gitignore").read_text().split()
+    for folder in (".venv/", "build/", "install/", "log/", "out/"):
+        assert folder in ignored
+
+
+def test_readme_starts_with_the_two_commands():
+    readme = (WORKSPACE / "README.md").read_text()
+    first_block = readme.split("```")[1]
+    assert "make demo" in first_block and "make test" in first_block
+
+
+def test_ros_traffic_stays_on_loopback_in_this_run():
+    assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
+    assert 0 < int(os.environ["ROS_DOMAIN_ID"]) <= 101
