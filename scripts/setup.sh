@@ -20,24 +20,24 @@ fail() {
 trap 'fail "command on line $LINENO exited with status $? (see the output above)"' ERR
 
 # ---------------------------------------------------------------- interpreter
+supported() { "$1" -c 'import sys; sys.exit(sys.version_info[:2] not in ((3, 11), (3, 12)))' 2>/dev/null; }
 pick_python() {
     if [[ -n "${PYTHON:-}" ]]; then
-        command -v "$PYTHON" || fail "PYTHON=$PYTHON is not on PATH"
+        supported "$PYTHON" ||
+            fail "PYTHON=$PYTHON does not run as Python 3.11 or 3.12 (the ROS 2 Jazzy wheels exist for these two only)"
+        command -v "$PYTHON"
         return
     fi
     for candidate in python3.11 python3.12 python3; do
-        if command -v "$candidate" >/dev/null &&
-            "$candidate" -c 'import sys; sys.exit(sys.version_info[:2] not in ((3, 11), (3, 12)))'; then
+        if supported "$candidate"; then
             command -v "$candidate"
             return
         fi
     done
-    fail "no Python 3.11 or 3.12 found (the ROS 2 Jazzy wheels exist for these two only); set PYTHON=..."
+    fail "no working Python 3.11 or 3.12 on PATH (the ROS 2 Jazzy wheels exist for these two only); set PYTHON=..."
 }
-PY=$(pick_python)
+PY=$(pick_python) || exit 1
 PY_VERSION=$("$PY" -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')
-[[ "$PY_VERSION" == 3.11 || "$PY_VERSION" == 3.12 ]] ||
-    fail "$PY is Python $PY_VERSION; the ROS 2 Jazzy wheels need 3.11 or 3.12"
 
 # ------------------------------------------------------------ system packages
 # libusb for pyrealsense2, a C/C++ compiler for the rosidl typesupport of rgbd_msgs.
@@ -71,8 +71,14 @@ req_stamp="$VENV/.requirements-$req_hash"
 if [[ ! -f "$req_stamp" ]]; then
     step "installing Python packages (pinned in requirements/constraints.txt)"
     export PIP_DISABLE_PIP_VERSION_CHECK=1
-    "$VENV/bin/python" -m pip install --quiet -r requirements/requirements.txt -c requirements/constraints.txt ||
-        fail "pip install failed: see the resolver output above"
+    pip_log=$(mktemp)
+    pip_status=0
+    "$VENV/bin/python" -m pip install --quiet -r requirements/requirements.txt \
+        -c requirements/constraints.txt >"$pip_log" 2>&1 || pip_status=$?
+    # drop pip's notes about configured package indexes that do not exist on this machine
+    grep -v '^WARNING: Location .* is ignored' "$pip_log" || true
+    rm -f "$pip_log"
+    ((pip_status == 0)) || fail "pip install failed (exit $pip_status): see its output above"
     rm -f "$VENV"/.requirements-*
     touch "$req_stamp"
 fi
