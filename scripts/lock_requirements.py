@@ -16,7 +16,7 @@ HEADER = (
     "# Exact versions for the pip-only environment (Python 3.11 and 3.12, x86_64).\n"
     "# Regenerate with `make lock` (fresh venv, requirements.txt, then this file).\n"
 )
-SKIPPED = {"pip", "setuptools", "wheel"}
+SKIPPED = {"pip", "wheel"}
 
 
 def main() -> int:

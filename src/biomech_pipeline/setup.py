@@ -22,7 +22,7 @@ setup(
     maintainer_email="maintainers@rgbd-upper-limb.invalid",
     description="Upper-limb musculoskeletal pipeline: IK, ID, EMG, static optimization.",
     license="MIT",
-    tests_require=["pytest"],
+    extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [],
     },

@@ -22,7 +22,7 @@ setup(
     maintainer_email="maintainers@rgbd-upper-limb.invalid",
     description="Detection, labelling and 2D/3D tracking of the skin markers.",
     license="MIT",
-    tests_require=["pytest"],
+    extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [],
     },

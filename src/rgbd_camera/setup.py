@@ -22,7 +22,7 @@ setup(
     maintainer_email="maintainers@rgbd-upper-limb.invalid",
     description="Camera sources, session player/recorder, shared message helpers.",
     license="MIT",
-    tests_require=["pytest"],
+    extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
             "bag_info = rgbd_camera.bag_info:main",
