@@ -9,3 +9,31 @@ python3-rosbags-pip:
   ubuntu:
     pip:
       packages: [rosbags]
+python3-biorbd-pip:
+  debian:
+    pip:
+      packages: [biorbd]
+  ubuntu:
+    pip:
+      packages: [biorbd]
+python3-daqp-pip:
+  debian:
+    pip:
+      packages: [daqp]
+  ubuntu:
+    pip:
+      packages: [daqp]
+python3-osqp-pip:
+  debian:
+    pip:
+      packages: [osqp]
+  ubuntu:
+    pip:
+      packages: [osqp]
+python3-quadprog-pip:
+  debian:
+    pip:
+      packages: [quadprog]
+  ubuntu:
+    pip:
+      packages: [quadprog]

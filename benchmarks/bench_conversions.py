@@ -13,12 +13,10 @@ Usage (environment sourced): python benchmarks/bench_conversions.py [--runs 5] [
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
-from pathlib import Path
 
 import numpy as np
+from machine import describe
 from rclpy.serialization import deserialize_message, serialize_message
 
 from rgbd_camera.conversions import RclpyBackend, RosbagsBackend, rgbd_from_msg, rgbd_to_msg
@@ -67,17 +65,6 @@ def run(frames: list[RgbdFrame], timings: dict[str, list[float]]) -> None:
             timings[stage].append(seconds * 1e3)
 
 
-def cpu_name() -> str:
-    """CPU model from /proc/cpuinfo (Linux), else the platform's machine name."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.machine()
-
-
 def main() -> None:
     """Parse arguments, run, print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -97,8 +84,7 @@ def main() -> None:
         for stage, values in timings.items():
             per_run.setdefault(stage, []).append(float(np.median(values)))
             all_times.setdefault(stage, []).extend(values)
-    print(f"machine: {cpu_name()}, {os.cpu_count()} cores,"
-          f" Python {platform.python_version()}, numpy {np.__version__}")  # fmt: skip
+    print(describe())
     print(f"{args.runs} runs x {args.frames} frames of 848x480 bgr8 + 16UC1\n")
     print(f"{'stage':12s} {'median ms':>10s} {'p95 ms':>8s} {'run medians ms':>s}")
     for stage, values in all_times.items():

@@ -43,6 +43,9 @@ MODULE_KEYS = {
     "matplotlib": "python3-matplotlib",
     "tqdm": "python3-tqdm",
     "rosbags": "python3-rosbags-pip",
+    "biorbd": "python3-biorbd-pip",
+    "daqp": "python3-daqp-pip",
+    "osqp": "python3-osqp-pip",
 }
 # Keys of the public rosdep database this workspace uses; others must be in rosdep.yaml.
 PUBLIC_KEYS = {

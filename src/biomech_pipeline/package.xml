@@ -11,8 +11,13 @@
   <exec_depend>rgbd_msgs</exec_depend>
   <exec_depend>rgbd_camera</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-biorbd-pip</exec_depend>
+  <exec_depend>python3-daqp-pip</exec_depend>
+  <exec_depend>python3-osqp-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-quadprog-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -1,0 +1,146 @@
+"""A loaded biorbd model with the names and checks the pipeline needs.
+
+`BiomechModel.load(path)` takes any bioMod; `BiomechModel.default(options)`
+generates the project's own (see `model_builder`). Arrays are numpy: markers
+`(n, 3)` metres in the lab frame, q `(nq,)` in model DoF order.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from biomech_pipeline.model_builder import ModelOptions, build_biomod
+
+# Muscle types whose force is affine in activation at fixed (q, qdot) with rigid
+# tendons (biorbd notes): static optimization is then an exact QP.
+AFFINE_MUSCLE_TYPES = ("hilldegroote", "hillthelen")
+# Largest plausible marker coordinate in metres: beyond it the input is most
+# likely in millimetres.
+MAX_MARKER_COORDINATE_M = 20.0
+
+
+class ModelError(ValueError):
+    """A model that cannot be used, or input that does not fit the model."""
+
+
+@dataclass(frozen=True)
+class ModelNames:
+    """Names in model order."""
+
+    dofs: tuple[str, ...]
+    segments: tuple[str, ...]
+    markers: tuple[str, ...]
+    technical_markers: tuple[str, ...]
+    muscles: tuple[str, ...]
+
+
+class BiomechModel:
+    """A biorbd model and its names."""
+
+    def __init__(self, biorbd_model: object, path: Path) -> None:
+        self.biorbd = biorbd_model
+        self.path = path
+        m = biorbd_model
+        markers = tuple(n.to_string() for n in m.markerNames())
+        technical = tuple(n.to_string() for n in m.technicalMarkerNames())
+        self.names = ModelNames(
+            dofs=tuple(n.to_string() for n in m.nameDof()),
+            segments=tuple(m.segment(i).name().to_string() for i in range(m.nbSegment())),
+            markers=markers,
+            technical_markers=technical,
+            muscles=tuple(n.to_string() for n in m.muscleNames()),
+        )
+        self.nq = m.nbQ()
+        self.n_muscles = m.nbMuscles()
+        # the model's own muscle states (biorbd returns the same objects every call)
+        self.muscle_states = m.stateSet()
+
+    @classmethod
+    def load(cls, path: Path | str) -> BiomechModel:
+        """Load a bioMod file; clear error if it is missing or does not parse."""
+        import biorbd
+
+        path = Path(path)
+        if not path.is_file():
+            raise ModelError(f"model file {path} does not exist")
+        try:
+            model = biorbd.Model(str(path))
+        except Exception as err:  # biorbd raises plain RuntimeErrors from C++
+            raise ModelError(f"biorbd cannot load {path}: {err}") from err
+        return cls(model, path)
+
+    @classmethod
+    def default(cls, options: ModelOptions | None = None) -> BiomechModel:
+        """Generate and load the default model (written to a temporary file)."""
+        folder = Path(tempfile.mkdtemp(prefix="rgbd_model_"))
+        path = folder / "default.bioMod"
+        path.write_text(build_biomod(options))
+        return cls.load(path)
+
+    def muscle_types(self) -> tuple[str, ...]:
+        """biorbd muscle type names, in muscle order."""
+        import biorbd
+
+        names = {
+            getattr(biorbd, "IDEALIZED_ACTUATOR", None): "idealizedactuator",
+            getattr(biorbd, "HILL", None): "hill",
+            getattr(biorbd, "HILL_THELEN", None): "hillthelen",
+            getattr(biorbd, "HILL_DE_GROOTE", None): "hilldegroote",
+        }
+        return tuple(
+            names.get(self.biorbd.muscle(i).type(), "other") for i in range(self.n_muscles)
+        )
+
+    def require_affine_muscles(self) -> None:
+        """Raise unless every muscle is of an affine type (static optimization is a QP)."""
+        bad = [
+            f"{name} ({kind})"
+            for name, kind in zip(self.names.muscles, self.muscle_types(), strict=True)
+            if kind not in AFFINE_MUSCLE_TYPES
+        ]
+        if bad:
+            raise ModelError(
+                f"muscles {', '.join(bad)} are not of an affine type; static optimization needs"
+                f" {' or '.join(AFFINE_MUSCLE_TYPES)} (change 'type' in {self.path})"
+            )
+
+    def check_markers(self, markers_m: np.ndarray) -> np.ndarray:
+        """Markers as (n_technical, 3) float64 metres; raise on shape, inf or mm-looking input."""
+        markers = np.asarray(markers_m, dtype=np.float64)
+        n = len(self.names.technical_markers)
+        if markers.shape != (n, 3):
+            raise ModelError(f"markers have shape {markers.shape}; expected ({n}, 3)")
+        if np.isinf(markers).any():
+            raise ModelError("markers contain inf; mark missing markers with NaN")
+        finite = markers[~np.isnan(markers)]
+        if finite.size and np.abs(finite).max() > MAX_MARKER_COORDINATE_M:
+            raise ModelError(
+                f"a marker coordinate is {np.abs(finite).max():.1f}: markers must be in metres"
+                " (these look like millimetres; divide by 1000)"
+            )
+        return markers
+
+    def technical_markers(self, q: np.ndarray) -> np.ndarray:
+        """Technical marker positions (n, 3) in the lab frame for q."""
+        return np.array([m.to_array() for m in self.biorbd.technicalMarkers(q)])
+
+    def technical_markers_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """d(marker position)/dq, shape (n, 3, nq)."""
+        return np.array([j.to_array() for j in self.biorbd.technicalMarkersJacobian(q)])
+
+    def markers(self, q: np.ndarray) -> np.ndarray:
+        """All marker positions (n_markers, 3) in the lab frame for q."""
+        return np.array([m.to_array() for m in self.biorbd.markers(q)])
+
+    def segment_index(self, name: str) -> int:
+        """Index of a segment; clear error listing the model's segments."""
+        try:
+            return self.names.segments.index(name)
+        except ValueError as err:
+            raise ModelError(
+                f"segment {name!r} is not in the model; segments: {', '.join(self.names.segments)}"
+            ) from err

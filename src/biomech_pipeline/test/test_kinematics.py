@@ -1,0 +1,86 @@
+"""EKF inverse kinematics on markers made by forward kinematics of a known motion."""
+
+import numpy as np
+import pytest
+
+from biomech_pipeline.kinematics import IkSettings, KinematicsError, MarkerIK
+from biomech_pipeline.model_builder import DOF_NAMES_ARM, REFERENCE_POSE_ARM
+
+RATE_HZ = 60.0
+NOISE_M = 0.002  # ~1-2 mm RMS RGBD depth noise at 1 m, plus 2D error
+# Angular noise expected from marker noise: sigma / (lever arm * sqrt(markers)).
+# Pronation is seen only through the radial styloid, ~3 cm from the axis:
+# 2 mm / 3 cm ~ 4 deg per frame before filtering; other DoFs have 5-30 cm levers.
+# Measured with the default settings: 0.3-1.8 deg, pronation 3.5 deg; bounds leave 2x.
+RMSE_BOUND_DEG = {dof: 4.0 for dof in DOF_NAMES_ARM} | {"radius_RotY": 8.0}
+AMPLITUDE = np.array([0.1, 0.1, 0.15, 0.15, 0.15, 0.5, 0.25, 0.25, 0.5, 0.5])
+
+
+def motion(n, rate=RATE_HZ):
+    """Hand-cycling-like periodic motion at 1 Hz (60 RPM), each DoF with its own phase."""
+    t = np.arange(n) / rate
+    phase = np.arange(10)
+    q = REFERENCE_POSE_ARM + AMPLITUDE * np.sin(2 * np.pi * t[:, None] + phase)
+    qdot = AMPLITUDE * 2 * np.pi * np.cos(2 * np.pi * t[:, None] + phase)
+    return q, qdot
+
+
+def reconstruct(model, q_true, rng, drop_every=0, skip_frames=()):
+    ik = MarkerIK(model, IkSettings(rate_hz=RATE_HZ))
+    results = {}
+    for i, q in enumerate(q_true):
+        if i in skip_frames:
+            continue
+        markers = model.technical_markers(q) + rng.normal(0, NOISE_M, (13, 3))
+        if drop_every and i % drop_every == 0:
+            markers[i % 13] = np.nan
+        results[i] = ik.step(markers, i)
+    return results
+
+
+def rmse_deg(results, q_true, start=60):
+    frames = [i for i in results if i >= start]
+    errors = np.array([results[i].q - q_true[i] for i in frames])
+    return dict(zip(DOF_NAMES_ARM, np.degrees(np.sqrt((errors**2).mean(axis=0))), strict=True))
+
+
+def test_angles_are_recovered_within_the_noise_bound(right_model):
+    q_true, qdot_true = motion(480)
+    results = reconstruct(right_model, q_true, np.random.default_rng(1), drop_every=7)
+    for dof, value in rmse_deg(results, q_true).items():
+        assert value < RMSE_BOUND_DEG[dof], f"{dof}: {value:.2f} deg"
+    # velocities are physical (rad/s): compare on the well-observed elbow
+    elbow = DOF_NAMES_ARM.index("ulna_RotZ")
+    qdot = np.array([results[i].qdot[elbow] for i in range(120, 480)])
+    assert np.corrcoef(qdot, qdot_true[120:480, elbow])[0, 1] > 0.9
+
+
+def test_noise_free_markers_give_the_true_angles(right_model):
+    q_true, _ = motion(120)
+    ik = MarkerIK(right_model)
+    fitted = ik.fit_least_squares(right_model.technical_markers(q_true[0]), q0=q_true[0] * 0.8)
+    np.testing.assert_allclose(fitted, q_true[0], atol=1e-6)
+
+
+def test_dropped_camera_frames_keep_time_consistent(right_model):
+    q_true, _ = motion(480)
+    skipped = set(range(200, 206)) | set(range(300, 303))
+    results = reconstruct(right_model, q_true, np.random.default_rng(2), skip_frames=skipped)
+    assert not (set(results) & skipped)
+    after_gap = [i for i in range(206, 216)]
+    errors = np.degrees([np.abs(results[i].q - q_true[i]) for i in after_gap])
+    elbow = DOF_NAMES_ARM.index("ulna_RotZ")
+    assert errors[:, elbow].max() < 6.0  # no jump after the gap
+
+
+def test_waits_for_enough_markers(right_model):
+    ik = MarkerIK(right_model, IkSettings(min_markers=6))
+    markers = right_model.technical_markers(np.array(REFERENCE_POSE_ARM))
+    markers[:9] = np.nan
+    assert ik.step(markers, 0) is None
+    assert not ik.initialized
+
+
+def test_bad_settings():
+    with pytest.raises(KinematicsError, match="must be positive"):
+        IkSettings(noise_factor=0)

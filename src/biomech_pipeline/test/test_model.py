@@ -1,0 +1,148 @@
+"""The generated default model: structure, inertia, actuation, anatomical signs, errors."""
+
+import numpy as np
+import pytest
+
+from biomech_pipeline import model_data as data
+from biomech_pipeline.model import BiomechModel, ModelError
+from biomech_pipeline.model_builder import (
+    DOF_NAMES_ARM,
+    REFERENCE_POSE_ARM,
+    ModelBuildError,
+    ModelOptions,
+    build_biomod,
+)
+
+MOMENT_ARM_MIN_M = 0.005  # a DoF counts as actuated in a direction beyond 5 mm
+
+
+def moment_arms(model, q):
+    model.biorbd.updateMuscles(q, True)
+    return -model.biorbd.musclesLengthJacobian(q).to_array()  # (n_muscles, nq)
+
+
+def test_structure(right_model):
+    names = right_model.names
+    assert names.dofs == DOF_NAMES_ARM
+    assert names.technical_markers == tuple(m.name for m in data.RGBD_MARKERS)
+    assert set(data.RECORDED_MUSCLES.values()) <= set(names.muscles)
+    assert len(names.muscles) >= 31
+    assert set(right_model.muscle_types()) == {"hilldegroote"}
+    right_model.require_affine_muscles()
+
+
+def test_free_thorax_adds_six_leading_dofs():
+    model = BiomechModel.default(ModelOptions(thorax="free", muscles=False))
+    assert model.nq == 16
+    assert model.names.dofs[:6] == ModelOptions(thorax="free").dof_names[:6]
+
+
+def test_mass_is_the_sum_of_the_published_fractions(right_model):
+    mass = data.REFERENCE_MASS_KG
+    arm = sum(fraction for fraction, _, _ in data.SEGMENT_INERTIA.values()) * mass
+    expected = arm + data.THORAX_MASS_FRACTION * mass + data.CLAVICLE_MASS_KG + data.SCAPULA_MASS_KG
+    assert right_model.biorbd.mass() == pytest.approx(expected, rel=1e-6)
+
+
+def test_segment_lengths_follow_stature():
+    tall = BiomechModel.default(ModelOptions(height_m=1.90, muscles=False))
+    q = np.zeros(10)
+    markers = dict(zip(tall.names.markers, tall.markers(q), strict=True))
+    upper_arm = np.linalg.norm(markers["epic_l"] - markers["delt"])
+    ref = BiomechModel.default(ModelOptions(muscles=False))
+    ref_markers = dict(zip(ref.names.markers, ref.markers(q), strict=True))
+    ref_upper_arm = np.linalg.norm(ref_markers["epic_l"] - ref_markers["delt"])
+    assert upper_arm / ref_upper_arm == pytest.approx(1.90 / 1.75, rel=0.02)
+
+
+def test_left_side_mirrors_the_right(right_model, left_model):
+    q = np.zeros(10)
+    right, left = right_model.markers(q), left_model.markers(q)
+    # thorax Z (subject's right) is lab -y: mirroring flips lab y only
+    np.testing.assert_allclose(left[:, [0, 2]], right[:, [0, 2]], atol=1e-9)
+    np.testing.assert_allclose(left[:, 1], -right[:, 1], atol=1e-9)
+
+
+def test_lab_frame_is_z_up(right_model):
+    markers = dict(zip(right_model.names.markers, right_model.markers(np.zeros(10)), strict=True))
+    assert markers["ster"][2] > markers["xiph"][2] + 0.1  # sternum above xiphoid
+    assert markers["epic_l"][2] < markers["delt"][2] - 0.1  # elbow below shoulder
+    assert markers["ster"][0] > markers["C7"][0]  # subject faces lab +x
+
+
+@pytest.mark.parametrize("pose", ["reference", "neutral_flexed_elbow"])
+def test_every_dof_is_actuated_both_ways(right_model, pose):
+    q = np.array(REFERENCE_POSE_ARM) if pose == "reference" else np.zeros(10)
+    if pose != "reference":
+        q[DOF_NAMES_ARM.index("ulna_RotZ")] = 1.0
+    arms = moment_arms(right_model, q)
+    for j, dof in enumerate(DOF_NAMES_ARM):
+        assert arms[:, j].max() > MOMENT_ARM_MIN_M, f"nothing moves {dof} positively"
+        assert arms[:, j].min() < -MOMENT_ARM_MIN_M, f"nothing moves {dof} negatively"
+
+
+# (muscle, DoF, expected sign of the moment arm) for the right arm at the reference pose:
+# +ulna_RotZ = elbow flexion, +humerus_RotZ = flexion, +humerus_RotX = adduction (right),
+# +radius_RotY = pronation (right), +clavicle_RotX = depression, +clavicle_RotY = protraction.
+ANATOMY = [
+    ("BIClong", "ulna_RotZ", 1), ("BRA", "ulna_RotZ", 1), ("TRIlong", "ulna_RotZ", -1),
+    ("TRIlat", "ulna_RotZ", -1), ("DELT1", "humerus_RotZ", 1), ("DELT3", "humerus_RotZ", -1),
+    ("LAT", "humerus_RotZ", -1), ("DELT2", "humerus_RotX", -1), ("PECM2", "humerus_RotX", 1),
+    ("PQ", "radius_RotY", 1), ("SUP", "radius_RotY", -1), ("INFSP", "humerus_RotY", -1),
+    ("SUBSC", "humerus_RotY", 1), ("TRP1", "clavicle_RotX", -1), ("SRA2", "clavicle_RotY", 1),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("muscle", "dof", "sign"), ANATOMY)
+def test_anatomical_moment_arm_signs(right_model, muscle, dof, sign):
+    arms = moment_arms(right_model, np.array(REFERENCE_POSE_ARM))
+    value = arms[right_model.names.muscles.index(muscle), DOF_NAMES_ARM.index(dof)]
+    assert sign * value > MOMENT_ARM_MIN_M / 2, f"{muscle} on {dof}: {value * 1000:.1f} mm"
+
+
+def test_fibres_are_optimal_in_the_reference_pose(right_model):
+    q = np.array(REFERENCE_POSE_ARM)
+    m = right_model.biorbd
+    m.updateMuscles(q, True)
+    for i in range(m.nbMuscles()):
+        muscle, c = m.muscle(i), m.muscle(i).characteristics()
+        fibre = (muscle.musculoTendonLength(m, q, False) - c.tendonSlackLength()) / np.cos(
+            c.pennationAngle()
+        )
+        assert fibre / c.optimalLength() == pytest.approx(1.0, abs=1e-4)
+        assert c.tendonSlackLength() > 0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"side": "up"}, "side 'up'"),
+        ({"thorax": "floating"}, "thorax 'floating'"),
+        ({"height_m": 175.0}, "expected a stature in metres"),
+        ({"mass_kg": 0.07}, "expected a body mass in kg"),
+    ],
+)
+def test_bad_options(kwargs, match):
+    with pytest.raises(ModelBuildError, match=match):
+        ModelOptions(**kwargs)
+
+
+def test_markers_in_millimetres_are_refused(right_model):
+    markers = right_model.technical_markers(np.zeros(10)) * 1000
+    with pytest.raises(ModelError, match="look like millimetres"):
+        right_model.check_markers(markers)
+    with pytest.raises(ModelError, match=r"expected \(13, 3\)"):
+        right_model.check_markers(markers[:5])
+
+
+def test_non_affine_muscles_are_refused(tmp_path):
+    text = build_biomod(ModelOptions()).replace("type hilldegroote", "type hill", 1)
+    path = tmp_path / "hill.bioMod"
+    path.write_text(text)
+    with pytest.raises(ModelError, match=r"not of an affine type"):
+        BiomechModel.load(path).require_affine_muscles()
+
+
+def test_missing_model_file(tmp_path):
+    with pytest.raises(ModelError, match="does not exist"):
+        BiomechModel.load(tmp_path / "nope.bioMod")
