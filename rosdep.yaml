@@ -37,3 +37,10 @@ python3-quadprog-pip:
   ubuntu:
     pip:
       packages: [quadprog]
+python3-ezc3d-pip:
+  debian:
+    pip:
+      packages: [ezc3d]
+  ubuntu:
+    pip:
+      packages: [ezc3d]

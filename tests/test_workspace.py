@@ -46,6 +46,7 @@ MODULE_KEYS = {
     "biorbd": "python3-biorbd-pip",
     "daqp": "python3-daqp-pip",
     "osqp": "python3-osqp-pip",
+    "ezc3d": "python3-ezc3d-pip",
 }
 # Keys of the public rosdep database this workspace uses; others must be in rosdep.yaml.
 PUBLIC_KEYS = {

@@ -10,7 +10,12 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rgbd_msgs</exec_depend>
   <exec_depend>rgbd_camera</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-ezc3d-pip</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-biorbd-pip</exec_depend>
   <exec_depend>python3-daqp-pip</exec_depend>

@@ -24,6 +24,8 @@ setup(
     license="MIT",
     extras_require={"test": ["pytest"]},
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "analyze = biomech_pipeline.analyze:main",
+        ],
     },
 )

@@ -52,6 +52,30 @@ class ModelBuildError(ValueError):
 
 
 @dataclass(frozen=True)
+class SegmentScales:
+    """Per-segment scale factors applied on top of the stature scaling (1 = generic).
+
+    thorax scales the thorax in every direction, thorax_depth its
+    antero-posterior (x) extent in addition (from a C7-manubrium caliper
+    measure); humerus and forearm scale the segment lengths (forearm also the hand).
+    """
+
+    thorax: float = 1.0
+    thorax_depth: float = 1.0
+    clavicle: float = 1.0
+    scapula: float = 1.0
+    humerus: float = 1.0
+    forearm: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            if not (0.5 <= value <= 2.0):
+                raise ModelBuildError(
+                    f"scale factor {name} = {value}; expected within [0.5, 2] of the generic model"
+                )
+
+
+@dataclass(frozen=True)
 class ModelOptions:
     """What to build.
 
@@ -69,8 +93,11 @@ class ModelOptions:
     thorax_origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     muscles: bool = True
     reference_markers: bool = True
+    scales: SegmentScales = SegmentScales()
 
     def __post_init__(self) -> None:
+        if isinstance(self.scales, dict):  # from YAML
+            object.__setattr__(self, "scales", SegmentScales(**self.scales))
         if self.side not in ("right", "left"):
             raise ModelBuildError(f"side {self.side!r}; expected 'right' or 'left'")
         if self.thorax not in ("fixed", "free"):
@@ -95,22 +122,30 @@ class _Geometry:
     """Scales reference positions to the subject and mirrors them for the left side."""
 
     def __init__(self, options: ModelOptions) -> None:
+        scales = options.scales
         self.stature_scale = options.height_m / data.REFERENCE_HEIGHT_M
         self.mirror = -1.0 if options.side == "left" else 1.0
-        self.upper_arm_m = data.UPPER_ARM_LENGTH_RATIO * options.height_m
-        self.forearm_m = data.FOREARM_LENGTH_RATIO * options.height_m
-        self.hand_m = data.HAND_LENGTH_RATIO * options.height_m
+        self.upper_arm_m = data.UPPER_ARM_LENGTH_RATIO * options.height_m * scales.humerus
+        self.forearm_m = data.FOREARM_LENGTH_RATIO * options.height_m * scales.forearm
+        self.hand_m = data.HAND_LENGTH_RATIO * options.height_m * scales.forearm
+        self.segment_scale = {
+            "thorax": scales.thorax, "clavicle": scales.clavicle, "scapula": scales.scapula,
+            "humerus": 1.0, "ulna": 1.0, "radius": 1.0,
+        }  # fmt: skip
+        self.thorax_depth = scales.thorax_depth
 
     def point(self, segment: str, xyz: Iterable[float]) -> np.ndarray:
         """A reference position (m) in `segment`'s frame, for this subject."""
         x, y, z = xyz
-        s = self.stature_scale
+        s = self.stature_scale * self.segment_scale[segment]
         if segment == "humerus":
             y = y * self.upper_arm_m / 0.2817
         elif segment in ("ulna", "radius"):
             y = y * self.forearm_m / 0.2689
         else:
             y = y * s
+        if segment == "thorax":
+            x = x * self.thorax_depth
         return np.array([x * s, y, z * s * self.mirror])
 
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from biomech_motion import known_motion
 
 from biomech_pipeline.dynamics import HandForce, InverseDynamics
 from biomech_pipeline.model_builder import HAND_GRIP_MARKER, REFERENCE_POSE_ARM
@@ -12,22 +13,10 @@ RATE_HZ = 60.0
 INFORMED = tuple(RECORDED_MUSCLES.values())
 
 
-def known_motion(n):
-    t = np.arange(n) / RATE_HZ
-    amplitude = np.array([0.05, 0.05, 0.1, 0.1, 0.1, 0.4, 0.2, 0.2, 0.4, 0.3])
-    omega = 2 * np.pi  # 60 RPM
-    phase = np.arange(10)
-    q = REFERENCE_POSE_ARM + amplitude * np.sin(omega * t[:, None] + phase)
-    qdot = amplitude * omega * np.cos(omega * t[:, None] + phase)
-    qddot = -amplitude * omega**2 * np.sin(omega * t[:, None] + phase)
-    force = np.stack([20 * np.cos(omega * t), 10 * np.sin(omega * t), -15 + 0 * t], axis=1)
-    return q, qdot, qddot, force
-
-
 @pytest.mark.parametrize("smoothing", ["kalman", "moving_average"])
 def test_torques_follow_the_true_dynamics(right_model, smoothing):
     n = 360
-    q, qdot, qddot, force = known_motion(n)
+    q, qdot, qddot, force = known_motion(n, RATE_HZ)
     hand = HandForce.at_marker(right_model, HAND_GRIP_MARKER)
     pipeline = BiomechPipeline(right_model, hand, INFORMED, PipelineSettings(smoothing=smoothing))
     truth = InverseDynamics(right_model, hand)

@@ -32,8 +32,11 @@ from rgbd_camera.frames import (
     EmgBlock,
     FrameError,
     JointSample,
+    KinematicsSample,
     LabelledMarkers,
+    MuscleSample,
     RgbdFrame,
+    TorqueSample,
     Wrench,
 )
 
@@ -485,3 +488,99 @@ def emg_from_msg(msg: Any) -> EmgBlock:
         )
     except FrameError as err:
         raise ConversionError(f"invalid EmgSamples: {err}") from err
+
+
+# --------------------------------------------------- biomechanics outputs
+
+
+def kinematics_to_msg(sample: KinematicsSample, backend: MessageBackend) -> Any:
+    """An `rgbd_msgs/JointKinematics` (q, qdot, qddot per DoF)."""
+    return backend.new(
+        "rgbd_msgs/msg/JointKinematics",
+        header=header_to_msg(sample.stamp_ns, sample.frame_id, backend),
+        frame_number=int(sample.frame_number),
+        name=list(sample.names),
+        position=backend.float64_sequence(sample.q),
+        velocity=backend.float64_sequence(sample.qdot),
+        acceleration=backend.float64_sequence(sample.qddot),
+    )
+
+
+def kinematics_from_msg(msg: Any) -> KinematicsSample:
+    """A `KinematicsSample` from `rgbd_msgs/JointKinematics`; lengths are checked."""
+    try:
+        return KinematicsSample(
+            stamp_ns=stamp_from_msg(msg),
+            frame_number=int(msg.frame_number),
+            names=tuple(str(n) for n in msg.name),
+            q=np.array(msg.position, dtype=np.float64),
+            qdot=np.array(msg.velocity, dtype=np.float64),
+            qddot=np.array(msg.acceleration, dtype=np.float64),
+            frame_id=str(msg.header.frame_id),
+        )
+    except FrameError as err:
+        raise ConversionError(f"invalid JointKinematics: {err}") from err
+
+
+def torques_to_msg(sample: TorqueSample, backend: MessageBackend) -> Any:
+    """An `rgbd_msgs/JointTorques` (effort and residual per DoF)."""
+    return backend.new(
+        "rgbd_msgs/msg/JointTorques",
+        header=header_to_msg(sample.stamp_ns, sample.frame_id, backend),
+        frame_number=int(sample.frame_number),
+        name=list(sample.names),
+        effort=backend.float64_sequence(sample.effort),
+        residual=backend.float64_sequence(sample.residual),
+    )
+
+
+def torques_from_msg(msg: Any) -> TorqueSample:
+    """A `TorqueSample` from `rgbd_msgs/JointTorques`; lengths are checked."""
+    try:
+        return TorqueSample(
+            stamp_ns=stamp_from_msg(msg),
+            frame_number=int(msg.frame_number),
+            names=tuple(str(n) for n in msg.name),
+            effort=np.array(msg.effort, dtype=np.float64),
+            residual=np.array(msg.residual, dtype=np.float64),
+            frame_id=str(msg.header.frame_id),
+        )
+    except FrameError as err:
+        raise ConversionError(f"invalid JointTorques: {err}") from err
+
+
+def muscles_to_msg(sample: MuscleSample, backend: MessageBackend) -> Any:
+    """An `rgbd_msgs/MuscleForces` (activations, forces, residuals, solver outcome)."""
+    return backend.new(
+        "rgbd_msgs/msg/MuscleForces",
+        header=header_to_msg(sample.stamp_ns, sample.frame_id, backend),
+        frame_number=int(sample.frame_number),
+        name=list(sample.names),
+        activation=backend.float64_sequence(sample.activation),
+        force=backend.float64_sequence(sample.force_n),
+        joint_name=list(sample.dof_names),
+        residual_torque=backend.float64_sequence(sample.residual),
+        status=int(sample.status),
+        cost=float(sample.cost),
+        iterations=int(sample.iterations),
+    )
+
+
+def muscles_from_msg(msg: Any) -> MuscleSample:
+    """A `MuscleSample` from `rgbd_msgs/MuscleForces`; lengths are checked."""
+    try:
+        return MuscleSample(
+            stamp_ns=stamp_from_msg(msg),
+            frame_number=int(msg.frame_number),
+            names=tuple(str(n) for n in msg.name),
+            activation=np.array(msg.activation, dtype=np.float64),
+            force_n=np.array(msg.force, dtype=np.float64),
+            dof_names=tuple(str(n) for n in msg.joint_name),
+            residual=np.array(msg.residual_torque, dtype=np.float64),
+            status=int(msg.status),
+            cost=float(msg.cost),
+            iterations=int(msg.iterations),
+            frame_id=str(msg.header.frame_id),
+        )
+    except FrameError as err:
+        raise ConversionError(f"invalid MuscleForces: {err}") from err

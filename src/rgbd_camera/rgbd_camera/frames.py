@@ -197,3 +197,67 @@ class EmgBlock:
         _check_shape("samples_v", self.samples_v, (len(self.channel_names), None))
         if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
             raise FrameError(f"sample_rate_hz = {self.sample_rate_hz}; expected a positive rate")
+
+
+def _check_lengths(owner: str, names: tuple[str, ...], **arrays: np.ndarray) -> None:
+    for field, array in arrays.items():
+        if array.shape != (len(names),):
+            raise FrameError(
+                f"{owner}.{field} has shape {array.shape}; expected ({len(names)},) for its names"
+            )
+
+
+@dataclass(frozen=True)
+class KinematicsSample:
+    """Generalized coordinates of one camera frame: q (rad or m), qdot, qddot (per s, s^2)."""
+
+    stamp_ns: int
+    frame_number: int
+    names: tuple[str, ...]
+    q: np.ndarray
+    qdot: np.ndarray
+    qddot: np.ndarray
+    frame_id: str = ""
+
+    def __post_init__(self) -> None:
+        _check_lengths("KinematicsSample", self.names, q=self.q, qdot=self.qdot, qddot=self.qddot)
+
+
+@dataclass(frozen=True)
+class TorqueSample:
+    """Generalized forces of one camera frame: effort and residual (N m or N)."""
+
+    stamp_ns: int
+    frame_number: int
+    names: tuple[str, ...]
+    effort: np.ndarray
+    residual: np.ndarray
+    frame_id: str = ""
+
+    def __post_init__(self) -> None:
+        _check_lengths("TorqueSample", self.names, effort=self.effort, residual=self.residual)
+
+
+@dataclass(frozen=True)
+class MuscleSample:
+    """Static-optimization output of one camera frame.
+
+    activation (n_muscles,) in [0, 1]; force_n (n_muscles,) N; residual
+    (n_dofs,) N m or N for `dof_names`; status: rgbd_msgs/MuscleForces STATUS_*.
+    """
+
+    stamp_ns: int
+    frame_number: int
+    names: tuple[str, ...]
+    activation: np.ndarray
+    force_n: np.ndarray
+    dof_names: tuple[str, ...]
+    residual: np.ndarray
+    status: int
+    cost: float
+    iterations: int
+    frame_id: str = ""
+
+    def __post_init__(self) -> None:
+        _check_lengths("MuscleSample", self.names, activation=self.activation, force_n=self.force_n)
+        _check_lengths("MuscleSample", self.dof_names, residual=self.residual)

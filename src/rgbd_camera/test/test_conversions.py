@@ -13,8 +13,11 @@ from rgbd_camera.frames import (
     EmgBlock,
     FrameError,
     JointSample,
+    KinematicsSample,
     LabelledMarkers,
+    MuscleSample,
     RgbdFrame,
+    TorqueSample,
     Wrench,
 )
 from rgbd_camera.typestore import rgbd_typestore
@@ -426,3 +429,47 @@ def test_unknown_message_type_gives_a_clear_error(typestore):
         conv.RosbagsBackend(typestore).new("rgbd_msgs/msg/Nope")
     with pytest.raises(conv.ConversionError, match="not importable"):
         conv.RclpyBackend().new("rgbd_msgs/msg/Nope")
+
+
+# ------------------------------------------------- biomechanics outputs
+
+DOFS = ("clavicle_RotY", "humerus_RotZ", "ulna_RotZ")
+MUSCLES = ("DELT1", "BIClong")
+
+
+def biomech_samples():
+    rng = np.random.default_rng(11)
+    kinematics = KinematicsSample(7, 3, DOFS, rng.normal(size=3), rng.normal(size=3),
+                                  rng.normal(size=3), "lab")  # fmt: skip
+    torques = TorqueSample(7, 3, DOFS, rng.normal(size=3), np.zeros(3), "lab")
+    muscles = MuscleSample(7, 3, MUSCLES, np.array([0.1, 0.9]), np.array([100.0, 400.0]),
+                           DOFS, np.array([0.5, -5.0, 0.0]), 0, 12.5, 4, "lab")  # fmt: skip
+    return kinematics, torques, muscles
+
+
+@pytest.mark.parametrize(
+    ("index", "to_msg", "from_msg", "type_name"),
+    [
+        (0, conv.kinematics_to_msg, conv.kinematics_from_msg, "rgbd_msgs/msg/JointKinematics"),
+        (1, conv.torques_to_msg, conv.torques_from_msg, "rgbd_msgs/msg/JointTorques"),
+        (2, conv.muscles_to_msg, conv.muscles_from_msg, "rgbd_msgs/msg/MuscleForces"),
+    ],
+)
+def test_biomech_outputs_round_trip(index, to_msg, from_msg, type_name, backend, typestore):
+    sample = biomech_samples()[index]
+    msg = to_msg(sample, backend)
+    for decoded in (msg, serialized_round_trip(msg, typestore, type_name)):
+        back = from_msg(decoded)
+        for field, value in sample.__dict__.items():
+            got = getattr(back, field)
+            if isinstance(value, np.ndarray):
+                np.testing.assert_array_equal(got, value)
+            else:
+                assert got == value, field
+
+
+def test_biomech_outputs_reject_length_mismatch(backend):
+    msg = conv.torques_to_msg(biomech_samples()[1], backend)
+    msg.name = ["a"]
+    with pytest.raises(conv.ConversionError, match=r"effort has shape \(3,\); expected \(1,\)"):
+        conv.torques_from_msg(msg)

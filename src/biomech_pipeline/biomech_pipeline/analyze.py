@@ -1,0 +1,455 @@
+"""Offline musculoskeletal analysis of a recorded session (C3D or rosbag2).
+
+    python -m biomech_pipeline.analyze SESSION --out DIR [--mapping YAML]
+        [--smoothing kalman|moving_average|none] [--solver daqp|osqp]
+        [--force-channels Fx,Fy,Fz] [--mvc-c3d FILE ...]
+
+SESSION is a C3D file (markers in its lab frame, EMG and force sensor as
+analog channels) or a rosbag2 folder (`/markers` rgbd_msgs/MarkerArray in the
+camera frame, `/pedal/wrench`, `/emg/raw`). Frames stream through the same
+per-frame pipeline as the live node, in time order and causally. Writes
+DIR/biomech (a rosbag2 of `/biomech/joint_states`, `/biomech/kinematics`,
+`/biomech/joint_torques`, `/biomech/muscle_forces`), one CSV per quantity
+(q, qdot, qddot, tau, activation, muscle_force, residual) and timing.json
+(frames in / processed / skipped, per-stage median and p95 ms).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from biomech_pipeline.dynamics import WrenchResampler
+from biomech_pipeline.emg import EmgProcessor, EnvelopeSettings, mvc_from_trials
+from biomech_pipeline.mapping import MappingError, SessionMapping
+from biomech_pipeline.pipeline import (
+    BiomechPipeline,
+    FrameResult,
+    PipelineInputError,
+    PipelineSettings,
+)
+from biomech_pipeline.static_optimization import SoSettings
+
+OUTPUT_TOPICS = {
+    "/biomech/joint_states": "sensor_msgs/msg/JointState",
+    "/biomech/kinematics": "rgbd_msgs/msg/JointKinematics",
+    "/biomech/joint_torques": "rgbd_msgs/msg/JointTorques",
+    "/biomech/muscle_forces": "rgbd_msgs/msg/MuscleForces",
+}
+
+
+class SessionError(ValueError):
+    """A session file that cannot be analyzed (format, units, channels)."""
+
+
+@dataclass(frozen=True)
+class SessionFrame:
+    """One marker frame with the sensor data available at its time.
+
+    markers_m (n_technical, 3) in the model's lab frame; force_lab_n (3,) or
+    None; emg_v (n_mapped_channels, n) raw samples received since the previous frame.
+    """
+
+    frame_number: int
+    stamp_ns: int
+    markers_m: np.ndarray
+    force_lab_n: np.ndarray | None
+    emg_v: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class Session:
+    """A session's frame stream and its sensor rates."""
+
+    frames: Iterator[SessionFrame]
+    n_frames: int
+    emg_rate_hz: float | None
+    marker_rate_hz: float | None = None
+
+
+# ----------------------------------------------------------------- C3D input
+
+
+def _c3d_scale_to_m(c3d: dict) -> float:
+    units = c3d["parameters"]["POINT"]["UNITS"]["value"]
+    unit = (units[0] if len(units) else "mm").strip().lower()
+    scales = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
+    if unit not in scales:
+        raise SessionError(f"C3D POINT:UNITS is {unit!r}; expected mm, cm or m")
+    return scales[unit]
+
+
+def read_c3d(path: Path, mapping: SessionMapping, force_channels: tuple[str, ...]) -> Session:
+    """Frames of a C3D file; EMG/force from analog channels named in the mapping."""
+    import ezc3d
+
+    c3d = ezc3d.c3d(str(path))
+    labels = [str(x) for x in c3d["parameters"]["POINT"]["LABELS"]["value"]]
+    rate = float(c3d["parameters"]["POINT"]["RATE"]["value"][0])
+    points = c3d["data"]["points"][:3] * _c3d_scale_to_m(c3d)  # (3, n_markers, n_frames)
+    index = mapping.marker_index(labels)
+    if (index < 0).all():
+        raise SessionError(
+            f"no marker of {path} matches the mapping; C3D labels: {', '.join(labels)}"
+        )
+    analog_labels = [str(x) for x in c3d["parameters"]["ANALOG"]["LABELS"]["value"]]
+    analogs = c3d["data"]["analogs"][0] if c3d["data"]["analogs"].size else np.zeros((0, 0))
+    analog_rate = float(c3d["parameters"]["ANALOG"]["RATE"]["value"][0]) if analogs.size else 0.0
+    emg_rows = None
+    if mapping.emg and analogs.size:
+        try:
+            emg_rows = mapping.emg_index(analog_labels)
+        except MappingError as err:
+            raise SessionError(f"{path}: {err}") from err
+    force_rows = None
+    if force_channels:
+        missing = [c for c in force_channels if c not in analog_labels]
+        if missing:
+            raise SessionError(f"force channels {missing} are not analogs of {path}")
+        force_rows = [analog_labels.index(c) for c in force_channels]
+    per_frame = round(analog_rate / rate) if analogs.size else 0
+    n_frames = points.shape[2]
+
+    def frames() -> Iterator[SessionFrame]:
+        for i in range(n_frames):
+            markers = mapping.model_markers(points[:, :, i].T, index)
+            markers[np.all(markers == 0.0, axis=1)] = np.nan  # C3D gaps are zeros
+            span = slice(i * per_frame, (i + 1) * per_frame)
+            force = None
+            if force_rows is not None:
+                force = mapping.hand.force_in_lab(analogs[force_rows, (i + 1) * per_frame - 1])
+            emg = analogs[emg_rows][:, span] if emg_rows is not None else None
+            yield SessionFrame(i, round(i * 1e9 / rate), markers, force, emg)
+
+    return Session(frames(), n_frames, analog_rate if emg_rows is not None else None, rate)
+
+
+# ----------------------------------------------------------------- bag input
+
+
+def read_bag(path: Path, mapping: SessionMapping, topics: dict[str, str]) -> Session:
+    """Frames of a rosbag2: markers (camera frame -> lab), wrench and EMG streams."""
+    from rosbags.highlevel import AnyReader
+
+    from rgbd_camera import conversions as conv
+    from rgbd_camera.typestore import rgbd_typestore
+
+    reader = AnyReader([path], default_typestore=rgbd_typestore())
+    reader.open()
+    connections = [c for c in reader.connections if c.topic in topics.values()]
+    marker_connections = [c for c in connections if c.topic == topics["markers"]]
+    if not marker_connections:
+        reader.close()
+        raise SessionError(f"{path} has no {topics['markers']} topic")
+    n_frames = sum(c.msgcount for c in marker_connections)
+    rotation, translation = mapping.camera_to_lab[:3, :3], mapping.camera_to_lab[:3, 3]
+    emg_rate: list[float] = []
+    # the EMG rate is needed before streaming: read it from the first block
+    emg_connections = [c for c in connections if c.topic == topics["emg"]]
+    for connection, _, raw in reader.messages(connections=emg_connections):
+        emg_rate.append(
+            conv.emg_from_msg(reader.deserialize(raw, connection.msgtype)).sample_rate_hz
+        )
+        break
+
+    def frames() -> Iterator[SessionFrame]:
+        resampler = WrenchResampler()
+        pending: list[np.ndarray] = []
+        emg_rows = None
+        try:
+            for connection, _, raw in reader.messages(connections=connections):
+                msg = reader.deserialize(raw, connection.msgtype)
+                if connection.topic == topics["wrench"]:
+                    wrench = conv.wrench_from_msg(msg)
+                    resampler.add(wrench.stamp_ns, mapping.hand.force_in_lab(wrench.force_n))
+                elif connection.topic == topics["emg"]:
+                    block = conv.emg_from_msg(msg)
+                    if emg_rows is None:
+                        emg_rows = mapping.emg_index(block.channel_names)
+                    pending.append(block.samples_v[emg_rows])
+                else:
+                    markers = conv.markers_from_msg(msg)
+                    index = mapping.marker_index(markers.names)
+                    lab = markers.positions_m @ rotation.T + translation
+                    emg = np.concatenate(pending, axis=1) if pending else None
+                    pending = []
+                    yield SessionFrame(
+                        markers.frame_number,
+                        markers.stamp_ns,
+                        mapping.model_markers(lab, index),
+                        resampler.at(markers.stamp_ns),
+                        emg,
+                    )
+        finally:
+            reader.close()
+
+    return Session(frames(), n_frames, emg_rate[0] if emg_rate else None)
+
+
+# ------------------------------------------------------------------ outputs
+
+
+class OutputWriter:
+    """The biomech bag, CSV tables and timing summary of one analysis."""
+
+    def __init__(self, out_dir: Path, mapping: SessionMapping) -> None:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        from rgbd_camera.conversions import RosbagsBackend
+        from rgbd_camera.typestore import rgbd_typestore
+
+        self.out_dir = out_dir
+        out_dir.mkdir(parents=True, exist_ok=True)
+        bag_path = out_dir / "biomech"
+        if bag_path.exists():
+            raise SessionError(f"{bag_path} exists; choose another --out or remove it")
+        self.typestore = rgbd_typestore()
+        self.backend = RosbagsBackend(self.typestore)
+        self.writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.connections = {
+            topic: self.writer.add_connection(topic, kind, typestore=self.typestore)
+            for topic, kind in OUTPUT_TOPICS.items()
+        }
+        self.mapping = mapping
+        self.rows: dict[str, list[list[float]]] = {
+            k: [] for k in ("q", "qdot", "qddot", "tau", "activation", "muscle_force", "residual")
+        }
+
+    def write(self, result: FrameResult) -> None:
+        """One frame into the bag and the tables."""
+        from rgbd_camera import conversions as conv
+        from rgbd_camera.frames import JointSample, KinematicsSample, MuscleSample, TorqueSample
+
+        names = self.mapping.model.names
+        k, m = result.kinematics, result.muscles
+        stamp, frame = result.stamp_ns, result.frame_number
+        messages = {
+            "/biomech/joint_states": conv.joint_state_to_msg(
+                JointSample(stamp, names.dofs, k.q, k.qdot, result.torques, "lab"), self.backend
+            ),
+            "/biomech/kinematics": conv.kinematics_to_msg(
+                KinematicsSample(stamp, frame, names.dofs, k.q, k.qdot, k.qddot, "lab"),
+                self.backend,
+            ),
+            "/biomech/joint_torques": conv.torques_to_msg(
+                TorqueSample(stamp, frame, names.dofs, result.torques, m.residual, "lab"),
+                self.backend,
+            ),
+            "/biomech/muscle_forces": conv.muscles_to_msg(
+                MuscleSample(
+                    stamp,
+                    frame,
+                    names.muscles,
+                    m.activation,
+                    m.force_n,
+                    names.dofs,
+                    m.residual,
+                    m.status,
+                    m.cost,
+                    m.iterations,
+                    "lab",
+                ),
+                self.backend,
+            ),
+        }
+        for topic, msg in messages.items():
+            raw = self.typestore.serialize_cdr(msg, OUTPUT_TOPICS[topic])
+            self.writer.write(self.connections[topic], stamp, raw)
+        time_s = stamp / 1e9
+        for key, values in (
+            ("q", k.q),
+            ("qdot", k.qdot),
+            ("qddot", k.qddot),
+            ("tau", result.torques),
+            ("activation", m.activation),
+            ("muscle_force", m.force_n),
+            ("residual", m.residual),
+        ):
+            self.rows[key].append([frame, time_s, *values.tolist()])
+
+    def close(self, timing: dict) -> None:
+        """Finish the bag and write the CSV and timing files."""
+        self.writer.close()
+        names = self.mapping.model.names
+        headers = {"activation": names.muscles, "muscle_force": names.muscles}
+        for key, rows in self.rows.items():
+            with (self.out_dir / f"{key}.csv").open("w", newline="") as handle:
+                table = csv.writer(handle)
+                table.writerow(["frame", "time_s", *headers.get(key, names.dofs)])
+                table.writerows(rows)
+        (self.out_dir / "timing.json").write_text(json.dumps(timing, indent=2) + "\n")
+
+
+# ---------------------------------------------------------------- analysis
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"median_ms": float("nan"), "p95_ms": float("nan"), "mean_ms": float("nan")}
+    array = np.asarray(values)
+    return {
+        "median_ms": float(np.median(array)),
+        "p95_ms": float(np.percentile(array, 95)),
+        "mean_ms": float(array.mean()),
+    }
+
+
+def analyze(
+    session: Session,
+    mapping: SessionMapping,
+    out_dir: Path,
+    settings: PipelineSettings,
+    mvc_v: np.ndarray | None,
+    progress: bool = True,
+) -> dict:
+    """Run the pipeline over a session and write the outputs; returns the timing summary."""
+    from tqdm import tqdm
+
+    processor = None
+    informed: tuple[str, ...] = ()
+    if mvc_v is not None and session.emg_rate_hz:
+        processor = EmgProcessor(mvc_v, EnvelopeSettings(rate_hz=session.emg_rate_hz))
+        informed = mapping.informed_muscles
+    pipeline = BiomechPipeline(mapping.model, mapping.hand, informed, settings)
+    writer = OutputWriter(out_dir, mapping)
+    stages: dict[str, list[float]] = {}
+    counts = {"frames_in": 0, "frames_processed": 0, "frames_skipped": 0, "frames_waiting_ik": 0}
+    activation = np.zeros(len(informed)) if informed else None
+    errors: list[str] = []
+    try:
+        for frame in tqdm(
+            session.frames,
+            total=session.n_frames,
+            disable=not progress,
+            unit="frame",
+            desc="analyze",
+        ):
+            counts["frames_in"] += 1
+            if processor is not None and frame.emg_v is not None and frame.emg_v.shape[1]:
+                activation = processor.process(frame.emg_v)[:, -1]
+            try:
+                result = pipeline.step(
+                    frame.frame_number,
+                    frame.stamp_ns,
+                    frame.markers_m,
+                    frame.force_lab_n,
+                    activation,
+                )
+            except PipelineInputError as err:
+                counts["frames_skipped"] += 1
+                if len(errors) < 20:
+                    errors.append(str(err))
+                continue
+            if result is None:
+                counts["frames_waiting_ik"] += 1
+                continue
+            counts["frames_processed"] += 1
+            for stage, ms in result.timings_ms.items():
+                stages.setdefault(stage, []).append(ms)
+            writer.write(result)
+    finally:
+        timing = {
+            **counts,
+            "emg_informed": bool(informed),
+            "stages": {stage: _stats(values) for stage, values in stages.items()},
+            "skipped_examples": errors,
+        }
+        writer.close(timing)
+    return timing
+
+
+def _mvc(args: argparse.Namespace, mapping: SessionMapping) -> np.ndarray | None:
+    """MVC per mapped channel: from --mvc-c3d trials, else the mapping's mvc_v, else None."""
+    if args.mvc_c3d:
+        import ezc3d
+
+        trials = []
+        for path in args.mvc_c3d:
+            c3d = ezc3d.c3d(str(path))
+            labels = [str(x) for x in c3d["parameters"]["ANALOG"]["LABELS"]["value"]]
+            trials.append(c3d["data"]["analogs"][0][mapping.emg_index(labels)])
+        rate = float(ezc3d.c3d(str(args.mvc_c3d[0]))["parameters"]["ANALOG"]["RATE"]["value"][0])
+        return mvc_from_trials(trials, EnvelopeSettings(rate_hz=rate))
+    if mapping.mvc_v and set(mapping.mvc_v) == set(mapping.emg):
+        return np.array([mapping.mvc_v[c] for c in mapping.emg])
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point."""
+    parser = argparse.ArgumentParser(prog="analyze", description=__doc__.splitlines()[0])
+    parser.add_argument("session", type=Path, help="C3D file or rosbag2 folder")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--mapping", type=Path, help="mapping YAML (default: default model)")
+    parser.add_argument(
+        "--smoothing", default="kalman", choices=("kalman", "moving_average", "none")
+    )
+    parser.add_argument("--solver", default="daqp", choices=("daqp", "osqp"))
+    parser.add_argument(
+        "--rate",
+        type=float,
+        default=None,
+        help="marker rate (Hz) for IK and smoothing (default: the C3D's; 60 for bags)",
+    )
+    parser.add_argument(
+        "--force-channels",
+        default="",
+        help="C3D analog channels of the hand force (sensor frame, N), e.g. Fx,Fy,Fz",
+    )
+    parser.add_argument(
+        "--mvc-c3d",
+        type=Path,
+        nargs="*",
+        default=[],
+        help="maximal-effort trials (C3D) for the EMG normalization",
+    )
+    parser.add_argument("--markers-topic", default="/markers")
+    parser.add_argument("--wrench-topic", default="/pedal/wrench")
+    parser.add_argument("--emg-topic", default="/emg/raw")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    try:
+        mapping = SessionMapping.load(args.mapping) if args.mapping else SessionMapping.default()
+        if not args.session.exists():
+            raise SessionError(f"{args.session} does not exist")
+        if args.session.suffix.lower() == ".c3d":
+            channels = tuple(c for c in args.force_channels.split(",") if c)
+            session = read_c3d(args.session, mapping, channels)
+        else:
+            topics = {
+                "markers": args.markers_topic,
+                "wrench": args.wrench_topic,
+                "emg": args.emg_topic,
+            }
+            session = read_bag(args.session, mapping, topics)
+        rate = args.rate or session.marker_rate_hz or 60.0  # RGBD camera default
+        base = PipelineSettings()
+        settings = PipelineSettings(
+            smoothing=args.smoothing,
+            kalman=type(base.kalman)(**{**base.kalman.__dict__, "rate_hz": rate}),
+            ik=type(base.ik)(**{**base.ik.__dict__, "rate_hz": rate}),
+            so=mapping.so_settings(SoSettings(solver=args.solver)),
+        )
+        timing = analyze(
+            session, mapping, args.out, settings, _mvc(args, mapping), progress=not args.quiet
+        )
+    except (SessionError, MappingError, OSError) as err:
+        print(f"analyze: {err}", file=sys.stderr)
+        return 2
+    print(
+        f"analyze: {timing['frames_processed']} of {timing['frames_in']} frames processed"
+        f" ({timing['frames_skipped']} skipped), outputs in {args.out}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
