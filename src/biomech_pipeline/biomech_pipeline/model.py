@@ -56,8 +56,12 @@ class BiomechModel:
         )
         self.nq = m.nbQ()
         self.n_muscles = m.nbMuscles()
-        # the model's own muscle states (biorbd returns the same objects every call)
-        self.muscle_states = m.stateSet()
+        import biorbd
+
+        # muscle states at activation 0 and 1, built once: static optimization
+        # evaluates the forces at both to get the affine force model
+        self.states_at_zero = [biorbd.State(0.0, 0.0) for _ in range(self.n_muscles)]
+        self.states_at_one = [biorbd.State(1.0, 1.0) for _ in range(self.n_muscles)]
 
     @classmethod
     def load(cls, path: Path | str) -> BiomechModel:

@@ -100,19 +100,11 @@ class MuscleTerms:
 
 
 def muscle_terms(model: BiomechModel, q: np.ndarray, qdot: np.ndarray) -> MuscleTerms:
-    """Moment-arm and force terms of every muscle at (q, qdot) (two force evaluations).
-
-    Leaves every muscle state of the model at activation 1.
-    """
+    """Moment-arm and force terms of every muscle at (q, qdot) (two force evaluations)."""
     m = model.biorbd
     m.updateMuscles(q, qdot, True)
-    states = model.muscle_states
-    for state in states:
-        state.setActivation(0.0)
-    passive = m.muscleForces(states).to_array()
-    for state in states:
-        state.setActivation(1.0)
-    gain = m.muscleForces(states).to_array() - passive
+    passive = m.muscleForces(model.states_at_zero).to_array()
+    gain = m.muscleForces(model.states_at_one).to_array() - passive
     moment_arms = -m.musclesLengthJacobian().to_array()  # (n_muscles, nq)
     return MuscleTerms(moment_arms.T * gain[None, :], moment_arms.T @ passive, gain, passive)
 
