@@ -12,7 +12,7 @@ import numpy as np
 def cpu_name() -> str:
     """CPU model from /proc/cpuinfo (Linux), else the platform's machine name."""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
             if line.startswith("model name"):
                 return line.split(":", 1)[1].strip()
     except OSError:

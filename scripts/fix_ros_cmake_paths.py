@@ -28,13 +28,13 @@ def fix_tree(venv: Path) -> int:
     numpy_include = numpy.get_include()
     changed = 0
     for path in (venv / "share").rglob("*.cmake"):
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
         if "/opt/python/" not in text:
             continue
         fixed = _NUMPY_INCLUDE.sub(numpy_include, text)
         fixed = _PYTHON_INCLUDE.sub(python_include, fixed)
         if fixed != text:
-            path.write_text(fixed)
+            path.write_text(fixed, encoding="utf-8")
             changed += 1
     return changed
 

@@ -31,7 +31,7 @@ def main() -> int:
             continue
         pins[name.lower()] = f"{name}=={dist.version}"
     text = HEADER + "".join(line + "\n" for _, line in sorted(pins.items()))
-    Path(sys.argv[1]).write_text(text)
+    Path(sys.argv[1]).write_text(text, encoding="utf-8")
     print(f"wrote {len(pins)} pins to {sys.argv[1]}")
     return 0
 

@@ -69,7 +69,7 @@ def python_sources(package):
 
 def imported_modules(path):
     """Top-level names of every import in a file, including importlib.import_module('x')."""
-    tree = ast.parse(path.read_text(), str(path))
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
     names = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -86,7 +86,7 @@ def declared(package, kinds=("exec_depends", "build_export_depends")):
 
 def console_scripts(package):
     """(executable, module, function) from setup.py's entry points."""
-    text = (SRC / package / "setup.py").read_text()
+    text = (SRC / package / "setup.py").read_text(encoding="utf-8")
     return re.findall(r'"([\w-]+) = ([\w.]+):(\w+)"', text)
 
 
@@ -124,7 +124,9 @@ def test_message_packages_loaded_by_name_are_declared(package):
     """conversions.py imports message modules from type-name strings."""
     needed = set()
     for path in python_sources(package):
-        needed.update(re.findall(r'"(\w+_msgs|builtin_interfaces)/msg/\w+"', path.read_text()))
+        needed.update(
+            re.findall(r'"(\w+_msgs|builtin_interfaces)/msg/\w+"', path.read_text(encoding="utf-8"))
+        )
     assert needed <= declared(package)
 
 
@@ -135,7 +137,7 @@ def test_dependency_direction(package):
 
 
 def test_non_public_rosdep_keys_are_defined_in_rosdep_yaml():
-    custom = yaml.safe_load((WORKSPACE / "rosdep.yaml").read_text())
+    custom = yaml.safe_load((WORKSPACE / "rosdep.yaml").read_text(encoding="utf-8"))
     for package in PACKAGES:
         manifest = parse_package(SRC / package)
         for dep in manifest.exec_depends + manifest.test_depends + manifest.build_depends:
@@ -177,18 +179,18 @@ def test_executable_runs_both_ways(package, executable, module, function):
 
 
 def test_colcon_meta_names_existing_packages():
-    meta = json.loads((WORKSPACE / "colcon.meta").read_text())
+    meta = json.loads((WORKSPACE / "colcon.meta").read_text(encoding="utf-8"))
     assert set(meta["names"]) <= set(PACKAGES)
 
 
 def test_generated_folders_are_ignored():
-    ignored = (WORKSPACE / ".gitignore").read_text().split()
+    ignored = (WORKSPACE / ".gitignore").read_text(encoding="utf-8").split()
     for folder in (".venv/", "build/", "install/", "log/", "out/"):
         assert folder in ignored
 
 
 def test_readme_starts_with_the_two_commands():
-    readme = (WORKSPACE / "README.md").read_text()
+    readme = (WORKSPACE / "README.md").read_text(encoding="utf-8")
     first_block = readme.split("```")[1]
     assert "make demo" in first_block and "make test" in first_block
 

@@ -11,6 +11,7 @@
   <exec_depend>rgbd_msgs</exec_depend>
   <exec_depend>rgbd_camera</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>

@@ -26,6 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "analyze = biomech_pipeline.analyze:main",
+            "simulate = biomech_pipeline.simulate:main",
         ],
     },
 )

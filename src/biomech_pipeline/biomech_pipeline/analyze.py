@@ -281,11 +281,13 @@ class OutputWriter:
         names = self.mapping.model.names
         headers = {"activation": names.muscles, "muscle_force": names.muscles}
         for key, rows in self.rows.items():
-            with (self.out_dir / f"{key}.csv").open("w", newline="") as handle:
+            with (self.out_dir / f"{key}.csv").open("w", newline="", encoding="utf-8") as handle:
                 table = csv.writer(handle)
                 table.writerow(["frame", "time_s", *headers.get(key, names.dofs)])
                 table.writerows(rows)
-        (self.out_dir / "timing.json").write_text(json.dumps(timing, indent=2) + "\n")
+        (self.out_dir / "timing.json").write_text(
+            json.dumps(timing, indent=2) + "\n", encoding="utf-8"
+        )
 
 
 # ---------------------------------------------------------------- analysis

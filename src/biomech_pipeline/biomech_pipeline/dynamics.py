@@ -4,7 +4,9 @@ tau = M(q) qddot + N(q, qdot) + G(q) - J(q)^T F_hand, computed by biorbd
 with the measured force applied at the hand (`addTranslationalForce`: lab-frame
 force at a point given in the hand segment's frame). The sensor reports its
 wrench in its own frame; `HandForce` rotates it to the lab frame with the
-sensor-to-lab transform (R, t: p_lab = R p_sensor + t). Only the force is
+sensor-to-lab transform (R, t: p_lab = R p_sensor + t). A force sensor
+measures the load the hand puts on it (`measures="hand_on_sensor"`, the
+default): the model's external force is its opposite. Only the force is
 applied: the pedal handle is gripped, so the hand transmits no free moment.
 
 `WrenchResampler` turns the force stream (e.g. 100 Hz) into values at the
@@ -34,8 +36,13 @@ class HandForce:
     segment: str = "radius"
     point_m: tuple[float, float, float] = (0.0, -0.31, 0.0)
     sensor_to_lab: np.ndarray = field(default_factory=lambda: np.eye(4))
+    measures: str = "hand_on_sensor"
 
     def __post_init__(self) -> None:
+        if self.measures not in ("hand_on_sensor", "sensor_on_hand"):
+            raise ModelError(
+                f"measures {self.measures!r}; expected 'hand_on_sensor' or 'sensor_on_hand'"
+            )
         transform = np.asarray(self.sensor_to_lab, dtype=np.float64)
         if transform.shape != (4, 4):
             raise ModelError(f"sensor_to_lab has shape {transform.shape}; expected (4, 4)")
@@ -48,7 +55,11 @@ class HandForce:
 
     @classmethod
     def at_marker(
-        cls, model: BiomechModel, marker: str, sensor_to_lab: np.ndarray | None = None
+        cls,
+        model: BiomechModel,
+        marker: str,
+        sensor_to_lab: np.ndarray | None = None,
+        measures: str = "hand_on_sensor",
     ) -> HandForce:
         """Apply the force at a model marker (e.g. the default model's `hand_grip`)."""
         try:
@@ -60,11 +71,20 @@ class HandForce:
             segment=node.parent().to_string(),
             point_m=tuple(float(c) for c in node.to_array()),
             sensor_to_lab=np.eye(4) if sensor_to_lab is None else sensor_to_lab,
+            measures=measures,
         )
 
     def force_in_lab(self, force_sensor_n: np.ndarray) -> np.ndarray:
-        """A force (3,) N from the sensor frame to the lab frame."""
-        return self.sensor_to_lab[:3, :3] @ np.asarray(force_sensor_n, dtype=np.float64)
+        """External force on the hand (3,) N in the lab frame, from a sensor reading."""
+        force = self.sensor_to_lab[:3, :3] @ np.asarray(force_sensor_n, dtype=np.float64)
+        return -force if self.measures == "hand_on_sensor" else force
+
+    def sensor_reading(self, force_on_hand_lab_n: np.ndarray) -> np.ndarray:
+        """The sensor-frame reading (3,) N that `force_in_lab` maps to this hand force."""
+        force = np.asarray(force_on_hand_lab_n, dtype=np.float64)
+        if self.measures == "hand_on_sensor":
+            force = -force
+        return self.sensor_to_lab[:3, :3].T @ force
 
 
 class InverseDynamics:

@@ -13,6 +13,7 @@ connects the session's names to the model's:
     force_sensor:
       marker: hand_grip               # or segment: radius + point_m: [x, y, z]
       sensor_to_lab: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]
+      measures: hand_on_sensor        # or sensor_on_hand (the force on the hand)
     camera_to_lab: [[...4x4...]]      # optional: camera optical frame -> lab
     unactuated_dofs: [thorax_TransX]  # DoFs no muscle drives (unbounded residuals)
 
@@ -81,7 +82,7 @@ class SessionMapping:
         """Read a mapping YAML file."""
         path = Path(path)
         try:
-            content = yaml.safe_load(path.read_text())
+            content = yaml.safe_load(path.read_text(encoding="utf-8"))
         except (OSError, yaml.YAMLError) as err:
             raise MappingError(f"cannot read mapping {path}: {err}") from err
         if not isinstance(content, dict):
@@ -158,15 +159,16 @@ class SessionMapping:
     @staticmethod
     def _hand(model: BiomechModel, entry: dict) -> HandForce:
         transform = _transform(entry.get("sensor_to_lab", np.eye(4)), "force_sensor.sensor_to_lab")
+        measures = str(entry.get("measures", "hand_on_sensor"))
         try:
             if "marker" in entry:
-                return HandForce.at_marker(model, str(entry["marker"]), transform)
+                return HandForce.at_marker(model, str(entry["marker"]), transform, measures)
             segment = str(entry.get("segment", ""))
             model.segment_index(segment)
             point = tuple(float(c) for c in entry.get("point_m", (0.0, 0.0, 0.0)))
             if len(point) != 3:
                 raise MappingError(f"force_sensor.point_m has {len(point)} values; expected 3")
-            return HandForce(segment=segment, point_m=point, sensor_to_lab=transform)
+            return HandForce(segment, point, transform, measures)
         except ModelError as err:
             raise MappingError(f"force_sensor: {err}") from err
 

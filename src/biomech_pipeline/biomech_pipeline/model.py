@@ -82,7 +82,7 @@ class BiomechModel:
         """Generate and load the default model (written to a temporary file)."""
         folder = Path(tempfile.mkdtemp(prefix="rgbd_model_"))
         path = folder / "default.bioMod"
-        path.write_text(build_biomod(options))
+        path.write_text(build_biomod(options), encoding="utf-8")
         return cls.load(path)
 
     def muscle_types(self) -> tuple[str, ...]:

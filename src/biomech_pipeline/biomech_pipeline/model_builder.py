@@ -299,7 +299,7 @@ def _fit_tendon_slack(text: str, options: ModelOptions) -> dict[str, tuple[float
 
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "geometry.bioMod"
-        path.write_text(text)
+        path.write_text(text, encoding="utf-8")
         model = biorbd.Model(str(path))
     q = np.zeros(model.nbQ())
     q[-len(REFERENCE_POSE_ARM) :] = REFERENCE_POSE_ARM
@@ -342,5 +342,5 @@ def write_default_model(path: Path, options: ModelOptions | None = None) -> Path
     """Write `build_biomod(options)` to `path` and return it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(build_biomod(options))
+    path.write_text(build_biomod(options), encoding="utf-8")
     return path

@@ -37,3 +37,4 @@ force_sensor:
     - [0, 1, 0, 0]
     - [0, 0, 1, 0]
     - [0, 0, 0, 1]
+  measures: hand_on_sensor   # the sensor reports the hand's load on it (or sensor_on_hand)

@@ -31,7 +31,7 @@ def mapping():
 
 
 def read_csv(path):
-    with path.open() as handle:
+    with path.open(encoding="utf-8") as handle:
         rows = list(csv.reader(handle))
     return rows[0], np.array(rows[1:], dtype=float)
 
@@ -42,7 +42,8 @@ def test_c3d_session(tmp_path, mapping):
     q, qdot, qddot, force_lab = known_motion(n, POINT_RATE)
     # force sensor rotated 90 deg about z with respect to the lab
     sensor_to_lab = np.array([[0, -1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
-    force_sensor = force_lab @ sensor_to_lab[:3, :3]  # R^T f for each row
+    # the sensor reads the hand's load on it: -R^T f_hand for each row
+    force_sensor = -force_lab @ sensor_to_lab[:3, :3]
     names = list(model.names.technical_markers)
     c3d = ezc3d.c3d()
     c3d["parameters"]["POINT"]["RATE"]["value"] = [POINT_RATE]
@@ -63,13 +64,13 @@ def test_c3d_session(tmp_path, mapping):
     c3d.write(str(session))
     mapping_file = tmp_path / "mapping.yaml"
     content = yaml.safe_load(
-        (
-            analyze.Path(__file__).resolve().parents[1] / "config" / "default_mapping.yaml"
-        ).read_text()
+        (analyze.Path(__file__).resolve().parents[1] / "config" / "default_mapping.yaml").read_text(
+            encoding="utf-8"
+        )
     )
     content["force_sensor"]["sensor_to_lab"] = sensor_to_lab.tolist()
     content["mvc_v"] = {channel: 2e-4 for channel in RECORDED_MUSCLES}
-    mapping_file.write_text(yaml.safe_dump(content))
+    mapping_file.write_text(yaml.safe_dump(content), encoding="utf-8")
     out = tmp_path / "out"
     code = analyze.main(
         [
@@ -84,7 +85,7 @@ def test_c3d_session(tmp_path, mapping):
         ]
     )
     assert code == 0
-    timing = json.loads((out / "timing.json").read_text())
+    timing = json.loads((out / "timing.json").read_text(encoding="utf-8"))
     assert timing["frames_in"] == n and timing["frames_processed"] == n
     assert timing["emg_informed"] is True
     assert set(timing["stages"]) == {"smoothing", "ik", "id", "so"}
@@ -139,7 +140,8 @@ def test_bag_session_in_the_camera_frame(tmp_path, mapping):
             samples = rng.normal(0, 1e-4, (8, 36))
             block = EmgBlock(stamp, EMG_RATE, tuple(RECORDED_MUSCLES), samples)
             write(emg_c, stamp, conv.emg_to_msg(block, backend), "rgbd_msgs/msg/EmgSamples")
-            wrench = conv.wrench_to_msg(Wrench(stamp, force_lab[i], np.zeros(3)), backend)
+            reading = -force_lab[i]  # identity sensor_to_lab: the hand's load on the sensor
+            wrench = conv.wrench_to_msg(Wrench(stamp, reading, np.zeros(3)), backend)
             write(wrench_c, stamp, wrench, "geometry_msgs/msg/WrenchStamped")
             camera = (model.technical_markers(q[i]) - translation) @ rotation  # R^T (p - t)
             markers = LabelledMarkers(
@@ -166,13 +168,14 @@ def test_bag_session_in_the_camera_frame(tmp_path, mapping):
                 "emg": dict(RECORDED_MUSCLES),
                 "mvc_v": {c: 2e-4 for c in RECORDED_MUSCLES},
             }
-        )
+        ),
+        encoding="utf-8",
     )
     out = tmp_path / "out"
     assert (
         analyze.main([str(bag), "--out", str(out), "--mapping", str(mapping_file), "--quiet"]) == 0
     )
-    timing = json.loads((out / "timing.json").read_text())
+    timing = json.loads((out / "timing.json").read_text(encoding="utf-8"))
     assert timing["frames_processed"] == n and timing["emg_informed"]
     _, table = read_csv(out / "q.csv")
     assert table[0, 0] == 5  # frame numbers come from the bag
@@ -184,7 +187,7 @@ def test_bag_session_in_the_camera_frame(tmp_path, mapping):
 def test_cli_errors(tmp_path, capsys):
     assert analyze.main([str(tmp_path / "nope.c3d"), "--out", str(tmp_path / "o")]) == 2
     assert "does not exist" in capsys.readouterr().err
-    (tmp_path / "bad.yaml").write_text("markers: [1, 2\n")
+    (tmp_path / "bad.yaml").write_text("markers: [1, 2\n", encoding="utf-8")
     code = analyze.main(
         [str(tmp_path), "--out", str(tmp_path / "o"), "--mapping", str(tmp_path / "bad.yaml")]
     )

@@ -29,8 +29,10 @@ def test_torques_equal_mass_matrix_form(right_model, seed):
     mass_matrix = m.massMatrix(q).to_array()
     nonlinear = m.NonLinearEffect(q, qdot).to_array()
     jacobian = m.markersJacobian(q)[right_model.names.markers.index(HAND_GRIP_MARKER)].to_array()
-    expected = mass_matrix @ qddot + nonlinear - jacobian.T @ sensor_to_lab[:3, :3] @ force_sensor
+    # the sensor reads the hand's load on it: the model gets the opposite force
+    expected = mass_matrix @ qddot + nonlinear + jacobian.T @ sensor_to_lab[:3, :3] @ force_sensor
     np.testing.assert_allclose(tau, expected, atol=1e-8)
+    np.testing.assert_allclose(hand.sensor_reading(force_lab), force_sensor, atol=1e-12)
 
 
 def test_no_force_and_nan_force_mean_free_hand(right_model):
@@ -47,6 +49,13 @@ def test_unknown_segment_and_marker(right_model):
         InverseDynamics(right_model, HandForce(segment="hand"))
     with pytest.raises(ModelError, match="marker 'grip' is not in the model"):
         HandForce.at_marker(right_model, "grip")
+
+
+def test_sensor_on_hand_convention_keeps_the_sign():
+    hand = HandForce(measures="sensor_on_hand")
+    np.testing.assert_allclose(hand.force_in_lab(np.array([1.0, 2.0, 3.0])), [1.0, 2.0, 3.0])
+    with pytest.raises(ModelError, match="measures 'push'"):
+        HandForce(measures="push")
 
 
 def test_sensor_transform_must_be_rigid():

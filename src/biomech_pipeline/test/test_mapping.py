@@ -14,12 +14,12 @@ CONFIG = Path(__file__).resolve().parents[1] / "config" / "default_mapping.yaml"
 
 
 def base_content():
-    return yaml.safe_load(CONFIG.read_text())
+    return yaml.safe_load(CONFIG.read_text(encoding="utf-8"))
 
 
 def write(tmp_path, content):
     path = tmp_path / "mapping.yaml"
-    path.write_text(yaml.safe_dump(content))
+    path.write_text(yaml.safe_dump(content), encoding="utf-8")
     return path
 
 
@@ -74,7 +74,7 @@ def test_mapping_errors(tmp_path, edit, match):
 
 def test_user_biomod_with_non_affine_muscles_is_refused(tmp_path):
     (tmp_path / "user.bioMod").write_text(
-        build_biomod(ModelOptions()).replace("type hilldegroote", "type hill")
+        build_biomod(ModelOptions()).replace("type hilldegroote", "type hill"), encoding="utf-8"
     )
     content = base_content()
     content["model"] = "user.bioMod"  # relative to the mapping file
@@ -84,7 +84,9 @@ def test_user_biomod_with_non_affine_muscles_is_refused(tmp_path):
 
 def test_user_biomod_is_loaded_relative_to_the_mapping(tmp_path):
     (tmp_path / "models").mkdir()
-    (tmp_path / "models" / "left.bioMod").write_text(build_biomod(ModelOptions(side="left")))
+    (tmp_path / "models" / "left.bioMod").write_text(
+        build_biomod(ModelOptions(side="left")), encoding="utf-8"
+    )
     content = base_content()
     content["model"] = "models/left.bioMod"
     mapping = SessionMapping.load(write(tmp_path, content))

@@ -138,7 +138,7 @@ def test_markers_in_millimetres_are_refused(right_model):
 def test_non_affine_muscles_are_refused(tmp_path):
     text = build_biomod(ModelOptions()).replace("type hilldegroote", "type hill", 1)
     path = tmp_path / "hill.bioMod"
-    path.write_text(text)
+    path.write_text(text, encoding="utf-8")
     with pytest.raises(ModelError, match=r"not of an affine type"):
         BiomechModel.load(path).require_affine_muscles()
 

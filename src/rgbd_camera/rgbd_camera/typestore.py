@@ -49,7 +49,7 @@ def rgbd_typestore(msg_dir: Path | None = None) -> Any:
     for path in files:
         name = f"{INTERFACE_PACKAGE}/msg/{path.stem}"
         try:
-            types.update(get_types_from_msg(path.read_text(), name))
+            types.update(get_types_from_msg(path.read_text(encoding="utf-8"), name))
         except Exception as err:  # rosbags raises several parser error types
             raise TypestoreError(f"cannot parse {path}: {err}") from err
     typestore.register(types)

@@ -79,6 +79,6 @@ def test_cli_missing_bag(tmp_path, capsys):
 
 def test_cli_unreadable_bag(tmp_path, capsys):
     (tmp_path / "junk").mkdir()
-    (tmp_path / "junk" / "metadata.yaml").write_text("not: a bag\n")
+    (tmp_path / "junk" / "metadata.yaml").write_text("not: a bag\n", encoding="utf-8")
     assert bag_info.main([str(tmp_path / "junk")]) == 2
     assert "cannot read" in capsys.readouterr().err

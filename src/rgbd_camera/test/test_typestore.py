@@ -12,7 +12,7 @@ def generated_type_hashes():
     """Type hashes rosidl wrote next to the installed .msg files (share/rgbd_msgs/msg/*.json)."""
     hashes = {}
     for path in sorted(installed_msg_dir().glob("*.json")):
-        for entry in json.loads(path.read_text())["type_hashes"]:
+        for entry in json.loads(path.read_text(encoding="utf-8"))["type_hashes"]:
             hashes[entry["type_name"]] = entry["hash_string"]
     return hashes
 
@@ -39,6 +39,6 @@ def test_empty_folder_is_an_error(tmp_path):
 
 
 def test_unparsable_definition_names_the_file(tmp_path):
-    (tmp_path / "Broken.msg").write_text("float64[ x\n")
+    (tmp_path / "Broken.msg").write_text("float64[ x\n", encoding="utf-8")
     with pytest.raises(TypestoreError, match=r"cannot parse .*Broken\.msg"):
         rgbd_typestore(Path(tmp_path))

@@ -12,7 +12,7 @@ SERVICES = sorted((PACKAGE_DIR / "srv").glob("*.srv"))
 
 def assert_fields_documented(path):
     """Each field line, or the block of field lines it belongs to, has a comment above it."""
-    lines = [line.strip() for line in path.read_text().splitlines()]
+    lines = [line.strip() for line in path.read_text(encoding="utf-8").splitlines()]
     for number, line in enumerate(lines):
         if not line or line.startswith("#") or line == "---":
             continue

@@ -1,0 +1,590 @@
+"""Synthesize a recorded hand-cycling session with ground truth.
+
+    python -m biomech_pipeline.simulate --out DIR [--duration S] [--preset easy|hard]
+        [--seed N] [--cadence RPM] [--power W] [--no-camera-topics]
+
+Writes DIR/
+- `session/`: rosbag2 (mcap, zstd chunks) with `/camera/rgbd` (rgbd_msgs/RGBD),
+  the realsense2_camera topics (`/camera/camera/color/image_raw`,
+  `.../color/camera_info`, `.../aligned_depth_to_color/image_raw`),
+  `/pedal/wrench` (100 Hz, sensor frame, the hand's load on the sensor),
+  `/emg/raw` (2160 Hz blocks) and ground truth: `/ground_truth/markers`
+  (true 2D pixels and 3D camera-frame positions; status LOST when hidden),
+  `/ground_truth/joint_states` (q, qdot, effort = torques),
+  `/ground_truth/kinematics` (q, qdot, qddot), `/ground_truth/joint_torques`;
+- `reference.c3d`: "optoelectronic" markers at 120 Hz (lab frame, z up, mm,
+  RGBD + reference markers) with EMG and force analogs at 2160 Hz;
+- `static.c3d` (anatomical pose for scaling), `mvc_1.c3d`, `mvc_2.c3d`
+  (maximal-effort EMG);
+- `labels.yaml` (first-frame pixel positions: what a user clicks),
+  `tracker.yaml` (areas around thorax / shoulder / arm with filter settings),
+  `mapping.yaml` (for `biomech_pipeline.analyze`), `session.json` (time base,
+  camera-to-lab transform, intrinsics, settings, MVC values).
+
+Time base: every stream is stamped from `start_ns` (in `session.json`); the
+C3D frame i is at start_ns + i / 120 s. Dropped camera frames leave gaps in
+frame numbers (a real D455 does the same).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from biomech_pipeline.dynamics import HandForce
+from biomech_pipeline.model import BiomechModel
+from biomech_pipeline.model_builder import HAND_GRIP_MARKER, ModelOptions
+from biomech_pipeline.model_data import RECORDED_MUSCLES, RGBD_MARKERS
+from biomech_pipeline.synthesis import (
+    CyclingSettings,
+    EmgSettings,
+    activation_pattern,
+    cycling_motion,
+    ground_truth_torques,
+    synthesize_emg,
+)
+from rgbd_camera import conversions as conv
+from rgbd_camera.frames import (
+    EmgBlock,
+    JointSample,
+    KinematicsSample,
+    LabelledMarkers,
+    RgbdFrame,
+    TorqueSample,
+    Wrench,
+)
+from rgbd_camera.synthetic import (
+    EFFECT_PRESETS,
+    Capsule,
+    MarkerPatch,
+    SyntheticCamera,
+    d455_color_intrinsics,
+    project_points,
+)
+
+CAMERA_RATE_HZ = 60.0
+REFERENCE_RATE_HZ = 120.0
+WRENCH_RATE_HZ = 100.0
+EMG_BLOCK = 36  # samples per EMG message (60 blocks per second at 2160 Hz)
+START_NS = 1_765_000_000_000_000_000
+SKIN = (0.55, 0.66, 0.86)
+CLOTH = (0.42, 0.30, 0.25)
+METAL = (0.50, 0.50, 0.52)
+# Marker areas of the tracker configuration (paper: thorax, shoulder, arm).
+AREAS = {
+    "thorax": ("xiph", "ster", "clavsc"),
+    "shoulder": ("M1", "M2", "M3", "clavac"),
+    "arm": ("delt", "arm_l", "epic_l", "larm_l", "styl_r", "styl_u"),
+}
+
+
+class SimulationError(ValueError):
+    """Settings that cannot make a session."""
+
+
+@dataclass(frozen=True)
+class SessionSettings:
+    """What to synthesize. camera_position_m: lens centre in the lab (m);
+    drop_rate: fraction of camera frames lost (hard preset: 1 %)."""
+
+    duration_s: float = 10.0
+    preset: str = "easy"
+    seed: int = 0
+    cycling: CyclingSettings = field(default_factory=CyclingSettings)
+    camera_position_m: tuple[float, float, float] = (1.0, -0.10, 0.10)
+    camera_pitch_deg: float = 12.0
+    drop_rate: float | None = None
+    camera_topics: bool = True
+
+    def __post_init__(self) -> None:
+        if self.preset not in EFFECT_PRESETS:
+            raise SimulationError(f"preset {self.preset!r}; expected one of {list(EFFECT_PRESETS)}")
+        if not (0.1 <= self.duration_s <= 600):
+            raise SimulationError(f"duration_s = {self.duration_s}; expected 0.1-600 s")
+
+    @property
+    def frame_drop_rate(self) -> float:
+        """Fraction of dropped camera frames."""
+        if self.drop_rate is not None:
+            return self.drop_rate
+        return 0.01 if self.preset == "hard" else 0.0
+
+
+def camera_to_lab(settings: SessionSettings) -> np.ndarray:
+    """4x4 pose of the camera optical frame in the lab (p_lab = R p_cam + t).
+
+    The camera faces the subject (optical z along lab -x), image right is the
+    subject's left (lab +y), image down is lab -z, pitched down by camera_pitch_deg.
+    """
+    facing = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    pitch = np.radians(settings.camera_pitch_deg)
+    c, s = np.cos(pitch), np.sin(pitch)
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])  # optical axis pitched down
+    transform = np.eye(4)
+    transform[:3, :3] = facing @ tilt
+    transform[:3, 3] = settings.camera_position_m
+    return transform
+
+
+def _to_camera(points_lab: np.ndarray, lab_to_camera: np.ndarray) -> np.ndarray:
+    return points_lab @ lab_to_camera[:3, :3].T + lab_to_camera[:3, 3]
+
+
+@dataclass(frozen=True)
+class BodyLayout:
+    """Capsules of the body surface in segment frames (m) and where markers face."""
+
+    thorax: tuple = (
+        ((-0.09, -0.02, 0.0), (-0.09, -0.27, 0.0), 0.11, CLOTH),
+        ((-0.06, 0.00, -0.14), (-0.06, 0.00, 0.14), 0.075, CLOTH),
+        ((-0.05, 0.08, 0.0), (-0.05, 0.17, 0.0), 0.05, SKIN),  # neck
+    )
+
+
+def body_scene(
+    model: BiomechModel,
+    q: np.ndarray,
+    lab_to_camera: np.ndarray,
+    crank_center_m: np.ndarray,
+    handle_m: np.ndarray,
+) -> tuple[list[Capsule], list[MarkerPatch], np.ndarray]:
+    """Capsules, marker patches and true marker centres (n, 3), all in the camera frame."""
+    b = model.biorbd
+    frames = {model.names.segments[i]: rt.to_array() for i, rt in enumerate(b.allGlobalJCS(q))}
+    names = model.names.markers
+    markers_lab = model.markers(q)
+    position = dict(zip(names, markers_lab, strict=True))
+
+    def lab(segment: str, point: tuple[float, float, float]) -> np.ndarray:
+        rt = frames[segment]
+        return rt[:3, :3] @ np.asarray(point, dtype=np.float64) + rt[:3, 3]
+
+    side = 1.0 if position["epic_l"][1] < 0 else -1.0  # right arm: lab -y
+    shoulder = frames["humerus"][:3, 3]
+    elbow = frames["ulna"][:3, 3]
+    styl_local = b.marker(names.index("styl_r")).to_array()  # in the radius frame
+    wrist = lab("radius", (0.0, styl_local[1], 0.0))
+    grip = position[HAND_GRIP_MARKER]
+    hand_end = grip + (grip - wrist) * 0.6
+    capsules_lab = [
+        (lab("thorax", p0), lab("thorax", p1), r, albedo)
+        for p0, p1, r, albedo in BodyLayout().thorax
+    ]
+    capsules_lab += [
+        (frames["clavicle"][:3, 3], frames["scapula"][:3, 3], 0.03, CLOTH),
+        (shoulder + np.array([0.0, 0.0, 0.02]), elbow, 0.045, SKIN),
+        (elbow, wrist, 0.034, SKIN),
+        (wrist, hand_end, 0.028, SKIN),
+        (crank_center_m, handle_m, 0.012, METAL),
+        (
+            handle_m - side * np.array([0.0, 0.06, 0.0]),
+            handle_m + side * np.array([0.0, 0.05, 0.0]),
+            0.016,
+            METAL,
+        ),
+        (
+            crank_center_m + np.array([0.0, 0.05 * side, 0.0]),
+            crank_center_m + np.array([0.0, 0.3 * side, 0.0]),
+            0.03,
+            METAL,
+        ),
+    ]
+    capsules = [
+        Capsule(
+            _to_camera(p0[None], lab_to_camera)[0],
+            _to_camera(p1[None], lab_to_camera)[0],
+            r,
+            albedo,
+        )
+        for p0, p1, r, albedo in capsules_lab
+    ]
+    # marker normals: away from the segment's axis, turned half-way toward the camera
+    camera_position = np.linalg.inv(lab_to_camera)[:3, 3]
+    axis_points = {
+        "thorax": (lab("thorax", (-0.09, 0.0, 0.0)), lab("thorax", (-0.09, -0.27, 0.0))),
+        "clavicle": (frames["clavicle"][:3, 3], frames["scapula"][:3, 3]),
+        "scapula": (
+            frames["scapula"][:3, 3] - np.array([0.0, 0.0, 0.05]),
+            frames["scapula"][:3, 3],
+        ),
+        "humerus": (shoulder, elbow),
+        "ulna": (elbow, wrist),
+        "radius": (elbow, wrist),
+    }
+    patches = []
+    for spec in RGBD_MARKERS:
+        center = position[spec.name]
+        a, b_ = axis_points[spec.segment]
+        axis = b_ - a
+        foot = a + np.clip((center - a) @ axis / (axis @ axis), 0.0, 1.0) * axis
+        outward = center - foot
+        outward /= max(np.linalg.norm(outward), 1e-9)
+        to_camera = camera_position - center
+        to_camera /= np.linalg.norm(to_camera)
+        normal_lab = outward + to_camera
+        normal_lab /= np.linalg.norm(normal_lab)
+        normal = lab_to_camera[:3, :3] @ normal_lab
+        patches.append(MarkerPatch(spec.name, _to_camera(center[None], lab_to_camera)[0], normal))
+    centers = np.array([p.center for p in patches])
+    return capsules, patches, centers
+
+
+def _marker_visible(patch: MarkerPatch, pixel: np.ndarray, depth_mm: np.ndarray) -> bool:
+    """A marker counts as seen when the depth at its pixel is its own (within 1.5 cm)."""
+    u, v = int(np.rint(pixel[0])), int(np.rint(pixel[1]))
+    h, w = depth_mm.shape
+    if not (0 <= u < w and 0 <= v < h) or patch.normal @ patch.center >= 0:
+        return False
+    window = depth_mm[max(v - 1, 0) : v + 2, max(u - 1, 0) : u + 2].astype(float)
+    window = window[window > 0]
+    return bool(window.size) and abs(np.median(window) / 1000.0 - patch.center[2]) < 0.015
+
+
+def write_session(out_dir: Path, settings: SessionSettings, progress: bool = True) -> dict:
+    """Synthesize and write every file of a session; returns the session.json content."""
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+    from tqdm import tqdm
+
+    from rgbd_camera.typestore import rgbd_typestore
+
+    out_dir = Path(out_dir)
+    bag_path = out_dir / "session"
+    if bag_path.exists():
+        raise SimulationError(f"{bag_path} exists; choose another --out or remove it")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(settings.seed)
+    model = BiomechModel.default(ModelOptions(side="right"))
+    motion = cycling_motion(model, settings.cycling)
+    sensor_to_lab = np.eye(4)
+    sensor_to_lab[:3, :3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]  # pitched 90 deg
+    hand = HandForce.at_marker(model, HAND_GRIP_MARKER, sensor_to_lab)
+    cam_to_lab = camera_to_lab(settings)
+    lab_to_cam = np.linalg.inv(cam_to_lab)
+    intrinsics = d455_color_intrinsics()
+    effects = EFFECT_PRESETS[settings.preset]
+    camera = SyntheticCamera(intrinsics, effects, seed=settings.seed)
+    typestore = rgbd_typestore()
+    backend = conv.RosbagsBackend(typestore)
+    emg_settings = EmgSettings()
+    center = np.asarray(settings.cycling.crank_center_m)
+
+    n_frames = round(settings.duration_s * CAMERA_RATE_HZ)
+    dropped = set(np.nonzero(rng.random(n_frames) < settings.frame_drop_rate)[0].tolist())
+    dropped.discard(0)
+    frame_times = np.arange(n_frames) / CAMERA_RATE_HZ
+    q, qdot, qddot = motion.state(frame_times)
+    force_hand = motion.hand_force(frame_times)
+    torques = ground_truth_torques(model, hand, q, qdot, qddot, force_hand)
+
+    writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    writer.open()
+    topics = {
+        "/camera/rgbd": "rgbd_msgs/msg/RGBD",
+        "/pedal/wrench": "geometry_msgs/msg/WrenchStamped",
+        "/emg/raw": "rgbd_msgs/msg/EmgSamples",
+        "/ground_truth/markers": "rgbd_msgs/msg/MarkerArray",
+        "/ground_truth/joint_states": "sensor_msgs/msg/JointState",
+        "/ground_truth/kinematics": "rgbd_msgs/msg/JointKinematics",
+        "/ground_truth/joint_torques": "rgbd_msgs/msg/JointTorques",
+    }
+    if settings.camera_topics:
+        topics |= {
+            "/camera/camera/color/image_raw": "sensor_msgs/msg/Image",
+            "/camera/camera/color/camera_info": "sensor_msgs/msg/CameraInfo",
+            "/camera/camera/aligned_depth_to_color/image_raw": "sensor_msgs/msg/Image",
+        }
+    connections = {t: writer.add_connection(t, k, typestore=typestore) for t, k in topics.items()}
+
+    def write(topic: str, stamp: int, msg: object) -> None:
+        writer.write(connections[topic], stamp, typestore.serialize_cdr(msg, topics[topic]))
+
+    # --- sensor streams (known in advance: written first, bag readers sort by time)
+    wrench_times = np.arange(int(settings.duration_s * WRENCH_RATE_HZ)) / WRENCH_RATE_HZ
+    for t_s, force in zip(wrench_times, motion.hand_force(wrench_times), strict=True):
+        stamp = START_NS + round(t_s * 1e9)
+        reading = Wrench(stamp, hand.sensor_reading(force), np.zeros(3), "pedal_sensor")
+        write("/pedal/wrench", stamp, conv.wrench_to_msg(reading, backend))
+    n_emg = int(settings.duration_s * emg_settings.rate_hz)
+    emg_t = np.arange(n_emg) / emg_settings.rate_hz
+    activation = activation_pattern(motion.crank_angle(emg_t), settings.cycling.power_w)
+    emg = synthesize_emg(activation, emg_settings, rng)
+    channels = tuple(RECORDED_MUSCLES)
+    for start in range(0, n_emg - EMG_BLOCK + 1, EMG_BLOCK):
+        stamp = START_NS + round(start / emg_settings.rate_hz * 1e9)
+        block = EmgBlock(stamp, emg_settings.rate_hz, channels, emg[:, start : start + EMG_BLOCK])
+        write("/emg/raw", stamp, conv.emg_to_msg(block, backend))
+
+    # --- camera frames
+    labels: dict[str, list[float]] = {}
+    visibility = np.zeros((n_frames, len(RGBD_MARKERS)), dtype=bool)
+    blur = effects.motion_blur_samples
+    exposure_s = 0.008
+    for i in tqdm(
+        range(n_frames), disable=not progress, unit="frame", desc="render", mininterval=2.0
+    ):
+        t_s = frame_times[i]
+        stamp = START_NS + round(t_s * 1e9)
+        offsets = np.linspace(-exposure_s / 2, exposure_s / 2, blur) if blur > 1 else [0.0]
+        scenes = []
+        for dt in offsets:
+            qs = motion.state(np.array([t_s + dt]))[0][0]
+            handle = motion.hand_target(np.array([t_s + dt]))[0]
+            capsules, patches, centers = body_scene(model, qs, lab_to_cam, center, handle)
+            scenes.append((capsules, patches))
+        capsules, patches = scenes[len(scenes) // 2]
+        centers = np.array([p.center for p in patches])
+        color, depth = camera.render(scenes, t_s)
+        pixels = project_points(centers, intrinsics)
+        seen = np.array(
+            [_marker_visible(p, px, depth) for p, px in zip(patches, pixels, strict=True)]
+        )
+        visibility[i] = seen
+        names = tuple(p.name for p in patches)
+        if i == 0:
+            labels = {
+                n: [round(float(u), 2), round(float(v), 2)]
+                for n, (u, v) in zip(names, pixels, strict=True)
+            }
+        status = np.where(seen, 1, 0).astype(np.uint8)
+        truth = LabelledMarkers(
+            stamp, i, names, pixels, centers, status, np.ones(len(names), np.float32)
+        )
+        write("/ground_truth/markers", stamp, conv.markers_to_msg(truth, backend))
+        write(
+            "/ground_truth/joint_states",
+            stamp,
+            conv.joint_state_to_msg(
+                JointSample(stamp, model.names.dofs, q[i], qdot[i], torques[i], "lab"), backend
+            ),
+        )
+        write(
+            "/ground_truth/kinematics",
+            stamp,
+            conv.kinematics_to_msg(
+                KinematicsSample(stamp, i, model.names.dofs, q[i], qdot[i], qddot[i], "lab"),
+                backend,
+            ),
+        )
+        write(
+            "/ground_truth/joint_torques",
+            stamp,
+            conv.torques_to_msg(
+                TorqueSample(stamp, i, model.names.dofs, torques[i], np.zeros(model.nq), "lab"),
+                backend,
+            ),
+        )
+        if i in dropped:
+            continue
+        frame = RgbdFrame(stamp, i, color, depth, 0.001, intrinsics)
+        write("/camera/rgbd", stamp, conv.rgbd_to_msg(frame, backend))
+        if settings.camera_topics:
+            fid = "camera_color_optical_frame"
+            write(
+                "/camera/camera/color/image_raw",
+                stamp,
+                conv.image_to_msg(color, "bgr8", backend, stamp_ns=stamp, frame_id=fid),
+            )
+            write(
+                "/camera/camera/color/camera_info",
+                stamp,
+                conv.camera_info_to_msg(intrinsics, backend, stamp_ns=stamp, frame_id=fid),
+            )
+            write(
+                "/camera/camera/aligned_depth_to_color/image_raw",
+                stamp,
+                conv.image_to_msg(depth, "16UC1", backend, stamp_ns=stamp, frame_id=fid),
+            )
+    writer.close()
+
+    _write_reference_c3d(out_dir / "reference.c3d", model, motion, settings, emg, hand)
+    _write_static_c3d(out_dir / "static.c3d", model, rng)
+    mvc = np.array([emg_settings.mvc_v[c] for c in channels])
+    for k in (1, 2):
+        sprint = np.clip(0.8 + 0.2 * np.abs(np.sin(np.arange(5 * 2160) / 2160 * np.pi * 2)), 0, 1)
+        trial = synthesize_emg(np.tile(sprint, (8, 1)), emg_settings, rng)
+        _write_analog_c3d(out_dir / f"mvc_{k}.c3d", channels, trial, emg_settings.rate_hz)
+    (out_dir / "labels.yaml").write_text(
+        yaml.safe_dump({"frame_number": 0, "markers": labels}, sort_keys=False), encoding="utf-8"
+    )
+    (out_dir / "tracker.yaml").write_text(
+        yaml.safe_dump(_tracker_config(labels), sort_keys=False), encoding="utf-8"
+    )
+    mapping = {
+        "model": "default",
+        "model_options": {"side": "right"},
+        "markers": {m.name: m.name for m in RGBD_MARKERS},
+        "emg": dict(RECORDED_MUSCLES),
+        "mvc_v": {c: float(v) for c, v in zip(channels, mvc, strict=True)},
+        "force_sensor": {
+            "marker": HAND_GRIP_MARKER,
+            "sensor_to_lab": sensor_to_lab.tolist(),
+            "measures": "hand_on_sensor",
+        },
+        "camera_to_lab": cam_to_lab.tolist(),
+    }
+    (out_dir / "mapping.yaml").write_text(
+        yaml.safe_dump(mapping, sort_keys=False), encoding="utf-8"
+    )
+    info = {
+        "start_ns": START_NS,
+        "camera_rate_hz": CAMERA_RATE_HZ,
+        "reference_rate_hz": REFERENCE_RATE_HZ,
+        "frames": n_frames,
+        "dropped_frames": sorted(dropped),
+        "camera_to_lab": cam_to_lab.tolist(),
+        "sensor_to_lab": sensor_to_lab.tolist(),
+        "intrinsics": asdict(intrinsics),
+        "depth_scale_m": 0.001,
+        "preset": settings.preset,
+        "effects": asdict(effects),
+        "seed": settings.seed,
+        "cadence_rpm": settings.cycling.cadence_rpm,
+        "power_w": settings.cycling.power_w,
+        "mvc_v": dict(zip(channels, mvc.tolist(), strict=True)),
+        "marker_visibility": {
+            p.name: float(visibility[:, j].mean()) for j, p in enumerate(patches)
+        },
+    }
+    (out_dir / "session.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
+    return info
+
+
+def _tracker_config(labels: dict[str, list[float]]) -> dict:
+    """Areas around each marker group of the first frame, with the original tool's filters."""
+    areas = []
+    for name, members in AREAS.items():
+        points = np.array([labels[m] for m in members])
+        margin = 45.0
+        x0, y0 = (points.min(axis=0) - margin).tolist()
+        x1, y1 = (points.max(axis=0) + margin).tolist()
+        areas.append(
+            {
+                "name": name,
+                "rect_px": [max(0, int(x0)), max(0, int(y0)), min(847, int(x1)), min(479, int(y1))],
+                "markers": list(members),
+                "filters": {
+                    "threshold": [150, 255],
+                    "blob_area_px": [8, 200],
+                    "circularity": 0.1,
+                    "convexity": 0.1,
+                    "depth_range_m": [0.3, 1.6],
+                    "clahe_clip": 2.0,
+                    "clahe_tile": 4,
+                    "blur_kernel_px": 3,
+                },
+            }
+        )
+    return {"areas": areas, "gating_radius_px": 10.0}
+
+
+def _points_c3d(
+    path: Path,
+    names: list[str],
+    points_m: np.ndarray,
+    rate: float,
+    analog_names: tuple[str, ...] = (),
+    analogs: np.ndarray | None = None,
+    analog_rate: float = 2160.0,
+) -> None:
+    import ezc3d
+
+    c3d = ezc3d.c3d()
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [rate]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = tuple(names)
+    c3d["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    data = np.ones((4, len(names), points_m.shape[0]))
+    data[:3] = np.transpose(points_m, (2, 1, 0)) * 1000.0
+    c3d["data"]["points"] = data
+    if analogs is not None:
+        c3d["parameters"]["ANALOG"]["RATE"]["value"] = [analog_rate]
+        c3d["parameters"]["ANALOG"]["LABELS"]["value"] = tuple(analog_names)
+        c3d["data"]["analogs"] = analogs[None]
+    c3d.write(str(path))
+
+
+def _write_reference_c3d(
+    path: Path,
+    model: BiomechModel,
+    motion: object,
+    settings: SessionSettings,
+    emg: np.ndarray,
+    hand: HandForce,
+) -> None:
+    n = round(settings.duration_s * REFERENCE_RATE_HZ)
+    times = np.arange(n) / REFERENCE_RATE_HZ
+    q = motion.state(times)[0]
+    names = [m for m in model.names.markers]
+    points = np.array([model.markers(qi) for qi in q])
+    per_frame = int(2160 / REFERENCE_RATE_HZ)
+    emg = emg[:, : n * per_frame]
+    analog_t = np.arange(emg.shape[1]) / 2160.0
+    reading = np.array([hand.sensor_reading(f) for f in motion.hand_force(analog_t)]).T
+    analogs = np.vstack([emg, reading])
+    _points_c3d(
+        path, names, points, REFERENCE_RATE_HZ, (*RECORDED_MUSCLES, "Fx", "Fy", "Fz"), analogs
+    )
+
+
+def _write_static_c3d(path: Path, model: BiomechModel, rng: np.random.Generator) -> None:
+    q = np.zeros(model.nq)
+    q[model.names.dofs.index("ulna_RotZ")] = 0.2
+    names = list(model.names.markers)
+    points = model.markers(q)[None] + rng.normal(0.0, 0.0005, (240, len(names), 3))
+    _points_c3d(path, names, points, REFERENCE_RATE_HZ)
+
+
+def _write_analog_c3d(path: Path, channels: tuple[str, ...], emg: np.ndarray, rate: float) -> None:
+    _points_c3d(
+        path,
+        ["none"],
+        np.zeros((emg.shape[1] // 18, 1, 3)),
+        rate / 18,
+        channels,
+        emg[:, : (emg.shape[1] // 18) * 18],
+        rate,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point."""
+    parser = argparse.ArgumentParser(prog="simulate", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--duration", type=float, default=10.0, help="seconds")
+    parser.add_argument("--preset", default="easy", choices=sorted(EFFECT_PRESETS))
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cadence", type=float, default=60.0, help="RPM")
+    parser.add_argument("--power", type=float, default=30.0, help="W")
+    parser.add_argument(
+        "--no-camera-topics",
+        action="store_true",
+        help="only /camera/rgbd, not the realsense2_camera image topics",
+    )
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        settings = SessionSettings(
+            duration_s=args.duration,
+            preset=args.preset,
+            seed=args.seed,
+            cycling=CyclingSettings(cadence_rpm=args.cadence, power_w=args.power),
+            camera_topics=not args.no_camera_topics,
+        )
+        info = write_session(args.out, settings, progress=not args.quiet)
+    except (SimulationError, ValueError, OSError) as err:
+        print(f"simulate: {err}", file=sys.stderr)
+        return 2
+    print(
+        f"simulate: {info['frames']} frames ({len(info['dropped_frames'])} dropped) in {args.out}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

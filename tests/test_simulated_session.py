@@ -1,0 +1,212 @@
+"""A synthesized session: bag, reference C3D and set-up files agree with the ground truth."""
+
+import json
+
+import ezc3d
+import numpy as np
+import pytest
+import yaml
+from rclpy.serialization import deserialize_message
+from rosbags.highlevel import AnyReader
+
+from biomech_pipeline import analyze
+from biomech_pipeline.dynamics import InverseDynamics
+from biomech_pipeline.mapping import SessionMapping
+from biomech_pipeline.model import BiomechModel
+from biomech_pipeline.model_builder import ModelOptions
+from biomech_pipeline.simulate import SessionSettings, write_session
+from rgbd_camera import conversions as conv
+from rgbd_camera.frames import CameraIntrinsics
+from rgbd_camera.synthetic import project_points
+from rgbd_camera.typestore import rgbd_typestore
+
+DURATION_S = 1.0
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim")
+    info = write_session(
+        out,
+        SessionSettings(duration_s=DURATION_S, preset="easy", seed=3, drop_rate=0.05),
+        progress=False,
+    )
+    return out, info
+
+
+def read_topic(path, topic):
+    with AnyReader([path], default_typestore=rgbd_typestore()) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        return [
+            (reader.deserialize(raw, c.msgtype), bytes(raw), c.msgtype)
+            for c, _, raw in reader.messages(connections=connections)
+        ]
+
+
+def test_bag_topics_and_counts(session):
+    out, info = session
+    with AnyReader([out / "session"], default_typestore=rgbd_typestore()) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    frames = round(DURATION_S * 60)
+    assert counts["/camera/rgbd"] == frames - len(info["dropped_frames"])
+    assert counts["/camera/camera/color/image_raw"] == counts["/camera/rgbd"]
+    assert counts["/ground_truth/markers"] == frames
+    assert counts["/pedal/wrench"] == round(DURATION_S * 100)
+    assert counts["/emg/raw"] == round(DURATION_S * 2160 / 36)
+    numbers = [m.frame_number for m, _, _ in read_topic(out / "session", "/camera/rgbd")]
+    assert sorted(set(range(frames)) - set(numbers)) == info["dropped_frames"]
+
+
+def test_messages_decode_with_rclpy(session):
+    out, _ = session
+    backend = conv.RclpyBackend()
+    for topic in (
+        "/camera/rgbd",
+        "/camera/camera/aligned_depth_to_color/image_raw",
+        "/emg/raw",
+        "/pedal/wrench",
+        "/ground_truth/markers",
+    ):
+        msg, raw, msgtype = read_topic(out / "session", topic)[0]
+        decoded = deserialize_message(raw, backend.message_class(msgtype))
+        assert decoded.header.stamp.sec == msg.header.stamp.sec
+    raw = read_topic(out / "session", "/camera/rgbd")[0][1]
+    rgbd_class = backend.message_class("rgbd_msgs/msg/RGBD")
+    frame = conv.rgbd_from_msg(deserialize_message(raw, rgbd_class))
+    assert frame.color.shape == (480, 848, 3) and frame.depth_scale_m == 0.001
+
+
+def truth(out, info):
+    model = BiomechModel.default(ModelOptions(side="right"))
+    bag = out / "session"
+    kinematics = [
+        conv.kinematics_from_msg(m) for m, _, _ in read_topic(bag, "/ground_truth/kinematics")
+    ]
+    markers = [conv.markers_from_msg(m) for m, _, _ in read_topic(bag, "/ground_truth/markers")]
+    return model, kinematics, markers, np.array(info["camera_to_lab"])
+
+
+def test_true_markers_are_forward_kinematics_of_true_q(session):
+    out, info = session
+    model, kinematics, markers, camera_to_lab = truth(out, info)
+    stored = info["intrinsics"]
+    intrinsics = CameraIntrinsics(
+        **{**stored, "distortion_coeffs": tuple(stored["distortion_coeffs"])}
+    )
+    lab_to_camera = np.linalg.inv(camera_to_lab)
+    index = [model.names.markers.index(n) for n in markers[0].names]
+    for k, m in zip(kinematics, markers, strict=True):
+        lab = model.markers(k.q)[index]
+        camera = lab @ lab_to_camera[:3, :3].T + lab_to_camera[:3, 3]
+        np.testing.assert_allclose(m.positions_m, camera, atol=1e-9)
+        np.testing.assert_allclose(m.pixels, project_points(camera, intrinsics), atol=1e-6)
+
+
+def test_depth_at_visible_marker_centres_is_their_depth(session):
+    out, info = session
+    _, _, markers, _ = truth(out, info)
+    by_frame = {m.frame_number: m for m in markers}
+    checked = 0
+    for msg, _, _ in read_topic(out / "session", "/camera/rgbd"):
+        frame = conv.rgbd_from_msg(msg)
+        gt = by_frame[frame.frame_number]
+        for (u, v), p, status in zip(gt.pixels, gt.positions_m, gt.status, strict=True):
+            if status != 1:
+                continue
+            value = frame.depth[int(np.rint(v)), int(np.rint(u))]
+            if value == 0:  # a dropout pixel
+                continue
+            noise = info["effects"]["depth_noise_at_1m_m"] * p[2] ** 2
+            assert abs(value * 0.001 - p[2]) <= 4 * noise + 0.0005 + 0.002  # + marker tilt
+            checked += 1
+    assert checked > 0.5 * len(markers) * 13  # most markers are seen in most frames
+
+
+def test_stored_torques_are_inverse_dynamics_of_the_stored_motion(session):
+    out, info = session
+    model, kinematics, _, _ = truth(out, info)
+    mapping = SessionMapping.load(out / "mapping.yaml")
+    solver = InverseDynamics(model, mapping.hand)
+    torques = {
+        m.frame_number: conv.torques_from_msg(m)
+        for m, _, _ in read_topic(out / "session", "/ground_truth/joint_torques")
+    }
+    wrenches = {
+        conv.wrench_from_msg(m).stamp_ns: conv.wrench_from_msg(m)
+        for m, _, _ in read_topic(out / "session", "/pedal/wrench")
+    }
+    compared = 0
+    for k in kinematics:
+        if k.stamp_ns not in wrenches:  # 60 Hz frames meet 100 Hz samples every 50 ms
+            continue
+        force = mapping.hand.force_in_lab(wrenches[k.stamp_ns].force_n)
+        np.testing.assert_allclose(
+            solver.torques(k.q, k.qdot, k.qddot, force), torques[k.frame_number].effort, atol=1e-6
+        )
+        compared += 1
+    assert compared >= round(DURATION_S * 20) - 1
+
+
+def test_reference_c3d_reads_back(session):
+    out, info = session
+    c3d = ezc3d.c3d(str(out / "reference.c3d"))
+    assert c3d["parameters"]["POINT"]["RATE"]["value"][0] == 120.0
+    assert c3d["parameters"]["ANALOG"]["RATE"]["value"][0] == 2160.0
+    assert c3d["parameters"]["POINT"]["UNITS"]["value"][0] == "mm"
+    labels = list(c3d["parameters"]["POINT"]["LABELS"]["value"])
+    assert {"xiph", "styl_u", "C7", "T10", "epic_m"} <= set(labels)
+    assert c3d["data"]["points"].shape[2] == round(DURATION_S * 120)
+    model, kinematics, _, _ = truth(out, info)
+    # C3D frame 2 is at 1/60 s: camera frame 1
+    points = c3d["data"]["points"][:3, :, 2].T / 1000.0
+    np.testing.assert_allclose(points, model.markers(kinematics[1].q)[: len(labels)], atol=1e-6)
+
+
+def test_setup_files_match_the_first_frame(session):
+    out, info = session
+    _, _, markers, _ = truth(out, info)
+    labels = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))["markers"]
+    for name, pixel in zip(markers[0].names, markers[0].pixels, strict=True):
+        np.testing.assert_allclose(labels[name], pixel, atol=0.01)
+    config = yaml.safe_load((out / "tracker.yaml").read_text(encoding="utf-8"))
+    for area in config["areas"]:
+        x0, y0, x1, y1 = area["rect_px"]
+        for name in area["markers"]:
+            u, v = labels[name]
+            assert x0 <= u <= x1 and y0 <= v <= y1, (area["name"], name)
+    assert (
+        json.loads((out / "session.json").read_text(encoding="utf-8"))["start_ns"]
+        == markers[0].stamp_ns
+    )
+
+
+def test_analyze_recovers_the_true_angles_from_the_reference(session, tmp_path):
+    out, info = session
+    arguments = [
+        str(out / "reference.c3d"),
+        "--out",
+        str(tmp_path / "a"),
+        "--mapping",
+        str(out / "mapping.yaml"),
+        "--force-channels",
+        "Fx,Fy,Fz",
+        "--quiet",
+        "--mvc-c3d",
+        str(out / "mvc_1.c3d"),
+        str(out / "mvc_2.c3d"),
+    ]
+    code = analyze.main(arguments)
+    assert code == 0
+    timing = json.loads((tmp_path / "a" / "timing.json").read_text(encoding="utf-8"))
+    assert timing["emg_informed"] and timing["frames_processed"] == round(DURATION_S * 120)
+    rows = np.loadtxt(tmp_path / "a" / "q.csv", delimiter=",", skiprows=1)
+    _, kinematics, _, _ = truth(out, info)
+    true_q = {k.stamp_ns: k.q for k in kinematics}
+    start = info["start_ns"]
+    errors = [
+        np.degrees(row[2:] - true_q[start + round(row[1] * 1e9)])
+        for row in rows
+        if row[0] >= 30 and start + round(row[1] * 1e9) in true_q
+    ]
+    rmse = np.sqrt(np.mean(np.square(errors), axis=0))
+    assert rmse[:9].max() < 2.0, rmse
