@@ -3,9 +3,10 @@
 #
 # The full demo (ARCHITECTURE.md §6) synthesizes a hand-cycling session,
 # replays it through the real node graph (player -> tracker -> biomech, emg),
-# records the outputs, validates them and writes out/demo/. Each stage is
-# added by its issue; until then this script runs the stages that exist and
-# names the ones that do not. It never prints made-up results.
+# records the outputs, validates them and writes out/demo/. Built so far:
+# the session synthesis and the offline musculoskeletal pipeline, which this
+# runs on the session's reference C3D and on its ground-truth camera markers.
+# The stages that do not exist yet are named; nothing is made up.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
@@ -14,26 +15,21 @@ source scripts/ros_env.sh
 ros_env_workspace
 ros_env_isolate
 
-python - <<'PY'
-import importlib.metadata as md
-
-import rclpy  # noqa: F401  (the environment imports)
-from rgbd_camera.typestore import installed_msg_dir, rgbd_typestore
-
-types = sorted(t for t in rgbd_typestore().types if t.startswith("rgbd_msgs/"))
-print("RGBD upper-limb mocap — demo")
-print(f"  ROS 2 Jazzy from PyPI: rclpy {md.version('ros-jazzy-rclpy')}, rmw_fastrtps_cpp")
-print(f"  interfaces: {len(types)} rgbd_msgs messages from {installed_msg_dir()}")
-print()
-stages = [
-    ("synthesize a hand-cycling session with ground truth", "issue 4"),
-    ("replay it through player -> tracker -> biomech, emg", "issues 5, 3, 6"),
-    ("record the outputs, validate, write out/demo/report", "issue 7"),
-]
-print("  stage                                                  status")
-for stage, issue in stages:
-    print(f"  {stage:54s} not built yet ({issue})")
-print()
-print("Nothing else to run yet: the workspace, interfaces and message helpers are in place;")
-print("`make test` exercises them over real DDS and real bags.")
-PY
+OUT=out/demo
+DURATION=${DEMO_DURATION_S:-6}
+rm -rf "$OUT"
+mkdir -p "$OUT/results"
+echo "[demo] synthesizing a ${DURATION} s hand-cycling session (60 RPM, 30 W, easy preset)"
+python -m biomech_pipeline.simulate --out "$OUT/session" --duration "$DURATION" --preset easy \
+    --seed 1
+START_NS=$(python -c "import json, sys; print(json.load(open(sys.argv[1]))['start_ns'])" \
+    "$OUT/session/session.json")
+echo "[demo] musculoskeletal analysis of the reference C3D (120 Hz, EMG-informed)"
+python -m biomech_pipeline.analyze "$OUT/session/reference.c3d" --out "$OUT/results/reference" \
+    --start-ns "$START_NS" \
+    --mapping "$OUT/session/mapping.yaml" --force-channels Fx,Fy,Fz \
+    --mvc-c3d "$OUT/session/mvc_1.c3d" "$OUT/session/mvc_2.c3d" --quiet
+echo "[demo] musculoskeletal analysis of the true camera-frame markers of the bag (60 Hz)"
+python -m biomech_pipeline.analyze "$OUT/session/session" --out "$OUT/results/camera_truth" \
+    --mapping "$OUT/session/mapping.yaml" --markers-topic /ground_truth/markers --quiet
+python scripts/demo_summary.py "$OUT"

@@ -1,5 +1,6 @@
 """A synthesized session: bag, reference C3D and set-up files agree with the ground truth."""
 
+import csv
 import json
 
 import ezc3d
@@ -183,6 +184,8 @@ def test_setup_files_match_the_first_frame(session):
 def test_analyze_recovers_the_true_angles_from_the_reference(session, tmp_path):
     out, info = session
     arguments = [
+        "--start-ns",
+        str(info["start_ns"]),
         str(out / "reference.c3d"),
         "--out",
         str(tmp_path / "a"),
@@ -199,14 +202,15 @@ def test_analyze_recovers_the_true_angles_from_the_reference(session, tmp_path):
     assert code == 0
     timing = json.loads((tmp_path / "a" / "timing.json").read_text(encoding="utf-8"))
     assert timing["emg_informed"] and timing["frames_processed"] == round(DURATION_S * 120)
-    rows = np.loadtxt(tmp_path / "a" / "q.csv", delimiter=",", skiprows=1)
+    with (tmp_path / "a" / "q.csv").open(encoding="utf-8") as handle:
+        rows = list(csv.reader(handle))[1:]
     _, kinematics, _, _ = truth(out, info)
     true_q = {k.stamp_ns: k.q for k in kinematics}
-    start = info["start_ns"]
     errors = [
-        np.degrees(row[2:] - true_q[start + round(row[1] * 1e9)])
+        np.degrees(np.array(row[3:], dtype=float) - true_q[int(row[1])])
         for row in rows
-        if row[0] >= 30 and start + round(row[1] * 1e9) in true_q
+        if int(row[0]) >= 30 and int(row[1]) in true_q
     ]
+    assert len(errors) > 20
     rmse = np.sqrt(np.mean(np.square(errors), axis=0))
     assert rmse[:9].max() < 2.0, rmse

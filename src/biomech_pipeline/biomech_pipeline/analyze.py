@@ -10,7 +10,8 @@ camera frame, `/pedal/wrench`, `/emg/raw`). Frames stream through the same
 per-frame pipeline as the live node, in time order and causally. Writes
 DIR/biomech (a rosbag2 of `/biomech/joint_states`, `/biomech/kinematics`,
 `/biomech/joint_torques`, `/biomech/muscle_forces`), one CSV per quantity
-(q, qdot, qddot, tau, activation, muscle_force, residual) and timing.json
+(q, qdot, qddot, tau, activation, muscle_force, residual: columns frame,
+stamp_ns, time_s from the first frame, then one per DoF or muscle) and timing.json
 (frames in / processed / skipped, per-stage median and p95 ms).
 """
 
@@ -86,8 +87,10 @@ def _c3d_scale_to_m(c3d: dict) -> float:
     return scales[unit]
 
 
-def read_c3d(path: Path, mapping: SessionMapping, force_channels: tuple[str, ...]) -> Session:
-    """Frames of a C3D file; EMG/force from analog channels named in the mapping."""
+def read_c3d(
+    path: Path, mapping: SessionMapping, force_channels: tuple[str, ...], start_ns: int = 0
+) -> Session:
+    """Frames of a C3D file (frame i at start_ns + i / rate); EMG/force from analogs."""
     import ezc3d
 
     c3d = ezc3d.c3d(str(path))
@@ -126,7 +129,7 @@ def read_c3d(path: Path, mapping: SessionMapping, force_channels: tuple[str, ...
             if force_rows is not None:
                 force = mapping.hand.force_in_lab(analogs[force_rows, (i + 1) * per_frame - 1])
             emg = analogs[emg_rows][:, span] if emg_rows is not None else None
-            yield SessionFrame(i, round(i * 1e9 / rate), markers, force, emg)
+            yield SessionFrame(i, start_ns + round(i * 1e9 / rate), markers, force, emg)
 
     return Session(frames(), n_frames, analog_rate if emg_rows is not None else None, rate)
 
@@ -219,6 +222,7 @@ class OutputWriter:
             for topic, kind in OUTPUT_TOPICS.items()
         }
         self.mapping = mapping
+        self.origin_ns: int | None = None  # time_s counts from the first written frame
         self.rows: dict[str, list[list[float]]] = {
             k: [] for k in ("q", "qdot", "qddot", "tau", "activation", "muscle_force", "residual")
         }
@@ -263,7 +267,9 @@ class OutputWriter:
         for topic, msg in messages.items():
             raw = self.typestore.serialize_cdr(msg, OUTPUT_TOPICS[topic])
             self.writer.write(self.connections[topic], stamp, raw)
-        time_s = stamp / 1e9
+        if self.origin_ns is None:
+            self.origin_ns = stamp
+        time_s = (stamp - self.origin_ns) / 1e9
         for key, values in (
             ("q", k.q),
             ("qdot", k.qdot),
@@ -273,7 +279,7 @@ class OutputWriter:
             ("muscle_force", m.force_n),
             ("residual", m.residual),
         ):
-            self.rows[key].append([frame, time_s, *values.tolist()])
+            self.rows[key].append([frame, stamp, time_s, *values.tolist()])
 
     def close(self, timing: dict) -> None:
         """Finish the bag and write the CSV and timing files."""
@@ -283,7 +289,7 @@ class OutputWriter:
         for key, rows in self.rows.items():
             with (self.out_dir / f"{key}.csv").open("w", newline="", encoding="utf-8") as handle:
                 table = csv.writer(handle)
-                table.writerow(["frame", "time_s", *headers.get(key, names.dofs)])
+                table.writerow(["frame", "stamp_ns", "time_s", *headers.get(key, names.dofs)])
                 table.writerows(rows)
         (self.out_dir / "timing.json").write_text(
             json.dumps(timing, indent=2) + "\n", encoding="utf-8"
@@ -413,6 +419,12 @@ def main(argv: list[str] | None = None) -> int:
         default=[],
         help="maximal-effort trials (C3D) for the EMG normalization",
     )
+    parser.add_argument(
+        "--start-ns",
+        type=int,
+        default=0,
+        help="time of the C3D's first frame (ns), e.g. a session.json start_ns",
+    )
     parser.add_argument("--markers-topic", default="/markers")
     parser.add_argument("--wrench-topic", default="/pedal/wrench")
     parser.add_argument("--emg-topic", default="/emg/raw")
@@ -424,7 +436,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SessionError(f"{args.session} does not exist")
         if args.session.suffix.lower() == ".c3d":
             channels = tuple(c for c in args.force_channels.split(",") if c)
-            session = read_c3d(args.session, mapping, channels)
+            session = read_c3d(args.session, mapping, channels, args.start_ns)
         else:
             topics = {
                 "markers": args.markers_topic,

@@ -90,17 +90,17 @@ def test_c3d_session(tmp_path, mapping):
     assert timing["emg_informed"] is True
     assert set(timing["stages"]) == {"smoothing", "ik", "id", "so"}
     header, table = read_csv(out / "q.csv")
-    assert header[2:] == list(model.names.dofs)
+    assert header[3:] == list(model.names.dofs)
     steady = table[:, 0] >= 120
     frames = table[steady, 0].astype(int)
-    error = np.degrees(np.abs(table[steady, 2:] - q[frames]))
+    error = np.degrees(np.abs(table[steady, 3:] - q[frames]))
     assert np.sqrt((error[:, :9] ** 2).mean(axis=0)).max() < 2.0  # noise-free markers
     _, tau = read_csv(out / "tau.csv")
     solver = InverseDynamics(model, HandForce.at_marker(model, HAND_GRIP_MARKER))
     expected = np.array([solver.torques(q[i], qdot[i], qddot[i], force_lab[i]) for i in frames])
-    assert np.sqrt(((tau[steady, 2:] - expected) ** 2).mean(axis=0))[5:9].max() < 1.5
+    assert np.sqrt(((tau[steady, 3:] - expected) ** 2).mean(axis=0))[5:9].max() < 1.5
     _, activation = read_csv(out / "activation.csv")
-    assert ((activation[:, 2:] >= 0) & (activation[:, 2:] <= 1)).all()
+    assert ((activation[:, 3:] >= 0) & (activation[:, 3:] <= 1)).all()
     with AnyReader([out / "biomech"], default_typestore=rgbd_typestore()) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts == {topic: n for topic in analyze.OUTPUT_TOPICS}
@@ -180,7 +180,7 @@ def test_bag_session_in_the_camera_frame(tmp_path, mapping):
     _, table = read_csv(out / "q.csv")
     assert table[0, 0] == 5  # frame numbers come from the bag
     steady = table[:, 0] >= 65
-    error = np.degrees(np.abs(table[steady, 2:] - q[table[steady, 0].astype(int) - 5]))
+    error = np.degrees(np.abs(table[steady, 3:] - q[table[steady, 0].astype(int) - 5]))
     assert np.sqrt((error[:, :9] ** 2).mean(axis=0)).max() < 2.0
 
 
