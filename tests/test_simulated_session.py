@@ -214,3 +214,64 @@ def test_analyze_recovers_the_true_angles_from_the_reference(session, tmp_path):
     assert len(errors) > 20
     rmse = np.sqrt(np.mean(np.square(errors), axis=0))
     assert rmse[:9].max() < 2.0, rmse
+
+
+def test_recorded_markers_drive_a_new_session(session, tmp_path):
+    out, info = session
+    # the reference C3D moved into another lab frame: the rigid thorax fit undoes it
+    c3d = ezc3d.c3d(str(out / "reference.c3d"))
+    angle = np.radians(30.0)
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0],
+                         [0, 0, 1]])  # fmt: skip
+    points = c3d["data"]["points"]
+    points[:3] = (
+        np.einsum("ij,jmf->imf", rotation, points[:3])
+        + np.array([500.0, -200.0, 900.0])[:, None, None]
+    )
+    c3d["data"]["points"] = points
+    moved = tmp_path / "moved.c3d"
+    c3d.write(str(moved))
+    replay = tmp_path / "replay"
+    from biomech_pipeline.simulate import main as simulate
+
+    assert simulate(["--out", str(replay), "--duration", "0.5", "--motion", str(moved),
+                     "--no-camera-topics", "--quiet"]) == 0  # fmt: skip
+    replay_info = json.loads((replay / "session.json").read_text(encoding="utf-8"))
+    _, original, _, _ = truth(out, info)
+    model, kinematics, markers, camera_to_lab = truth(replay, replay_info)
+    assert len(kinematics) == 30
+    for new, old in zip(kinematics[5:], original[5:30], strict=False):
+        # the reconstruction of noise-free markers returns the original angles
+        np.testing.assert_allclose(new.q[:9], old.q[:9], atol=np.radians(1.0))
+    lab_to_camera = np.linalg.inv(camera_to_lab)
+    index = [model.names.markers.index(n) for n in markers[0].names]
+    camera = model.markers(kinematics[7].q)[index] @ lab_to_camera[:3, :3].T + lab_to_camera[:3, 3]
+    np.testing.assert_allclose(markers[7].positions_m, camera, atol=1e-9)
+
+
+def test_soft_tissue_moves_skin_markers_relative_to_bone(tmp_path):
+    from biomech_pipeline.simulate import main as simulate
+
+    out = tmp_path / "sta"
+    assert simulate(["--out", str(out), "--duration", "0.3", "--soft-tissue", "0.006",
+                     "--no-camera-topics", "--quiet", "--preset", "ideal"]) == 0  # fmt: skip
+    info = json.loads((out / "session.json").read_text(encoding="utf-8"))
+    model, kinematics, markers, camera_to_lab = truth(out, info)
+    lab_to_camera = np.linalg.inv(camera_to_lab)
+    index = [model.names.markers.index(n) for n in markers[0].names]
+    offsets = []
+    for k, m in zip(kinematics, markers, strict=True):
+        bone = model.markers(k.q)[index] @ lab_to_camera[:3, :3].T + lab_to_camera[:3, 3]
+        offsets.append(np.linalg.norm(m.positions_m - bone, axis=1))
+    offsets = np.array(offsets)
+    soft = [markers[0].names.index(n) for n in ("delt", "arm_l", "larm_l")]
+    assert offsets.max() <= 0.006 + 1e-9
+    assert offsets[:, soft].max() > 0.003  # skin markers really move
+    # the reference C3D holds the same skin positions (C3D frame 2i = camera frame i)
+    c3d = ezc3d.c3d(str(out / "reference.c3d"))
+    labels = list(c3d["parameters"]["POINT"]["LABELS"]["value"])
+    c3d_lab = c3d["data"]["points"][:3, :, 6].T / 1000.0
+    camera = markers[3].positions_m
+    lab = (camera - lab_to_camera[:3, 3]) @ lab_to_camera[:3, :3]
+    for j, name in enumerate(markers[3].names):
+        np.testing.assert_allclose(c3d_lab[labels.index(name)], lab[j], atol=1e-6)

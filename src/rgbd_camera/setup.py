@@ -26,6 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "bag_info = rgbd_camera.bag_info:main",
+            "folder_recording = rgbd_camera.folder_recording:main",
         ],
     },
 )

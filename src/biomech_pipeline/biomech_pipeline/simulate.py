@@ -1,7 +1,7 @@
 """Synthesize a recorded hand-cycling session with ground truth.
 
     python -m biomech_pipeline.simulate --out DIR [--duration S] [--preset easy|hard]
-        [--seed N] [--cadence RPM] [--power W] [--no-camera-topics]
+        [--seed N] [--cadence RPM] [--power W] [--no-camera-topics] [--motion FILE.c3d]
 
 Writes DIR/
 - `session/`: rosbag2 (mcap, zstd chunks) with `/camera/rgbd` (rgbd_msgs/RGBD),
@@ -23,7 +23,9 @@ Writes DIR/
 
 Time base: every stream is stamped from `start_ns` (in `session.json`); the
 C3D frame i is at start_ns + i / 120 s. Dropped camera frames leave gaps in
-frame numbers (a real D455 does the same).
+frame numbers (a real D455 does the same). With `--motion FILE.c3d` the body
+follows recorded markers (see `synthesis.RecordedMotion`): no crank, zero
+hand force, the ground truth is the motion reconstructed from the file.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from biomech_pipeline.synthesis import (
     activation_pattern,
     cycling_motion,
     ground_truth_torques,
+    recorded_motion,
     synthesize_emg,
 )
 from rgbd_camera import conversions as conv
@@ -101,6 +104,8 @@ class SessionSettings:
     camera_pitch_deg: float = 12.0
     drop_rate: float | None = None
     camera_topics: bool = True
+    motion_c3d: Path | None = None
+    soft_tissue_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.preset not in EFFECT_PRESETS:
@@ -114,6 +119,26 @@ class SessionSettings:
         if self.drop_rate is not None:
             return self.drop_rate
         return 0.01 if self.preset == "hard" else 0.0
+
+
+# Markers on bone with little skin motion (thorax landmarks, cluster, epicondyle, styloids).
+BONY_MARKERS = {"xiph", "ster", "clavsc", "M1", "M2", "M3", "clavac", "epic_l", "styl_r", "styl_u"}
+
+
+def soft_tissue(
+    settings: SessionSettings, crank_angle: float, axes: np.ndarray
+) -> np.ndarray | None:
+    """Skin displacement (13, 3) m of the RGBD markers at a crank angle, or None.
+
+    Soft-tissue markers (deltoid, lateral arm, lateral forearm) move by
+    soft_tissue_m along their own seeded direction, bony ones by a fifth of it,
+    once per crank cycle with a marker-specific phase.
+    """
+    if not settings.soft_tissue_m:
+        return None
+    gains = np.array([0.2 if m.name in BONY_MARKERS else 1.0 for m in RGBD_MARKERS])
+    phases = np.arange(len(RGBD_MARKERS)) * 0.7
+    return (settings.soft_tissue_m * gains * np.sin(crank_angle + phases))[:, None] * axes
 
 
 def camera_to_lab(settings: SessionSettings) -> np.ndarray:
@@ -151,10 +176,15 @@ def body_scene(
     model: BiomechModel,
     q: np.ndarray,
     lab_to_camera: np.ndarray,
-    crank_center_m: np.ndarray,
+    crank_center_m: np.ndarray | None,
     handle_m: np.ndarray,
+    skin_offsets_m: np.ndarray | None = None,
 ) -> tuple[list[Capsule], list[MarkerPatch], np.ndarray]:
-    """Capsules, marker patches and true marker centres (n, 3), all in the camera frame."""
+    """Capsules, marker patches and true marker centres (n, 3), all in the camera frame.
+
+    crank_center_m None: no hand cycle in the scene (recorded motion);
+    skin_offsets_m (13, 3): soft-tissue displacement of the RGBD markers in the lab (m).
+    """
     b = model.biorbd
     frames = {model.names.segments[i]: rt.to_array() for i, rt in enumerate(b.allGlobalJCS(q))}
     names = model.names.markers
@@ -181,20 +211,15 @@ def body_scene(
         (shoulder + np.array([0.0, 0.0, 0.02]), elbow, 0.045, SKIN),
         (elbow, wrist, 0.034, SKIN),
         (wrist, hand_end, 0.028, SKIN),
-        (crank_center_m, handle_m, 0.012, METAL),
-        (
-            handle_m - side * np.array([0.0, 0.06, 0.0]),
-            handle_m + side * np.array([0.0, 0.05, 0.0]),
-            0.016,
-            METAL,
-        ),
-        (
-            crank_center_m + np.array([0.0, 0.05 * side, 0.0]),
-            crank_center_m + np.array([0.0, 0.3 * side, 0.0]),
-            0.03,
-            METAL,
-        ),
     ]
+    if crank_center_m is not None:  # crank arm, handle and axle housing
+        capsules_lab += [
+            (crank_center_m, handle_m, 0.012, METAL),
+            (handle_m - side * np.array([0.0, 0.06, 0.0]),
+             handle_m + side * np.array([0.0, 0.05, 0.0]), 0.016, METAL),
+            (crank_center_m + np.array([0.0, 0.05 * side, 0.0]),
+             crank_center_m + np.array([0.0, 0.3 * side, 0.0]), 0.03, METAL),
+        ]  # fmt: skip
     capsules = [
         Capsule(
             _to_camera(p0[None], lab_to_camera)[0],
@@ -220,6 +245,8 @@ def body_scene(
     patches = []
     for spec in RGBD_MARKERS:
         center = position[spec.name]
+        if skin_offsets_m is not None:
+            center = center + skin_offsets_m[len(patches)]
         a, b_ = axis_points[spec.segment]
         axis = b_ - a
         foot = a + np.clip((center - a) @ axis / (axis @ axis), 0.0, 1.0) * axis
@@ -260,7 +287,15 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(settings.seed)
     model = BiomechModel.default(ModelOptions(side="right"))
-    motion = cycling_motion(model, settings.cycling)
+    if settings.motion_c3d is not None:
+        motion = recorded_motion(model, str(settings.motion_c3d), settings.cycling.cadence_rpm)
+        if motion.duration_s < settings.duration_s:
+            raise SimulationError(
+                f"{settings.motion_c3d} lasts {motion.duration_s:.2f} s; --duration asks for"
+                f" {settings.duration_s} s"
+            )
+    else:
+        motion = cycling_motion(model, settings.cycling)
     sensor_to_lab = np.eye(4)
     sensor_to_lab[:3, :3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]  # pitched 90 deg
     hand = HandForce.at_marker(model, HAND_GRIP_MARKER, sensor_to_lab)
@@ -272,7 +307,9 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
     typestore = rgbd_typestore()
     backend = conv.RosbagsBackend(typestore)
     emg_settings = EmgSettings()
-    center = np.asarray(settings.cycling.crank_center_m)
+    center = np.asarray(settings.cycling.crank_center_m) if motion.has_crank else None
+    sta_axes = rng.normal(size=(len(RGBD_MARKERS), 3))
+    sta_axes /= np.linalg.norm(sta_axes, axis=1, keepdims=True)
 
     n_frames = round(settings.duration_s * CAMERA_RATE_HZ)
     dropped = set(np.nonzero(rng.random(n_frames) < settings.frame_drop_rate)[0].tolist())
@@ -336,7 +373,8 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
         for dt in offsets:
             qs = motion.state(np.array([t_s + dt]))[0][0]
             handle = motion.hand_target(np.array([t_s + dt]))[0]
-            capsules, patches, centers = body_scene(model, qs, lab_to_cam, center, handle)
+            skin = soft_tissue(settings, motion.crank_angle(np.array([t_s + dt]))[0], sta_axes)
+            capsules, patches, centers = body_scene(model, qs, lab_to_cam, center, handle, skin)
             scenes.append((capsules, patches))
         capsules, patches = scenes[len(scenes) // 2]
         centers = np.array([p.center for p in patches])
@@ -403,7 +441,7 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
             )
     writer.close()
 
-    _write_reference_c3d(out_dir / "reference.c3d", model, motion, settings, emg, hand)
+    _write_reference_c3d(out_dir / "reference.c3d", model, motion, settings, emg, hand, sta_axes)
     _write_static_c3d(out_dir / "static.c3d", model, rng)
     mvc = np.array([emg_settings.mvc_v[c] for c in channels])
     for k in (1, 2):
@@ -516,12 +554,19 @@ def _write_reference_c3d(
     settings: SessionSettings,
     emg: np.ndarray,
     hand: HandForce,
+    sta_axes: np.ndarray,
 ) -> None:
+    """Markers at 120 Hz (the white squares' centres, skin motion included) + analogs."""
     n = round(settings.duration_s * REFERENCE_RATE_HZ)
     times = np.arange(n) / REFERENCE_RATE_HZ
     q = motion.state(times)[0]
-    names = [m for m in model.names.markers]
+    names = list(model.names.markers)
     points = np.array([model.markers(qi) for qi in q])
+    rgbd = [names.index(m.name) for m in RGBD_MARKERS]
+    for i, theta in enumerate(motion.crank_angle(times)):
+        skin = soft_tissue(settings, theta, sta_axes)
+        if skin is not None:
+            points[i, rgbd] += skin
     per_frame = int(2160 / REFERENCE_RATE_HZ)
     emg = emg[:, : n * per_frame]
     analog_t = np.arange(emg.shape[1]) / 2160.0
@@ -566,10 +611,24 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only /camera/rgbd, not the realsense2_camera image topics",
     )
+    parser.add_argument(
+        "--motion",
+        type=Path,
+        default=None,
+        help="C3D whose marker trajectories drive the body (default: hand cycling)",
+    )
+    parser.add_argument(
+        "--soft-tissue",
+        type=float,
+        default=0.0,
+        help="skin-marker motion amplitude (m), e.g. 0.005",
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     try:
         settings = SessionSettings(
+            motion_c3d=args.motion,
+            soft_tissue_m=args.soft_tissue,
             duration_s=args.duration,
             preset=args.preset,
             seed=args.seed,

@@ -89,6 +89,7 @@ class CyclingMotion:
     cos_coefficients: np.ndarray  # (harmonics + 1, nq)
     sin_coefficients: np.ndarray  # (harmonics + 1, nq)
     theta0_rad: float = 0.0
+    has_crank: bool = True
 
     def crank_angle(self, t_s: np.ndarray) -> np.ndarray:
         """Crank angle (rad) at times t (s); 0 = handle forward of the axis."""
@@ -271,3 +272,99 @@ def ground_truth_torques(
             for a, b, c, f in zip(q, qdot, qddot, force_on_hand_lab_n, strict=True)
         ]
     )
+
+
+# ------------------------------------------------------------ recorded motion
+
+THORAX_MARKERS = ("xiph", "ster", "clavsc", "C7", "T10")
+
+
+def _rigid_fit(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R and translation t minimizing |R source + t - target| (Kabsch)."""
+    cs, ct = source.mean(axis=0), target.mean(axis=0)
+    u, _, vt = np.linalg.svd((source - cs).T @ (target - ct))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rotation, ct - rotation @ cs
+
+
+@dataclass(frozen=True)
+class RecordedMotion:
+    """Motion reconstructed from recorded marker trajectories (e.g. a Vicon C3D).
+
+    q per recorded frame by least squares on the model (after a rigid fit of
+    the thorax markers into the model's lab frame), then a cubic spline in
+    time, so q, qdot and qddot are consistent. There is no crank: the hand
+    force is zero and the EMG pattern runs at `cadence_rpm`.
+    """
+
+    model: BiomechModel
+    spline: object
+    duration_s: float
+    cadence_rpm: float = 60.0
+    has_crank: bool = False
+
+    def crank_angle(self, t_s: np.ndarray) -> np.ndarray:
+        """Phase (rad) of the synthetic EMG pattern."""
+        return self.cadence_rpm / 60.0 * 2 * np.pi * np.asarray(t_s, dtype=np.float64)
+
+    def state(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qdot, qddot (n, nq) at times t (s) within the recording."""
+        t = np.clip(np.atleast_1d(t_s), 0.0, self.duration_s)
+        return self.spline(t), self.spline(t, 1), self.spline(t, 2)
+
+    def hand_target(self, t_s: np.ndarray) -> np.ndarray:
+        """Hand grip positions (n, 3) in the lab (where a handle would be)."""
+        grip = _grip_index(self.model)
+        q, _, _ = self.state(t_s)
+        return np.array([self.model.markers(qi)[grip] for qi in q])
+
+    def hand_force(self, t_s: np.ndarray) -> np.ndarray:
+        """No pedal: zero force (n, 3)."""
+        return np.zeros((np.atleast_1d(t_s).size, 3))
+
+
+def recorded_motion(
+    model: BiomechModel, c3d_path: str, cadence_rpm: float = 60.0
+) -> RecordedMotion:
+    """Read a C3D (markers named as the model's) and reconstruct its motion."""
+    import ezc3d
+    from scipy.interpolate import CubicSpline
+
+    from biomech_pipeline.kinematics import MarkerIK
+
+    c3d = ezc3d.c3d(str(c3d_path))
+    labels = [str(x) for x in c3d["parameters"]["POINT"]["LABELS"]["value"]]
+    rate = float(c3d["parameters"]["POINT"]["RATE"]["value"][0])
+    units = c3d["parameters"]["POINT"]["UNITS"]["value"]
+    scale = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}.get((units[0] if len(units) else "mm").lower())
+    if scale is None:
+        raise SynthesisError(f"{c3d_path}: POINT:UNITS {units[0]!r}; expected mm, cm or m")
+    points = c3d["data"]["points"][:3].transpose(2, 1, 0) * scale  # (frames, markers, 3)
+    points[np.all(points == 0.0, axis=2)] = np.nan
+    names = model.names.technical_markers
+    missing = [n for n in names if n not in labels]
+    if len(missing) > len(names) - 6:
+        raise SynthesisError(f"{c3d_path} lacks the model's markers {missing}")
+    columns = [labels.index(n) if n in labels else -1 for n in names]
+    markers = np.full((points.shape[0], len(names), 3), np.nan)
+    for j, c in enumerate(columns):
+        if c >= 0:
+            markers[:, j] = points[:, c]
+    reference = dict(zip(model.names.markers, model.markers(np.zeros(model.nq)), strict=True))
+    thorax = [n for n in THORAX_MARKERS if n in labels and n in reference]
+    if len(thorax) < 3:
+        raise SynthesisError(f"{c3d_path} needs 3 thorax markers of {THORAX_MARKERS}")
+    with np.errstate(invalid="ignore"):
+        measured = np.nanmean(points[:, [labels.index(n) for n in thorax]], axis=0)
+    rotation, translation = _rigid_fit(measured, np.array([reference[n] for n in thorax]))
+    markers = markers @ rotation.T + translation
+    ik = MarkerIK(model)
+    q = np.zeros(model.nq)
+    solutions = []
+    for frame in markers:
+        q = ik.fit_least_squares(frame, q)
+        solutions.append(q)
+    times = np.arange(len(solutions)) / rate
+    return RecordedMotion(model, CubicSpline(times, np.array(solutions), axis=0), times[-1],
+                          cadence_rpm)  # fmt: skip

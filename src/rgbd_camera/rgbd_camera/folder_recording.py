@@ -1,0 +1,187 @@
+"""Recordings in the original tool's folder format, as frames or as a rosbag2.
+
+A folder holds `color_{n}.png` (8-bit BGR), `depth_{n}.png` (16-bit, aligned
+to color) for each frame number n (a missing n is a dropped frame) and a
+camera JSON (keys `depth_scale`, `color_fx_fy`, `color_ppx_ppy`,
+`dist_coeffs_color`, `model_color`, `size_color`, `color_rate`, ...; see
+../shared/reference/original-implementation.md). Because the depth is aligned
+to color, the frames carry the *color* intrinsics. Frames have no clock: the
+stamp of frame n is start_ns + n / color_rate.
+
+    python -m rgbd_camera.folder_recording FOLDER --out BAG [--camera-json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rgbd_camera.frames import CameraIntrinsics, RgbdFrame
+
+_COLOR_NAME = re.compile(r"color_(\d+)\.png$")
+# RealSense SDK distortion names (as the original tool stores them) -> CameraInfo names.
+_DISTORTION_MODELS = {
+    "inverse_brown_conrady": "inverse_brown_conrady",
+    "brown_conrady": "plumb_bob",
+    "modified_brown_conrady": "plumb_bob",
+    "none": "plumb_bob",
+    "distortion.inverse_brown_conrady": "inverse_brown_conrady",
+    "distortion.brown_conrady": "plumb_bob",
+}
+
+
+class RecordingError(ValueError):
+    """A folder that is not a readable recording (missing files, bad JSON, sizes)."""
+
+
+def read_camera_json(path: Path) -> tuple[CameraIntrinsics, float, float]:
+    """Color intrinsics, depth scale (m per unit) and frame rate (Hz) of a camera JSON."""
+    try:
+        content = json.loads(Path(path).read_text(encoding="utf-8"))
+        fx, fy = (float(v) for v in content["color_fx_fy"])
+        ppx, ppy = (float(v) for v in content["color_ppx_ppy"])
+        width, height = (int(v) for v in content["size_color"])
+        depth_scale = float(content["depth_scale"])
+        rate = float(content.get("color_rate", 60.0))
+        model = str(content.get("model_color", "none")).strip().lower()
+        coeffs = tuple(float(c) for c in content.get("dist_coeffs_color", (0.0,) * 5))
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+        raise RecordingError(f"cannot read camera JSON {path}: {err}") from err
+    if model not in _DISTORTION_MODELS:
+        raise RecordingError(f"{path}: unknown distortion model {model!r}")
+    if width < height:  # stored as (height, width) in some recordings
+        width, height = height, width
+    intrinsics = CameraIntrinsics(width, height, fx, fy, ppx, ppy, _DISTORTION_MODELS[model],
+                                  coeffs)  # fmt: skip
+    return intrinsics, depth_scale, rate
+
+
+class FolderRecording:
+    """Frames of one recording folder, in frame-number order."""
+
+    def __init__(self, folder: Path, camera_json: Path | None = None, start_ns: int = 0) -> None:
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise RecordingError(f"{self.folder} is not a folder")
+        if camera_json is None:
+            candidates = sorted(self.folder.glob("*.json"))
+            if len(candidates) != 1:
+                raise RecordingError(
+                    f"{self.folder} holds {len(candidates)} JSON files; pass the camera JSON"
+                )
+            camera_json = candidates[0]
+        self.intrinsics, self.depth_scale_m, self.rate_hz = read_camera_json(camera_json)
+        self.start_ns = start_ns
+        numbers = []
+        for path in self.folder.iterdir():
+            match = _COLOR_NAME.match(path.name)
+            if match:
+                numbers.append(int(match.group(1)))
+        self.frame_numbers = sorted(numbers)
+        if not self.frame_numbers:
+            raise RecordingError(f"no color_<n>.png in {self.folder}")
+
+    @property
+    def dropped(self) -> list[int]:
+        """Frame numbers missing between the first and the last frame."""
+        present = set(self.frame_numbers)
+        return [n for n in range(self.frame_numbers[0], self.frame_numbers[-1]) if n not in present]
+
+    def frame(self, number: int) -> RgbdFrame:
+        """Read one frame; clear error for a missing or mismatched depth image."""
+        color = cv2.imread(str(self.folder / f"color_{number}.png"), cv2.IMREAD_COLOR)
+        depth = cv2.imread(str(self.folder / f"depth_{number}.png"), cv2.IMREAD_UNCHANGED)
+        if color is None:
+            raise RecordingError(f"cannot read color_{number}.png in {self.folder}")
+        if depth is None:
+            raise RecordingError(f"frame {number} has no depth_{number}.png in {self.folder}")
+        if depth.dtype != np.uint16 or depth.ndim != 2:
+            raise RecordingError(
+                f"depth_{number}.png is {depth.dtype} with shape {depth.shape};"
+                " expected a 16-bit single-channel PNG"
+            )
+        expected = (self.intrinsics.height, self.intrinsics.width)
+        if color.shape[:2] != expected or depth.shape != expected:
+            raise RecordingError(
+                f"frame {number}: color {color.shape[:2]}, depth {depth.shape}; the camera"
+                f" JSON says {expected}"
+            )
+        stamp = self.start_ns + round(number * 1e9 / self.rate_hz)
+        return RgbdFrame(stamp, number, color, depth, self.depth_scale_m, self.intrinsics)
+
+    def frames(self) -> Iterator[RgbdFrame]:
+        """Every frame in order."""
+        for number in self.frame_numbers:
+            yield self.frame(number)
+
+
+def write_bag(recording: FolderRecording, bag: Path, progress: bool = True) -> int:
+    """Write `/camera/rgbd` and the realsense2_camera topics; returns the frame count."""
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+    from tqdm import tqdm
+
+    from rgbd_camera import conversions as conv
+    from rgbd_camera.typestore import rgbd_typestore
+
+    if Path(bag).exists():
+        raise RecordingError(f"{bag} exists; choose another output")
+    typestore = rgbd_typestore()
+    backend = conv.RosbagsBackend(typestore)
+    topics = {
+        "/camera/rgbd": "rgbd_msgs/msg/RGBD",
+        "/camera/camera/color/image_raw": "sensor_msgs/msg/Image",
+        "/camera/camera/color/camera_info": "sensor_msgs/msg/CameraInfo",
+        "/camera/camera/aligned_depth_to_color/image_raw": "sensor_msgs/msg/Image",
+    }
+    count = 0
+    writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    with writer:
+        connections = {t: writer.add_connection(t, k, typestore=typestore)
+                       for t, k in topics.items()}  # fmt: skip
+        for frame in tqdm(recording.frames(), total=len(recording.frame_numbers),
+                          disable=not progress, unit="frame", mininterval=2.0):  # fmt: skip
+            fid, stamp = frame.frame_id, frame.stamp_ns
+            messages = {
+                "/camera/rgbd": conv.rgbd_to_msg(frame, backend),
+                "/camera/camera/color/image_raw": conv.image_to_msg(
+                    frame.color, frame.color_encoding, backend, stamp_ns=stamp, frame_id=fid),
+                "/camera/camera/color/camera_info": conv.camera_info_to_msg(
+                    frame.intrinsics, backend, stamp_ns=stamp, frame_id=fid),
+                "/camera/camera/aligned_depth_to_color/image_raw": conv.image_to_msg(
+                    frame.depth, "16UC1", backend, stamp_ns=stamp, frame_id=fid),
+            }  # fmt: skip
+            for topic, msg in messages.items():
+                writer.write(connections[topic], stamp, typestore.serialize_cdr(msg, topics[topic]))
+            count += 1
+    return count
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point: folder -> bag."""
+    parser = argparse.ArgumentParser(prog="folder_recording", description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path)
+    parser.add_argument("--out", type=Path, required=True, help="rosbag2 folder to create")
+    parser.add_argument("--camera-json", type=Path)
+    parser.add_argument("--start-ns", type=int, default=0)
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        recording = FolderRecording(args.folder, args.camera_json, args.start_ns)
+        count = write_bag(recording, args.out, progress=not args.quiet)
+    except (RecordingError, ValueError, OSError) as err:
+        print(f"folder_recording: {err}", file=sys.stderr)
+        return 2
+    print(f"folder_recording: {count} frames ({len(recording.dropped)} dropped) -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
