@@ -1,6 +1,7 @@
 """Camera side of the RGBD upper-limb system.
 
-Holds the message helpers every package shares: `frames` (numpy containers),
-`conversions` (containers <-> rclpy / rosbags messages), `typestore` (rosbags
-types of rgbd_msgs), and the `bag_info` tool.
+Shared by every package: `frames` (numpy containers), `conversions`
+(containers <-> rclpy / rosbags messages), `typestore` (rosbags types of
+rgbd_msgs). Camera sources: `synthetic` (a rendered RGBD camera) and
+`folder_recording` (the original tool's PNG folders). Tools: `bag_info`.
 """
