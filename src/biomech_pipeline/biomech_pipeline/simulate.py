@@ -360,6 +360,7 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
 
     # --- camera frames
     labels: dict[str, list[float]] = {}
+    all_pixels: list[np.ndarray] = []
     visibility = np.zeros((n_frames, len(RGBD_MARKERS)), dtype=bool)
     blur = effects.motion_blur_samples
     exposure_s = 0.008
@@ -384,6 +385,7 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
             [_marker_visible(p, px, depth) for p, px in zip(patches, pixels, strict=True)]
         )
         visibility[i] = seen
+        all_pixels.append(pixels)
         names = tuple(p.name for p in patches)
         if i == 0:
             labels = {
@@ -452,7 +454,8 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
         yaml.safe_dump({"frame_number": 0, "markers": labels}, sort_keys=False), encoding="utf-8"
     )
     (out_dir / "tracker.yaml").write_text(
-        yaml.safe_dump(_tracker_config(labels), sort_keys=False), encoding="utf-8"
+        yaml.safe_dump(_tracker_config(names, np.array(all_pixels)), sort_keys=False),
+        encoding="utf-8",
     )
     mapping = {
         "model": "default",
@@ -494,12 +497,17 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
     return info
 
 
-def _tracker_config(labels: dict[str, list[float]]) -> dict:
-    """Areas around each marker group of the first frame, with the original tool's filters."""
+def _tracker_config(names: tuple[str, ...], pixels: np.ndarray) -> dict:
+    """Areas around where each marker group moves during the session (what a user draws
+    after watching the motion), with filter settings for these images.
+
+    pixels: (n_frames, n_markers, 2) true pixel positions.
+    """
     areas = []
     for name, members in AREAS.items():
-        points = np.array([labels[m] for m in members])
-        margin = 45.0
+        columns = [names.index(m) for m in members]
+        points = pixels[:, columns].reshape(-1, 2)
+        margin = 25.0
         x0, y0 = (points.min(axis=0) - margin).tolist()
         x1, y1 = (points.max(axis=0) + margin).tolist()
         areas.append(
