@@ -17,8 +17,8 @@ from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.model_builder import ModelOptions
 from biomech_pipeline.simulate import SessionSettings, write_session
 from rgbd_camera import conversions as conv
+from rgbd_camera.camera_model import project_points
 from rgbd_camera.frames import CameraIntrinsics
-from rgbd_camera.synthetic import project_points
 from rgbd_camera.typestore import rgbd_typestore
 
 DURATION_S = 1.0

@@ -79,9 +79,10 @@ RGBD_MARKERS = (
     MarkerSpec("xiph", "thorax", (0.045, -0.175, 0.0)),
     MarkerSpec("ster", "thorax", (0.012, -0.010, 0.0)),
     MarkerSpec("clavsc", "thorax", (0.018, 0.008, 0.032)),
-    MarkerSpec("M1", "scapula", (-0.015, 0.030, -0.005)),
-    MarkerSpec("M2", "scapula", (-0.045, 0.035, -0.020)),
-    MarkerSpec("M3", "scapula", (0.005, 0.038, -0.035)),
+    # acromion cluster: three markers ~4.5 cm apart, spread for a front view
+    MarkerSpec("M1", "scapula", (-0.010, 0.030, 0.010)),
+    MarkerSpec("M2", "scapula", (-0.015, 0.032, -0.035)),
+    MarkerSpec("M3", "scapula", (-0.005, 0.070, -0.012)),
     MarkerSpec("clavac", "clavicle", (-0.020, 0.038, 0.138)),
     MarkerSpec("delt", "humerus", (0.012, -0.110, 0.048)),
     MarkerSpec("arm_l", "humerus", (0.0, -0.160, 0.042)),  # y scaled with arm length

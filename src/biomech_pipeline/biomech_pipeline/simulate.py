@@ -53,6 +53,7 @@ from biomech_pipeline.synthesis import (
     synthesize_emg,
 )
 from rgbd_camera import conversions as conv
+from rgbd_camera.camera_model import project_points
 from rgbd_camera.frames import (
     EmgBlock,
     JointSample,
@@ -68,7 +69,6 @@ from rgbd_camera.synthetic import (
     MarkerPatch,
     SyntheticCamera,
     d455_color_intrinsics,
-    project_points,
 )
 
 CAMERA_RATE_HZ = 60.0
@@ -93,15 +93,16 @@ class SimulationError(ValueError):
 
 @dataclass(frozen=True)
 class SessionSettings:
-    """What to synthesize. camera_position_m: lens centre in the lab (m);
-    drop_rate: fraction of camera frames lost (hard preset: 1 %)."""
+    """What to synthesize. camera_position_m: lens centre in the lab (m), in front
+    of the subject, toward the arm and above the shoulder; camera_target_m: the
+    point it looks at; drop_rate: fraction of camera frames lost (hard: 1 %)."""
 
     duration_s: float = 10.0
     preset: str = "easy"
     seed: int = 0
     cycling: CyclingSettings = field(default_factory=CyclingSettings)
-    camera_position_m: tuple[float, float, float] = (1.0, -0.10, 0.10)
-    camera_pitch_deg: float = 12.0
+    camera_position_m: tuple[float, float, float] = (0.95, -0.40, 0.30)
+    camera_target_m: tuple[float, float, float] = (0.10, -0.15, -0.22)
     drop_rate: float | None = None
     camera_topics: bool = True
     motion_c3d: Path | None = None
@@ -144,16 +145,18 @@ def soft_tissue(
 def camera_to_lab(settings: SessionSettings) -> np.ndarray:
     """4x4 pose of the camera optical frame in the lab (p_lab = R p_cam + t).
 
-    The camera faces the subject (optical z along lab -x), image right is the
-    subject's left (lab +y), image down is lab -z, pitched down by camera_pitch_deg.
+    The camera at camera_position_m looks at camera_target_m with the image
+    upright (image down is as close to lab -z as the view allows).
     """
-    facing = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    pitch = np.radians(settings.camera_pitch_deg)
-    c, s = np.cos(pitch), np.sin(pitch)
-    tilt = np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])  # optical axis pitched down
+    position = np.asarray(settings.camera_position_m, dtype=np.float64)
+    forward = np.asarray(settings.camera_target_m, dtype=np.float64) - position
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
     transform = np.eye(4)
-    transform[:3, :3] = facing @ tilt
-    transform[:3, 3] = settings.camera_position_m
+    transform[:3, :3] = np.column_stack([right, down, forward])
+    transform[:3, 3] = position
     return transform
 
 
@@ -263,14 +266,20 @@ def body_scene(
 
 
 def _marker_visible(patch: MarkerPatch, pixel: np.ndarray, depth_mm: np.ndarray) -> bool:
-    """A marker counts as seen when the depth at its pixel is its own (within 1.5 cm)."""
+    """A marker counts as seen when the depth at its centre pixel is its own (within
+    1.5 cm); at a dropout pixel, the median of the valid 3x3 neighbours decides."""
     u, v = int(np.rint(pixel[0])), int(np.rint(pixel[1]))
     h, w = depth_mm.shape
     if not (0 <= u < w and 0 <= v < h) or patch.normal @ patch.center >= 0:
         return False
-    window = depth_mm[max(v - 1, 0) : v + 2, max(u - 1, 0) : u + 2].astype(float)
-    window = window[window > 0]
-    return bool(window.size) and abs(np.median(window) / 1000.0 - patch.center[2]) < 0.015
+    value = float(depth_mm[v, u])
+    if value == 0:
+        window = depth_mm[max(v - 1, 0) : v + 2, max(u - 1, 0) : u + 2].astype(float)
+        window = window[window > 0]
+        if not window.size:
+            return False
+        value = float(np.median(window))
+    return abs(value / 1000.0 - patch.center[2]) < 0.015
 
 
 def write_session(out_dir: Path, settings: SessionSettings, progress: bool = True) -> dict:
@@ -515,15 +524,17 @@ def _tracker_config(names: tuple[str, ...], pixels: np.ndarray) -> dict:
                 "name": name,
                 "rect_px": [max(0, int(x0)), max(0, int(y0)), min(847, int(x1)), min(479, int(y1))],
                 "markers": list(members),
+                # tuned on these images: skin reaches grey ~190, markers ~235-255;
+                # CLAHE would lift the skin above the threshold
                 "filters": {
-                    "threshold": [150, 255],
-                    "blob_area_px": [8, 200],
+                    "threshold": [215, 255],
+                    "blob_area_px": [3, 200],
                     "circularity": 0.1,
                     "convexity": 0.1,
                     "depth_range_m": [0.3, 1.6],
-                    "clahe_clip": 2.0,
+                    "clahe_clip": 0.0,
                     "clahe_tile": 4,
-                    "blur_kernel_px": 3,
+                    "blur_kernel_px": 0,
                 },
             }
         )

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rgbd_camera.camera_model import project_points
 from rgbd_camera.frames import CameraIntrinsics
 
 WALL_DEPTH_M = 2.4
@@ -119,19 +120,6 @@ def d455_color_intrinsics(width: int = 848, height: int = 480) -> CameraIntrinsi
         distortion_model="plumb_bob",
         distortion_coeffs=(-0.055, 0.066, 0.0004, 0.0007, -0.021),
     )
-
-
-def project_points(points_m: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
-    """Pixels (n, 2) [u, v] of camera-frame points (n, 3) through the lens model."""
-    points = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
-    pixels, _ = cv2.projectPoints(
-        points,
-        np.zeros(3),
-        np.zeros(3),
-        intrinsics.matrix,
-        np.asarray(intrinsics.distortion_coeffs),
-    )
-    return pixels.reshape(-1, 2)
 
 
 @dataclass

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from rgbd_camera.camera_model import project_points
 from rgbd_camera.synthetic import (
     EFFECT_PRESETS,
     WALL_DEPTH_M,
@@ -12,7 +13,6 @@ from rgbd_camera.synthetic import (
     RenderError,
     SyntheticCamera,
     d455_color_intrinsics,
-    project_points,
 )
 
 INTRINSICS = d455_color_intrinsics()

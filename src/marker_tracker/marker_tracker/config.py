@@ -1,0 +1,176 @@
+"""Tracker configuration: areas of the image, their filters, tracking settings (YAML).
+
+    areas:
+      - name: thorax
+        rect_px: [x_min, y_min, x_max, y_max]     # color-image pixels, inclusive
+        markers: [xiph, ster, clavsc]              # names of the markers inside
+        filters:
+          threshold: [150, 255]                    # grey levels kept as "white"
+          blob_area_px: [8, 200]                   # accepted blob areas
+          circularity: 0.1                         # min 4 pi area / perimeter^2
+          convexity: 0.1                           # min area / convex hull area
+          depth_range_m: [0.3, 1.6]                # pixels outside are background
+          clahe_clip: 2.0                          # CLAHE clip limit (0: off)
+          clahe_tile: 4                            # CLAHE tile grid size
+          blur_kernel_px: 3                        # Gaussian blur kernel (0: off)
+    gating_radius_px: 10.0                         # snap distance to a blob
+    kalman: {process_noise: 1.0, measurement_noise: 0.005}
+
+`TrackerConfig.load(path)` also reads the areas and markers of the original
+tool's project JSON (`crops: [{name, area: [x_min, y_min, x_max, y_max],
+filters, markers: [{name, pos: [row, col]}]}]`, positions relative to the
+area; `original_project_labels` gives the positions as labels).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """An unusable tracker configuration."""
+
+
+@dataclass(frozen=True)
+class AreaFilters:
+    """Image filters of one area (see the module docstring for units)."""
+
+    threshold: tuple[int, int] = (150, 255)
+    blob_area_px: tuple[float, float] = (8.0, 200.0)
+    circularity: float = 0.1
+    convexity: float = 0.1
+    depth_range_m: tuple[float, float] = (0.3, 1.6)
+    clahe_clip: float = 2.0
+    clahe_tile: int = 4
+    blur_kernel_px: int = 3
+
+    def __post_init__(self) -> None:
+        low, high = self.threshold
+        if not (0 <= low < high <= 255):
+            raise ConfigError(f"threshold {self.threshold}; expected 0 <= low < high <= 255")
+        if not (0 < self.blob_area_px[0] < self.blob_area_px[1]):
+            raise ConfigError(f"blob_area_px {self.blob_area_px}; expected 0 < min < max")
+        if not (0 <= self.circularity <= 1 and 0 <= self.convexity <= 1):
+            raise ConfigError("circularity and convexity are fractions in [0, 1]")
+        if not (0 <= self.depth_range_m[0] < self.depth_range_m[1]):
+            raise ConfigError(f"depth_range_m {self.depth_range_m}; expected 0 <= near < far")
+        if self.blur_kernel_px < 0 or (self.blur_kernel_px and self.blur_kernel_px % 2 == 0):
+            raise ConfigError(f"blur_kernel_px = {self.blur_kernel_px}; expected 0 or odd")
+        if self.clahe_tile < 1 or self.clahe_clip < 0:
+            raise ConfigError("clahe_tile must be >= 1 and clahe_clip >= 0")
+
+
+@dataclass(frozen=True)
+class Area:
+    """A rectangle of the color image (inclusive pixel bounds) and its markers."""
+
+    name: str
+    rect_px: tuple[int, int, int, int]
+    markers: tuple[str, ...]
+    filters: AreaFilters = field(default_factory=AreaFilters)
+
+    def __post_init__(self) -> None:
+        x0, y0, x1, y1 = self.rect_px
+        if not (0 <= x0 < x1 and 0 <= y0 < y1):
+            raise ConfigError(f"area {self.name}: rect_px {self.rect_px} is not x0 < x1, y0 < y1")
+        if not self.markers:
+            raise ConfigError(f"area {self.name} has no markers")
+
+
+@dataclass(frozen=True)
+class KalmanSettings:
+    """Constant-velocity pixel Kalman: noise variances (px^2)."""
+
+    process_noise: float = 1.0
+    measurement_noise: float = 0.005
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """All tracker settings."""
+
+    areas: tuple[Area, ...]
+    gating_radius_px: float = 10.0
+    kalman: KalmanSettings = field(default_factory=KalmanSettings)
+
+    def __post_init__(self) -> None:
+        names = [m for a in self.areas for m in a.markers]
+        duplicates = sorted({m for m in names if names.count(m) > 1})
+        if duplicates:
+            raise ConfigError(f"markers {duplicates} are listed in several areas")
+        if self.gating_radius_px <= 0:
+            raise ConfigError("gating_radius_px must be positive")
+
+    @property
+    def marker_names(self) -> tuple[str, ...]:
+        """Every marker, in area order."""
+        return tuple(m for a in self.areas for m in a.markers)
+
+    @classmethod
+    def from_dict(cls, content: dict) -> TrackerConfig:
+        """Build from parsed YAML."""
+        try:
+            areas = tuple(
+                Area(
+                    name=str(a["name"]),
+                    rect_px=tuple(int(v) for v in a["rect_px"]),
+                    markers=tuple(str(m) for m in a["markers"]),
+                    filters=AreaFilters(**{
+                        k: tuple(v) if isinstance(v, list) else v
+                        for k, v in (a.get("filters") or {}).items()
+                    }),
+                )
+                for a in content["areas"]
+            )  # fmt: skip
+            kalman = KalmanSettings(**(content.get("kalman") or {}))
+            return cls(areas, float(content.get("gating_radius_px", 10.0)), kalman)
+        except (KeyError, TypeError) as err:
+            raise ConfigError(f"invalid tracker configuration: {err!r}") from err
+
+    @classmethod
+    def from_original_project(cls, content: dict) -> TrackerConfig:
+        """Areas and markers of the original tool's project JSON.
+
+        Its filter settings use that tool's own keys and pipeline order; they
+        are not carried over: the areas get this tracker's default filters,
+        to be tuned again.
+        """
+        try:
+            areas = []
+            for crop in content["crops"]:
+                x0, y0, x1, y1 = (int(v) for v in crop["area"])
+                names = tuple(str(m["name"]) for m in crop["markers"])
+                areas.append(Area(str(crop["name"]), (x0, y0, x1, y1), names))
+            return cls(tuple(areas))
+        except (KeyError, TypeError, ValueError) as err:
+            raise ConfigError(f"invalid original project JSON: {err!r}") from err
+
+    @classmethod
+    def load(cls, path: Path | str) -> TrackerConfig:
+        """Read a YAML configuration or an original project JSON."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+            if path.suffix.lower() == ".json":
+                return cls.from_original_project(json.loads(text))
+            content = yaml.safe_load(text)
+        except (OSError, json.JSONDecodeError, yaml.YAMLError) as err:
+            raise ConfigError(f"cannot read tracker configuration {path}: {err}") from err
+        if not isinstance(content, dict):
+            raise ConfigError(f"{path} must hold a mapping")
+        return cls.from_dict(content)
+
+
+def original_project_labels(content: dict) -> dict[str, tuple[float, float]]:
+    """Marker pixel positions (u, v) of an original project JSON (absolute image pixels)."""
+    labels = {}
+    for crop in content["crops"]:
+        x0, y0 = int(crop["area"][0]), int(crop["area"][1])
+        for marker in crop["markers"]:
+            row, col = marker["pos"]
+            labels[str(marker["name"])] = (x0 + float(col), y0 + float(row))
+    return labels

@@ -1,0 +1,292 @@
+"""Per-frame marker tracking: 2D prediction and correction, depth and 3D positions.
+
+`MarkerTracker(config, intrinsics)`:
+- `label(frame, positions)`: initial labels from user pixel positions, each
+  snapped to the nearest blob of its area within the gating radius;
+- `step(frame)`: for every marker, two predictions — pyramidal Lucas-Kanade
+  optical flow from the previous frame (rejected when LK's status fails or
+  its error is large) and a constant-velocity Kalman filter — are each
+  snapped to the nearest blob of the marker's area within the gate; the
+  estimates that found a blob are averaged (status DETECTED), otherwise the
+  Kalman prediction is kept (PREDICTED) until it has been unseen for
+  `lost_after` frames (LOST, NaN). Two markers claiming one blob: the one
+  closer to it keeps it, the other keeps its prediction. Depth is the median
+  of the valid aligned-depth pixels around the marker, a jump larger than
+  `max_depth_jump_m` from the marker's last depth is refused (the window
+  grows from 3x3 until it holds valid pixels); 3D positions
+  come from deprojection with the color intrinsics.
+
+Returns `rgbd_camera.frames.LabelledMarkers` (camera optical frame) and
+per-stage times (ms). The 3D articulated-model correction of the paper and
+automatic labelling are not part of this module yet.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from marker_tracker.config import TrackerConfig
+from marker_tracker.detection import Blobs, detect_blobs
+from rgbd_camera.camera_model import deproject_pixels
+from rgbd_camera.frames import CameraIntrinsics, LabelledMarkers, RgbdFrame
+
+STATUS_LOST, STATUS_DETECTED, STATUS_PREDICTED = 0, 1, 2  # rgbd_msgs/Marker constants
+# confidence reported per status: a blob this frame, a prediction only, nothing
+CONFIDENCE = np.array([0.0, 1.0, 0.5], dtype=np.float32)
+
+
+class TrackingError(ValueError):
+    """Labelling or frames that the tracker cannot use."""
+
+
+@dataclass(frozen=True)
+class TrackingSettings:
+    """lost_after: frames without a blob before a marker is LOST; LK window (px),
+    pyramid levels and largest accepted LK error; depth window half-size (px) and
+    largest accepted depth jump (m), accepted anyway after max_rejected_depths frames."""
+
+    lost_after: int = 30
+    flow_window_px: int = 15
+    flow_levels: int = 2
+    flow_max_error: float = 30.0
+    depth_window_px: int = 3
+    max_depth_jump_m: float = 0.08
+    max_rejected_depths: int = 10
+
+
+class _PixelKalman:
+    """Constant-velocity Kalman filters of all markers: state (u, v, du, dv) per frame."""
+
+    def __init__(self, n: int, process_noise: float, measurement_noise: float) -> None:
+        self.f = np.eye(4)
+        self.f[0, 2] = self.f[1, 3] = 1.0
+        self.q = np.eye(4) * process_noise
+        self.r = np.eye(2) * measurement_noise
+        self.x = np.zeros((n, 4))
+        self.p = np.tile(np.eye(4), (n, 1, 1))
+
+    def reset(self, index: int, pixel: np.ndarray) -> None:
+        self.x[index] = (pixel[0], pixel[1], 0.0, 0.0)
+        self.p[index] = np.eye(4)
+
+    def predict(self) -> np.ndarray:
+        self.x = self.x @ self.f.T
+        self.p = self.f @ self.p @ self.f.T + self.q
+        return self.x[:, :2].copy()
+
+    def update(self, index: int, pixel: np.ndarray) -> None:
+        p = self.p[index]
+        s = p[:2, :2] + self.r
+        gain = p[:, :2] @ np.linalg.inv(s)
+        self.x[index] += gain @ (pixel - self.x[index, :2])
+        self.p[index] = p - gain @ p[:2, :]
+
+
+class MarkerTracker:
+    """Labelled 2D/3D markers from RGBD frames."""
+
+    def __init__(
+        self,
+        config: TrackerConfig,
+        intrinsics: CameraIntrinsics,
+        settings: TrackingSettings | None = None,
+    ) -> None:
+        self.config = config
+        self.intrinsics = intrinsics
+        self.settings = settings or TrackingSettings()
+        self.names = config.marker_names
+        self._area_of = [i for i, a in enumerate(config.areas) for _ in a.markers]
+        n = len(self.names)
+        self._kalman = _PixelKalman(n, config.kalman.process_noise,
+                                    config.kalman.measurement_noise)  # fmt: skip
+        self._pixels = np.full((n, 2), np.nan)
+        self._depth = np.full(n, np.nan)
+        self._unseen = np.zeros(n, dtype=int)
+        self._rejected = np.zeros(n, dtype=int)
+        self._gray: np.ndarray | None = None
+        self.labelled = False
+
+    # ------------------------------------------------------------ helpers
+
+    def _blobs(self, frame: RgbdFrame) -> list[Blobs]:
+        return [detect_blobs(frame.color, frame.depth, frame.depth_scale_m, a)
+                for a in self.config.areas]  # fmt: skip
+
+    def _snap(self, estimate: np.ndarray, blobs: Blobs) -> tuple[int, float]:
+        """Index of the nearest blob within the gate (-1: none) and its distance."""
+        if blobs.centers.shape[0] == 0 or np.isnan(estimate).any():
+            return -1, np.inf
+        distances = np.linalg.norm(blobs.centers - estimate, axis=1)
+        best = int(np.argmin(distances))
+        if distances[best] > self.config.gating_radius_px:
+            return -1, np.inf
+        return best, float(distances[best])
+
+    @staticmethod
+    def _global_blob_ids(blobs: list[Blobs], tolerance_px: float = 1.0) -> list[np.ndarray]:
+        """An id per blob of each area; blobs within tolerance_px share one id."""
+        centers: list[np.ndarray] = []
+        ids = []
+        for area_blobs in blobs:
+            area_ids = np.empty(area_blobs.centers.shape[0], dtype=int)
+            for j, c in enumerate(area_blobs.centers):
+                match = next((k for k, other in enumerate(centers)
+                              if np.linalg.norm(other - c) <= tolerance_px), None)  # fmt: skip
+                if match is None:
+                    centers.append(c)
+                    match = len(centers) - 1
+                area_ids[j] = match
+            ids.append(area_ids)
+        return ids
+
+    def _gray_image(self, frame: RgbdFrame) -> np.ndarray:
+        code = cv2.COLOR_BGR2GRAY if frame.color_encoding == "bgr8" else cv2.COLOR_RGB2GRAY
+        return cv2.cvtColor(frame.color, code)
+
+    def _check(self, frame: RgbdFrame) -> None:
+        if (frame.intrinsics.width, frame.intrinsics.height) != (
+            self.intrinsics.width, self.intrinsics.height
+        ):  # fmt: skip
+            raise TrackingError(
+                f"frame is {frame.intrinsics.width}x{frame.intrinsics.height}; the tracker was"
+                f" set up for {self.intrinsics.width}x{self.intrinsics.height}"
+            )
+
+    # ----------------------------------------------------------- labelling
+
+    def label(self, frame: RgbdFrame, positions: dict[str, tuple[float, float]]) -> np.ndarray:
+        """Set the labels from pixel positions; returns the snapped pixels (n, 2).
+
+        Every marker of the configuration needs a position; one that finds no
+        blob within the gate keeps the given position (status PREDICTED next frame).
+        """
+        self._check(frame)
+        missing = [n for n in self.names if n not in positions]
+        if missing:
+            raise TrackingError(f"labels miss markers {missing}; every configured marker needs one")
+        blobs = self._blobs(frame)
+        for i, name in enumerate(self.names):
+            given = np.asarray(positions[name], dtype=np.float64)
+            index, _ = self._snap(given, blobs[self._area_of[i]])
+            pixel = blobs[self._area_of[i]].centers[index] if index >= 0 else given
+            self._pixels[i] = pixel
+            self._kalman.reset(i, pixel)
+            self._unseen[i] = 0 if index >= 0 else 1
+        self._depth[:] = np.nan
+        self._gray = self._gray_image(frame)
+        self.labelled = True
+        return self._pixels.copy()
+
+    # --------------------------------------------------------------- step
+
+    def step(self, frame: RgbdFrame) -> tuple[LabelledMarkers, dict[str, float]]:
+        """Track one frame; returns the markers and per-stage times (ms)."""
+        if not self.labelled:
+            raise TrackingError("the tracker has no labels yet: call label() first")
+        self._check(frame)
+        s = self.settings
+        t0 = time.perf_counter()
+        blobs = self._blobs(frame)
+        t1 = time.perf_counter()
+        gray = self._gray_image(frame)
+        kalman = self._kalman.predict()
+        flow = np.full_like(self._pixels, np.nan)
+        known = ~np.isnan(self._pixels).any(axis=1)
+        if known.any() and self._gray is not None:
+            points = self._pixels[known].astype(np.float32).reshape(-1, 1, 2)
+            moved, status, error = cv2.calcOpticalFlowPyrLK(
+                self._gray, gray, points, None, winSize=(s.flow_window_px, s.flow_window_px),
+                maxLevel=s.flow_levels,
+                criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.03),
+            )  # fmt: skip
+            good = (status.reshape(-1) == 1) & (error.reshape(-1) < s.flow_max_error)
+            values = moved.reshape(-1, 2).astype(np.float64)
+            values[~good] = np.nan
+            flow[known] = values
+        t2 = time.perf_counter()
+        n = len(self.names)
+        # blobs of overlapping areas are the same physical blob: claims are resolved
+        # on one global list, so a marker never takes a blob nearer another marker
+        global_id = self._global_blob_ids(blobs)
+        claims: dict[int, list[tuple[float, int]]] = {}
+        estimate = np.full((n, 2), np.nan)
+        for i in range(n):
+            area = self._area_of[i]
+            snapped = []
+            for guess in (flow[i], kalman[i]):
+                index, distance = self._snap(guess, blobs[area])
+                if index >= 0:
+                    snapped.append((distance, index))
+            if snapped:
+                distance, index = min(snapped)
+                claims.setdefault(global_id[area][index], []).append((distance, i))
+                estimate[i] = blobs[area].centers[index]
+        detected = np.zeros(n, dtype=bool)
+        for contenders in claims.values():
+            contenders.sort()
+            detected[contenders[0][1]] = True
+            for _, loser in contenders[1:]:
+                estimate[loser] = np.nan
+        status = np.full(n, STATUS_LOST, dtype=np.uint8)
+        for i in range(n):
+            if detected[i]:
+                self._kalman.update(i, estimate[i])
+                self._pixels[i] = estimate[i]
+                self._unseen[i] = 0
+                status[i] = STATUS_DETECTED
+                continue
+            self._unseen[i] += 1
+            if self._unseen[i] > s.lost_after:
+                self._pixels[i] = np.nan
+                continue
+            prediction = flow[i] if not np.isnan(flow[i]).any() else kalman[i]
+            self._pixels[i] = prediction
+            status[i] = STATUS_PREDICTED
+        self._gray = gray
+        t3 = time.perf_counter()
+        depth_m = self._lookup_depth(frame, status)
+        positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
+        t4 = time.perf_counter()
+        confidence = CONFIDENCE[status]
+        markers = LabelledMarkers(
+            stamp_ns=frame.stamp_ns, frame_number=frame.frame_number, names=self.names,
+            pixels=self._pixels.copy(), positions_m=positions, status=status,
+            confidence=confidence, frame_id=frame.frame_id,
+        )  # fmt: skip
+        timings = {"detection": (t1 - t0) * 1e3, "prediction": (t2 - t1) * 1e3,
+                   "correction": (t3 - t2) * 1e3, "depth_3d": (t4 - t3) * 1e3}  # fmt: skip
+        return markers, timings
+
+    def _lookup_depth(self, frame: RgbdFrame, status: np.ndarray) -> np.ndarray:
+        """Median valid depth (m) around each marker; NaN without one or after a jump."""
+        s = self.settings
+        h, w = frame.depth.shape
+        out = np.full(len(self.names), np.nan)
+        for i, (u, v) in enumerate(self._pixels):
+            if status[i] == STATUS_LOST or np.isnan(u):
+                continue
+            cu, cv = int(np.rint(u)), int(np.rint(v))
+            if not (0 <= cu < w and 0 <= cv < h):
+                continue
+            valid = np.zeros(0)
+            for r in range(1, s.depth_window_px + 1):  # grow until valid pixels are found
+                window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
+                valid = window[window > 0]
+                if valid.size:
+                    break
+            if not valid.size:
+                continue
+            depth = float(np.median(valid)) * frame.depth_scale_m
+            last = self._depth[i]
+            jump = not np.isnan(last) and abs(depth - last) > s.max_depth_jump_m
+            if jump and self._rejected[i] < s.max_rejected_depths:
+                self._rejected[i] += 1  # a jump: probably the background or an occluder
+                continue
+            self._rejected[i] = 0
+            out[i] = depth
+            self._depth[i] = depth
+        return out

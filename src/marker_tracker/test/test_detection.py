@@ -1,0 +1,64 @@
+"""Blob detection on rendered RGBD frames: sub-pixel centres, depth and size filters."""
+
+import numpy as np
+import pytest
+
+from marker_tracker.config import Area, AreaFilters
+from marker_tracker.detection import detect_blobs
+from rgbd_camera.camera_model import project_points
+from rgbd_camera.synthetic import (
+    EFFECT_PRESETS,
+    Capsule,
+    MarkerPatch,
+    SyntheticCamera,
+    d455_color_intrinsics,
+)
+
+INTRINSICS = d455_color_intrinsics()
+TRUNK = Capsule(np.array([0.0, -0.25, 1.0]), np.array([0.0, 0.25, 1.0]), 0.13, (0.3, 0.3, 0.35))
+FACING = np.array([0.0, 0.0, -1.0])
+CENTERS = np.array([[0.0, 0.0, 0.866], [0.05, -0.1, 0.872], [-0.06, 0.12, 0.88]])
+FILTERS = AreaFilters(threshold=(215, 255), blob_area_px=(3, 200), clahe_clip=0.0,
+                      blur_kernel_px=0)  # fmt: skip
+AREA = Area("thorax", (300, 100, 550, 400), ("a", "b", "c"), FILTERS)
+
+
+def render(markers, preset="easy", capsules=(TRUNK,)):
+    camera = SyntheticCamera(INTRINSICS, EFFECT_PRESETS[preset], seed=1)
+    return camera.render([(list(capsules), markers)], 0.0)
+
+
+@pytest.mark.parametrize("preset", ["ideal", "easy", "hard"])
+def test_every_marker_is_found_at_its_projection(preset):
+    color, depth = render([MarkerPatch(str(i), c, FACING) for i, c in enumerate(CENTERS)], preset)
+    blobs = detect_blobs(color, depth, 0.001, AREA)
+    expected = project_points(CENTERS, INTRINSICS)
+    assert blobs.centers.shape == (3, 2)
+    for center in expected:
+        distances = np.linalg.norm(blobs.centers - center, axis=1)
+        assert distances.min() < 0.3  # px; intensity-weighted sub-pixel centroid
+
+
+def test_depth_range_removes_the_background():
+    far = MarkerPatch("far", np.array([0.3, -0.2, 2.3]), FACING)  # on the back wall
+    near = MarkerPatch("near", CENTERS[0], FACING)
+    color, depth = render([far, near])
+    area = Area("all", (0, 0, 847, 479), ("near",), FILTERS)
+    blobs = detect_blobs(color, depth, 0.001, area)
+    assert blobs.centers.shape[0] == 1
+    np.testing.assert_allclose(blobs.centers[0], project_points(near.center[None], INTRINSICS)[0],
+                               atol=0.3)  # fmt: skip
+
+
+def test_blob_size_limits():
+    big = MarkerPatch("big", CENTERS[0], FACING, size_m=0.08)  # a white patch, not a marker
+    color, depth = render([big, MarkerPatch("ok", CENTERS[1], FACING)])
+    assert detect_blobs(color, depth, 0.001, AREA).centers.shape[0] == 1
+
+
+def test_empty_and_black_frames():
+    black = np.zeros((480, 848, 3), np.uint8)
+    no_depth = np.zeros((480, 848), np.uint16)
+    assert detect_blobs(black, no_depth, 0.001, AREA).centers.shape == (0, 2)
+    outside = Area("outside", (900, 500, 950, 600), ("x",), FILTERS)
+    assert detect_blobs(black, no_depth, 0.001, outside).centers.shape == (0, 2)

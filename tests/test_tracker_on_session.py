@@ -1,0 +1,119 @@
+"""The marker tracker on synthetic sessions, against their ground truth.
+
+Scope of the current tracker (2D prediction/correction + depth, no 3D model
+correction yet): the thorax, shoulder and deltoid markers must be tracked
+within the noise model; the forearm markers, which the forearm and hand hide
+for part of every cycle, are reported but not bounded yet.
+"""
+
+import numpy as np
+import pytest
+import yaml
+from rosbags.highlevel import AnyReader
+
+from biomech_pipeline.simulate import SessionSettings, write_session
+from marker_tracker.config import TrackerConfig
+from marker_tracker.tracker import STATUS_DETECTED, MarkerTracker, TrackingError
+from rgbd_camera import conversions as conv
+from rgbd_camera.frames import RgbdFrame
+from rgbd_camera.typestore import rgbd_typestore
+
+UPPER = ("xiph", "ster", "clavsc", "M1", "M2", "M3", "clavac", "delt")
+# Bounds from the noise model: depth SD 1 mm (easy) / 2 mm (hard) at 1 m, the
+# median over the valid pixels of a ~7x7 px marker, 1 mm quantization; 2D
+# centroids of 7-9 px squares with color noise: a few tenths of a pixel.
+BOUNDS = {"easy": {"rmse_3d_mm": 2.0, "p95_2d_px": 1.0, "availability": 0.85},
+          "hard": {"rmse_3d_mm": 3.0, "p95_2d_px": 1.5, "availability": 0.8}}  # fmt: skip
+
+
+def load(out):
+    frames, truth = [], {}
+    with AnyReader([out / "session"], default_typestore=rgbd_typestore()) as reader:
+        wanted = ("/camera/rgbd", "/ground_truth/markers")
+        connections = [c for c in reader.connections if c.topic in wanted]
+        for connection, _, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == wanted[0]:
+                frames.append(conv.rgbd_from_msg(msg, copy=True))
+            else:
+                markers = conv.markers_from_msg(msg)
+                truth[markers.frame_number] = markers
+    return frames, truth
+
+
+@pytest.fixture(scope="module", params=["easy", "hard"])
+def tracked(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp(f"track_{request.param}")
+    write_session(out, SessionSettings(duration_s=2.0, preset=request.param, seed=7,
+                                       camera_topics=False), progress=False)  # fmt: skip
+    frames, truth = load(out)
+    config = TrackerConfig.load(out / "tracker.yaml")
+    labels = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))["markers"]
+    tracker = MarkerTracker(config, frames[0].intrinsics)
+    tracker.label(frames[0], labels)
+    results = [(tracker.step(frame)[0], truth[frame.frame_number]) for frame in frames[1:]]
+    return request.param, tracker, results
+
+
+def upper_errors(tracker, results):
+    columns = [tracker.names.index(n) for n in UPPER]
+    pixel_errors, point_errors, seen, detected, swaps = [], [], 0, 0, 0
+    for markers, truth in results:
+        order = [truth.names.index(n) for n in markers.names]
+        true_pixels, true_points = truth.pixels[order], truth.positions_m[order]
+        for i in columns:
+            if truth.status[order[i]] != STATUS_DETECTED:
+                continue
+            seen += 1
+            if markers.status[i] != STATUS_DETECTED:
+                continue
+            detected += 1
+            distances = np.linalg.norm(true_pixels - markers.pixels[i], axis=1)
+            swaps += int(np.argmin(distances) != i)
+            pixel_errors.append(distances[i])
+            if not np.isnan(markers.positions_m[i]).any():
+                point_errors.append(markers.positions_m[i] - true_points[i])
+    return np.array(pixel_errors), np.array(point_errors), detected / seen, swaps
+
+
+def test_upper_markers_within_the_noise_model(tracked):
+    preset, tracker, results = tracked
+    pixel_errors, point_errors, availability, swaps = upper_errors(tracker, results)
+    bounds = BOUNDS[preset]
+    assert swaps == 0
+    assert availability >= bounds["availability"]
+    assert np.percentile(pixel_errors, 95) < bounds["p95_2d_px"]
+    rmse = 1000 * np.sqrt(np.mean(np.sum(point_errors**2, axis=1)))
+    assert rmse < bounds["rmse_3d_mm"], rmse
+
+
+def test_every_marker_has_a_status_and_nan_only_when_unknown(tracked):
+    _, tracker, results = tracked
+    for markers, _ in results:
+        assert set(np.unique(markers.status)) <= {0, 1, 2}
+        lost = markers.status == 0
+        assert np.isnan(markers.pixels[lost]).all()
+        assert len(markers.names) == len(tracker.names)
+
+
+def test_bad_frames_do_not_crash_the_tracker(tracked):
+    _, tracker, results = tracked
+    frame = results[-1][0]
+    intrinsics = tracker.intrinsics
+    black = RgbdFrame(frame.stamp_ns + 1, frame.frame_number + 1,
+                      np.zeros((480, 848, 3), np.uint8), np.zeros((480, 848), np.uint16), 0.001,
+                      intrinsics)  # fmt: skip
+    markers, _ = tracker.step(black)  # nothing visible, no depth
+    assert (markers.status != STATUS_DETECTED).all()
+    assert np.isnan(markers.positions_m).all()
+
+
+def test_tracker_refuses_unlabelled_use_and_incomplete_labels(tracked):
+    _, tracker, _ = tracked
+    fresh = MarkerTracker(tracker.config, tracker.intrinsics)
+    frame = RgbdFrame(0, 0, np.zeros((480, 848, 3), np.uint8), np.zeros((480, 848), np.uint16),
+                      0.001, tracker.intrinsics)  # fmt: skip
+    with pytest.raises(TrackingError, match="no labels yet"):
+        fresh.step(frame)
+    with pytest.raises(TrackingError, match=r"labels miss markers \['ster'"):
+        fresh.label(frame, {"xiph": (0.0, 0.0)})
