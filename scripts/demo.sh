@@ -32,4 +32,10 @@ python -m biomech_pipeline.analyze "$OUT/session/reference.c3d" --out "$OUT/resu
 echo "[demo] musculoskeletal analysis of the true camera-frame markers of the bag (60 Hz)"
 python -m biomech_pipeline.analyze "$OUT/session/session" --out "$OUT/results/camera_truth" \
     --mapping "$OUT/session/mapping.yaml" --markers-topic /ground_truth/markers --quiet
+echo "[demo] marker tracking of the RGBD frames (labels of frame 0 from labels.yaml)"
+python -m marker_tracker.track "$OUT/session/session" --config "$OUT/session/tracker.yaml" \
+    --labels "$OUT/session/labels.yaml" --out "$OUT/results/tracked" --quiet
+echo "[demo] musculoskeletal analysis of the tracked markers"
+python -m biomech_pipeline.analyze "$OUT/results/tracked" --out "$OUT/results/rgbd" \
+    --mapping "$OUT/session/mapping.yaml" --quiet
 python scripts/demo_summary.py "$OUT"

@@ -117,3 +117,40 @@ def test_tracker_refuses_unlabelled_use_and_incomplete_labels(tracked):
         fresh.step(frame)
     with pytest.raises(TrackingError, match=r"labels miss markers \['ster'"):
         fresh.label(frame, {"xiph": (0.0, 0.0)})
+
+
+def test_offline_tool_writes_markers_the_analysis_can_use(tmp_path):
+    from biomech_pipeline import analyze
+    from marker_tracker import track
+
+    out = tmp_path / "session"
+    write_session(out, SessionSettings(duration_s=1.0, preset="easy", seed=2,
+                                       camera_topics=False), progress=False)  # fmt: skip
+    tracked = tmp_path / "tracked"
+    arguments = [
+        str(out / "session"),
+        "--config",
+        str(out / "tracker.yaml"),
+        "--labels",
+        str(out / "labels.yaml"),
+        "--out",
+        str(tracked),
+        "--quiet",
+    ]
+    code = track.main(arguments)
+    assert code == 0
+    with AnyReader([tracked], default_typestore=rgbd_typestore()) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts == {"/markers": 59, "/tracker/timing": 59}  # frame 0 is the labelled one
+    results = tmp_path / "analysis"
+    assert analyze.main([str(tracked), "--out", str(results), "--mapping",
+                         str(out / "mapping.yaml"), "--quiet"]) == 0  # fmt: skip
+    assert (results / "q.csv").exists()
+
+
+def test_offline_tool_errors(tmp_path, capsys):
+    from marker_tracker import track
+
+    assert track.main([str(tmp_path), "--config", str(tmp_path / "none.yaml"), "--labels",
+                       str(tmp_path / "l.yaml"), "--out", str(tmp_path / "o")]) == 2  # fmt: skip
+    assert "cannot read tracker configuration" in capsys.readouterr().err

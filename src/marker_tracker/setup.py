@@ -24,6 +24,8 @@ setup(
     license="MIT",
     extras_require={"test": ["pytest"]},
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "track = marker_tracker.track:main",
+        ],
     },
 )

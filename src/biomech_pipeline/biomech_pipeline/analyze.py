@@ -6,7 +6,8 @@
 
 SESSION is a C3D file (markers in its lab frame, EMG and force sensor as
 analog channels) or a rosbag2 folder (`/markers` rgbd_msgs/MarkerArray in the
-camera frame, `/pedal/wrench`, `/emg/raw`). Frames stream through the same
+camera frame, of which markers DETECTED or MODEL_CORRECTED are used,
+`/pedal/wrench`, `/emg/raw`). Frames stream through the same
 per-frame pipeline as the live node, in time order and causally. Writes
 DIR/biomech (a rosbag2 of `/biomech/joint_states`, `/biomech/kinematics`,
 `/biomech/joint_torques`, `/biomech/muscle_forces`), one CSV per quantity
@@ -44,6 +45,10 @@ OUTPUT_TOPICS = {
     "/biomech/joint_torques": "rgbd_msgs/msg/JointTorques",
     "/biomech/muscle_forces": "rgbd_msgs/msg/MuscleForces",
 }
+
+
+# rgbd_msgs/Marker statuses whose positions are measurements (DETECTED, MODEL_CORRECTED)
+MEASURED_STATUS = (1, 3)
 
 
 class SessionError(ValueError):
@@ -156,11 +161,11 @@ def read_bag(path: Path, mapping: SessionMapping, topics: dict[str, str]) -> Ses
     emg_rate: list[float] = []
     # the EMG rate is needed before streaming: read it from the first block
     emg_connections = [c for c in connections if c.topic == topics["emg"]]
-    for connection, _, raw in reader.messages(connections=emg_connections):
-        emg_rate.append(
-            conv.emg_from_msg(reader.deserialize(raw, connection.msgtype)).sample_rate_hz
-        )
-        break
+    if emg_connections:  # (an empty list would make rosbags read every topic)
+        for connection, _, raw in reader.messages(connections=emg_connections):
+            block = conv.emg_from_msg(reader.deserialize(raw, connection.msgtype))
+            emg_rate.append(block.sample_rate_hz)
+            break
 
     def frames() -> Iterator[SessionFrame]:
         resampler = WrenchResampler()
@@ -181,6 +186,8 @@ def read_bag(path: Path, mapping: SessionMapping, topics: dict[str, str]) -> Ses
                     markers = conv.markers_from_msg(msg)
                     index = mapping.marker_index(markers.names)
                     lab = markers.positions_m @ rotation.T + translation
+                    # only measured markers feed the IK: predictions are the tracker's guesses
+                    lab[~np.isin(markers.status, MEASURED_STATUS)] = np.nan
                     emg = np.concatenate(pending, axis=1) if pending else None
                     pending = []
                     yield SessionFrame(
