@@ -13,9 +13,9 @@ from rosbags.highlevel import AnyReader
 
 from biomech_pipeline.simulate import SessionSettings, write_session
 from marker_tracker.config import TrackerConfig
-from marker_tracker.tracker import STATUS_DETECTED, MarkerTracker, TrackingError
+from marker_tracker.tracker import MarkerTracker, TrackingError
 from rgbd_camera import conversions as conv
-from rgbd_camera.frames import RgbdFrame
+from rgbd_camera.frames import MARKER_DETECTED, RgbdFrame
 from rgbd_camera.typestore import rgbd_typestore
 
 UPPER = ("xiph", "ster", "clavsc", "M1", "M2", "M3", "clavac", "delt")
@@ -62,10 +62,10 @@ def upper_errors(tracker, results):
         order = [truth.names.index(n) for n in markers.names]
         true_pixels, true_points = truth.pixels[order], truth.positions_m[order]
         for i in columns:
-            if truth.status[order[i]] != STATUS_DETECTED:
+            if truth.status[order[i]] != MARKER_DETECTED:
                 continue
             seen += 1
-            if markers.status[i] != STATUS_DETECTED:
+            if markers.status[i] != MARKER_DETECTED:
                 continue
             detected += 1
             distances = np.linalg.norm(true_pixels - markers.pixels[i], axis=1)
@@ -104,7 +104,7 @@ def test_bad_frames_do_not_crash_the_tracker(tracked):
                       np.zeros((480, 848, 3), np.uint8), np.zeros((480, 848), np.uint16), 0.001,
                       intrinsics)  # fmt: skip
     markers, _ = tracker.step(black)  # nothing visible, no depth
-    assert (markers.status != STATUS_DETECTED).all()
+    assert (markers.status != MARKER_DETECTED).all()
     assert np.isnan(markers.positions_m).all()
 
 

@@ -47,10 +47,6 @@ OUTPUT_TOPICS = {
 }
 
 
-# rgbd_msgs/Marker statuses whose positions are measurements (DETECTED, MODEL_CORRECTED)
-MEASURED_STATUS = (1, 3)
-
-
 class SessionError(ValueError):
     """A session file that cannot be analyzed (format, units, channels)."""
 
@@ -147,6 +143,7 @@ def read_bag(path: Path, mapping: SessionMapping, topics: dict[str, str]) -> Ses
     from rosbags.highlevel import AnyReader
 
     from rgbd_camera import conversions as conv
+    from rgbd_camera.frames import MEASURED_MARKER_STATUS
     from rgbd_camera.typestore import rgbd_typestore
 
     reader = AnyReader([path], default_typestore=rgbd_typestore())
@@ -187,7 +184,7 @@ def read_bag(path: Path, mapping: SessionMapping, topics: dict[str, str]) -> Ses
                     index = mapping.marker_index(markers.names)
                     lab = markers.positions_m @ rotation.T + translation
                     # only measured markers feed the IK: predictions are the tracker's guesses
-                    lab[~np.isin(markers.status, MEASURED_STATUS)] = np.nan
+                    lab[~np.isin(markers.status, MEASURED_MARKER_STATUS)] = np.nan
                     emg = np.concatenate(pending, axis=1) if pending else None
                     pending = []
                     yield SessionFrame(

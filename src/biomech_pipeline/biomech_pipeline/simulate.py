@@ -55,6 +55,8 @@ from biomech_pipeline.synthesis import (
 from rgbd_camera import conversions as conv
 from rgbd_camera.camera_model import project_points
 from rgbd_camera.frames import (
+    MARKER_DETECTED,
+    MARKER_LOST,
     EmgBlock,
     JointSample,
     KinematicsSample,
@@ -401,7 +403,7 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
                 n: [round(float(u), 2), round(float(v), 2)]
                 for n, (u, v) in zip(names, pixels, strict=True)
             }
-        status = np.where(seen, 1, 0).astype(np.uint8)
+        status = np.where(seen, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
         truth = LabelledMarkers(
             stamp, i, names, pixels, centers, status, np.ones(len(names), np.float32)
         )

@@ -32,9 +32,15 @@ import numpy as np
 from marker_tracker.config import TrackerConfig
 from marker_tracker.detection import Blobs, detect_blobs
 from rgbd_camera.camera_model import deproject_pixels
-from rgbd_camera.frames import CameraIntrinsics, LabelledMarkers, RgbdFrame
+from rgbd_camera.frames import (
+    MARKER_DETECTED,
+    MARKER_LOST,
+    MARKER_PREDICTED,
+    CameraIntrinsics,
+    LabelledMarkers,
+    RgbdFrame,
+)
 
-STATUS_LOST, STATUS_DETECTED, STATUS_PREDICTED = 0, 1, 2  # rgbd_msgs/Marker constants
 # confidence reported per status: a blob this frame, a prediction only, nothing
 CONFIDENCE = np.array([0.0, 1.0, 0.5], dtype=np.float32)
 
@@ -231,13 +237,13 @@ class MarkerTracker:
             detected[contenders[0][1]] = True
             for _, loser in contenders[1:]:
                 estimate[loser] = np.nan
-        status = np.full(n, STATUS_LOST, dtype=np.uint8)
+        status = np.full(n, MARKER_LOST, dtype=np.uint8)
         for i in range(n):
             if detected[i]:
                 self._kalman.update(i, estimate[i])
                 self._pixels[i] = estimate[i]
                 self._unseen[i] = 0
-                status[i] = STATUS_DETECTED
+                status[i] = MARKER_DETECTED
                 continue
             self._unseen[i] += 1
             if self._unseen[i] > s.lost_after:
@@ -245,7 +251,7 @@ class MarkerTracker:
                 continue
             prediction = flow[i] if not np.isnan(flow[i]).any() else kalman[i]
             self._pixels[i] = prediction
-            status[i] = STATUS_PREDICTED
+            status[i] = MARKER_PREDICTED
         self._gray = gray
         t3 = time.perf_counter()
         depth_m = self._lookup_depth(frame, status)
@@ -267,7 +273,7 @@ class MarkerTracker:
         h, w = frame.depth.shape
         out = np.full(len(self.names), np.nan)
         for i, (u, v) in enumerate(self._pixels):
-            if status[i] == STATUS_LOST or np.isnan(u):
+            if status[i] == MARKER_LOST or np.isnan(u):
                 continue
             cu, cv = int(np.rint(u)), int(np.rint(v))
             if not (0 <= cu < w and 0 <= cv < h):

@@ -22,6 +22,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# Marker status codes (the STATUS_* constants of rgbd_msgs/Marker).
+MARKER_LOST = 0
+MARKER_DETECTED = 1
+MARKER_PREDICTED = 2
+MARKER_MODEL_CORRECTED = 3
+# Statuses whose positions are measurements rather than predictions.
+MEASURED_MARKER_STATUS = (MARKER_DETECTED, MARKER_MODEL_CORRECTED)
+
 
 class FrameError(ValueError):
     """A container was built from inconsistent arrays (shape, dtype, length)."""
@@ -117,7 +125,7 @@ class LabelledMarkers:
     """Labelled markers of one camera frame.
 
     pixels: (n, 2) float64 [u, v]; positions_m: (n, 3) float64 in the optical
-    frame `frame_id`; status: (n,) uint8 (rgbd_msgs/Marker STATUS_*);
+    frame `frame_id`; status: (n,) uint8 (MARKER_* above);
     confidence: (n,) float32 in [0, 1] or NaN.
     """
 

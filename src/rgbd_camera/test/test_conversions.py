@@ -312,11 +312,14 @@ def test_markers_round_trip(n, backend, typestore):
 
 
 def test_marker_status_constants_match_the_interface(typestore):
+    from rgbd_camera import frames
     from rgbd_msgs.msg import Marker
 
     rosbags_marker = typestore.types["rgbd_msgs/msg/Marker"]
-    for name in ("STATUS_LOST", "STATUS_DETECTED", "STATUS_PREDICTED", "STATUS_MODEL_CORRECTED"):
-        assert getattr(Marker, name) == getattr(rosbags_marker, name)
+    for suffix in ("LOST", "DETECTED", "PREDICTED", "MODEL_CORRECTED"):
+        value = getattr(frames, f"MARKER_{suffix}")
+        assert getattr(Marker, f"STATUS_{suffix}") == value
+        assert getattr(rosbags_marker, f"STATUS_{suffix}") == value
     assert len({Marker.STATUS_LOST, Marker.STATUS_DETECTED, Marker.STATUS_PREDICTED,
                 Marker.STATUS_MODEL_CORRECTED}) == 4  # fmt: skip
 
