@@ -1,9 +1,10 @@
-"""Benchmark: per-frame musculoskeletal pipeline (smoothing, IK, ID, SO) on the default model.
+"""Benchmark: per-frame musculoskeletal pipeline (smoothing, IK, ID, SO), 34 and 31 muscles.
 
 Streams a 60 RPM hand-cycling-like motion (markers by forward kinematics +
 2 mm noise, a rotating hand force, 8 EMG channels) through
 `BiomechPipeline`, several runs, and prints per-stage median and p95 (ms)
-plus IK + ID + SO, for each static-optimization solver. Also prints how far
+plus IK + ID + SO, for each static-optimization solver, on the default model
+(34 muscles) and on its 31-muscle variant (the size of the Wu et al. model). Also prints how far
 OSQP's activations are from the exact (daqp) solution on the same frames.
 
 Usage (environment sourced): python benchmarks/bench_biomech.py [--runs 5] [--frames 600]
@@ -18,8 +19,8 @@ from machine import describe
 
 from biomech_pipeline.dynamics import HandForce
 from biomech_pipeline.model import BiomechModel
-from biomech_pipeline.model_builder import HAND_GRIP_MARKER, REFERENCE_POSE_ARM
-from biomech_pipeline.model_data import RECORDED_MUSCLES
+from biomech_pipeline.model_builder import HAND_GRIP_MARKER, REFERENCE_POSE_ARM, ModelOptions
+from biomech_pipeline.model_data import EXCLUDED_FOR_31_MUSCLES, RECORDED_MUSCLES
 from biomech_pipeline.pipeline import BiomechPipeline, PipelineSettings
 from biomech_pipeline.static_optimization import SoSettings
 
@@ -71,15 +72,24 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--frames", type=int, default=600)
     args = parser.parse_args()
-    model = BiomechModel.default()
-    frames = stream(model, args.frames, seed=0)
     print(describe())
-    print(f"model: default, {model.nq} DoF, {model.n_muscles} muscles, 13 markers;"
-          f" {args.runs} runs x {args.frames} frames\n")  # fmt: skip
+    variants = {
+        "default": ModelOptions(),
+        "31 muscles": ModelOptions(excluded_muscles=EXCLUDED_FOR_31_MUSCLES),
+    }
+    for label, options in variants.items():
+        model = BiomechModel.default(options)
+        print(f"model: {label}, {model.nq} DoF, {model.n_muscles} muscles, 13 markers;"
+              f" {args.runs} runs x {args.frames} frames\n")  # fmt: skip
+        report(model, stream(model, args.frames, seed=0), args.runs)
+
+
+def report(model: BiomechModel, frames: list[tuple], runs: int) -> None:
+    """Per-stage table for each solver on one model."""
     exact = None
     for solver in ("daqp", "osqp"):
         merged: dict[str, list[float]] = {}
-        for _ in range(args.runs):
+        for _ in range(runs):
             times, activations = run(model, solver, frames)
             for stage, values in times.items():
                 merged.setdefault(stage, []).extend(values)

@@ -83,7 +83,9 @@ class ModelOptions:
     whole-body mass in kg, used for segment lengths and inertia);
     thorax: "fixed" (10 DoF, thorax placed at thorax_origin_m in the lab) or
     "free" (6 more DoFs, thorax translations then rotations xyz);
-    muscles: include the muscles; reference_markers: include C7, T10, ...
+    muscles: include the muscles; excluded_muscles: names of
+    `model_data.MUSCLES` to leave out (e.g. a smaller set to match another
+    model); reference_markers: include C7, T10, ...
     """
 
     side: str = "right"
@@ -92,6 +94,7 @@ class ModelOptions:
     thorax: str = "fixed"
     thorax_origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     muscles: bool = True
+    excluded_muscles: tuple[str, ...] = ()
     reference_markers: bool = True
     scales: SegmentScales = SegmentScales()
 
@@ -102,6 +105,12 @@ class ModelOptions:
             raise ModelBuildError(f"side {self.side!r}; expected 'right' or 'left'")
         if self.thorax not in ("fixed", "free"):
             raise ModelBuildError(f"thorax {self.thorax!r}; expected 'fixed' or 'free'")
+        known = {spec.name for spec in data.MUSCLES}
+        unknown = sorted(set(self.excluded_muscles) - known)
+        if unknown:
+            raise ModelBuildError(
+                f"excluded_muscles {unknown} are not default-model muscles: {sorted(known)}"
+            )
         if not (0.5 < self.height_m < 2.5):
             raise ModelBuildError(f"height_m = {self.height_m}; expected a stature in metres")
         if not (10.0 < self.mass_kg < 300.0):
@@ -258,10 +267,14 @@ def _markers(options: ModelOptions, geo: _Geometry) -> str:
     return "\n".join(blocks)
 
 
-def _muscles(geo: _Geometry, tendon_slack: dict[str, tuple[float, float]]) -> str:
+def _muscles(
+    geo: _Geometry, tendon_slack: dict[str, tuple[float, float]], excluded: tuple[str, ...]
+) -> str:
     groups: dict[tuple[str, str], str] = {}
     blocks = []
     for spec in data.MUSCLES:
+        if spec.name in excluded:
+            continue
         key = (spec.origin[0], spec.insertion[0])
         group = groups.setdefault(key, f"{key[0]}_to_{key[1]}")
         optimal, slack = tendon_slack.get(spec.name, (spec.optimal_length_m, 0.05))
@@ -334,8 +347,9 @@ def build_biomod(options: ModelOptions | None = None) -> str:
     body = header + _skeleton(options, geo) + "\n" + _markers(options, geo)
     if not options.muscles:
         return body
-    slack = _fit_tendon_slack(body + "\n" + _muscles(geo, {}), options)
-    return body + "\n" + _muscles(geo, slack)
+    excluded = tuple(options.excluded_muscles)
+    slack = _fit_tendon_slack(body + "\n" + _muscles(geo, {}, excluded), options)
+    return body + "\n" + _muscles(geo, slack, excluded)
 
 
 def write_default_model(path: Path, options: ModelOptions | None = None) -> Path:

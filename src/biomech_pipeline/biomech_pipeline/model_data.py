@@ -205,6 +205,11 @@ MUSCLES = (
                476.0, 0.033, 0.0, via=(("radius", (-0.020, -0.045, 0.000)),)),
 )  # fmt: skip
 
+# Left out for a 31-muscle variant (as many muscles as the Wu et al. shoulder
+# model): subclavius, pectoralis minor and pronator quadratus; every DoF stays
+# actuated both ways (pronation by PT, scapula by SRA/TRP/RMN/RMJ/LVS).
+EXCLUDED_FOR_31_MUSCLES = ("SBCL", "PMN", "PQ")
+
 # Recorded EMG channels (paper §2.1) and the model muscle each one informs.
 RECORDED_MUSCLES = {
     "pectoralis_major": "PECM2",

@@ -70,12 +70,19 @@ def test_lab_frame_is_z_up(right_model):
     assert markers["ster"][0] > markers["C7"][0]  # subject faces lab +x
 
 
+@pytest.fixture(scope="module")
+def model_31_muscles():
+    return BiomechModel.default(ModelOptions(excluded_muscles=data.EXCLUDED_FOR_31_MUSCLES))
+
+
+@pytest.mark.parametrize("variant", ["default", "31_muscles"])
 @pytest.mark.parametrize("pose", ["reference", "neutral_flexed_elbow"])
-def test_every_dof_is_actuated_both_ways(right_model, pose):
+def test_every_dof_is_actuated_both_ways(right_model, model_31_muscles, variant, pose):
+    model = right_model if variant == "default" else model_31_muscles
     q = np.array(REFERENCE_POSE_ARM) if pose == "reference" else np.zeros(10)
     if pose != "reference":
         q[DOF_NAMES_ARM.index("ulna_RotZ")] = 1.0
-    arms = moment_arms(right_model, q)
+    arms = moment_arms(model, q)
     for j, dof in enumerate(DOF_NAMES_ARM):
         assert arms[:, j].max() > MOMENT_ARM_MIN_M, f"nothing moves {dof} positively"
         assert arms[:, j].min() < -MOMENT_ARM_MIN_M, f"nothing moves {dof} negatively"
@@ -91,6 +98,13 @@ ANATOMY = [
     ("PQ", "radius_RotY", 1), ("SUP", "radius_RotY", -1), ("INFSP", "humerus_RotY", -1),
     ("SUBSC", "humerus_RotY", 1), ("TRP1", "clavicle_RotX", -1), ("SRA2", "clavicle_RotY", 1),
 ]  # fmt: skip
+
+
+def test_excluded_muscles_are_left_out(model_31_muscles):
+    names = model_31_muscles.names.muscles
+    assert len(names) == 31
+    assert not set(data.EXCLUDED_FOR_31_MUSCLES) & set(names)
+    assert set(data.RECORDED_MUSCLES.values()) <= set(names)
 
 
 @pytest.mark.parametrize(("muscle", "dof", "sign"), ANATOMY)
@@ -120,6 +134,7 @@ def test_fibres_are_optimal_in_the_reference_pose(right_model):
         ({"thorax": "floating"}, "thorax 'floating'"),
         ({"height_m": 175.0}, "expected a stature in metres"),
         ({"mass_kg": 0.07}, "expected a body mass in kg"),
+        ({"excluded_muscles": ("BICEPS",)}, "are not default-model muscles"),
     ],
 )
 def test_bad_options(kwargs, match):
