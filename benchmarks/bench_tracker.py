@@ -1,6 +1,6 @@
 """Benchmark: marker tracker per frame at 848x480 on a synthetic session.
 
-Synthesizes a session (easy or hard preset), labels the first frame from its
+Synthesizes a session (easy or hard preset), labels the labelled frame from its
 labels file, tracks every frame several times, and prints per-stage median
 and p95 (ms). Also times the detection of the same areas with
 cv2.SimpleBlobDetector (same threshold / area / circularity / convexity
@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -26,6 +27,7 @@ from biomech_pipeline.simulate import SessionSettings, write_session
 from marker_tracker.config import Area, TrackerConfig
 from marker_tracker.detection import detect_blobs
 from marker_tracker.tracker import MarkerTracker
+from marker_tracker.tracking_model import TrackingModelSettings
 from rgbd_camera import conversions as conv
 from rgbd_camera.typestore import rgbd_typestore
 
@@ -50,6 +52,8 @@ def main() -> None:
     parser.add_argument("--preset", default="easy")
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--duration", type=float, default=4.0)
+    parser.add_argument("--tracking-model", action="store_true",
+                        help="with the 3D correction (the paper's four-segment model)")  # fmt: skip
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder)
@@ -62,11 +66,15 @@ def main() -> None:
                 frames.append(conv.rgbd_from_msg(reader.deserialize(raw, connection.msgtype),
                                                  copy=True))  # fmt: skip
         config = TrackerConfig.load(out / "tracker.yaml")
-        labels = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))["markers"]
+        content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    if args.tracking_model:
+        config = replace(config, tracking_model=TrackingModelSettings())
+    start = content["frame_number"]
+    frames = frames[start:]
     stages: dict[str, list[float]] = {}
     for _ in range(args.runs):
         tracker = MarkerTracker(config, frames[0].intrinsics)
-        tracker.label(frames[0], labels)
+        tracker.label(frames[0], content["markers"])
         for frame in frames[1:]:
             _, timings = tracker.step(frame)
             for stage, ms in timings.items():
@@ -88,7 +96,8 @@ def main() -> None:
         opencv.append((t2 - t1) * 1e3)
     print(describe())
     print(f"preset {args.preset}, {len(frames) - 1} frames x {args.runs} runs, 848x480, "
-          f"{len(config.marker_names)} markers in {len(config.areas)} areas\n")  # fmt: skip
+          f"{len(config.marker_names)} markers in {len(config.areas)} areas, 3D correction"
+          f" {'on' if args.tracking_model else 'off'}\n")  # fmt: skip
     print(f"{'stage':12s} {'median ms':>10s} {'p95 ms':>8s}")
     for stage, values in stages.items():
         print(f"{stage:12s} {np.median(values):10.3f} {np.percentile(values, 95):8.3f}")

@@ -163,11 +163,14 @@ def test_reference_c3d_reads_back(session):
     np.testing.assert_allclose(points, model.markers(kinematics[1].q)[: len(labels)], atol=1e-6)
 
 
-def test_setup_files_match_the_first_frame(session):
+def test_setup_files_match_the_first_frame_showing_every_marker(session):
     out, info = session
     _, _, markers, _ = truth(out, info)
-    labels = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))["markers"]
-    for name, pixel in zip(markers[0].names, markers[0].pixels, strict=True):
+    content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    labels, label_frame = content["markers"], content["frame_number"]
+    first_complete = next(i for i, m in enumerate(markers) if (m.status == 1).all())
+    assert label_frame == first_complete
+    for name, pixel in zip(markers[label_frame].names, markers[label_frame].pixels, strict=True):
         np.testing.assert_allclose(labels[name], pixel, atol=0.01)
     config = yaml.safe_load((out / "tracker.yaml").read_text(encoding="utf-8"))
     for area in config["areas"]:

@@ -1,10 +1,12 @@
 """The marker tracker on synthetic sessions, against their ground truth.
 
-Scope of the current tracker (2D prediction/correction + depth, no 3D model
-correction yet): the thorax, shoulder and deltoid markers must be tracked
-within the noise model; the forearm markers, which the forearm and hand hide
-for part of every cycle, are reported but not bounded yet.
+Scope: the thorax, shoulder and deltoid markers must be tracked within the
+noise model, with and without the 3D tracking model; the forearm markers,
+which the forearm and hand hide for part of every cycle, are reported but
+not bounded yet (the 3D correction does not recover them reliably yet).
 """
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from rosbags.highlevel import AnyReader
 from biomech_pipeline.simulate import SessionSettings, write_session
 from marker_tracker.config import TrackerConfig
 from marker_tracker.tracker import MarkerTracker, TrackingError
+from marker_tracker.tracking_model import TrackingModelSettings
 from rgbd_camera import conversions as conv
 from rgbd_camera.frames import MARKER_DETECTED, RgbdFrame
 from rgbd_camera.typestore import rgbd_typestore
@@ -41,18 +44,22 @@ def load(out):
     return frames, truth
 
 
-@pytest.fixture(scope="module", params=["easy", "hard"])
+@pytest.fixture(scope="module", params=["easy", "hard", "easy_with_model"])
 def tracked(request, tmp_path_factory):
+    preset = request.param.removesuffix("_with_model")
     out = tmp_path_factory.mktemp(f"track_{request.param}")
-    write_session(out, SessionSettings(duration_s=2.0, preset=request.param, seed=7,
+    write_session(out, SessionSettings(duration_s=2.0, preset=preset, seed=7,
                                        camera_topics=False), progress=False)  # fmt: skip
     frames, truth = load(out)
     config = TrackerConfig.load(out / "tracker.yaml")
-    labels = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))["markers"]
+    if request.param.endswith("_with_model"):
+        config = replace(config, tracking_model=TrackingModelSettings())
+    content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    start = content["frame_number"]
     tracker = MarkerTracker(config, frames[0].intrinsics)
-    tracker.label(frames[0], labels)
-    results = [(tracker.step(frame)[0], truth[frame.frame_number]) for frame in frames[1:]]
-    return request.param, tracker, results
+    tracker.label(frames[start], content["markers"])
+    results = [(tracker.step(frame)[0], truth[frame.frame_number]) for frame in frames[start + 1 :]]
+    return preset, tracker, results
 
 
 def upper_errors(tracker, results):
@@ -90,7 +97,7 @@ def test_upper_markers_within_the_noise_model(tracked):
 def test_every_marker_has_a_status_and_nan_only_when_unknown(tracked):
     _, tracker, results = tracked
     for markers, _ in results:
-        assert set(np.unique(markers.status)) <= {0, 1, 2}
+        assert set(np.unique(markers.status)) <= {0, 1, 2, 3}
         lost = markers.status == 0
         assert np.isnan(markers.pixels[lost]).all()
         assert len(markers.names) == len(tracker.names)
@@ -106,6 +113,15 @@ def test_bad_frames_do_not_crash_the_tracker(tracked):
     markers, _ = tracker.step(black)  # nothing visible, no depth
     assert (markers.status != MARKER_DETECTED).all()
     assert np.isnan(markers.positions_m).all()
+
+
+def test_the_tracking_model_is_built_from_the_labelled_frame(tracked):
+    _, tracker, results = tracked
+    if tracker.config.tracking_model is None:
+        assert tracker.model is None
+        return
+    assert tracker.model is not None  # the labelled frame shows every marker
+    assert any((markers.status == 3).any() for markers, _ in results)  # model-placed markers
 
 
 def test_tracker_refuses_unlabelled_use_and_incomplete_labels(tracked):
@@ -141,7 +157,9 @@ def test_offline_tool_writes_markers_the_analysis_can_use(tmp_path):
     assert code == 0
     with AnyReader([tracked], default_typestore=rgbd_typestore()) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert counts == {"/markers": 59, "/tracker/timing": 59}  # frame 0 is the labelled one
+    start = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))["frame_number"]
+    tracked_frames = 60 - start - 1  # frames after the labelled one
+    assert counts == {"/markers": tracked_frames, "/tracker/timing": tracked_frames}
     results = tmp_path / "analysis"
     assert analyze.main([str(tracked), "--out", str(results), "--mapping",
                          str(out / "mapping.yaml"), "--quiet"]) == 0  # fmt: skip

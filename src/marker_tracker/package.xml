@@ -15,6 +15,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-biorbd-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

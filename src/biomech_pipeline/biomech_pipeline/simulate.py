@@ -16,7 +16,8 @@ Writes DIR/
   RGBD + reference markers) with EMG and force analogs at 2160 Hz;
 - `static.c3d` (anatomical pose for scaling), `mvc_1.c3d`, `mvc_2.c3d`
   (maximal-effort EMG);
-- `labels.yaml` (first-frame pixel positions: what a user clicks),
+- `labels.yaml` (pixel positions on the first frame showing every marker, and
+  that frame's number: what a user clicks),
   `tracker.yaml` (areas around thorax / shoulder / arm with filter settings),
   `mapping.yaml` (for `biomech_pipeline.analyze`), `session.json` (time base,
   camera-to-lab transform, intrinsics, settings, MVC values).
@@ -398,7 +399,8 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
         visibility[i] = seen
         all_pixels.append(pixels)
         names = tuple(p.name for p in patches)
-        if i == 0:
+        if not labels and (seen.all() or i == n_frames - 1):  # a frame showing every marker
+            label_frame = i
             labels = {
                 n: [round(float(u), 2), round(float(v), 2)]
                 for n, (u, v) in zip(names, pixels, strict=True)
@@ -462,7 +464,8 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
         trial = synthesize_emg(np.tile(sprint, (8, 1)), emg_settings, rng)
         _write_analog_c3d(out_dir / f"mvc_{k}.c3d", channels, trial, emg_settings.rate_hz)
     (out_dir / "labels.yaml").write_text(
-        yaml.safe_dump({"frame_number": 0, "markers": labels}, sort_keys=False), encoding="utf-8"
+        yaml.safe_dump({"frame_number": label_frame, "markers": labels}, sort_keys=False),
+        encoding="utf-8",
     )
     (out_dir / "tracker.yaml").write_text(
         yaml.safe_dump(_tracker_config(names, np.array(all_pixels)), sort_keys=False),

@@ -15,6 +15,17 @@
           blur_kernel_px: 3                        # Gaussian blur kernel (0: off)
     gating_radius_px: 10.0                         # snap distance to a blob
     kalman: {process_noise: 1.0, measurement_noise: 0.005}
+    tracking_model:                                # 3D correction (optional)
+      segments:                                    # root first, parents before children
+        - {name: thorax, markers: [xiph, ster, clavsc], translations: xyz, rotations: xyz}
+        - {name: shoulder, parent: thorax, joint_at: clavsc, markers: [M1, M2, M3, clavac]}
+        - ...
+      noise_factor: 1.0e-8                         # biorbd EKF settings
+      error_factor: 1.0e-5
+      min_markers: 4                               # fewest detected markers for an update
+
+`tracking_model: {}` selects the paper's four segments for the 13-marker set
+(`tracking_model.DEFAULT_SEGMENTS`); without the key there is no 3D correction.
 
 `TrackerConfig.load(path)` also reads the areas and markers of the original
 tool's project JSON (`crops: [{name, area: [x_min, y_min, x_max, y_max],
@@ -29,6 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
+
+from marker_tracker.tracking_model import TrackingModelError, TrackingModelSettings
 
 
 class ConfigError(ValueError):
@@ -96,12 +109,19 @@ class TrackerConfig:
     areas: tuple[Area, ...]
     gating_radius_px: float = 10.0
     kalman: KalmanSettings = field(default_factory=KalmanSettings)
+    tracking_model: TrackingModelSettings | None = None
 
     def __post_init__(self) -> None:
         names = [m for a in self.areas for m in a.markers]
         duplicates = sorted({m for m in names if names.count(m) > 1})
         if duplicates:
             raise ConfigError(f"markers {duplicates} are listed in several areas")
+        if self.tracking_model is not None:
+            unknown = sorted(set(self.tracking_model.marker_names) - set(names))
+            if unknown:
+                raise ConfigError(
+                    f"tracking_model markers {unknown} are in no area; area markers: {names}"
+                )
         if self.gating_radius_px <= 0:
             raise ConfigError("gating_radius_px must be positive")
 
@@ -127,9 +147,14 @@ class TrackerConfig:
                 for a in content["areas"]
             )  # fmt: skip
             kalman = KalmanSettings(**(content.get("kalman") or {}))
-            return cls(areas, float(content.get("gating_radius_px", 10.0)), kalman)
+            model = content.get("tracking_model")
+            if model is not None:
+                model = TrackingModelSettings.from_dict(model)
+            return cls(areas, float(content.get("gating_radius_px", 10.0)), kalman, model)
         except (KeyError, TypeError) as err:
             raise ConfigError(f"invalid tracker configuration: {err!r}") from err
+        except TrackingModelError as err:
+            raise ConfigError(str(err)) from err
 
     @classmethod
     def from_original_project(cls, content: dict) -> TrackerConfig:

@@ -3,9 +3,11 @@
     python -m marker_tracker.track BAG --config tracker.yaml --labels labels.yaml --out OUT
         [--rgbd-topic /camera/rgbd] [--quiet]
 
-Reads `rgbd_msgs/RGBD` frames from a rosbag2, labels the first frame from the
-labels file (`markers: {name: [u, v]}`, the pixels a user clicks), tracks
-every following frame and writes OUT (a rosbag2) with `/markers` (rgbd_msgs/MarkerArray,
+Reads `rgbd_msgs/RGBD` frames from a rosbag2, labels one frame from the
+labels file (`markers: {name: [u, v]}`, the pixels a user clicks, and
+optionally `frame_number:` of the frame they were clicked on, default the
+first frame; frames before it are not tracked), tracks every following
+frame and writes OUT (a rosbag2) with `/markers` (rgbd_msgs/MarkerArray,
 camera optical frame, stamps and frame numbers of the input frames) and
 `/tracker/timing` (rgbd_msgs/StageTimings). Frames that cannot be used are
 counted and skipped; the summary says how many.
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
@@ -28,17 +31,28 @@ OUTPUT_TOPICS = {
 }
 
 
-def read_labels(path: Path) -> dict[str, tuple[float, float]]:
-    """Marker pixel positions of a labels YAML (`markers: {name: [u, v]}`)."""
+@dataclass(frozen=True)
+class Labels:
+    """Marker pixel positions (u, v) and the frame they were given on (None: the first)."""
+
+    positions: dict[str, tuple[float, float]]
+    frame_number: int | None = None
+
+
+def read_labels(path: Path) -> Labels:
+    """A labels YAML (`markers: {name: [u, v]}`, optional `frame_number`)."""
     try:
         content = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-        return {str(k): (float(v[0]), float(v[1])) for k, v in content["markers"].items()}
-    except (OSError, yaml.YAMLError, KeyError, TypeError, IndexError, ValueError) as err:
+        positions = {str(k): (float(v[0]), float(v[1])) for k, v in content["markers"].items()}
+        frame = content.get("frame_number")
+        return Labels(positions, None if frame is None else int(frame))
+    except (OSError, yaml.YAMLError, KeyError, TypeError, IndexError, ValueError,
+            AttributeError) as err:  # fmt: skip
         raise TrackingError(f"cannot read labels {path}: {err!r}") from err
 
 
 def track_bag(
-    bag: Path, config: TrackerConfig, labels: dict, out: Path, topic: str, progress: bool
+    bag: Path, config: TrackerConfig, labels: Labels, out: Path, topic: str, progress: bool
 ) -> dict[str, int]:
     """Track every frame of `bag` into `out`; returns frame counts."""
     from rosbags.highlevel import AnyReader
@@ -52,7 +66,7 @@ def track_bag(
         raise TrackingError(f"{out} exists; choose another --out")
     typestore = rgbd_typestore()
     backend = conv.RosbagsBackend(typestore)
-    counts = {"frames_in": 0, "frames_tracked": 0, "frames_skipped": 0}
+    counts = {"frames_in": 0, "frames_tracked": 0, "frames_skipped": 0, "frames_before_labels": 0}
     with AnyReader([Path(bag)], default_typestore=typestore) as reader:
         connections = [c for c in reader.connections if c.topic == topic]
         if not connections:
@@ -69,8 +83,12 @@ def track_bag(
                 try:
                     frame = conv.rgbd_from_msg(reader.deserialize(raw, connection.msgtype))
                     if tracker is None:
+                        if (labels.frame_number is not None
+                                and frame.frame_number < labels.frame_number):  # fmt: skip
+                            counts["frames_before_labels"] += 1
+                            continue
                         tracker = MarkerTracker(config, frame.intrinsics)
-                        tracker.label(frame, labels)
+                        tracker.label(frame, labels.positions)
                         continue
                     markers, timings = tracker.step(frame)
                 except (conv.ConversionError, TrackingError) as err:
@@ -98,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="track", description=__doc__.splitlines()[0])
     parser.add_argument("bag", type=Path)
     parser.add_argument("--config", type=Path, required=True, help="tracker YAML or project JSON")
-    parser.add_argument("--labels", type=Path, required=True, help="labels YAML of frame 1")
+    parser.add_argument("--labels", type=Path, required=True, help="labels YAML")
     parser.add_argument("--out", type=Path, required=True, help="rosbag2 folder to create")
     parser.add_argument("--rgbd-topic", default="/camera/rgbd")
     parser.add_argument("--quiet", action="store_true")
@@ -111,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"track: {err}", file=sys.stderr)
         return 2
     print(f"track: {counts['frames_tracked']} of {counts['frames_in']} frames tracked"
-          f" ({counts['frames_skipped']} skipped) -> {args.out}")  # fmt: skip
+          f" ({counts['frames_skipped']} skipped, {counts['frames_before_labels']} before the"
+          f" labelled frame) -> {args.out}")  # fmt: skip
     return 0
 
 

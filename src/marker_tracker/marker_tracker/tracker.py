@@ -16,9 +16,24 @@
   grows from 3x3 until it holds valid pixels); 3D positions
   come from deprojection with the color intrinsics.
 
+3D correction (paper §2.2.4), when the configuration has a tracking model:
+the model is built from the first frame where every marker was detected
+with a depth; then every frame its EKF takes the detected markers' 3D
+positions, forward kinematics gives all markers, and their reprojections
+go through a second gating — a marker without a blob so far that finds a
+free blob near its reprojection is DETECTED again, one that does not is
+MODEL_CORRECTED (reprojected pixel, model 3D position) while its segment
+still has a detected marker or it has been unseen for at most `lost_after`
+frames. Before the update, a detected marker farther than `model_reject_px`
+from the model's prediction is refused (its blob is probably another
+marker's). The final
+pixels seed the next frame's Kalman and optical flow. Detected markers
+without a valid depth take the model's depth along their ray. If the model
+drifts from the detected markers (median distance above
+`model_reset_distance_m`) its EKF restarts from a least-squares fit.
+
 Returns `rgbd_camera.frames.LabelledMarkers` (camera optical frame) and
-per-stage times (ms). The 3D articulated-model correction of the paper and
-automatic labelling are not part of this module yet.
+per-stage times (ms).
 """
 
 from __future__ import annotations
@@ -31,18 +46,21 @@ import numpy as np
 
 from marker_tracker.config import TrackerConfig
 from marker_tracker.detection import Blobs, detect_blobs
-from rgbd_camera.camera_model import deproject_pixels
+from marker_tracker.tracking_model import TrackingModel
+from rgbd_camera.camera_model import deproject_pixels, project_points
 from rgbd_camera.frames import (
     MARKER_DETECTED,
     MARKER_LOST,
+    MARKER_MODEL_CORRECTED,
     MARKER_PREDICTED,
     CameraIntrinsics,
     LabelledMarkers,
     RgbdFrame,
 )
 
-# confidence reported per status: a blob this frame, a prediction only, nothing
-CONFIDENCE = np.array([0.0, 1.0, 0.5], dtype=np.float32)
+# confidence reported per status (LOST, DETECTED, PREDICTED, MODEL_CORRECTED):
+# a blob this frame; a 2D prediction only; the articulated model's estimate
+CONFIDENCE = np.array([0.0, 1.0, 0.3, 0.6], dtype=np.float32)
 
 
 class TrackingError(ValueError):
@@ -53,7 +71,10 @@ class TrackingError(ValueError):
 class TrackingSettings:
     """lost_after: frames without a blob before a marker is LOST; LK window (px),
     pyramid levels and largest accepted LK error; depth window half-size (px) and
-    largest accepted depth jump (m), accepted anyway after max_rejected_depths frames."""
+    largest accepted depth jump (m), accepted anyway after max_rejected_depths frames;
+    3D correction: gate (px) of the second gating around model reprojections,
+    largest distance (px) of a detected marker from the model's prediction, and the
+    model-to-detection median distance (m) that restarts the EKF."""
 
     lost_after: int = 30
     flow_window_px: int = 15
@@ -62,6 +83,9 @@ class TrackingSettings:
     depth_window_px: int = 3
     max_depth_jump_m: float = 0.08
     max_rejected_depths: int = 10
+    model_gate_px: float = 15.0
+    model_reject_px: float = 12.0
+    model_reset_distance_m: float = 0.03
 
 
 class _PixelKalman:
@@ -115,6 +139,17 @@ class MarkerTracker:
         self._rejected = np.zeros(n, dtype=int)
         self._gray: np.ndarray | None = None
         self.labelled = False
+        spec = config.tracking_model
+        self._model: TrackingModel | None = None
+        self._model_order = (
+            np.array([self.names.index(m) for m in spec.marker_names]) if spec else None
+        )
+        self._segment_members = (
+            [np.array([self.names.index(m) for m in seg.markers]) for seg in spec.segments]
+            if spec
+            else []
+        )
+        self.model_resets = 0
 
     # ------------------------------------------------------------ helpers
 
@@ -122,13 +157,16 @@ class MarkerTracker:
         return [detect_blobs(frame.color, frame.depth, frame.depth_scale_m, a)
                 for a in self.config.areas]  # fmt: skip
 
-    def _snap(self, estimate: np.ndarray, blobs: Blobs) -> tuple[int, float]:
-        """Index of the nearest blob within the gate (-1: none) and its distance."""
+    def _snap(
+        self, estimate: np.ndarray, blobs: Blobs, gate_px: float | None = None
+    ) -> tuple[int, float]:
+        """Index of the nearest blob within the gate (default: the configured gating
+        radius; -1: none) and its distance."""
         if blobs.centers.shape[0] == 0 or np.isnan(estimate).any():
             return -1, np.inf
         distances = np.linalg.norm(blobs.centers - estimate, axis=1)
         best = int(np.argmin(distances))
-        if distances[best] > self.config.gating_radius_px:
+        if distances[best] > (gate_px or self.config.gating_radius_px):
             return -1, np.inf
         return best, float(distances[best])
 
@@ -169,6 +207,8 @@ class MarkerTracker:
 
         Every marker of the configuration needs a position; one that finds no
         blob within the gate keeps the given position (status PREDICTED next frame).
+        The tracking model is built from this frame when every marker found a
+        blob with a depth, otherwise from the first frame where all are detected.
         """
         self._check(frame)
         missing = [n for n in self.names if n not in positions]
@@ -184,8 +224,21 @@ class MarkerTracker:
             self._unseen[i] = 0 if index >= 0 else 1
         self._depth[:] = np.nan
         self._gray = self._gray_image(frame)
+        self._model = None
         self.labelled = True
+        if self._model_order is not None:  # the tracking model from this frame, if complete
+            status = np.where(self._unseen == 0, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
+            positions = deproject_pixels(self._pixels, self._lookup_depth(frame, status),
+                                         self.intrinsics)  # fmt: skip
+            if np.isfinite(positions[self._model_order]).all():
+                self._model = TrackingModel(self.config.tracking_model,
+                                            positions[self._model_order])  # fmt: skip
         return self._pixels.copy()
+
+    @property
+    def model(self) -> TrackingModel | None:
+        """The 3D tracking model once built (None before, or without one configured)."""
+        return self._model
 
     # --------------------------------------------------------------- step
 
@@ -240,7 +293,6 @@ class MarkerTracker:
         status = np.full(n, MARKER_LOST, dtype=np.uint8)
         for i in range(n):
             if detected[i]:
-                self._kalman.update(i, estimate[i])
                 self._pixels[i] = estimate[i]
                 self._unseen[i] = 0
                 status[i] = MARKER_DETECTED
@@ -257,22 +309,117 @@ class MarkerTracker:
         depth_m = self._lookup_depth(frame, status)
         positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
         t4 = time.perf_counter()
+        if self._model_order is not None:
+            claimed = {global_id[self._area_of[i]][self._blob_index(blobs, i)]
+                       for i in range(n) if status[i] == MARKER_DETECTED}  # fmt: skip
+            positions = self._correct_3d(frame, blobs, global_id, claimed, status, positions)
+        t5 = time.perf_counter()
+        for i in range(n):  # the final pixels correct the Kalman filters
+            if status[i] in (MARKER_DETECTED, MARKER_MODEL_CORRECTED):
+                self._kalman.update(i, self._pixels[i])
+        t6 = time.perf_counter()
         confidence = CONFIDENCE[status]
         markers = LabelledMarkers(
             stamp_ns=frame.stamp_ns, frame_number=frame.frame_number, names=self.names,
             pixels=self._pixels.copy(), positions_m=positions, status=status,
             confidence=confidence, frame_id=frame.frame_id,
         )  # fmt: skip
-        timings = {"detection": (t1 - t0) * 1e3, "prediction": (t2 - t1) * 1e3,
-                   "correction": (t3 - t2) * 1e3, "depth_3d": (t4 - t3) * 1e3}  # fmt: skip
+        timings = {
+            "detection": (t1 - t0) * 1e3,
+            "prediction": (t2 - t1) * 1e3,
+            "correction": (t3 - t2 + t6 - t5) * 1e3,
+            "depth_3d": (t4 - t3) * 1e3,
+        }
+        if self._model_order is not None:
+            timings["model_3d"] = (t5 - t4) * 1e3
         return markers, timings
 
-    def _lookup_depth(self, frame: RgbdFrame, status: np.ndarray) -> np.ndarray:
-        """Median valid depth (m) around each marker; NaN without one or after a jump."""
+    def _blob_index(self, blobs: list[Blobs], i: int) -> int:
+        """Index of the blob of marker i's area at its current pixel (it was snapped to it)."""
+        centers = blobs[self._area_of[i]].centers
+        return int(np.argmin(np.linalg.norm(centers - self._pixels[i], axis=1)))
+
+    def _correct_3d(
+        self,
+        frame: RgbdFrame,
+        blobs: list[Blobs],
+        global_id: list[np.ndarray],
+        claimed: set[int],
+        status: np.ndarray,
+        positions: np.ndarray,
+    ) -> np.ndarray:
+        """The 3D correction (module docstring); updates status and pixels in place."""
+        s = self.settings
+        order = self._model_order
+        measured = positions.copy()
+        measured[status != MARKER_DETECTED] = np.nan
+        if self._model is None:
+            if np.isfinite(measured[order]).all():
+                self._model = TrackingModel(self.config.tracking_model, measured[order])
+            return positions
+        in_model = np.zeros(len(self.names), dtype=bool)
+        in_model[order] = True
+        # innovation gate: a detection far from the model's prediction is probably
+        # another marker's blob; it neither feeds the model nor counts as detected
+        predicted = np.full((len(self.names), 2), np.nan)
+        predicted[order] = project_points(self._model.predicted_markers(), self.intrinsics)
+        far = np.linalg.norm(self._pixels - predicted, axis=1) > s.model_reject_px
+        for i in np.flatnonzero(in_model & (status == MARKER_DETECTED) & far):
+            claimed.discard(global_id[self._area_of[i]][self._blob_index(blobs, i)])
+            status[i] = MARKER_PREDICTED
+            self._unseen[i] = 1
+            measured[i] = np.nan
+        fk_model, updated = self._model.step(measured[order])
+        if not updated:
+            return positions
+        fk = np.full((len(self.names), 3), np.nan)
+        fk[order] = fk_model
+        valid = np.isfinite(measured).all(axis=1)
+        distance = np.linalg.norm(fk[valid] - measured[valid], axis=1)
+        if distance.size and np.median(distance) > s.model_reset_distance_m:
+            self._model.restart(measured[order])
+            self.model_resets += 1
+            fk[order] = self._model.markers()
+        fk_pixels = np.full((len(self.names), 2), np.nan)
+        fk_pixels[order] = project_points(fk[order], self.intrinsics)
+        segment_seen = [bool((status[m] == MARKER_DETECTED).any()) for m in self._segment_members]
+        seen_of = {int(i): seen for m, seen in zip(self._segment_members, segment_seen,
+                                                    strict=True) for i in m}  # fmt: skip
+        refound = []
+        for i in np.flatnonzero(in_model & (status != MARKER_DETECTED)):
+            area = self._area_of[i]
+            index, _ = self._snap(fk_pixels[i], blobs[area], s.model_gate_px)
+            if index >= 0 and global_id[area][index] not in claimed:
+                claimed.add(global_id[area][index])
+                self._pixels[i] = blobs[area].centers[index]
+                status[i] = MARKER_DETECTED
+                self._unseen[i] = 0
+                refound.append(i)
+            elif seen_of[int(i)] or self._unseen[i] <= s.lost_after:
+                self._pixels[i] = fk_pixels[i]
+                status[i] = MARKER_MODEL_CORRECTED
+                positions[i] = fk[i]
+        if refound:
+            depth_m = self._lookup_depth(frame, status, np.array(refound))
+            positions[refound] = deproject_pixels(self._pixels[refound], depth_m[refound],
+                                                  self.intrinsics)  # fmt: skip
+        # detected markers without a usable depth: the model's depth along their ray
+        no_depth = in_model & (status == MARKER_DETECTED) & np.isnan(positions).any(axis=1)
+        if no_depth.any():
+            positions[no_depth] = deproject_pixels(self._pixels[no_depth], fk[no_depth, 2],
+                                                   self.intrinsics)  # fmt: skip
+        return positions
+
+    def _lookup_depth(
+        self, frame: RgbdFrame, status: np.ndarray, which: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Median valid depth (m) around markers (`which`, default all); NaN without
+        one or after a jump."""
         s = self.settings
         h, w = frame.depth.shape
         out = np.full(len(self.names), np.nan)
-        for i, (u, v) in enumerate(self._pixels):
+        for i in range(len(self.names)) if which is None else which:
+            u, v = self._pixels[i]
             if status[i] == MARKER_LOST or np.isnan(u):
                 continue
             cu, cv = int(np.rint(u)), int(np.rint(v))

@@ -27,6 +27,23 @@ def test_yaml_round_trip(tmp_path):
     assert config.gating_radius_px == 12.0
 
 
+def test_tracking_model_section(tmp_path):
+    from marker_tracker.tracking_model import TrackingModelSettings
+
+    custom = TrackingModelSettings.from_dict({
+        "segments": [{"name": "trunk", "markers": ["xiph", "ster"], "translations": "xyz"},
+                     {"name": "arm", "parent": "trunk", "joint_at": "ster", "markers": ["delt"]}],
+        "noise_factor": 1e-6,
+    })  # fmt: skip
+    content = dict(CONFIG, tracking_model=custom.to_dict())
+    path = tmp_path / "tracker.yaml"
+    path.write_text(yaml.safe_dump(content), encoding="utf-8")
+    config = TrackerConfig.load(path)
+    assert config.tracking_model == custom
+    assert config.tracking_model.segments[1].joint_at == "ster"
+    assert TrackerConfig.from_dict(CONFIG).tracking_model is None  # no section: no 3D model
+
+
 def test_original_project_json(tmp_path):
     project = {"crops": [{"name": "shoulder", "area": [350, 60, 450, 160], "filters": {},
                           "markers": [{"name": "M1", "pos": [40, 30]},
@@ -47,6 +64,13 @@ def test_original_project_json(tmp_path):
         (lambda c: c["areas"][0]["filters"].update(threshold=[250, 200]), "low < high"),
         (lambda c: c["areas"][0]["filters"].update(blur_kernel_px=4), "expected 0 or odd"),
         (lambda c: c["areas"][0].pop("markers"), "invalid tracker configuration"),
+        (lambda c: c.update(tracking_model={}), r"tracking_model markers \['M1'"),
+        (
+            lambda c: c.update(
+                tracking_model={"segments": [{"name": "t", "markers": ["xiph"], "rotations": "xq"}]}
+            ),
+            "distinct axes",
+        ),
     ],
 )
 def test_bad_configurations(edit, match):

@@ -27,8 +27,9 @@ MARKER_LOST = 0
 MARKER_DETECTED = 1
 MARKER_PREDICTED = 2
 MARKER_MODEL_CORRECTED = 3
-# Statuses whose positions are measurements rather than predictions.
-MEASURED_MARKER_STATUS = (MARKER_DETECTED, MARKER_MODEL_CORRECTED)
+# Statuses whose positions are measurements of this frame (a blob), not model
+# estimates or predictions: what the musculoskeletal IK takes by default.
+MEASURED_MARKER_STATUS = (MARKER_DETECTED,)
 
 
 class FrameError(ValueError):

@@ -1,0 +1,116 @@
+"""The articulated tracking model: construction, forward kinematics, EKF with hidden markers."""
+
+import numpy as np
+import pytest
+
+from marker_tracker.tracking_model import (
+    DEFAULT_SEGMENTS,
+    SegmentSpec,
+    TrackingModel,
+    TrackingModelError,
+    TrackingModelSettings,
+)
+
+# A plausible first frame (camera optical frame, m): trunk ~1 m in front of the camera.
+FIRST_FRAME = {
+    "xiph": (0.12, -0.08, 1.08), "ster": (0.12, -0.24, 1.03), "clavsc": (0.09, -0.25, 1.01),
+    "M1": (-0.05, -0.27, 1.02), "M2": (-0.07, -0.25, 1.05), "M3": (-0.04, -0.26, 1.07),
+    "clavac": (-0.03, -0.27, 1.00), "delt": (-0.08, -0.20, 0.98), "arm_l": (-0.10, -0.10, 0.96),
+    "epic_l": (-0.10, 0.00, 0.94), "larm_l": (-0.05, 0.05, 0.85), "styl_r": (0.02, 0.08, 0.75),
+    "styl_u": (0.03, 0.10, 0.77),
+}  # fmt: skip
+
+
+def first_frame(settings):
+    return np.array([FIRST_FRAME[n] for n in settings.marker_names])
+
+
+@pytest.fixture(scope="module")
+def settings():
+    return TrackingModelSettings()
+
+
+def test_zero_pose_reproduces_the_build_frame(settings):
+    model = TrackingModel(settings, first_frame(settings))
+    assert model.nq == 6 + 3 + 3 + 3
+    np.testing.assert_allclose(model.markers(np.zeros(model.nq)), first_frame(settings), atol=1e-9)
+
+
+def test_joints_sit_on_the_configured_markers(settings):
+    model = TrackingModel(settings, first_frame(settings))
+    q = np.zeros(model.nq)
+    q[-3:] = (0.4, -0.3, 0.2)  # turn the forearm only
+    moved = model.markers(q)
+    names = settings.marker_names
+    forearm = [names.index(m) for m in ("larm_l", "styl_r", "styl_u")]
+    others = [i for i in range(len(names)) if i not in forearm]
+    np.testing.assert_allclose(moved[others], first_frame(settings)[others], atol=1e-12)
+    pivot = np.array(FIRST_FRAME["epic_l"])
+    for i in forearm:  # rotation about epic_l keeps distances to it
+        assert np.linalg.norm(moved[i] - pivot) == pytest.approx(
+            np.linalg.norm(first_frame(settings)[i] - pivot), abs=1e-12
+        )
+
+
+def test_ekf_places_a_hidden_marker_from_its_segment(settings):
+    """Markers by FK of a known smooth q(t); styl_u hidden throughout: the EKF puts it
+    within 2 mm once converged (its segment keeps two measured markers and the joint)."""
+    model = TrackingModel(settings, first_frame(settings))
+    truth_model = TrackingModel(settings, first_frame(settings))
+    hidden = settings.marker_names.index("styl_u")
+    t = np.arange(180) / 60.0
+    amplitude = np.array([0.01, 0.01, 0.01, 0.05, 0.05, 0.05, 0.1, 0.1, 0.1, 0.3, 0.2, 0.2,
+                          0.6, 0.3, 0.3])  # fmt: skip
+    errors = []
+    for k, tk in enumerate(t):
+        q = amplitude * np.sin(2 * np.pi * 0.5 * tk + np.arange(model.nq))
+        q -= amplitude * np.sin(np.arange(model.nq))  # start at q = 0
+        truth = truth_model.markers(q)
+        measured = truth.copy()
+        measured[hidden] = np.nan
+        estimate, updated = model.step(measured)
+        assert updated
+        if k >= 30:
+            errors.append(np.linalg.norm(estimate[hidden] - truth[hidden]))
+    assert np.max(errors) < 0.002, np.max(errors)
+
+
+def test_too_few_markers_only_predict(settings):
+    model = TrackingModel(settings, first_frame(settings))
+    measured = np.full((len(settings.marker_names), 3), np.nan)
+    measured[:3] = first_frame(settings)[:3]
+    _, updated = model.step(measured)
+    assert not updated
+
+
+def test_restart_fits_the_measured_markers(settings):
+    model = TrackingModel(settings, first_frame(settings))
+    shifted = first_frame(settings) + np.array([0.05, -0.02, 0.03])  # the whole body moved
+    model.restart(shifted)
+    np.testing.assert_allclose(model.markers(), shifted, atol=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("segments", "match"),
+    [
+        ((DEFAULT_SEGMENTS[1], DEFAULT_SEGMENTS[0]), "the first segment must be the only root"),
+        ((DEFAULT_SEGMENTS[0], SegmentSpec("arm", ("delt",), "shoulder")), "must be defined"),
+        ((DEFAULT_SEGMENTS[0], SegmentSpec("arm", ("xiph",), "thorax")), "on several segments"),
+    ],
+)
+def test_bad_segment_lists(segments, match):
+    with pytest.raises(TrackingModelError, match=match):
+        TrackingModelSettings(segments=segments)
+
+
+def test_bad_axes_and_joints():
+    with pytest.raises(TrackingModelError, match="distinct axes"):
+        SegmentSpec("arm", ("delt",), "thorax", rotations="xxz")
+    settings = TrackingModelSettings(
+        segments=(DEFAULT_SEGMENTS[0], SegmentSpec("arm", ("delt",), "thorax", joint_at="delt"))
+    )
+    positions = np.array([FIRST_FRAME[n] for n in settings.marker_names])
+    with pytest.raises(TrackingModelError, match="not a marker of an ancestor"):
+        TrackingModel(settings, positions)
+    with pytest.raises(TrackingModelError, match="finite positions"):
+        TrackingModel(settings, np.full_like(positions, np.nan))
