@@ -44,3 +44,10 @@ python3-ezc3d-pip:
   ubuntu:
     pip:
       packages: [ezc3d]
+python3-pyrealsense2-pip:
+  debian:
+    pip:
+      packages: [pyrealsense2]
+  ubuntu:
+    pip:
+      packages: [pyrealsense2]

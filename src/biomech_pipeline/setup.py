@@ -27,6 +27,8 @@ setup(
         "console_scripts": [
             "analyze = biomech_pipeline.analyze:main",
             "simulate = biomech_pipeline.simulate:main",
+            "biomech = biomech_pipeline.biomech_node:main",
+            "emg = biomech_pipeline.emg_node:main",
         ],
     },
 )

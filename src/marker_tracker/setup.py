@@ -26,6 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "track = marker_tracker.track:main",
+            "tracker = marker_tracker.tracker_node:main",
         ],
     },
 )

@@ -27,6 +27,8 @@ setup(
         "console_scripts": [
             "bag_info = rgbd_camera.bag_info:main",
             "folder_recording = rgbd_camera.folder_recording:main",
+            "player = rgbd_camera.player_node:main",
+            "recorder = rgbd_camera.recorder_node:main",
         ],
     },
 )

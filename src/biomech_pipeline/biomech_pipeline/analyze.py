@@ -6,7 +6,7 @@
 
 SESSION is a C3D file (markers in its lab frame, EMG and force sensor as
 analog channels) or a rosbag2 folder (`/markers` rgbd_msgs/MarkerArray in the
-camera frame, of which markers DETECTED or MODEL_CORRECTED are used,
+camera frame, of which the DETECTED markers are used,
 `/pedal/wrench`, `/emg/raw`). Frames stream through the same
 per-frame pipeline as the live node, in time order and causally. Writes
 DIR/biomech (a rosbag2 of `/biomech/joint_states`, `/biomech/kinematics`,
@@ -154,7 +154,6 @@ def read_bag(path: Path, mapping: SessionMapping, topics: dict[str, str]) -> Ses
         reader.close()
         raise SessionError(f"{path} has no {topics['markers']} topic")
     n_frames = sum(c.msgcount for c in marker_connections)
-    rotation, translation = mapping.camera_to_lab[:3, :3], mapping.camera_to_lab[:3, 3]
     emg_rate: list[float] = []
     # the EMG rate is needed before streaming: read it from the first block
     emg_connections = [c for c in connections if c.topic == topics["emg"]]
@@ -181,16 +180,14 @@ def read_bag(path: Path, mapping: SessionMapping, topics: dict[str, str]) -> Ses
                     pending.append(block.samples_v[emg_rows])
                 else:
                     markers = conv.markers_from_msg(msg)
-                    index = mapping.marker_index(markers.names)
-                    lab = markers.positions_m @ rotation.T + translation
                     # only measured markers feed the IK: predictions are the tracker's guesses
-                    lab[~np.isin(markers.status, MEASURED_MARKER_STATUS)] = np.nan
+                    measured = np.isin(markers.status, MEASURED_MARKER_STATUS)
                     emg = np.concatenate(pending, axis=1) if pending else None
                     pending = []
                     yield SessionFrame(
                         markers.frame_number,
                         markers.stamp_ns,
-                        mapping.model_markers(lab, index),
+                        mapping.lab_markers(markers.names, markers.positions_m, measured),
                         resampler.at(markers.stamp_ns),
                         emg,
                     )

@@ -197,6 +197,23 @@ class SessionMapping:
         out[present] = session_markers_m[index[present]]
         return out
 
+    def lab_markers(
+        self,
+        names: tuple[str, ...],
+        positions_m: np.ndarray,
+        measured: np.ndarray,
+        camera_to_lab: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Camera-frame markers (n, 3) -> model technical order in the lab (n_technical, 3).
+
+        measured: (n,) bool, False markers become NaN (predictions are not measurements);
+        camera_to_lab: 4x4 (default: the mapping's).
+        """
+        transform = self.camera_to_lab if camera_to_lab is None else camera_to_lab
+        lab = np.asarray(positions_m, dtype=np.float64) @ transform[:3, :3].T + transform[:3, 3]
+        lab[~np.asarray(measured, dtype=bool)] = np.nan
+        return self.model_markers(lab, self.marker_index(names))
+
     def emg_index(self, channel_names: list[str] | tuple[str, ...]) -> np.ndarray:
         """For each mapped EMG channel, its row in a block with `channel_names`."""
         missing = [c for c in self.emg if c not in channel_names]

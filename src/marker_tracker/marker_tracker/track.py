@@ -20,6 +20,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from marker_tracker.config import ConfigError, TrackerConfig
@@ -60,6 +61,7 @@ def track_bag(
     from tqdm import tqdm
 
     from rgbd_camera import conversions as conv
+    from rgbd_camera.frames import StageTiming
     from rgbd_camera.typestore import rgbd_typestore
 
     if Path(out).exists():
@@ -99,12 +101,9 @@ def track_bag(
                 stamp = markers.stamp_ns
                 writer.write(outputs["/markers"], stamp, typestore.serialize_cdr(
                     conv.markers_to_msg(markers, backend), OUTPUT_TOPICS["/markers"]))  # fmt: skip
-                timing = backend.new(
-                    "rgbd_msgs/msg/StageTimings",
-                    header=conv.header_to_msg(stamp, markers.frame_id, backend),
-                    frame_number=markers.frame_number, stage=list(timings),
-                    duration_ms=backend.float64_sequence(list(timings.values())),
-                )  # fmt: skip
+                timing = conv.timing_to_msg(StageTiming(
+                    stamp, markers.frame_number, tuple(timings),
+                    np.array(list(timings.values())), markers.frame_id), backend)  # fmt: skip
                 writer.write(outputs["/tracker/timing"], stamp, typestore.serialize_cdr(
                     timing, OUTPUT_TOPICS["/tracker/timing"]))  # fmt: skip
                 counts["frames_tracked"] += 1

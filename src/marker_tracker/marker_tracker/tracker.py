@@ -235,6 +235,18 @@ class MarkerTracker:
                                             positions[self._model_order])  # fmt: skip
         return self._pixels.copy()
 
+    def reset(self) -> None:
+        """Forget labels, filters, optical flow and the 3D model; `label()` starts again."""
+        self._pixels[:] = np.nan
+        self._gray = None
+        self._model = None
+        self.labelled = False
+
+    def last_pixels(self) -> dict[str, tuple[float, float]]:
+        """The last pixel of every marker that has one (labels to start again from)."""
+        return {n: (float(u), float(v)) for n, (u, v) in zip(self.names, self._pixels,
+                strict=True) if np.isfinite(u) and np.isfinite(v)}  # fmt: skip
+
     @property
     def model(self) -> TrackingModel | None:
         """The 3D tracking model once built (None before, or without one configured)."""

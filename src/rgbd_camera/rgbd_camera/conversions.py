@@ -28,6 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from rgbd_camera.frames import (
+    ActivationSample,
     CameraIntrinsics,
     EmgBlock,
     FrameError,
@@ -36,6 +37,7 @@ from rgbd_camera.frames import (
     LabelledMarkers,
     MuscleSample,
     RgbdFrame,
+    StageTiming,
     TorqueSample,
     Wrench,
 )
@@ -584,3 +586,108 @@ def muscles_from_msg(msg: Any) -> MuscleSample:
         )
     except FrameError as err:
         raise ConversionError(f"invalid MuscleForces: {err}") from err
+
+
+def activation_to_msg(sample: ActivationSample, backend: MessageBackend) -> Any:
+    """An `rgbd_msgs/MuscleActivation` (normalized EMG per name)."""
+    return backend.new(
+        "rgbd_msgs/msg/MuscleActivation",
+        header=header_to_msg(sample.stamp_ns, sample.frame_id, backend),
+        name=list(sample.names),
+        activation=backend.float64_sequence(sample.activation),
+    )
+
+
+def activation_from_msg(msg: Any) -> ActivationSample:
+    """An `ActivationSample` from `rgbd_msgs/MuscleActivation`; checks the lengths."""
+    try:
+        return ActivationSample(
+            stamp_ns=stamp_from_msg(msg),
+            names=tuple(str(n) for n in msg.name),
+            activation=np.array(msg.activation, dtype=np.float64),
+            frame_id=str(msg.header.frame_id),
+        )
+    except FrameError as err:
+        raise ConversionError(f"invalid MuscleActivation: {err}") from err
+
+
+def timing_to_msg(timing: StageTiming, backend: MessageBackend) -> Any:
+    """An `rgbd_msgs/StageTimings` (stage names and durations in ms)."""
+    return backend.new(
+        "rgbd_msgs/msg/StageTimings",
+        header=header_to_msg(timing.stamp_ns, timing.frame_id, backend),
+        frame_number=int(timing.frame_number),
+        stage=list(timing.stages),
+        duration_ms=backend.float64_sequence(timing.duration_ms),
+    )
+
+
+def timing_from_msg(msg: Any) -> StageTiming:
+    """A `StageTiming` from `rgbd_msgs/StageTimings`; checks the lengths."""
+    try:
+        return StageTiming(
+            stamp_ns=stamp_from_msg(msg),
+            frame_number=int(msg.frame_number),
+            stages=tuple(str(n) for n in msg.stage),
+            duration_ms=np.array(msg.duration_ms, dtype=np.float64),
+            frame_id=str(msg.header.frame_id),
+        )
+    except FrameError as err:
+        raise ConversionError(f"invalid StageTimings: {err}") from err
+
+
+# ----------------------------------------------------------- poses
+
+
+def quaternion_from_matrix(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w), w >= 0, of a 3x3 rotation matrix."""
+    r = np.asarray(rotation, dtype=np.float64)
+    trace = r[0, 0] + r[1, 1] + r[2, 2]
+    if trace > 0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = np.array([(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s,
+                      0.25 * s])  # fmt: skip
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
+        q = np.empty(4)
+        q[i] = 0.25 * s
+        q[j] = (r[j, i] + r[i, j]) / s
+        q[k] = (r[k, i] + r[i, k]) / s
+        q[3] = (r[k, j] - r[j, k]) / s
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def pose_to_msg(matrix: np.ndarray, stamp_ns: int, frame_id: str, backend: MessageBackend) -> Any:
+    """A `geometry_msgs/PoseStamped` of a 4x4 pose (a segment's frame in `frame_id`, m)."""
+    x, y, z, w = quaternion_from_matrix(matrix[:3, :3])
+    tx, ty, tz = (float(c) for c in matrix[:3, 3])
+    return backend.new(
+        "geometry_msgs/msg/PoseStamped",
+        header=header_to_msg(stamp_ns, frame_id, backend),
+        pose=backend.new(
+            "geometry_msgs/msg/Pose",
+            position=backend.new("geometry_msgs/msg/Point", x=tx, y=ty, z=tz),
+            orientation=backend.new("geometry_msgs/msg/Quaternion", x=x, y=y, z=z, w=w),
+        ),
+    )
+
+
+def transform_stamped_to_msg(
+    matrix: np.ndarray, stamp_ns: int, frame_id: str, child_frame_id: str, backend: MessageBackend
+) -> Any:
+    """A `geometry_msgs/TransformStamped` of a 4x4 pose of `child_frame_id` in `frame_id`."""
+    x, y, z, w = quaternion_from_matrix(matrix[:3, :3])
+    tx, ty, tz = (float(c) for c in matrix[:3, 3])
+    return backend.new(
+        "geometry_msgs/msg/TransformStamped",
+        header=header_to_msg(stamp_ns, frame_id, backend),
+        child_frame_id=child_frame_id,
+        transform=backend.new(
+            "geometry_msgs/msg/Transform",
+            translation=backend.new("geometry_msgs/msg/Vector3", x=tx, y=ty, z=tz),
+            rotation=backend.new("geometry_msgs/msg/Quaternion", x=x, y=y, z=z, w=w),
+        ),
+    )

@@ -270,3 +270,30 @@ class MuscleSample:
     def __post_init__(self) -> None:
         _check_lengths("MuscleSample", self.names, activation=self.activation, force_n=self.force_n)
         _check_lengths("MuscleSample", self.dof_names, residual=self.residual)
+
+
+@dataclass(frozen=True)
+class ActivationSample:
+    """Processed, normalized EMG of named muscles or channels at one instant, in [0, 1]."""
+
+    stamp_ns: int
+    names: tuple[str, ...]
+    activation: np.ndarray
+    frame_id: str = ""
+
+    def __post_init__(self) -> None:
+        _check_lengths("ActivationSample", self.names, activation=self.activation)
+
+
+@dataclass(frozen=True)
+class StageTiming:
+    """Per-stage durations (ms) of one processed frame, in pipeline order."""
+
+    stamp_ns: int
+    frame_number: int
+    stages: tuple[str, ...]
+    duration_ms: np.ndarray
+    frame_id: str = ""
+
+    def __post_init__(self) -> None:
+        _check_lengths("StageTiming", self.stages, duration_ms=self.duration_ms)

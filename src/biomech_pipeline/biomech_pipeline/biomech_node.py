@@ -1,0 +1,257 @@
+"""`biomech_pipeline biomech`: joint angles, torques and muscle forces from the live markers.
+
+Subscribes to `/markers` (rgbd_msgs/MarkerArray, camera frame),
+`/pedal/wrench` (geometry_msgs/WrenchStamped in the sensor frame, resampled
+to each marker frame's stamp) and `/emg/activation`
+(rgbd_msgs/MuscleActivation, named by model muscle; the latest is used).
+Per marker frame it runs `biomech_pipeline.pipeline.BiomechPipeline` and
+publishes, stamped with the camera frame's stamp: `/biomech/joint_states`
+(sensor_msgs/JointState: q, qdot, tau), `/biomech/kinematics`,
+`/biomech/joint_torques`, `/biomech/muscle_forces`, `/biomech/timing`,
+and for robots the lab-frame pose of each segment in `pose_segments` on
+`/biomech/pose/<segment>` (geometry_msgs/PoseStamped) and on `/tf` where
+tf2_msgs is installed (a full Jazzy install; not on PyPI).
+
+The model, marker/EMG names, force sensor and camera-to-lab transform come
+from `mapping_file` (biomech_pipeline.mapping); `camera_to_lab` (16 values,
+row-major 4x4, points camera -> lab) overrides the mapping's transform.
+Frames before the IK starts are counted; unusable frames are logged
+(throttled), counted and skipped.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from rclpy.node import Node
+
+from biomech_pipeline.dynamics import WrenchResampler
+from biomech_pipeline.mapping import MappingError, SessionMapping
+from biomech_pipeline.model import ModelError
+from biomech_pipeline.pipeline import BiomechPipeline, PipelineInputError, PipelineSettings
+from biomech_pipeline.static_optimization import OptimizationError, SoSettings
+from rgbd_camera import conversions as conv
+from rgbd_camera.frames import (
+    MEASURED_MARKER_STATUS,
+    JointSample,
+    KinematicsSample,
+    MuscleSample,
+    StageTiming,
+    TorqueSample,
+)
+from rgbd_camera.qos import QosSpec
+from rgbd_camera.ros_node import (
+    NodeConfigError,
+    ProblemLog,
+    dataclass_parameters,
+    declare_parameters,
+    message_class,
+    qos_profile,
+    run_node,
+)
+from rgbd_camera.settings import setting
+
+LAB_FRAME = "lab"
+
+
+@dataclass(frozen=True)
+class BiomechNodeSettings:
+    """Parameters of the biomech node."""
+
+    mapping_file: str = setting("", "session mapping YAML (empty: default model and names)")
+    camera_to_lab: tuple[float, ...] = setting(
+        (), "camera-to-lab 4x4 transform, 16 values row-major (empty: the mapping's)"
+    )
+    smoothing: str = setting("kalman", "marker smoothing: kalman, moving_average or none")
+    solver: str = setting("daqp", "static-optimization solver: daqp or osqp")
+    rate_hz: float = setting(60.0, "camera frame rate (Hz) for smoothing and IK")
+    markers_topic: str = setting("/markers", "input rgbd_msgs/MarkerArray topic")
+    wrench_topic: str = setting("/pedal/wrench", "input geometry_msgs/WrenchStamped topic")
+    activation_topic: str = setting("/emg/activation", "input rgbd_msgs/MuscleActivation topic")
+    pose_segments: tuple[str, ...] = setting(
+        ("thorax", "humerus", "radius"), "segments whose lab-frame pose is published"
+    )
+    lab_frame: str = setting(LAB_FRAME, "frame id of the lab frame")
+
+
+class BiomechNode(Node):
+    """Markers, force and EMG in; kinematics, torques and muscle forces out."""
+
+    def __init__(self) -> None:
+        super().__init__("biomech")
+        s: BiomechNodeSettings = declare_parameters(self, BiomechNodeSettings())
+        self.settings = s
+        try:
+            mapping = SessionMapping.load(s.mapping_file) if s.mapping_file else None
+            mapping = mapping or SessionMapping.default()
+            camera_to_lab = mapping.camera_to_lab
+            if s.camera_to_lab:
+                if len(s.camera_to_lab) != 16:
+                    raise MappingError(f"camera_to_lab has {len(s.camera_to_lab)} values; need 16")
+                camera_to_lab = np.array(s.camera_to_lab, dtype=np.float64).reshape(4, 4)
+            base = PipelineSettings()
+            settings = PipelineSettings(
+                smoothing=s.smoothing,
+                kalman=type(base.kalman)(**{**base.kalman.__dict__, "rate_hz": s.rate_hz}),
+                ik=type(base.ik)(**{**base.ik.__dict__, "rate_hz": s.rate_hz}),
+                so=mapping.so_settings(SoSettings(solver=s.solver)),
+            )
+            self.informed = mapping.informed_muscles
+            self.pipeline = BiomechPipeline(mapping.model, mapping.hand, self.informed, settings)
+            self.pose_segments = [(n, mapping.model.segment_index(n)) for n in s.pose_segments]
+        except (MappingError, ModelError, OptimizationError, OSError) as err:
+            raise NodeConfigError(str(err)) from err
+        self.mapping = mapping
+        self.camera_to_lab = camera_to_lab
+        self.names = mapping.model.names
+        self.backend = conv.RclpyBackend()
+        self.problems = ProblemLog(self)
+        self.resampler = WrenchResampler()
+        self.activation: np.ndarray | None = None
+        self.counts = {"frames_in": 0, "processed": 0, "waiting_ik": 0, "skipped": 0}
+        reliable = qos_profile(QosSpec.named("DEFAULT"))
+        sensor = qos_profile(QosSpec.named("SENSOR_DATA"))
+        topics = {
+            "joint_states": ("/biomech/joint_states", "sensor_msgs/msg/JointState"),
+            "kinematics": ("/biomech/kinematics", "rgbd_msgs/msg/JointKinematics"),
+            "torques": ("/biomech/joint_torques", "rgbd_msgs/msg/JointTorques"),
+            "muscles": ("/biomech/muscle_forces", "rgbd_msgs/msg/MuscleForces"),
+            "timing": ("/biomech/timing", "rgbd_msgs/msg/StageTimings"),
+        }
+        self.pubs = {k: self.create_publisher(message_class(t), name, reliable)
+                     for k, (name, t) in topics.items()}  # fmt: skip
+        pose_class = message_class("geometry_msgs/msg/PoseStamped")
+        self.pose_pubs = {n: self.create_publisher(pose_class, f"/biomech/pose/{n}", reliable)
+                          for n, _ in self.pose_segments}  # fmt: skip
+        self.tf_pub = None
+        try:
+            from tf2_msgs.msg import TFMessage
+
+            self.tf_pub = self.create_publisher(TFMessage, "/tf", 100)
+            self._tf_class = TFMessage
+        except ImportError:
+            self.get_logger().info("tf2_msgs is not installed: segment poses on /biomech/pose only")
+        self.create_subscription(message_class("rgbd_msgs/msg/MarkerArray"), s.markers_topic,
+                                 self._on_markers, reliable)  # fmt: skip
+        self.create_subscription(message_class("geometry_msgs/msg/WrenchStamped"),
+                                 s.wrench_topic, self._on_wrench, sensor)  # fmt: skip
+        self.create_subscription(message_class("rgbd_msgs/msg/MuscleActivation"),
+                                 s.activation_topic, self._on_activation, reliable)  # fmt: skip
+        self.get_logger().info(
+            f"model {mapping.model.path.name}: {mapping.model.nq} DoF, "
+            f"{mapping.model.n_muscles} muscles, EMG-informed {list(self.informed)}"
+        )
+
+    # ------------------------------------------------------------ inputs
+
+    def _on_wrench(self, msg: object) -> None:
+        try:
+            wrench = conv.wrench_from_msg(msg)
+        except conv.ConversionError as err:
+            self.problems.report("bad_wrench", f"wrench skipped: {err}")
+            return
+        if not np.isfinite(wrench.force_n).all():
+            self.problems.report("bad_wrench", "wrench with NaN/inf skipped")
+            return
+        self.resampler.add(wrench.stamp_ns, self.mapping.hand.force_in_lab(wrench.force_n))
+
+    def _on_activation(self, msg: object) -> None:
+        try:
+            sample = conv.activation_from_msg(msg)
+            index = [sample.names.index(m) for m in self.informed]
+        except (conv.ConversionError, ValueError) as err:
+            self.problems.report("bad_activation", f"activation skipped: {err}")
+            return
+        self.activation = sample.activation[index]
+
+    def _on_markers(self, msg: object) -> None:
+        self.counts["frames_in"] += 1
+        start = time.perf_counter()
+        try:
+            markers = conv.markers_from_msg(msg)
+            measured = np.isin(markers.status, MEASURED_MARKER_STATUS)
+            lab = self.mapping.lab_markers(markers.names, markers.positions_m, measured,
+                                           self.camera_to_lab)  # fmt: skip
+            result = self.pipeline.step(markers.frame_number, markers.stamp_ns, lab,
+                                        self.resampler.at(markers.stamp_ns),
+                                        self.activation)  # fmt: skip
+        except (conv.ConversionError, PipelineInputError) as err:
+            self.counts["skipped"] += 1
+            self.problems.report("bad_markers", f"marker frame skipped: {err}")
+            return
+        if result is None:
+            self.counts["waiting_ik"] += 1
+            return
+        self._publish(result, markers.frame_id, (time.perf_counter() - start) * 1e3)
+        self.counts["processed"] += 1
+
+    # ----------------------------------------------------------- outputs
+
+    def _publish(self, result: object, camera_frame: str, total_ms: float) -> None:
+        names, k, m, b = self.names, result.kinematics, result.muscles, self.backend
+        stamp, frame, lab = result.stamp_ns, result.frame_number, self.settings.lab_frame
+        self.pubs["kinematics"].publish(
+            conv.kinematics_to_msg(
+                KinematicsSample(stamp, frame, names.dofs, k.q, k.qdot, k.qddot, lab), b
+            )
+        )
+        self.pubs["torques"].publish(
+            conv.torques_to_msg(
+                TorqueSample(stamp, frame, names.dofs, result.torques, m.residual, lab), b
+            )
+        )
+        self.pubs["muscles"].publish(
+            conv.muscles_to_msg(
+                MuscleSample(
+                    stamp,
+                    frame,
+                    names.muscles,
+                    m.activation,
+                    m.force_n,
+                    names.dofs,
+                    m.residual,
+                    m.status,
+                    m.cost,
+                    m.iterations,
+                    lab,
+                ),
+                b,
+            )
+        )
+        self.pubs["joint_states"].publish(conv.joint_state_to_msg(
+            JointSample(stamp, names.dofs, k.q, k.qdot, result.torques, lab), b))  # fmt: skip
+        self._publish_poses(k.q, stamp)
+        stages = (*result.timings_ms, "total")
+        durations = np.array([*result.timings_ms.values(), total_ms])
+        self.pubs["timing"].publish(conv.timing_to_msg(
+            StageTiming(stamp, frame, stages, durations, camera_frame), b))  # fmt: skip
+
+    def _publish_poses(self, q: np.ndarray, stamp_ns: int) -> None:
+        model = self.mapping.model.biorbd
+        transforms = []
+        for name, index in self.pose_segments:
+            matrix = model.globalJCS(q, index).to_array()
+            pose = conv.pose_to_msg(matrix, stamp_ns, self.settings.lab_frame, self.backend)
+            self.pose_pubs[name].publish(pose)
+            if self.tf_pub is not None:
+                transforms.append(conv.transform_stamped_to_msg(
+                    matrix, stamp_ns, self.settings.lab_frame, name, self.backend))  # fmt: skip
+        if self.tf_pub is not None and transforms:
+            self.tf_pub.publish(self._tf_class(transforms=transforms))
+
+    def destroy_node(self) -> None:
+        """Log the counts, then stop."""
+        self.get_logger().info(f"biomech counts: {self.counts}, problems: {self.problems.counts}")
+        super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`ros2 run biomech_pipeline biomech [--ros-args -p mapping_file:=mapping.yaml]`."""
+    return run_node(BiomechNode, __doc__.splitlines()[0], argv,
+                    dataclass_parameters(BiomechNodeSettings()))  # fmt: skip
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

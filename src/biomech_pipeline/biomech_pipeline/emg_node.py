@@ -1,0 +1,158 @@
+"""`biomech_pipeline emg`: raw EMG blocks to normalized muscle activations.
+
+Subscribes to `/emg/raw` (rgbd_msgs/EmgSamples blocks at the device rate),
+keeps the mapped channels (`mapping_file`: channel -> model muscle),
+filters causally with state across blocks (band-pass 10-425 Hz, rectify,
+low-pass 5 Hz; `biomech_pipeline.emg.EmgProcessor`), divides by the MVC and
+publishes the last sample of each block on `/emg/activation`
+(rgbd_msgs/MuscleActivation, named by model muscle, stamp of the block's
+last sample). MVC values come from the mapping's `mvc_v` or from the
+service `/emg/mvc_calibration` (rgbd_msgs/MvcCalibration: START collects
+raw EMG, STOP computes the MVC per channel as the mean of the highest
+envelope values over `mvc_window_s`, CANCEL discards). Without MVC values
+nothing is published (logged once).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from rclpy.node import Node
+
+from biomech_pipeline.emg import EmgError, EmgProcessor, EnvelopeSettings, mvc_from_trials
+from biomech_pipeline.mapping import MappingError, SessionMapping
+from biomech_pipeline.model import ModelError
+from rgbd_camera import conversions as conv
+from rgbd_camera.frames import ActivationSample
+from rgbd_camera.qos import QosSpec
+from rgbd_camera.ros_node import (
+    NodeConfigError,
+    ProblemLog,
+    dataclass_parameters,
+    declare_parameters,
+    message_class,
+    qos_profile,
+    run_node,
+)
+from rgbd_camera.settings import setting
+
+
+@dataclass(frozen=True)
+class EmgNodeSettings:
+    """Parameters of the EMG node."""
+
+    mapping_file: str = setting("", "session mapping YAML (EMG channels, MVC); empty: default")
+    raw_topic: str = setting("/emg/raw", "input rgbd_msgs/EmgSamples topic")
+    mvc_window_s: float = setting(1.0, "MVC: length of the highest-envelope window (s)")
+
+
+class EmgNode(Node):
+    """EMG blocks in, activations out."""
+
+    def __init__(self) -> None:
+        super().__init__("emg")
+        s: EmgNodeSettings = declare_parameters(self, EmgNodeSettings())
+        self.settings = s
+        try:
+            self.mapping = SessionMapping.load(s.mapping_file) if s.mapping_file else None
+            self.mapping = self.mapping or SessionMapping.default()
+        except (MappingError, ModelError, OSError) as err:
+            raise NodeConfigError(str(err)) from err
+        if not self.mapping.emg:
+            raise NodeConfigError("the mapping has no EMG channels ('emg:' section)")
+        self.channels = tuple(self.mapping.emg)
+        self.muscles = self.mapping.informed_muscles
+        mvc = self.mapping.mvc_v
+        complete = set(mvc) >= set(self.channels)
+        self.mvc_v = np.array([mvc[c] for c in self.channels]) if complete else None
+        self.processor: EmgProcessor | None = None
+        self._rows: np.ndarray | None = None
+        self._rate_hz: float | None = None
+        self._collecting: list[np.ndarray] | None = None
+        self.problems = ProblemLog(self)
+        self.counts = {"blocks": 0, "published": 0, "skipped": 0}
+        self.backend = conv.RclpyBackend()
+        reliable = qos_profile(QosSpec.named("DEFAULT"))
+        self.pub = self.create_publisher(message_class("rgbd_msgs/msg/MuscleActivation"),
+                                         "/emg/activation", reliable)  # fmt: skip
+        self.create_subscription(message_class("rgbd_msgs/msg/EmgSamples"), s.raw_topic,
+                                 self._on_block, reliable)  # fmt: skip
+        self.create_service(message_class("rgbd_msgs/srv/MvcCalibration"), "/emg/mvc_calibration",
+                            self._on_mvc)  # fmt: skip
+        if self.mvc_v is None:
+            self.get_logger().warning("no MVC values yet: call /emg/mvc_calibration (START, STOP)")
+
+    def _on_block(self, msg: object) -> None:
+        self.counts["blocks"] += 1
+        try:
+            block = conv.emg_from_msg(msg)
+            if self._rows is None or self._rate_hz != block.sample_rate_hz:
+                self._rows = self.mapping.emg_index(block.channel_names)
+                self._rate_hz = block.sample_rate_hz
+                self.processor = None
+            samples = block.samples_v[self._rows]
+            if self._collecting is not None:
+                self._collecting.append(samples)
+            if self.mvc_v is None or samples.shape[1] == 0:
+                return
+            if self.processor is None:
+                envelope = EnvelopeSettings(rate_hz=block.sample_rate_hz)
+                self.processor = EmgProcessor(self.mvc_v, envelope)
+            activation = self.processor.process(samples)[:, -1]
+        except (conv.ConversionError, MappingError, EmgError) as err:
+            self.counts["skipped"] += 1
+            self.problems.report("bad_emg", f"EMG block skipped: {err}")
+            return
+        last_ns = block.stamp_ns + round((samples.shape[1] - 1) * 1e9 / block.sample_rate_hz)
+        sample = ActivationSample(last_ns, self.muscles, activation, block.frame_id)
+        self.pub.publish(conv.activation_to_msg(sample, self.backend))
+        self.counts["published"] += 1
+
+    def _on_mvc(self, request: object, response: object) -> object:
+        command = int(request.command)
+        response.success = True
+        if command == 0:  # START
+            self._collecting = []
+            response.message = "collecting EMG for the MVC"
+        elif command == 2:  # CANCEL
+            self._collecting = None
+            response.message = "MVC collection discarded"
+        elif command == 1:  # STOP
+            if self._collecting is None or not self._collecting or self._rate_hz is None:
+                response.success = False
+                response.message = "STOP without a START and some EMG received"
+                return response
+            try:
+                trial = np.concatenate(self._collecting, axis=1)
+                mvc = mvc_from_trials([trial], EnvelopeSettings(rate_hz=self._rate_hz),
+                                      self.settings.mvc_window_s)  # fmt: skip
+                self.processor = EmgProcessor(mvc, EnvelopeSettings(rate_hz=self._rate_hz))
+            except EmgError as err:
+                response.success = False
+                response.message = f"MVC not computed: {err}"
+                return response
+            self.mvc_v = mvc
+            self._collecting = None
+            response.channel_names = list(self.channels)
+            response.mvc = [float(v) for v in mvc]
+            response.message = f"MVC from {trial.shape[1]} samples"
+        else:
+            response.success = False
+            response.message = f"unknown command {command}; expected START 0, STOP 1, CANCEL 2"
+        return response
+
+    def destroy_node(self) -> None:
+        """Log the counts, then stop."""
+        self.get_logger().info(f"emg counts: {self.counts}, problems: {self.problems.counts}")
+        super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`ros2 run biomech_pipeline emg [--ros-args -p mapping_file:=mapping.yaml]`."""
+    return run_node(EmgNode, __doc__.splitlines()[0], argv,
+                    dataclass_parameters(EmgNodeSettings()))  # fmt: skip
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,243 @@
+"""`marker_tracker tracker`: labelled 2D/3D markers from the RGBD stream.
+
+Subscribes to `/camera/rgbd` (rgbd_msgs/RGBD), tracks with
+`marker_tracker.tracker.MarkerTracker` configured by `config_file`, and
+publishes `/markers` (rgbd_msgs/MarkerArray, the camera frame's stamp and
+frame number), `/tracker/annotated_image` (sensor_msgs/Image, every
+`annotated_every`-th frame) and `/tracker/timing` (rgbd_msgs/StageTimings).
+
+Labelling: from `labels_file` on the first frame at or after its
+`frame_number`, or through the service `/tracker/label_markers`
+(rgbd_msgs/LabelMarkers, on the latest frame). `/tracker/reset`
+(rgbd_msgs/ResetTracker) restarts tracking, keeping the labels (from the
+last positions) or not. Frames are tracked on a worker thread from a
+one-frame mailbox: when tracking falls behind, the older frame is dropped
+and counted, so the node always works on the newest frame and never blocks
+the executor. Bad frames are logged (throttled), counted and skipped.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from rclpy.node import Node
+
+from marker_tracker.annotate import annotate
+from marker_tracker.config import ConfigError, TrackerConfig
+from marker_tracker.track import Labels, read_labels
+from marker_tracker.tracker import MarkerTracker, TrackingError
+from rgbd_camera import conversions as conv
+from rgbd_camera.frames import RgbdFrame, StageTiming
+from rgbd_camera.qos import QosError, QosSpec
+from rgbd_camera.ros_node import (
+    NodeConfigError,
+    ProblemLog,
+    dataclass_parameters,
+    declare_parameters,
+    message_class,
+    qos_profile,
+    run_node,
+)
+from rgbd_camera.settings import setting
+
+
+@dataclass(frozen=True)
+class TrackerNodeSettings:
+    """Parameters of the tracker node."""
+
+    config_file: str = setting("", "tracker YAML (or the original tool's project JSON)")
+    labels_file: str = setting("", "labels YAML applied automatically (empty: use the service)")
+    rgbd_topic: str = setting("/camera/rgbd", "input rgbd_msgs/RGBD topic")
+    input_qos: str = setting("SENSOR_DATA", "QoS profile of the input: SENSOR_DATA or DEFAULT")
+    publish_annotated: bool = setting(True, "publish /tracker/annotated_image")
+    annotated_every: int = setting(2, "publish the annotated image every n-th frame")
+
+
+class TrackerNode(Node):
+    """RGBD frames in, labelled markers out."""
+
+    def __init__(self) -> None:
+        super().__init__("tracker")
+        self.settings: TrackerNodeSettings = declare_parameters(self, TrackerNodeSettings())
+        s = self.settings
+        try:
+            self.config = TrackerConfig.load(s.config_file) if s.config_file else None
+            if self.config is None:
+                raise ConfigError("parameter 'config_file' is empty; give a tracker YAML")
+            self.labels: Labels | None = read_labels(s.labels_file) if s.labels_file else None
+            input_qos = QosSpec.named(s.input_qos)
+        except (ConfigError, TrackingError, QosError) as err:
+            raise NodeConfigError(str(err)) from err
+        self.backend = conv.RclpyBackend()
+        self.problems = ProblemLog(self)
+        self.tracker: MarkerTracker | None = None
+        self.counts = {"received": 0, "tracked": 0, "dropped_behind": 0, "camera_gaps": 0,
+                       "skipped": 0}  # fmt: skip
+        self._last_frame_number: int | None = None
+        self._latest: RgbdFrame | None = None
+        self._mailbox: object | None = None
+        self._pending_labels: dict[str, tuple[float, float]] | None = None
+        self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        self._stop = False
+        reliable = QosSpec.named("DEFAULT")
+        sensor = QosSpec.named("SENSOR_DATA")
+        self.markers_pub = self.create_publisher(
+            message_class("rgbd_msgs/msg/MarkerArray"), "/markers", qos_profile(reliable)
+        )
+        self.timing_pub = self.create_publisher(
+            message_class("rgbd_msgs/msg/StageTimings"), "/tracker/timing", qos_profile(reliable)
+        )
+        self.image_pub = self.create_publisher(
+            message_class("sensor_msgs/msg/Image"), "/tracker/annotated_image", qos_profile(sensor)
+        )
+        self.create_subscription(message_class("rgbd_msgs/msg/RGBD"), s.rgbd_topic,
+                                 self._on_frame, qos_profile(input_qos))  # fmt: skip
+        self.create_service(message_class("rgbd_msgs/srv/LabelMarkers"),
+                            "/tracker/label_markers", self._on_label)  # fmt: skip
+        self.create_service(message_class("rgbd_msgs/srv/ResetTracker"), "/tracker/reset",
+                            self._on_reset)  # fmt: skip
+        self._worker = threading.Thread(target=self._work, name="tracking", daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f"tracking {len(self.config.marker_names)} markers from {s.rgbd_topic}"
+            + (f", labels from {s.labels_file}" if self.labels else ", waiting for labels")
+        )
+
+    # ------------------------------------------------------------- input
+
+    def _on_frame(self, msg: object) -> None:
+        with self._wake:
+            if self._mailbox is not None:
+                self.counts["dropped_behind"] += 1
+            self._mailbox = msg
+            self.counts["received"] += 1
+            self._wake.notify()
+
+    def _work(self) -> None:
+        while True:
+            with self._wake:
+                while self._mailbox is None and not self._stop:
+                    self._wake.wait(0.2)
+                if self._stop:
+                    return
+                msg, self._mailbox = self._mailbox, None
+            try:
+                self._track(msg)
+            except (conv.ConversionError, TrackingError) as err:
+                self.counts["skipped"] += 1
+                self.problems.report("bad_frame", f"frame skipped: {err}")
+            except Exception as err:  # a bad frame must not stop the node
+                self.counts["skipped"] += 1
+                self.problems.report("tracking_error", f"tracking failed on a frame: {err!r}")
+
+    def _track(self, msg: object) -> None:
+        frame = conv.rgbd_from_msg(msg)
+        if self._last_frame_number is not None:
+            if frame.frame_number <= self._last_frame_number:
+                self.problems.report("out_of_order", f"frame {frame.frame_number} is not newer"
+                                     f" than {self._last_frame_number}; skipped")  # fmt: skip
+                self.counts["skipped"] += 1
+                return
+            self.counts["camera_gaps"] += frame.frame_number - self._last_frame_number - 1
+        self._last_frame_number = frame.frame_number
+        self._latest = frame
+        if self.tracker is None:
+            self.tracker = MarkerTracker(self.config, frame.intrinsics)
+        with self._lock:
+            pending, self._pending_labels = self._pending_labels, None
+        if pending is not None:
+            self.tracker.label(frame, pending)
+            return
+        if not self.tracker.labelled:
+            if self.labels is not None and (
+                self.labels.frame_number is None or frame.frame_number >= self.labels.frame_number
+            ):
+                self.tracker.label(frame, self.labels.positions)
+            return
+        start = time.perf_counter()
+        markers, timings = self.tracker.step(frame)
+        total_ms = (time.perf_counter() - start) * 1e3
+        self.markers_pub.publish(conv.markers_to_msg(markers, self.backend))
+        stages = (*timings, "total")
+        durations = np.array([*timings.values(), total_ms])
+        timing = StageTiming(frame.stamp_ns, frame.frame_number, stages, durations, frame.frame_id)
+        self.timing_pub.publish(conv.timing_to_msg(timing, self.backend))
+        self.counts["tracked"] += 1
+        s = self.settings
+        if s.publish_annotated and self.counts["tracked"] % max(s.annotated_every, 1) == 0:
+            color = frame.color if frame.color_encoding == "bgr8" else frame.color[..., ::-1]
+            image = annotate(color, markers, self.config.areas)
+            self.image_pub.publish(conv.image_to_msg(image, "bgr8", self.backend,
+                stamp_ns=frame.stamp_ns, frame_id=frame.frame_id))  # fmt: skip
+
+    # ---------------------------------------------------------- services
+
+    def _on_label(self, request: object, response: object) -> object:
+        if request.automatic:
+            response.success = False
+            response.message = "automatic labelling is not available yet; give pixel positions"
+            return response
+        names, u, v = list(request.names), list(request.u), list(request.v)
+        if not (len(names) == len(u) == len(v)) or not names:
+            response.success = False
+            response.message = f"names/u/v have lengths {len(names)}/{len(u)}/{len(v)}"
+            return response
+        missing = [n for n in self.config.marker_names if n not in names]
+        if missing:
+            response.success = False
+            response.message = f"labels miss markers {missing}"
+            return response
+        positions = {n: (float(a), float(b)) for n, a, b in zip(names, u, v, strict=True)}
+        with self._lock:
+            self._pending_labels = positions
+        self.labels = Labels(positions)
+        response.success = True
+        response.message = "labels applied on the next frame"
+        response.confidence = 1.0
+        response.names, response.u, response.v = (
+            names,
+            [p[0] for p in positions.values()],
+            [p[1] for p in positions.values()],
+        )
+        return response
+
+    def _on_reset(self, request: object, response: object) -> object:
+        tracker = self.tracker
+        if tracker is None:
+            response.success = True
+            response.message = "nothing to reset: no frame yet"
+            return response
+        restart = None
+        if request.keep_labels and self.labels is not None:
+            restart = {**self.labels.positions, **tracker.last_pixels()}
+        tracker.reset()
+        with self._lock:
+            self._pending_labels = restart
+        if not request.keep_labels:
+            self.labels = None
+        response.success = True
+        response.message = "reset; " + ("labels kept" if restart else "waiting for new labels")
+        return response
+
+    def destroy_node(self) -> None:
+        """Stop the worker, log the counts."""
+        with self._wake:
+            self._stop = True
+            self._wake.notify()
+        self._worker.join(timeout=2.0)
+        self.get_logger().info(f"tracker counts: {self.counts}, problems: {self.problems.counts}")
+        super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`ros2 run marker_tracker tracker --ros-args -p config_file:=tracker.yaml`."""
+    return run_node(TrackerNode, __doc__.splitlines()[0], argv,
+                    dataclass_parameters(TrackerNodeSettings()))  # fmt: skip
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

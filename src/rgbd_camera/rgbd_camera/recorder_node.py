@@ -1,0 +1,111 @@
+"""`rgbd_camera recorder`: record chosen topics of the graph into a rosbag2.
+
+Subscribes (serialized, no deserialization) to each topic in `topics` as
+soon as discovery shows a publisher for it, with a QoS compatible with all
+its publishers (best effort if any publisher is best effort), and stores
+the received bytes with their receive time and the publishers' QoS (Jazzy
+metadata; the bag plays with `rgbd_camera player` and `ros2 bag play`).
+Ctrl-C or shutdown closes the bag properly; nothing received is lost.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from rclpy.node import Node
+
+from rgbd_camera.qos import QosSpec
+from rgbd_camera.recording import BagRecorder, RecordingError
+from rgbd_camera.ros_node import (
+    NodeConfigError,
+    dataclass_parameters,
+    declare_parameters,
+    message_class,
+    qos_profile,
+    qos_spec,
+    run_node,
+)
+from rgbd_camera.settings import setting
+
+
+@dataclass(frozen=True)
+class RecorderSettings:
+    """What to record, where."""
+
+    output: str = setting("", "rosbag2 folder to create")
+    topics: tuple[str, ...] = setting((), "topics to record")
+    storage: str = setting("mcap", "bag storage: mcap or sqlite3")
+    discovery_period_s: float = setting(0.5, "how often to look for new publishers (s)")
+    depth: int = setting(100, "subscription queue depth (messages)")
+
+
+class RecorderNode(Node):
+    """Subscribes to topics as they appear and writes what arrives."""
+
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        self.settings: RecorderSettings = declare_parameters(self, RecorderSettings())
+        if not self.settings.output or not self.settings.topics:
+            raise NodeConfigError("set 'output' (a new bag folder) and 'topics' (a list)")
+        try:
+            self.recorder = BagRecorder(self.settings.output, self.settings.storage)
+        except RecordingError as err:
+            raise NodeConfigError(str(err)) from err
+        self._recorded: dict[str, object] = {}
+        self._discover()
+        self.create_timer(self.settings.discovery_period_s, self._discover)
+        self.get_logger().info(
+            f"recording {list(self.settings.topics)} into {self.settings.output}"
+        )
+
+    def _discover(self) -> None:
+        types = dict(self.get_topic_names_and_types())
+        for topic in self.settings.topics:
+            if topic in self._recorded or topic not in types:
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue
+            msgtype = types[topic][0]
+            offered = tuple(qos_spec(p.qos_profile) for p in publishers)
+            try:
+                self.recorder.add_topic(topic, msgtype, offered)
+            except RecordingError as err:
+                self.get_logger().error(f"not recording {topic}: {err}")
+                self._recorded[topic] = None
+                continue
+            best_effort = any(q.reliability == "best_effort" for q in offered)
+            latched = all(q.durability == "transient_local" for q in offered)
+            qos = QosSpec(
+                "best_effort" if best_effort else "reliable",
+                "transient_local" if latched else "volatile",
+                "keep_last",
+                self.settings.depth,
+            )
+            self._recorded[topic] = self.create_subscription(
+                message_class(msgtype), topic, self._writer_for(topic), qos_profile(qos), raw=True
+            )
+            self.get_logger().info(f"recording {topic} ({msgtype}, {qos.reliability})")
+
+    def _writer_for(self, topic: str) -> Callable[[bytes], None]:
+        def write(raw: bytes) -> None:
+            self.recorder.write(topic, raw, self.get_clock().now().nanoseconds)
+
+        return write
+
+    def destroy_node(self) -> None:
+        """Close the bag, then the node."""
+        self.recorder.close()
+        self.get_logger().info(f"closed {self.settings.output}: {self.recorder.counts}")
+        super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`ros2 run rgbd_camera recorder --ros-args -p output:=OUT -p topics:=[...]`."""
+    return run_node(RecorderNode, __doc__.splitlines()[0], argv,
+                    dataclass_parameters(RecorderSettings()))  # fmt: skip
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,73 @@
+"""Session recording without ROS: received CDR bytes into a rosbag2 (rosbags Writer).
+
+`BagRecorder(path, storage)` creates the bag (mcap default, or sqlite3);
+`add_topic(topic, msgtype, qos)` declares a connection with the
+publishers' QoS as offered_qos_profiles (Jazzy metadata, readable by
+`ros2 bag play`); `write(topic, raw, time_ns)` stores the bytes exactly as
+received (no re-serialization); `close()` finishes the bag. Message types
+come from `rgbd_camera.typestore.rgbd_typestore()` (the Jazzy standard
+types plus rgbd_msgs); a type it does not know raises `RecordingError`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rgbd_camera.qos import QosSpec
+
+
+class RecordingError(ValueError):
+    """A recording that cannot be made (path exists, unknown type, closed bag)."""
+
+
+class BagRecorder:
+    """One rosbag2 being written."""
+
+    def __init__(self, path: Path | str, storage: str = "mcap") -> None:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        from rgbd_camera.typestore import rgbd_typestore
+
+        plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+        if storage not in plugins:
+            raise RecordingError(f"storage {storage!r}; expected mcap or sqlite3")
+        self.path = Path(path)
+        if self.path.exists():
+            raise RecordingError(f"{self.path} exists; choose another output")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._typestore = rgbd_typestore()
+        self._writer = Writer(self.path, version=9, storage_plugin=plugins[storage])
+        self._writer.open()
+        self._connections: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+        self.closed = False
+
+    @property
+    def topics(self) -> tuple[str, ...]:
+        """Topics declared so far."""
+        return tuple(self._connections)
+
+    def add_topic(self, topic: str, msgtype: str, qos: tuple[QosSpec, ...] = ()) -> None:
+        """Declare a topic before writing to it."""
+        if topic in self._connections:
+            return
+        if msgtype not in self._typestore.fielddefs:
+            raise RecordingError(f"{topic}: message type {msgtype} is unknown to the typestore")
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, typestore=self._typestore,
+            offered_qos_profiles=[q.to_rosbags() for q in qos],
+        )  # fmt: skip
+        self.counts[topic] = 0
+
+    def write(self, topic: str, raw: bytes, time_ns: int) -> None:
+        """Store one message's CDR bytes at bag time `time_ns`."""
+        if self.closed:
+            raise RecordingError(f"{self.path} is closed")
+        self._writer.write(self._connections[topic], int(time_ns), bytes(raw))
+        self.counts[topic] += 1
+
+    def close(self) -> None:
+        """Finish the bag (metadata written); safe to call twice."""
+        if not self.closed:
+            self._writer.close()
+            self.closed = True

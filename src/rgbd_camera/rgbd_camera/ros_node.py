@@ -1,0 +1,178 @@
+"""What every node of the workspace shares: start-up, parameters, QoS, throttled problems.
+
+- `run_node(factory, description, argv)`: the Jazzy `main()` skeleton with
+  `--help` (usage and the node's parameter table, no ROS started), a clean
+  exit on Ctrl-C, and exit code 2 when the node refuses its configuration.
+- `declare_parameters(node, defaults)`: one ROS parameter per field of a
+  frozen settings dataclass (same names, types and defaults, a descriptor
+  with the field's description), read once into a new instance so the
+  dataclass's own checks run.
+- `qos_profile(spec)` / `qos_spec(profile)`: `rgbd_camera.qos.QosSpec` <-> rclpy.
+- `message_class("pkg/msg/Name")`: the generated class, imported by name.
+- `ProblemLog`: counts bad inputs per kind and logs them throttled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from rgbd_camera.qos import DURABILITY, HISTORY, RELIABILITY, QosSpec
+
+
+class NodeConfigError(ValueError):
+    """A node parameter set that the node refuses at start-up."""
+
+
+def run_node(
+    factory: Callable[[], Node],
+    description: str,
+    argv: Sequence[str] | None = None,
+    parameters: Sequence[tuple[str, Any, str]] = (),
+) -> int:
+    """Start the node made by `factory`, spin until Ctrl-C or shutdown; the exit code.
+
+    parameters: (name, default, description) rows printed by `--help`.
+    """
+    argv = list(sys.argv if argv is None else argv)
+    user_args = rclpy.utilities.remove_ros_args(argv)[1:]
+    parser = argparse.ArgumentParser(
+        prog=argv[0].rsplit("/", 1)[-1] if argv else None,
+        description=description,
+        epilog=_parameter_table(parameters),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        usage="%(prog)s [--ros-args -p NAME:=VALUE ... | --params-file FILE ...]",
+    )
+    parser.parse_args(user_args)
+    rclpy.init(args=argv)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except NodeConfigError as err:
+        print(f"[ERROR] {description.split(':')[0]}: {err}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def _parameter_table(parameters: Sequence[tuple[str, Any, str]]) -> str:
+    if not parameters:
+        return ""
+    width = max(len(name) for name, _, _ in parameters)
+    lines = ["parameters (name, default, meaning):"]
+    lines += [f"  {name:{width}s}  {default!r:14s}  {text}" for name, default, text in parameters]
+    return "\n".join(lines)
+
+
+def dataclass_parameters(defaults: Any, prefix: str = "") -> list[tuple[str, Any, str]]:
+    """(name, default, description) rows of a settings dataclass (for `--help`)."""
+    rows = []
+    for field in dataclasses.fields(defaults):
+        value = getattr(defaults, field.name)
+        if dataclasses.is_dataclass(value):
+            continue
+        rows.append((prefix + field.name, _ros_value(value), field.metadata.get("doc", "")))
+    return rows
+
+
+def _ros_value(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def declare_parameters(node: Node, defaults: Any, prefix: str = "") -> Any:
+    """Declare a parameter per (non-nested) field of `defaults`; return the dataclass read back."""
+    values = {}
+    for field in dataclasses.fields(defaults):
+        default = getattr(defaults, field.name)
+        if dataclasses.is_dataclass(default):
+            continue
+        name = prefix + field.name
+        descriptor = ParameterDescriptor(description=field.metadata.get("doc", field.name))
+        ros_default = _ros_value(default)
+        if isinstance(ros_default, list) and not ros_default:  # no value to infer the type
+            kind = "float" in str(field.type) and Parameter.Type.DOUBLE_ARRAY
+            node.declare_parameter(name, kind or Parameter.Type.STRING_ARRAY, descriptor)
+            try:
+                value = node.get_parameter(name).value or []
+            except ParameterUninitializedException:
+                value = []
+        else:
+            value = node.declare_parameter(name, ros_default, descriptor).value
+        values[field.name] = tuple(value) if isinstance(default, tuple) else value
+    try:
+        return dataclasses.replace(defaults, **values)
+    except (ValueError, TypeError) as err:
+        raise NodeConfigError(f"parameters {prefix or ''}*: {err}") from err
+
+
+def message_class(msgtype: str) -> type:
+    """The rclpy class of `pkg/msg/Name`; NodeConfigError when it is not importable."""
+    package, kind, name = msgtype.split("/")
+    try:
+        return getattr(importlib.import_module(f"{package}.{kind}"), name)
+    except (ImportError, AttributeError) as err:
+        raise NodeConfigError(
+            f"message type {msgtype} is not importable here; build and source its package"
+        ) from err
+
+
+def qos_profile(spec: QosSpec) -> QoSProfile:
+    """The rclpy profile of a `QosSpec`."""
+    return QoSProfile(
+        history=HistoryPolicy(HISTORY[spec.history]),
+        depth=spec.depth,
+        reliability=ReliabilityPolicy(RELIABILITY[spec.reliability]),
+        durability=DurabilityPolicy(DURABILITY[spec.durability]),
+    )
+
+
+def qos_spec(profile: QoSProfile) -> QosSpec:
+    """The `QosSpec` of an rclpy profile (e.g. a discovered publisher's)."""
+    names = [{v: k for k, v in table.items()} for table in (RELIABILITY, DURABILITY, HISTORY)]
+    base = QosSpec()
+    return QosSpec(
+        names[0].get(int(profile.reliability), base.reliability),
+        names[1].get(int(profile.durability), base.durability),
+        names[2].get(int(profile.history), base.history),
+        max(int(profile.depth), 1),
+    )
+
+
+class ProblemLog:
+    """Counts problems per kind; logs the first and then at most one per `period_s` per kind."""
+
+    def __init__(self, node: Node, period_s: float = 5.0) -> None:
+        self.node = node
+        self.period_s = period_s
+        self.counts: dict[str, int] = {}
+        self._last: dict[str, float] = {}
+
+    def report(self, kind: str, message: str) -> None:
+        """Count one problem of `kind` and log it (throttled)."""
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        now = time.monotonic()
+        if now - self._last.get(kind, -1e9) >= self.period_s:
+            self._last[kind] = now
+            self.node.get_logger().warning(f"{message} ({kind}: {self.counts[kind]} so far)")
