@@ -30,6 +30,10 @@ sys.path.insert(0, str(TESTS_DIR))
 # The network rule holds however pytest is started: loopback discovery, and a
 # random domain unless the runner (scripts/run_tests.sh) already picked one.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# The shipped shared-memory Fast DDS profile (UDP restricted to loopback) for every
+# participant of the run, this process's included: 1.2 MB frames need it.
+LOCAL_FASTDDS_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
+os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LOCAL_FASTDDS_PROFILE)
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
 # Domains 1..100 are safe with Fast DDS's default port mapping; each test gets
 # the run's domain plus an offset.
@@ -45,7 +49,8 @@ def ros_domain_id() -> int:
 
 @pytest.fixture
 def ros_env(ros_domain_id: int) -> dict[str, str]:
-    """Environment for node processes: same domain, loopback discovery, field checks."""
+    """Environment for node processes: same domain, loopback discovery, field checks,
+    the shared-memory Fast DDS profile."""
     env = dict(os.environ)
     env.update(
         ROS_DOMAIN_ID=str(ros_domain_id),
@@ -79,11 +84,12 @@ def spin_until(
 
 
 class NodeProcess:
-    """A node script run in its own Python process; stopped with SIGINT like Ctrl-C."""
+    """A node script (or a command) in its own process; stopped with SIGINT like Ctrl-C."""
 
-    def __init__(self, script: Path, env: dict[str, str], *args: str) -> None:
+    def __init__(self, script: Path | list[str], env: dict[str, str], *args: str) -> None:
+        command = list(script) if isinstance(script, list) else [sys.executable, str(script)]
         self.process = subprocess.Popen(
-            [sys.executable, str(script), *args],
+            [*command, *args],
             env=env,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -110,6 +116,30 @@ def start_node(ros_env: dict[str, str]) -> Iterator[Callable[..., NodeProcess]]:
 
     def start(script_name: str, *args: str) -> NodeProcess:
         node = NodeProcess(NODES_DIR / script_name, ros_env, *args)
+        started.append(node)
+        return node
+
+    yield start
+    for node in started:
+        if node.process.poll() is None:
+            node.process.kill()
+            node.process.communicate()
+
+
+def installed_executable(package: str, executable: str) -> Path:
+    """install/<pkg>/lib/<pkg>/<exe>, where `ros2 run` finds it."""
+    path = WORKSPACE / "install" / package / "lib" / package / executable
+    assert path.exists(), f"{path} missing: rebuild (make setup)"
+    return path
+
+
+@pytest.fixture
+def start_executable(ros_env: dict[str, str]) -> Iterator[Callable[..., NodeProcess]]:
+    """Start installed node executables (`--ros-args` given by the test); killed at the end."""
+    started: list[NodeProcess] = []
+
+    def start(package: str, executable: str, *args: str) -> NodeProcess:
+        node = NodeProcess([str(installed_executable(package, executable))], ros_env, *args)
         started.append(node)
         return node
 

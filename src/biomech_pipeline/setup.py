@@ -29,6 +29,7 @@ setup(
             "simulate = biomech_pipeline.simulate:main",
             "biomech = biomech_pipeline.biomech_node:main",
             "emg = biomech_pipeline.emg_node:main",
+            "bringup = biomech_pipeline.bringup:main",
         ],
     },
 )

@@ -47,6 +47,7 @@ from rgbd_camera.ros_node import (
     ProblemLog,
     dataclass_parameters,
     declare_parameters,
+    log_final,
     message_class,
     qos_profile,
     run_node,
@@ -243,7 +244,7 @@ class BiomechNode(Node):
 
     def destroy_node(self) -> None:
         """Log the counts, then stop."""
-        self.get_logger().info(f"biomech counts: {self.counts}, problems: {self.problems.counts}")
+        log_final(self, f"biomech counts: {self.counts}, problems: {self.problems.counts}")
         super().destroy_node()
 
 

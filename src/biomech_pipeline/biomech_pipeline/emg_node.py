@@ -31,6 +31,7 @@ from rgbd_camera.ros_node import (
     ProblemLog,
     dataclass_parameters,
     declare_parameters,
+    log_final,
     message_class,
     qos_profile,
     run_node,
@@ -80,6 +81,7 @@ class EmgNode(Node):
                                  self._on_block, reliable)  # fmt: skip
         self.create_service(message_class("rgbd_msgs/srv/MvcCalibration"), "/emg/mvc_calibration",
                             self._on_mvc)  # fmt: skip
+        self.get_logger().info(f"processing {list(self.channels)} from {s.raw_topic}")
         if self.mvc_v is None:
             self.get_logger().warning("no MVC values yet: call /emg/mvc_calibration (START, STOP)")
 
@@ -144,7 +146,7 @@ class EmgNode(Node):
 
     def destroy_node(self) -> None:
         """Log the counts, then stop."""
-        self.get_logger().info(f"emg counts: {self.counts}, problems: {self.problems.counts}")
+        log_final(self, f"emg counts: {self.counts}, problems: {self.problems.counts}")
         super().destroy_node()
 
 

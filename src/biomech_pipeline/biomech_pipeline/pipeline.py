@@ -6,8 +6,9 @@ lab frame (NaN = missing), the hand force in the lab frame (N, or None), and
 normalized EMG of the informed muscles ((n_informed,) in [0, 1], or None),
 and returns kinematics, torques, muscle forces and per-stage times (ms).
 Frames before the IK has started return None; frames whose input is
-unusable raise `PipelineInputError` and leave the state untouched, so a
-stream can log, count and go on.
+unusable (shape, units, inf, fewer measured markers than the IK's
+`min_markers`) raise `PipelineInputError` and leave the state untouched, so
+a stream can log, count and go on (the IK predicts across the gap).
 """
 
 from __future__ import annotations
@@ -93,6 +94,12 @@ class BiomechPipeline:
             markers = self.model.check_markers(markers_m)
         except ModelError as err:
             raise PipelineInputError(f"frame {frame_number}: {err}") from err
+        valid = int((~np.isnan(markers).any(axis=1)).sum())
+        if valid < self.settings.ik.min_markers:
+            raise PipelineInputError(
+                f"frame {frame_number}: {valid} of {markers.shape[0]} markers measured;"
+                f" the IK needs at least {self.settings.ik.min_markers}"
+            )
         if force_lab_n is not None and not np.isfinite(force_lab_n).all():
             force_lab_n = None  # a bad force sample: torques without hand force this frame
         t0 = time.perf_counter()

@@ -37,6 +37,7 @@ from rgbd_camera.ros_node import (
     ProblemLog,
     dataclass_parameters,
     declare_parameters,
+    log_final,
     message_class,
     qos_profile,
     run_node,
@@ -53,7 +54,7 @@ class TrackerNodeSettings:
     rgbd_topic: str = setting("/camera/rgbd", "input rgbd_msgs/RGBD topic")
     input_qos: str = setting("SENSOR_DATA", "QoS profile of the input: SENSOR_DATA or DEFAULT")
     publish_annotated: bool = setting(True, "publish /tracker/annotated_image")
-    annotated_every: int = setting(2, "publish the annotated image every n-th frame")
+    annotated_every: int = setting(6, "publish the annotated image every n-th frame")
 
 
 class TrackerNode(Node):
@@ -77,6 +78,7 @@ class TrackerNode(Node):
         self.counts = {"received": 0, "tracked": 0, "dropped_behind": 0, "camera_gaps": 0,
                        "skipped": 0}  # fmt: skip
         self._last_frame_number: int | None = None
+        self._last_received: int | None = None
         self._latest: RgbdFrame | None = None
         self._mailbox: object | None = None
         self._pending_labels: dict[str, tuple[float, float]] | None = None
@@ -110,6 +112,10 @@ class TrackerNode(Node):
     # ------------------------------------------------------------- input
 
     def _on_frame(self, msg: object) -> None:
+        number = int(msg.frame_number)
+        if self._last_received is not None and number > self._last_received + 1:
+            self.counts["camera_gaps"] += number - self._last_received - 1
+        self._last_received = max(number, self._last_received or 0)
         with self._wake:
             if self._mailbox is not None:
                 self.counts["dropped_behind"] += 1
@@ -136,13 +142,11 @@ class TrackerNode(Node):
 
     def _track(self, msg: object) -> None:
         frame = conv.rgbd_from_msg(msg)
-        if self._last_frame_number is not None:
-            if frame.frame_number <= self._last_frame_number:
-                self.problems.report("out_of_order", f"frame {frame.frame_number} is not newer"
-                                     f" than {self._last_frame_number}; skipped")  # fmt: skip
-                self.counts["skipped"] += 1
-                return
-            self.counts["camera_gaps"] += frame.frame_number - self._last_frame_number - 1
+        if self._last_frame_number is not None and frame.frame_number <= self._last_frame_number:
+            self.problems.report("out_of_order", f"frame {frame.frame_number} is not newer"
+                                 f" than {self._last_frame_number}; skipped")  # fmt: skip
+            self.counts["skipped"] += 1
+            return
         self._last_frame_number = frame.frame_number
         self._latest = frame
         if self.tracker is None:
@@ -229,7 +233,7 @@ class TrackerNode(Node):
             self._stop = True
             self._wake.notify()
         self._worker.join(timeout=2.0)
-        self.get_logger().info(f"tracker counts: {self.counts}, problems: {self.problems.counts}")
+        log_final(self, f"tracker counts: {self.counts}, problems: {self.problems.counts}")
         super().destroy_node()
 
 

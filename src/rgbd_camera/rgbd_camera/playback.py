@@ -4,14 +4,16 @@
 selects topics, and yields `(topic, raw_cdr_bytes, bag_time_ns,
 due_s)` in bag-time order, where `due_s` is the time to publish it in
 seconds after the start of playback (bag time scaled by 1 / rate, starting
-at the start offset). Raw bytes are passed through unchanged: a player
-publishes exactly what was recorded. Topics keep their recorded QoS
-(`offered_qos_profiles`; SENSOR_DATA for camera topics and DEFAULT for the
-others when the bag does not say).
+at the start offset). Raw bytes are passed through unchanged — a player
+publishes exactly what was recorded — except with `restamp`, where only the
+top-level header stamp is shifted (live-like stamps, for latency figures).
+Topics keep their recorded QoS (`offered_qos_profiles`; SENSOR_DATA for
+camera topics and DEFAULT for the others when the bag does not say).
 """
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +41,9 @@ class PlaybackSettings:
         (), "topics that need a subscriber before playback starts"
     )
     wait_timeout_s: float = setting(15.0, "longest wait for those subscribers (s)")
+    restamp: bool = setting(
+        False, "shift top-level header stamps so the bag's start is the playback start"
+    )
 
     def __post_init__(self) -> None:
         if not self.rate > 0:
@@ -61,6 +66,22 @@ def default_qos(topic: str) -> QosSpec:
     """QoS for a topic whose bag connection recorded none."""
     sensor = topic.startswith("/camera") or topic.endswith(("image_raw", "annotated_image"))
     return QosSpec.named("SENSOR_DATA" if sensor else "DEFAULT")
+
+
+def shift_header_stamp(cdr: bytes, shift_ns: int) -> bytes:
+    """CDR bytes of a message whose first field is a std_msgs/Header, stamp + shift_ns.
+
+    The stamp (int32 sec, uint32 nanosec) follows the 4-byte encapsulation
+    header; its byte order is given by the encapsulation (0x0001 little endian).
+    """
+    order = "<" if cdr[1] == 1 else ">"
+    sec, nanosec = struct.unpack_from(order + "iI", cdr, 4)
+    total = sec * 1_000_000_000 + nanosec + int(shift_ns)
+    if total < 0:
+        raise PlaybackError(f"a shifted stamp would be negative ({total} ns)")
+    out = bytearray(cdr)
+    struct.pack_into(order + "iI", out, 4, *divmod(total, 1_000_000_000))
+    return bytes(out)
 
 
 class BagPlayback:
@@ -98,18 +119,31 @@ class BagPlayback:
             count = c.msgcount + (previous.count if previous else 0)
             topics[c.topic] = PlaybackTopic(c.topic, c.msgtype, qos, count)
         self.topics = tuple(topics.values())
+        self._with_header = {
+            c.id for c in self._connections
+            if c.msgdef.data.lstrip().startswith(("std_msgs/Header header", "Header header"))
+        }  # fmt: skip
         self.start_ns = self._reader.start_time
         self.duration_ns = self._reader.duration
 
-    def messages(self) -> Iterator[tuple[str, bytes, int, float]]:
-        """(topic, raw bytes, bag time ns, due s after start) of one pass (see module doc)."""
+    def messages(self, playback_start_ns: int = 0) -> Iterator[tuple[str, bytes, int, float]]:
+        """(topic, raw bytes, bag time ns, due s after start) of one pass (see module doc).
+
+        With `restamp`, messages starting with a std_msgs/Header get that stamp
+        shifted by (playback_start_ns - bag time of the first played message);
+        the pace is unchanged only at rate 1.
+        """
         offset_ns = round(self.settings.start_offset_s * 1e9)
         first = self.start_ns + offset_ns
         if not self._connections:
             return
         scale = 1e-9 / self.settings.rate
+        shift_ns = playback_start_ns - first
         for connection, time_ns, raw in self._reader.messages(self._connections, start=first):
-            yield connection.topic, bytes(raw), time_ns, (time_ns - first) * scale
+            data = bytes(raw)
+            if self.settings.restamp and connection.id in self._with_header:
+                data = shift_header_stamp(data, shift_ns)
+            yield connection.topic, data, time_ns, (time_ns - first) * scale
 
     def close(self) -> None:
         """Close the bag."""

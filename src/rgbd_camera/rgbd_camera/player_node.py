@@ -67,7 +67,8 @@ class PlayerNode(Node):
         self._wait_for_subscribers()
         while not self._stop.is_set():
             start = time.monotonic()
-            for topic, raw, time_ns, due_s in self.playback.messages():
+            now_ns = self.get_clock().now().nanoseconds
+            for topic, raw, time_ns, due_s in self.playback.messages(now_ns):
                 delay = start + due_s - time.monotonic()
                 if delay > 0 and self._stop.wait(delay):
                     return

@@ -82,8 +82,13 @@ class QosSpec:
         by_value = [{v: k for k, v in table.items()} for table in tables]
         base = cls()
         return cls(
-            by_value[0].get(int(qos.reliability), base.reliability),
-            by_value[1].get(int(qos.durability), base.durability),
-            by_value[2].get(int(qos.history), base.history),
+            by_value[0].get(_enum_value(qos.reliability), base.reliability),
+            by_value[1].get(_enum_value(qos.durability), base.durability),
+            by_value[2].get(_enum_value(qos.history), base.history),
             max(int(qos.depth), 1),
         )
+
+
+def _enum_value(policy: Any) -> int:
+    """The number of a policy given as an Enum (rosbags) or an int."""
+    return int(getattr(policy, "value", policy))

@@ -21,6 +21,7 @@ from rgbd_camera.ros_node import (
     NodeConfigError,
     dataclass_parameters,
     declare_parameters,
+    log_final,
     message_class,
     qos_profile,
     qos_spec,
@@ -97,7 +98,7 @@ class RecorderNode(Node):
     def destroy_node(self) -> None:
         """Close the bag, then the node."""
         self.recorder.close()
-        self.get_logger().info(f"closed {self.settings.output}: {self.recorder.counts}")
+        log_final(self, f"closed {self.settings.output}: {self.recorder.counts}")
         super().destroy_node()
 
 

@@ -9,6 +9,7 @@
   dataclass's own checks run.
 - `qos_profile(spec)` / `qos_spec(profile)`: `rgbd_camera.qos.QosSpec` <-> rclpy.
 - `message_class("pkg/msg/Name")`: the generated class, imported by name.
+- `log_final(node, text)`: a last log line that survives the context shutdown.
 - `ProblemLog`: counts bad inputs per kind and logs them throttled.
 """
 
@@ -158,6 +159,15 @@ def qos_spec(profile: QoSProfile) -> QosSpec:
         names[2].get(int(profile.history), base.history),
         max(int(profile.depth), 1),
     )
+
+
+def log_final(node: Node, text: str) -> None:
+    """An INFO line at shutdown: through the node's logger while its context is up,
+    else straight to stderr in the same format (rosout is gone after Ctrl-C)."""
+    if node.context.ok():
+        node.get_logger().info(text)
+    else:
+        print(f"[INFO] [{node.get_name()}]: {text}", file=sys.stderr, flush=True)
 
 
 class ProblemLog:

@@ -1,0 +1,326 @@
+"""The live node graph for real: player -> tracker -> biomech (+ emg) -> recorder.
+
+Every node runs as its own process from install/ (as `ros2 run` starts it),
+on this test's ROS domain with loopback discovery; the graph is brought up
+by `python -m biomech_pipeline.bringup`, as users do without `ros2 launch`.
+Expected values come from the input bag (frame numbers, stamps, counts).
+"""
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import yaml
+from conftest import WORKSPACE, spin_until
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Reader
+
+from biomech_pipeline.bringup import OUTPUT_TOPICS
+from biomech_pipeline.simulate import SessionSettings, write_session
+from rgbd_camera import conversions as conv
+from rgbd_camera.typestore import rgbd_typestore
+
+LOCAL_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
+RATE = 0.5  # replay at half speed: every frame is tracked on this 2-core machine
+# The tracker must track at least this share of the frames after the labelled one
+# at half speed (a frame is dropped only when tracking falls behind).
+MIN_TRACKED_SHARE = 0.9
+TYPES = {
+    "/markers": "rgbd_msgs/msg/MarkerArray",
+    "/tracker/timing": "rgbd_msgs/msg/StageTimings",
+    "/emg/activation": "rgbd_msgs/msg/MuscleActivation",
+    "/biomech/joint_states": "sensor_msgs/msg/JointState",
+    "/biomech/kinematics": "rgbd_msgs/msg/JointKinematics",
+    "/biomech/joint_torques": "rgbd_msgs/msg/JointTorques",
+    "/biomech/muscle_forces": "rgbd_msgs/msg/MuscleForces",
+    "/biomech/timing": "rgbd_msgs/msg/StageTimings",
+}
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("graph_session")
+    write_session(out, SessionSettings(duration_s=2.0, preset="easy", seed=7,
+                                       camera_topics=False), progress=False)  # fmt: skip
+    return out
+
+
+def read_bag(path, topics=None):
+    """{topic: [(bag time, raw bytes, message)]} of a bag."""
+    out = {}
+    with AnyReader([path], default_typestore=rgbd_typestore()) as reader:
+        connections = [c for c in reader.connections if topics is None or c.topic in topics]
+        for connection, time_ns, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            out.setdefault(connection.topic, []).append((time_ns, bytes(raw), msg))
+    return out
+
+
+def bringup(session, ros_env, *extra, timeout_s=240):
+    command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
+               "--fastdds-profile", str(LOCAL_PROFILE), "--rate", str(RATE), *extra]  # fmt: skip
+    return subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=timeout_s)
+
+
+@pytest.fixture(scope="module")
+def graph_run(session, tmp_path_factory):
+    """One bring-up over the session, recording every output topic."""
+    import os
+    import random
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_PYTHON_CHECK_FIELDS="1")  # fmt: skip
+    record = tmp_path_factory.mktemp("graph_out") / "results"
+    result = bringup(session, env, "--record", str(record))
+    return result, record
+
+
+def test_bringup_exits_cleanly(graph_run):
+    result, _ = graph_run
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    for node in ("tracker", "biomech", "emg", "recorder", "player"):
+        assert f"[{node}]" in result.stdout
+
+
+def test_every_output_topic_arrives_with_its_type(graph_run):
+    _, record = graph_run
+    with Reader(record) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert types == {t: TYPES[t] for t in OUTPUT_TOPICS}
+    assert all(counts[t] > 0 for t in OUTPUT_TOPICS), counts
+
+
+def test_markers_carry_the_camera_frames_stamps_and_numbers(session, graph_run):
+    _, record = graph_run
+    frames = {}
+    for _, _, msg in read_bag(session / "session", {"/camera/rgbd"})["/camera/rgbd"]:
+        frames[int(msg.frame_number)] = conv.stamp_from_msg(msg)
+    labelled = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
+    expected = [n for n in sorted(frames) if n > labelled["frame_number"]]
+    outputs = read_bag(record)
+    numbers = [int(m.frame_number) for _, _, m in outputs["/markers"]]
+    assert numbers == sorted(set(numbers))  # one output per frame, in order
+    assert set(numbers) <= set(expected)
+    assert len(numbers) >= MIN_TRACKED_SHARE * len(expected), (len(numbers), len(expected))
+    for _, _, msg in outputs["/markers"]:
+        assert conv.stamp_from_msg(msg) == frames[int(msg.frame_number)]
+        assert len(msg.markers) == 13
+
+
+def test_biomech_outputs_follow_the_marker_frames(graph_run):
+    _, record = graph_run
+    outputs = read_bag(record)
+    marker_stamps = {conv.stamp_from_msg(m) for _, _, m in outputs["/markers"]}
+    per_topic = {}
+    for topic in ("/biomech/joint_states", "/biomech/kinematics", "/biomech/joint_torques",
+                  "/biomech/muscle_forces"):  # fmt: skip
+        stamps = [conv.stamp_from_msg(m) for _, _, m in outputs[topic]]
+        assert set(stamps) <= marker_stamps, topic
+        per_topic[topic] = stamps
+    assert len({tuple(v) for v in per_topic.values()}) == 1  # the same frames on every topic
+    # the IK starts on the first marker frame with enough markers: at most a few wait
+    assert len(per_topic["/biomech/muscle_forces"]) >= len(marker_stamps) - 3
+    for _, _, msg in outputs["/biomech/muscle_forces"]:
+        activation = np.array(msg.activation)
+        assert ((activation >= 0) & (activation <= 1)).all()
+        assert len(msg.name) == 34
+
+
+def test_emg_activation_per_block(session, graph_run):
+    _, record = graph_run
+    blocks = len(read_bag(session / "session", {"/emg/raw"})["/emg/raw"])
+    activation = read_bag(record, {"/emg/activation"})["/emg/activation"]
+    assert len(activation) == blocks  # reliable QoS end to end: every block
+    for _, _, msg in activation:
+        assert len(msg.name) == 8
+        assert all(0.0 <= a <= 1.0 for a in msg.activation)
+
+
+def test_recorder_stores_exactly_the_published_bytes(session, tmp_path, ros_env, start_executable):
+    """player -> recorder: every recorded message is byte-identical to the bag's, and the
+    reliable topics arrive complete; the recorded bag plays again with the player."""
+    record = tmp_path / "copy"
+    topics = ["/pedal/wrench", "/emg/raw", "/camera/rgbd"]
+    listed = f"[{','.join(topics)}]"
+    recorder = start_executable("rgbd_camera", "recorder", "--ros-args",
+                                "-p", f"output:={record}", "-p", f"topics:={listed}")  # fmt: skip
+    player = start_executable("rgbd_camera", "player", "--ros-args", "-p",
+                              f"bag:={session / 'session'}", "-p", f"topics:={listed}",
+                              "-p", "wait_for_topics:=[/pedal/wrench,/emg/raw,/camera/rgbd]",
+                              "-p", f"rate:={RATE}")  # fmt: skip
+    assert player.process.wait(timeout=120) == 0
+    time.sleep(1.0)
+    assert recorder.stop() == 0, recorder.output[-2000:]
+    original = read_bag(session / "session", set(topics))
+    copy = read_bag(record)
+    for topic in topics:
+        raw_original = [raw for _, raw, _ in original[topic]]
+        raw_copy = [raw for _, raw, _ in copy[topic]]
+        assert set(raw_copy) <= set(raw_original), topic
+        if topic != "/camera/rgbd":  # reliable: nothing may be missing
+            assert raw_copy == raw_original, topic
+    assert len(copy["/camera/rgbd"]) >= MIN_TRACKED_SHARE * len(original["/camera/rgbd"])
+    with Reader(record) as reader:
+        qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+    assert qos["/camera/rgbd"][0].reliability.value == 2  # best effort, as the player offered
+    assert qos["/emg/raw"][0].reliability.value == 1
+    replay = start_executable("rgbd_camera", "player", "--ros-args", "-p", f"bag:={record}",
+                              "-p", "rate:=4.0")  # fmt: skip
+    assert replay.process.wait(timeout=120) == 0, replay.output
+
+
+def test_outputs_reach_a_sensor_data_subscriber(session, ros_context, ros_env, start_executable):
+    """QoS: a best-effort (sensor data) subscriber gets the camera frames and /markers."""
+    tracker = start_executable("marker_tracker", "tracker", "--ros-args",
+                               "-p", f"config_file:={session / 'tracker.yaml'}",
+                               "-p", f"labels_file:={session / 'labels.yaml'}")  # fmt: skip
+    node = Node("sensor_subscriber", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    received = {"/camera/rgbd": 0, "/markers": 0}
+    rgbd_class = conv.RclpyBackend().message_class("rgbd_msgs/msg/RGBD")
+    markers_class = conv.RclpyBackend().message_class("rgbd_msgs/msg/MarkerArray")
+
+    def counter(topic):
+        def count(_msg):
+            received[topic] += 1
+
+        return count
+
+    for topic, cls in (("/camera/rgbd", rgbd_class), ("/markers", markers_class)):
+        node.create_subscription(cls, topic, counter(topic), qos_profile_sensor_data)
+    spin_until(executor, lambda: node.count_publishers("/markers") > 0, 30.0)
+    player = start_executable("rgbd_camera", "player", "--ros-args", "-p",
+                              f"bag:={session / 'session'}", "-p", "topics:=[/camera/rgbd]",
+                              "-p", "wait_for_topics:=[/camera/rgbd]")  # fmt: skip
+    spin_until(executor, lambda: player.process.poll() is not None, 120.0)
+    spin_until(executor, lambda: False, 1.0)
+    executor.shutdown()
+    node.destroy_node()
+    assert tracker.stop() == 0
+    assert received["/camera/rgbd"] > 0 and received["/markers"] > 0, received
+
+
+def test_ctrl_c_stops_every_node(session, ros_env, tmp_path):
+    """SIGINT to the bring-up mid-session: every node exits, the recording is complete."""
+    record = tmp_path / "interrupted"
+    command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
+               "--fastdds-profile", str(LOCAL_PROFILE), "--rate", "0.25", "--record",
+               str(record)]  # fmt: skip
+    process = subprocess.Popen(command, env=ros_env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True)
+    reader.start()
+    deadline = time.monotonic() + 120
+    while not any("[player]: playing" in line for line in list(lines)):
+        assert time.monotonic() < deadline and process.poll() is None, "".join(lines)[-3000:]
+        time.sleep(0.1)
+    time.sleep(3.0)  # mid-session: the replay takes 8 s at this rate
+    process.send_signal(signal.SIGINT)
+    process.wait(timeout=90)
+    reader.join(timeout=5)
+    output = "".join(lines)
+    assert process.returncode == 0, output[-3000:]
+    assert "end of bag" not in output  # it really was interrupted
+    children = subprocess.run(["pgrep", "-f", f"output:={record}"], capture_output=True, text=True)
+    assert children.stdout.strip() == "", "a node outlived the bring-up"
+    with Reader(record) as reader:  # closed properly: metadata and messages readable
+        assert sum(c.msgcount for c in reader.connections) > 0
+
+
+def bad_rgbd_messages(template):
+    """RGBD messages that must be refused: wrong encoding, truncated data, zero depth scale."""
+    import copy
+
+    wrong_encoding = copy.deepcopy(template)
+    wrong_encoding.color.encoding = "32FC1"
+    truncated = copy.deepcopy(template)
+    truncated.depth.data = truncated.depth.data[:1000]
+    no_scale = copy.deepcopy(template)
+    no_scale.depth_scale = 0.0
+    return [wrong_encoding, truncated, no_scale]
+
+
+def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, start_executable):
+    """Malformed frames, duplicate frame numbers, empty and NaN marker arrays, NaN wrenches:
+    logged and counted; the nodes then still process good input and exit cleanly."""
+    from rclpy.serialization import deserialize_message
+
+    from biomech_pipeline.model import BiomechModel
+    from biomech_pipeline.model_builder import REFERENCE_POSE_ARM
+    from rgbd_camera.frames import LabelledMarkers
+
+    tracker = start_executable("marker_tracker", "tracker", "--ros-args",
+                               "-p", f"config_file:={session / 'tracker.yaml'}",
+                               "-p", f"labels_file:={session / 'labels.yaml'}")  # fmt: skip
+    biomech = start_executable("biomech_pipeline", "biomech")
+    backend = conv.RclpyBackend()
+    node = Node("bad_input", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    reliable = 10
+    pubs = {
+        "/camera/rgbd": node.create_publisher(backend.message_class("rgbd_msgs/msg/RGBD"),
+                                              "/camera/rgbd", reliable),
+        "/markers": node.create_publisher(backend.message_class("rgbd_msgs/msg/MarkerArray"),
+                                          "/markers", reliable),
+        "/pedal/wrench": node.create_publisher(
+            backend.message_class("geometry_msgs/msg/WrenchStamped"), "/pedal/wrench", reliable),
+    }  # fmt: skip
+    outputs = {"/biomech/muscle_forces": 0}
+
+    def count(_msg):
+        outputs["/biomech/muscle_forces"] += 1
+
+    node.create_subscription(backend.message_class("rgbd_msgs/msg/MuscleForces"),
+                             "/biomech/muscle_forces", count, reliable)  # fmt: skip
+    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
+                      and node.count_publishers("/biomech/muscle_forces") > 0, 60.0)  # fmt: skip
+    frames = read_bag(session / "session", {"/camera/rgbd"})["/camera/rgbd"]
+    rgbd_class = backend.message_class("rgbd_msgs/msg/RGBD")
+    template = deserialize_message(frames[0][1], rgbd_class)
+    for msg in bad_rgbd_messages(template):
+        pubs["/camera/rgbd"].publish(msg)
+        spin_until(executor, lambda: False, 0.1)
+    labelled = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))["frame_number"]
+    good = [raw for _, raw, msg in frames if msg.frame_number >= labelled][:6]
+    for raw in [*good, good[-1]]:  # the last one twice: out of order
+        pubs["/camera/rgbd"].publish(deserialize_message(raw, rgbd_class))
+        spin_until(executor, lambda: False, 0.2)
+    # biomech: empty and NaN marker arrays, a NaN wrench, then good frames
+    model = BiomechModel.default()
+    names = model.names.technical_markers
+    empty = LabelledMarkers(1, 1, (), np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0, np.uint8),
+                            np.zeros(0, np.float32))  # fmt: skip
+    pubs["/markers"].publish(conv.markers_to_msg(empty, backend))
+    nan = LabelledMarkers(2, 2, names, np.zeros((13, 2)), np.full((13, 3), np.nan),
+                          np.ones(13, np.uint8), np.ones(13, np.float32))  # fmt: skip
+    pubs["/markers"].publish(conv.markers_to_msg(nan, backend))
+    wrench = backend.message_class("geometry_msgs/msg/WrenchStamped")()
+    wrench.wrench.force.x = float("nan")
+    pubs["/pedal/wrench"].publish(wrench)
+    q = np.array(REFERENCE_POSE_ARM)
+    for k in range(10):
+        position = model.technical_markers(q + 0.01 * k)  # default mapping: camera = lab
+        markers = LabelledMarkers(10 + k * 16_666_667, 10 + k, names, np.zeros((13, 2)), position,
+                                  np.ones(13, np.uint8), np.ones(13, np.float32))  # fmt: skip
+        pubs["/markers"].publish(conv.markers_to_msg(markers, backend))
+        spin_until(executor, lambda: False, 0.05)
+    assert spin_until(executor, lambda: outputs["/biomech/muscle_forces"] >= 8, 30.0), outputs
+    executor.shutdown()
+    node.destroy_node()
+    assert tracker.process.poll() is None and biomech.process.poll() is None  # still running
+    assert tracker.stop() == 0 and biomech.stop() == 0
+    assert "'bad_frame': 3" in tracker.output, tracker.output[-2000:]
+    assert "'out_of_order': 1" in tracker.output, tracker.output[-2000:]
+    assert "'bad_markers': 2" in biomech.output, biomech.output[-2000:]
+    assert "'bad_wrench': 1" in biomech.output, biomech.output[-2000:]
