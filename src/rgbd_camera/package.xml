@@ -20,6 +20,7 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-pyrealsense2-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -28,6 +28,7 @@ setup(
             "bag_info = rgbd_camera.bag_info:main",
             "folder_recording = rgbd_camera.folder_recording:main",
             "player = rgbd_camera.player_node:main",
+            "camera = rgbd_camera.camera_node:main",
             "recorder = rgbd_camera.recorder_node:main",
         ],
     },
