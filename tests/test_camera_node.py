@@ -134,3 +134,50 @@ def test_bad_camera_parameters_fail_at_start_up(start_executable):
     assert camera.process.wait(timeout=30) == 2
     camera.stop()
     assert "source 'kinect'" in camera.output
+
+
+def test_tracker_on_realsense_topics_from_an_sdk_recording(tmp_path, collector, start_executable):
+    """A synthetic session as a RealSense recording -> camera node (realsense2_camera topics)
+    -> tracker paired by stamp -> /markers with the upper markers detected."""
+    import yaml
+    from rosbags.highlevel import AnyReader
+
+    from biomech_pipeline.simulate import SessionSettings, write_session
+    from rgbd_camera.typestore import rgbd_typestore
+
+    out = tmp_path / "session"
+    write_session(out, SessionSettings(duration_s=1.5, preset="easy", seed=4,
+                                       camera_topics=False), progress=False)  # fmt: skip
+    labels = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    with AnyReader([out / "session"], default_typestore=rgbd_typestore()) as reader:
+        connections = [c for c in reader.connections if c.topic == "/camera/rgbd"]
+        frames = [conv.rgbd_from_msg(reader.deserialize(raw, c.msgtype), copy=True)
+                  for c, _, raw in reader.messages(connections=connections)]  # fmt: skip
+    frames = [f for f in frames if f.frame_number >= labels["frame_number"]]
+    write_sdk_bag(tmp_path / "session.bag", frames)
+    first_frame_labels = tmp_path / "labels.yaml"  # the recording starts at the labelled frame
+    first_frame_labels.write_text(yaml.safe_dump({"markers": labels["markers"]}), encoding="utf-8")
+    tracker = start_executable("marker_tracker", "tracker", "--ros-args",
+                               "-p", f"config_file:={out / 'tracker.yaml'}",
+                               "-p", f"labels_file:={first_frame_labels}",
+                               "-p", "input_mode:=separate")  # fmt: skip
+    markers = []
+    backend = conv.RclpyBackend()
+    collector.node.create_subscription(backend.message_class("rgbd_msgs/msg/MarkerArray"),
+                                       "/markers", markers.append, 10)  # fmt: skip
+    spin_until(collector.executor, lambda: collector.node.count_publishers("/markers") > 0, 30.0)
+    camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p",
+                              "source:=realsense_file", "-p", f"path:={tmp_path / 'session.bag'}",
+                              "-p", "rate_hz:=15.0",
+                              "-p", "wait_for_subscriber_s:=20.0")  # fmt: skip
+    spin_until(collector.executor, lambda: camera.process.poll() is not None, 120.0)
+    spin_until(collector.executor, lambda: False, 1.0)
+    assert camera.stop() == 0 and tracker.stop() == 0, tracker.output[-2000:]
+    color_stamps = {conv.stamp_from_msg(m)
+                    for m in collector.messages["/camera/camera/color/image_raw"]}  # fmt: skip
+    assert len(markers) >= 0.8 * (len(frames) - 1), tracker.output[-2000:]
+    upper = ("xiph", "ster", "clavsc", "clavac", "delt")
+    for msg in markers:
+        assert conv.stamp_from_msg(msg) in color_stamps  # stamped like the frame it came from
+        status = {m.name: m.status for m in msg.markers}
+        assert all(status[n] == 1 for n in upper), status

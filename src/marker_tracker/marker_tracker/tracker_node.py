@@ -1,6 +1,8 @@
 """`marker_tracker tracker`: labelled 2D/3D markers from the RGBD stream.
 
-Subscribes to `/camera/rgbd` (rgbd_msgs/RGBD), tracks with
+Subscribes to `/camera/rgbd` (rgbd_msgs/RGBD) — or, with `input_mode:
+separate`, to realsense2_camera's color, aligned-depth and camera-info
+topics, paired by stamp — tracks with
 `marker_tracker.tracker.MarkerTracker` configured by `config_file`, and
 publishes `/markers` (rgbd_msgs/MarkerArray, the camera frame's stamp and
 frame number), `/tracker/annotated_image` (sensor_msgs/Image, every
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +33,8 @@ from marker_tracker.config import ConfigError, TrackerConfig
 from marker_tracker.track import Labels, read_labels
 from marker_tracker.tracker import MarkerTracker, TrackingError
 from rgbd_camera import conversions as conv
-from rgbd_camera.frames import RgbdFrame, StageTiming
+from rgbd_camera.frames import FrameError, RgbdFrame, StageTiming
+from rgbd_camera.pairing import StampPairer
 from rgbd_camera.qos import QosError, QosSpec
 from rgbd_camera.ros_node import (
     NodeConfigError,
@@ -51,7 +55,14 @@ class TrackerNodeSettings:
 
     config_file: str = setting("", "tracker YAML (or the original tool's project JSON)")
     labels_file: str = setting("", "labels YAML applied automatically (empty: use the service)")
+    input_mode: str = setting("rgbd", "rgbd (one RGBD topic) or separate (color/depth/info)")
     rgbd_topic: str = setting("/camera/rgbd", "input rgbd_msgs/RGBD topic")
+    color_topic: str = setting("/camera/camera/color/image_raw", "separate: color image")
+    depth_topic: str = setting(
+        "/camera/camera/aligned_depth_to_color/image_raw", "separate: depth aligned to color"
+    )
+    camera_info_topic: str = setting("/camera/camera/color/camera_info", "separate: color info")
+    depth_scale_m: float = setting(0.001, "separate: metres per depth unit (16UC1 in mm)")
     input_qos: str = setting("SENSOR_DATA", "QoS profile of the input: SENSOR_DATA or DEFAULT")
     publish_annotated: bool = setting(True, "publish /tracker/annotated_image")
     annotated_every: int = setting(6, "publish the annotated image every n-th frame")
@@ -96,8 +107,21 @@ class TrackerNode(Node):
         self.image_pub = self.create_publisher(
             message_class("sensor_msgs/msg/Image"), "/tracker/annotated_image", qos_profile(sensor)
         )
-        self.create_subscription(message_class("rgbd_msgs/msg/RGBD"), s.rgbd_topic,
-                                 self._on_frame, qos_profile(input_qos))  # fmt: skip
+        if s.input_mode == "rgbd":
+            self.create_subscription(message_class("rgbd_msgs/msg/RGBD"), s.rgbd_topic,
+                                     self._on_frame, qos_profile(input_qos))  # fmt: skip
+        elif s.input_mode == "separate":
+            self.pairer = StampPairer()
+            self._separate_count = 0
+            image = message_class("sensor_msgs/msg/Image")
+            info = message_class("sensor_msgs/msg/CameraInfo")
+            parts = (("color", s.color_topic, image), ("depth", s.depth_topic, image),
+                     ("info", s.camera_info_topic, info))  # fmt: skip
+            for kind, topic, cls in parts:
+                self.create_subscription(cls, topic, self._part_callback(kind),
+                                         qos_profile(input_qos))  # fmt: skip
+        else:
+            raise NodeConfigError(f"input_mode {s.input_mode!r}; expected rgbd or separate")
         self.create_service(message_class("rgbd_msgs/srv/LabelMarkers"),
                             "/tracker/label_markers", self._on_label)  # fmt: skip
         self.create_service(message_class("rgbd_msgs/srv/ResetTracker"), "/tracker/reset",
@@ -110,6 +134,31 @@ class TrackerNode(Node):
         )
 
     # ------------------------------------------------------------- input
+
+    def _part_callback(self, kind: str) -> Callable[[object], None]:
+        def on_part(msg: object) -> None:
+            parts = self.pairer.add(kind, conv.stamp_from_msg(msg), msg)
+            if parts is None:
+                return
+            try:
+                frame = RgbdFrame(
+                    stamp_ns=conv.stamp_from_msg(parts["color"]),
+                    frame_number=self._separate_count,
+                    color=conv.image_from_msg(parts["color"], encodings=("bgr8", "rgb8")),
+                    depth=conv.image_from_msg(parts["depth"], encodings=("16UC1",)),
+                    depth_scale_m=self.settings.depth_scale_m,
+                    intrinsics=conv.intrinsics_from_camera_info(parts["info"]),
+                    frame_id=str(parts["color"].header.frame_id),
+                    color_encoding=str(parts["color"].encoding),
+                )
+            except (conv.ConversionError, FrameError) as err:
+                self.counts["skipped"] += 1
+                self.problems.report("bad_frame", f"frame skipped: {err}")
+                return
+            self._separate_count += 1
+            self._on_frame(frame)
+
+        return on_part
 
     def _on_frame(self, msg: object) -> None:
         number = int(msg.frame_number)
@@ -141,7 +190,7 @@ class TrackerNode(Node):
                 self.problems.report("tracking_error", f"tracking failed on a frame: {err!r}")
 
     def _track(self, msg: object) -> None:
-        frame = conv.rgbd_from_msg(msg)
+        frame = msg if isinstance(msg, RgbdFrame) else conv.rgbd_from_msg(msg)
         if self._last_frame_number is not None and frame.frame_number <= self._last_frame_number:
             self.problems.report("out_of_order", f"frame {frame.frame_number} is not newer"
                                  f" than {self._last_frame_number}; skipped")  # fmt: skip
