@@ -1,0 +1,138 @@
+"""ROS-free helpers of the nodes: QoS specs, replay schedule, stamp pairing, poses, profiles."""
+
+import struct
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+from scipy.spatial.transform import Rotation
+
+from rgbd_camera.camera_sources import SourceError, StreamProfile
+from rgbd_camera.conversions import quaternion_from_matrix
+from rgbd_camera.pairing import StampPairer
+from rgbd_camera.playback import BagPlayback, PlaybackError, PlaybackSettings, shift_header_stamp
+from rgbd_camera.qos import QosError, QosSpec
+
+
+def test_named_profiles_and_rosbags_round_trip():
+    sensor = QosSpec.named("sensor_data")
+    assert (sensor.reliability, sensor.depth) == ("best_effort", 5)
+    assert QosSpec.named("DEFAULT", depth=50).depth == 50
+    for spec in (sensor, QosSpec.named("LATCHED"), QosSpec()):
+        assert QosSpec.from_rosbags(spec.to_rosbags()) == spec
+    with pytest.raises(QosError, match="expected one of SENSOR_DATA"):
+        QosSpec.named("FAST")
+    with pytest.raises(QosError, match="reliability 'sometimes'"):
+        QosSpec(reliability="sometimes")
+
+
+@pytest.fixture
+def bag(tmp_path):
+    """A bag with two topics at known times: /a (stamped) at 0, 10, 20 ms; /b at 5, 15 ms."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    path = tmp_path / "bag"
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        latched = [QosSpec.named("LATCHED").to_rosbags()]
+        a = writer.add_connection("/a", "geometry_msgs/msg/PointStamped", typestore=store,
+                                  offered_qos_profiles=latched)  # fmt: skip
+        b = writer.add_connection("/b", "std_msgs/msg/String", typestore=store)
+        start = 1_000_000_000
+        for k, t in enumerate((0, 10, 20)):
+            header = store.types["std_msgs/msg/Header"](
+                store.types["builtin_interfaces/msg/Time"](1, k), f"f{k}"
+            )
+            msg = store.types["geometry_msgs/msg/PointStamped"](
+                header, store.types["geometry_msgs/msg/Point"](float(k), 0.0, 0.0)
+            )
+            raw = store.serialize_cdr(msg, "geometry_msgs/msg/PointStamped")
+            writer.write(a, start + t * 1_000_000, raw)
+        for t in (5, 15):
+            msg = store.types["std_msgs/msg/String"](f"s{t}")
+            writer.write(b, start + t * 1_000_000, store.serialize_cdr(msg, "std_msgs/msg/String"))
+    return path, store
+
+
+def test_schedule_follows_bag_time_rate_and_offset(bag):
+    path, _ = bag
+    playback = BagPlayback(PlaybackSettings(bag=str(path), rate=2.0))
+    schedule = [(topic, round(due * 1000, 3)) for topic, _, _, due in playback.messages()]
+    assert schedule == [("/a", 0.0), ("/b", 2.5), ("/a", 5.0), ("/b", 7.5), ("/a", 10.0)]
+    topics = {t.name: t for t in playback.topics}
+    assert topics["/a"].qos == QosSpec.named("LATCHED")  # recorded QoS kept
+    assert topics["/b"].qos == QosSpec.named("DEFAULT")  # none recorded: the default
+    playback.close()
+    offset = BagPlayback(PlaybackSettings(bag=str(path), start_offset_s=0.012, topics=("/a",)))
+    # the bag from 12 ms on: only /a at 20 ms is left, due 8 ms after the start
+    assert [round(d * 1000, 3) for _, _, _, d in offset.messages()] == [8.0]
+    offset.close()
+
+
+def test_restamp_shifts_only_the_header_stamp(bag):
+    path, store = bag
+    playback = BagPlayback(PlaybackSettings(bag=str(path), restamp=True))
+    out = [(topic, raw) for topic, raw, _, _ in playback.messages(playback_start_ns=5_000_000_000)]
+    playback.close()
+    points = [
+        store.deserialize_cdr(r, "geometry_msgs/msg/PointStamped") for t, r in out if t == "/a"
+    ]
+    headers = [p.header for p in points]
+    assert [p.point.x for p in points] == [0.0, 1.0, 2.0]
+    # shift = 5 s - 1 s (the first played message's bag time)
+    assert [(h.stamp.sec, h.stamp.nanosec) for h in headers] == [(5, 0), (5, 1), (5, 2)]
+    assert [h.frame_id for h in headers] == ["f0", "f1", "f2"]
+    strings = [
+        store.deserialize_cdr(raw, "std_msgs/msg/String").data for t, raw in out if t == "/b"
+    ]
+    assert strings == ["s5", "s15"]  # no header: untouched
+
+
+def test_shift_header_stamp_handles_both_byte_orders():
+    little = b"\x00\x01\x00\x00" + struct.pack("<iI", 3, 999_999_999) + b"rest"
+    shifted = shift_header_stamp(little, 2)
+    assert struct.unpack_from("<iI", shifted, 4) == (4, 1) and shifted.endswith(b"rest")
+    big = b"\x00\x00\x00\x00" + struct.pack(">iI", 3, 5)
+    assert struct.unpack_from(">iI", shift_header_stamp(big, -5), 4) == (3, 0)
+    with pytest.raises(PlaybackError, match="negative"):
+        shift_header_stamp(big, -10_000_000_000)
+
+
+def test_bad_playback_settings(bag, tmp_path):
+    path, _ = bag
+    with pytest.raises(PlaybackError, match="does not exist"):
+        BagPlayback(PlaybackSettings(bag=str(tmp_path / "none")))
+    with pytest.raises(PlaybackError, match=r"topics \['/c'\] are not in"):
+        BagPlayback(PlaybackSettings(bag=str(path), topics=("/c",)))
+    with pytest.raises(PlaybackError, match="rate"):
+        PlaybackSettings(rate=0.0)
+
+
+def test_pairer_completes_frames_and_drops_stale_parts():
+    pairer = StampPairer(max_pending=2)
+    assert pairer.add("color", 10, "c10") is None
+    assert pairer.add("depth", 20, "d20") is None
+    assert pairer.add("depth", 10, "d10") is None
+    assert pairer.add("info", 10, "i10") == {"color": "c10", "depth": "d10", "info": "i10"}
+    assert pairer.add("color", 5, "c5") is None  # older than a complete frame
+    assert pairer.dropped == 1
+    for stamp in (30, 40, 50):  # more incomplete stamps than max_pending
+        pairer.add("color", stamp, stamp)
+    assert len(pairer.pending) == 2 and pairer.dropped == 3
+
+
+def test_quaternion_matches_an_independent_implementation():
+    rotations = Rotation.random(200, random_state=1)
+    for rotation in rotations:
+        q = quaternion_from_matrix(rotation.as_matrix())
+        expected = rotation.as_quat()  # (x, y, z, w)
+        expected = -expected if expected[3] < 0 else expected
+        np.testing.assert_allclose(q, expected, atol=1e-12)
+    np.testing.assert_allclose(quaternion_from_matrix(np.diag([1.0, -1.0, -1.0])), [1, 0, 0, 0],
+                               atol=1e-12)  # fmt: skip
+
+
+def test_stream_profiles_parse_like_realsense2_camera():
+    assert StreamProfile.parse("848,480,60") == StreamProfile(848, 480, 60)
+    assert StreamProfile.parse("640x360x30") == StreamProfile(640, 360, 30)
+    with pytest.raises(SourceError, match="W,H,FPS"):
+        StreamProfile.parse("848,480")
