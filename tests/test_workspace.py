@@ -37,6 +37,8 @@ MODULE_KEYS = {
     "sensor_msgs": "sensor_msgs",
     "geometry_msgs": "geometry_msgs",
     "rcl_interfaces": "rcl_interfaces",
+    "launch": "launch",
+    "launch_ros": "launch_ros",
     "rosgraph_msgs": "rosgraph_msgs",
     "diagnostic_msgs": "diagnostic_msgs",
     "tf2_msgs": "tf2_msgs",
@@ -132,7 +134,8 @@ def test_message_packages_loaded_by_name_are_declared(package):
         needed.update(
             re.findall(r'"(\w+_msgs|builtin_interfaces)/msg/\w+"', path.read_text(encoding="utf-8"))
         )
-    assert needed <= declared(package)
+    # the RealSense SDK's ROS 1 StreamInfo exists only in the rosbags typestore of its file format
+    assert needed - {"realsense_msgs"} <= declared(package)
 
 
 @pytest.mark.parametrize("package", PACKAGES)
@@ -203,3 +206,29 @@ def test_readme_starts_with_the_two_commands():
 def test_ros_traffic_stays_on_loopback_in_this_run():
     assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
     assert 0 < int(os.environ["ROS_DOMAIN_ID"]) <= 101
+
+
+LAUNCH_FILES = sorted(SRC.glob("*/launch/*.launch.py"))
+
+
+@pytest.mark.parametrize("path", LAUNCH_FILES, ids=lambda p: p.name)
+def test_launch_files_start_existing_executables_with_shipped_parameters(path):
+    """Launch files (full Jazzy only) name executables and parameter files that exist."""
+    text = path.read_text(encoding="utf-8")
+    ast.parse(text)
+    nodes = re.findall(r'package="(\w+)", executable="(\w+)"', text)
+    assert nodes, f"{path} starts no node"
+    for package, executable in nodes:
+        assert executable in {e for e, _, _ in console_scripts(package)}, (package, executable)
+        params = SRC / package / "config" / f"{executable}_params.yaml"
+        assert params.exists(), params
+        content = yaml.safe_load(params.read_text(encoding="utf-8"))
+        assert list(content) == [executable] and "ros__parameters" in content[executable]
+
+
+def test_launch_files_run_under_ros2_launch():
+    pytest.importorskip("launch_ros", reason="needs a full Jazzy install for `ros2 launch`")
+    for path in LAUNCH_FILES:
+        namespace: dict = {}
+        exec(compile(path.read_text(encoding="utf-8"), str(path), "exec"), namespace)
+        assert namespace["generate_launch_description"]() is not None

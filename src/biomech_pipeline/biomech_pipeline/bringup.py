@@ -7,7 +7,7 @@
 
 Starts the same executables, parameters and topics as the launch files of a
 full Jazzy install, each as its own process (`install/<pkg>/lib/<pkg>/<exe>
---ros-args --params-file share/<pkg>/config/<node>.yaml -p ...`):
+--ros-args --params-file share/<pkg>/config/<exe>_params.yaml -p ...`):
 `marker_tracker tracker`, `biomech_pipeline biomech`, `biomech_pipeline emg`,
 optionally `rgbd_camera recorder` (the output topics into OUT), then the
 source: `rgbd_camera player` replaying DIR/session (a session written by
@@ -77,7 +77,7 @@ class NodeSpec:
         if not exe.exists():
             raise BringupError(f"{exe} does not exist; rebuild the workspace (make setup)")
         command = [str(exe), "--ros-args"]
-        params_file = share / "config" / f"{self.executable}.yaml"
+        params_file = share / "config" / f"{self.executable}_params.yaml"
         if params_file.exists():
             command += ["--params-file", str(params_file)]
         for name, value in self.parameters.items():

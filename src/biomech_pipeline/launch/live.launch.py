@@ -1,0 +1,55 @@
+"""The live system on a full Jazzy install: camera, tracker, biomech and EMG nodes.
+
+    ros2 launch biomech_pipeline live.launch.py tracker_config:=tracker.yaml labels:=labels.yaml
+        [mapping:=mapping.yaml] [camera_source:=realsense] [camera_path:=...]
+
+The same nodes and parameters as `python -m biomech_pipeline.bringup --live`.
+A force-sensor driver publishing /pedal/wrench and an EMG driver publishing
+/emg/raw are the lab's own.
+"""
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def params(package: str, executable: str) -> object:
+    """The package's shipped parameter file of `executable`."""
+    return get_package_share_directory(package) + f"/config/{executable}_params.yaml"
+
+
+def nodes(context: object) -> list:
+    """The live graph."""
+    value = {
+        k: LaunchConfiguration(k).perform(context)
+        for k in ("tracker_config", "labels", "mapping", "camera_source", "camera_path")
+    }
+    mapping = {"mapping_file": value["mapping"]} if value["mapping"] else {}
+    tracker = {"config_file": value["tracker_config"]}
+    if value["labels"]:
+        tracker["labels_file"] = value["labels"]
+    return [
+        Node(package="biomech_pipeline", executable="biomech", name="biomech", output="screen",
+             parameters=[params("biomech_pipeline", "biomech"), mapping]),
+        Node(package="biomech_pipeline", executable="emg", name="emg", output="screen",
+             parameters=[params("biomech_pipeline", "emg"), mapping]),
+        Node(package="marker_tracker", executable="tracker", name="tracker", output="screen",
+             parameters=[params("marker_tracker", "tracker"), tracker]),
+        Node(package="rgbd_camera", executable="camera", name="camera", output="screen",
+             parameters=[params("rgbd_camera", "camera"),
+                         {"source": value["camera_source"], "path": value["camera_path"]}]),
+    ]  # fmt: skip
+
+
+def generate_launch_description() -> LaunchDescription:
+    """Arguments: tracker_config, labels, mapping, camera_source, camera_path."""
+    return LaunchDescription([
+        DeclareLaunchArgument("tracker_config", description="tracker YAML"),
+        DeclareLaunchArgument("labels", default_value="", description="labels YAML"),
+        DeclareLaunchArgument("mapping", default_value="", description="mapping YAML"),
+        DeclareLaunchArgument("camera_source", default_value="realsense"),
+        DeclareLaunchArgument("camera_path", default_value=""),
+        OpaqueFunction(function=nodes),
+    ])  # fmt: skip
