@@ -324,3 +324,114 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     assert "'out_of_order': 1" in tracker.output, tracker.output[-2000:]
     assert "'bad_markers': 2" in biomech.output, biomech.output[-2000:]
     assert "'bad_wrench': 1" in biomech.output, biomech.output[-2000:]
+
+
+def call(executor, client, request, timeout_s=20.0):
+    assert client.wait_for_service(timeout_sec=timeout_s), client.srv_name
+    future = client.call_async(request)
+    assert spin_until(executor, future.done, timeout_s)
+    return future.result()
+
+
+def test_tracker_labelling_and_reset_services(session, ros_context, start_executable):
+    from rclpy.serialization import deserialize_message
+
+    tracker = start_executable("marker_tracker", "tracker", "--ros-args",
+                               "-p", f"config_file:={session / 'tracker.yaml'}")  # fmt: skip
+    backend = conv.RclpyBackend()
+    node = Node("labeller", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    rgbd_class = backend.message_class("rgbd_msgs/msg/RGBD")
+    frames_pub = node.create_publisher(rgbd_class, "/camera/rgbd", 10)
+    markers = []
+    node.create_subscription(backend.message_class("rgbd_msgs/msg/MarkerArray"), "/markers",
+                             markers.append, 10)  # fmt: skip
+    label = node.create_client(backend.message_class("rgbd_msgs/srv/LabelMarkers"),
+                               "/tracker/label_markers")  # fmt: skip
+    reset = node.create_client(backend.message_class("rgbd_msgs/srv/ResetTracker"),
+                               "/tracker/reset")  # fmt: skip
+    content = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
+    frames = [raw for _, raw, m in read_bag(session / "session", {"/camera/rgbd"})["/camera/rgbd"]
+              if m.frame_number >= content["frame_number"]][:8]  # fmt: skip
+    assert spin_until(executor, lambda: frames_pub.get_subscription_count() > 0, 30.0)
+
+    def publish(raws):
+        for raw in raws:
+            frames_pub.publish(deserialize_message(raw, rgbd_class))
+            spin_until(executor, lambda: False, 0.15)
+
+    request = label.srv_type.Request(automatic=True)
+    response = call(executor, label, request)
+    assert not response.success and "automatic" in response.message
+    request = label.srv_type.Request(names=["xiph"], u=[1.0], v=[2.0])
+    response = call(executor, label, request)
+    assert not response.success and "miss markers" in response.message
+    names = list(content["markers"])
+    request = label.srv_type.Request(names=names, u=[content["markers"][n][0] for n in names],
+                                     v=[content["markers"][n][1] for n in names])  # fmt: skip
+    assert call(executor, label, request).success
+    publish(frames[:4])  # labelled on the first, tracked on the next three
+    assert spin_until(executor, lambda: len(markers) == 3, 10.0), len(markers)
+    assert call(executor, reset, reset.srv_type.Request(keep_labels=True)).success
+    publish(frames[4:6])  # re-labelled from the last positions, then tracked
+    assert spin_until(executor, lambda: len(markers) == 4, 10.0), len(markers)
+    assert call(executor, reset, reset.srv_type.Request(keep_labels=False)).success
+    publish(frames[6:8])
+    spin_until(executor, lambda: False, 1.0)
+    assert len(markers) == 4  # no labels any more: nothing tracked
+    executor.shutdown()
+    node.destroy_node()
+    assert tracker.stop() == 0
+
+
+def test_emg_mvc_calibration_service(session, tmp_path, ros_context, start_executable):
+    from rgbd_camera.frames import EmgBlock
+
+    mapping = yaml.safe_load((session / "mapping.yaml").read_text(encoding="utf-8"))
+    mapping.pop("mvc_v", None)  # no MVC: the node must wait for a calibration
+    path = tmp_path / "mapping.yaml"
+    path.write_text(yaml.safe_dump(mapping, sort_keys=False), encoding="utf-8")
+    emg = start_executable("biomech_pipeline", "emg", "--ros-args", "-p", f"mapping_file:={path}")
+    backend = conv.RclpyBackend()
+    node = Node("calibrator", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    raw_pub = node.create_publisher(backend.message_class("rgbd_msgs/msg/EmgSamples"),
+                                    "/emg/raw", 50)  # fmt: skip
+    activations = []
+    node.create_subscription(backend.message_class("rgbd_msgs/msg/MuscleActivation"),
+                             "/emg/activation", activations.append, 50)  # fmt: skip
+    mvc = node.create_client(backend.message_class("rgbd_msgs/srv/MvcCalibration"),
+                             "/emg/mvc_calibration")  # fmt: skip
+    assert spin_until(executor, lambda: raw_pub.get_subscription_count() > 0, 30.0)
+    channels = tuple(mapping["emg"])
+    rng = np.random.default_rng(0)
+    amplitude = np.linspace(1e-4, 8e-4, len(channels))[:, None]  # V, one level per channel
+
+    def send(blocks, start):
+        for k in range(blocks):
+            samples = amplitude * rng.normal(0.0, 1.0, (len(channels), 216))
+            stamp = (start + k) * 100_000_000
+            raw_pub.publish(conv.emg_to_msg(EmgBlock(stamp, 2160.0, channels, samples), backend))
+            spin_until(executor, lambda: False, 0.01)
+
+    send(5, 0)
+    spin_until(executor, lambda: False, 0.5)
+    assert activations == []  # no MVC yet
+    request = mvc.srv_type.Request(command=mvc.srv_type.Request.STOP)
+    assert not call(executor, mvc, request).success  # STOP without START
+    assert call(executor, mvc, mvc.srv_type.Request(command=mvc.srv_type.Request.START)).success
+    send(30, 5)  # 3 s of EMG
+    spin_until(executor, lambda: False, 1.0)
+    response = call(executor, mvc, request)
+    assert response.success, response.message
+    assert list(response.channel_names) == list(channels)
+    values = np.array(response.mvc)
+    assert (values > 0).all() and (np.diff(values) > 0).all()  # ordered like the amplitudes
+    send(5, 35)
+    assert spin_until(executor, lambda: len(activations) >= 5, 10.0)
+    assert all(0.0 <= a <= 1.0 for msg in activations for a in msg.activation)
+    executor.shutdown()
+    node.destroy_node()
+    assert emg.stop() == 0
