@@ -1,6 +1,6 @@
 """Bring up the node graph without `ros2 launch` (pip-only Jazzy has no launch).
 
-    python -m biomech_pipeline.bringup --session DIR [--record OUT] [--rate 1.0]
+    python -m biomech_pipeline.bringup --session DIR [--record OUT] [--rate 1.0] [--restamp]
         [--fastdds-profile XML | --no-fastdds-profile] [--quiet]
     python -m biomech_pipeline.bringup --live [--tracker-config YAML --labels YAML
         --mapping YAML] [--camera-source synthetic|folder|realsense|realsense_file ...]
@@ -148,7 +148,9 @@ class NodeProcess:
         return self.process.returncode
 
 
-def session_specs(session: Path, record: Path | None, rate: float) -> list[NodeSpec]:
+def session_specs(
+    session: Path, record: Path | None, rate: float, restamp: bool = False
+) -> list[NodeSpec]:
     """Nodes replaying a session folder (session/, tracker.yaml, labels.yaml, mapping.yaml)."""
     needed = {n: session / n for n in ("session", "tracker.yaml", "labels.yaml", "mapping.yaml")}
     missing = [str(p) for p in needed.values() if not p.exists()]
@@ -172,7 +174,7 @@ def session_specs(session: Path, record: Path | None, rate: float) -> list[NodeS
     if "/camera/rgbd" not in inputs:
         raise BringupError(f"{needed['session']} has no /camera/rgbd topic to replay")
     specs.append(NodeSpec("rgbd_camera", "player", {
-        "bag": str(needed["session"]), "rate": float(rate), "topics": inputs,
+        "bag": str(needed["session"]), "rate": float(rate), "topics": inputs, "restamp": restamp,
         "wait_for_topics": ["/camera/rgbd", "/emg/raw"]}, r"\[player\]: playing "))  # fmt: skip
     return specs
 
@@ -243,6 +245,11 @@ def main(argv: list[str] | None = None) -> int:
     source.add_argument("--live", action="store_true", help="run the camera node as the source")
     parser.add_argument("--record", type=Path, help="record the output topics into this bag")
     parser.add_argument("--rate", type=float, default=1.0, help="replay speed factor")
+    parser.add_argument(
+        "--restamp",
+        action="store_true",
+        help="replay with stamps of the playback time (latency measurement)",
+    )
     parser.add_argument("--tracker-config", type=Path, help="tracker YAML (--live)")
     parser.add_argument("--labels", type=Path, help="labels YAML (--live)")
     parser.add_argument("--mapping", type=Path, help="mapping YAML (--live)")
@@ -260,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
             env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(xml).resolve())
     try:
         if args.session:
-            specs = session_specs(args.session, args.record, args.rate)
+            specs = session_specs(args.session, args.record, args.rate, args.restamp)
         else:
             if not args.tracker_config:
                 raise BringupError("--live needs --tracker-config (and usually --labels)")

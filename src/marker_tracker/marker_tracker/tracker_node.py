@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from marker_tracker.annotate import annotate
 from marker_tracker.config import ConfigError, TrackerConfig
@@ -89,7 +90,7 @@ class TrackerNode(Node):
         self.counts = {"received": 0, "tracked": 0, "dropped_behind": 0, "camera_gaps": 0,
                        "skipped": 0}  # fmt: skip
         self._last_frame_number: int | None = None
-        self._last_received: int | None = None
+        self._dropped_at_last = 0
         self._latest: RgbdFrame | None = None
         self._mailbox: object | None = None
         self._pending_labels: dict[str, tuple[float, float]] | None = None
@@ -107,9 +108,10 @@ class TrackerNode(Node):
         self.image_pub = self.create_publisher(
             message_class("sensor_msgs/msg/Image"), "/tracker/annotated_image", qos_profile(sensor)
         )
-        if s.input_mode == "rgbd":
-            self.create_subscription(message_class("rgbd_msgs/msg/RGBD"), s.rgbd_topic,
-                                     self._on_frame, qos_profile(input_qos))  # fmt: skip
+        if s.input_mode == "rgbd":  # serialized: only the frame that is tracked is decoded
+            self._rgbd_class = message_class("rgbd_msgs/msg/RGBD")
+            self.create_subscription(self._rgbd_class, s.rgbd_topic, self._on_frame,
+                                     qos_profile(input_qos), raw=True)  # fmt: skip
         elif s.input_mode == "separate":
             self.pairer = StampPairer()
             self._separate_count = 0
@@ -161,10 +163,7 @@ class TrackerNode(Node):
         return on_part
 
     def _on_frame(self, msg: object) -> None:
-        number = int(msg.frame_number)
-        if self._last_received is not None and number > self._last_received + 1:
-            self.counts["camera_gaps"] += number - self._last_received - 1
-        self._last_received = max(number, self._last_received or 0)
+        """A frame (serialized RGBD bytes, or an RgbdFrame from the pairer) into the mailbox."""
         with self._wake:
             if self._mailbox is not None:
                 self.counts["dropped_behind"] += 1
@@ -190,12 +189,24 @@ class TrackerNode(Node):
                 self.problems.report("tracking_error", f"tracking failed on a frame: {err!r}")
 
     def _track(self, msg: object) -> None:
-        frame = msg if isinstance(msg, RgbdFrame) else conv.rgbd_from_msg(msg)
+        if isinstance(msg, RgbdFrame):
+            frame = msg
+        else:
+            try:
+                decoded = deserialize_message(msg, self._rgbd_class)
+            except Exception as err:  # rclpy raises bare errors for malformed CDR
+                raise conv.ConversionError(f"undecodable RGBD message: {err}") from err
+            frame = conv.rgbd_from_msg(decoded)
         if self._last_frame_number is not None and frame.frame_number <= self._last_frame_number:
             self.problems.report("out_of_order", f"frame {frame.frame_number} is not newer"
                                  f" than {self._last_frame_number}; skipped")  # fmt: skip
             self.counts["skipped"] += 1
             return
+        if self._last_frame_number is not None:  # jumps not explained by our own drops
+            dropped = self.counts["dropped_behind"] - self._dropped_at_last
+            jump = frame.frame_number - self._last_frame_number - 1
+            self.counts["camera_gaps"] += max(jump - dropped, 0)
+        self._dropped_at_last = self.counts["dropped_behind"]
         self._last_frame_number = frame.frame_number
         self._latest = frame
         if self.tracker is None:

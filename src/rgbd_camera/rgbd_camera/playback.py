@@ -5,8 +5,9 @@ selects topics, and yields `(topic, raw_cdr_bytes, bag_time_ns,
 due_s)` in bag-time order, where `due_s` is the time to publish it in
 seconds after the start of playback (bag time scaled by 1 / rate, starting
 at the start offset). Raw bytes are passed through unchanged — a player
-publishes exactly what was recorded — except with `restamp`, where only the
-top-level header stamp is shifted (live-like stamps, for latency figures).
+publishes exactly what was recorded — except with `restamp`, where a player
+sets the top-level header stamp to the publish time (`set_header_stamp`), as
+a live driver stamps its frames (for latency figures).
 Topics keep their recorded QoS (`offered_qos_profiles`; SENSOR_DATA for
 camera topics and DEFAULT for the others when the bag does not say).
 """
@@ -42,7 +43,7 @@ class PlaybackSettings:
     )
     wait_timeout_s: float = setting(15.0, "longest wait for those subscribers (s)")
     restamp: bool = setting(
-        False, "shift top-level header stamps so the bag's start is the playback start"
+        False, "stamp top-level headers with the publish time (live-like replay, latency)"
     )
 
     def __post_init__(self) -> None:
@@ -68,19 +69,17 @@ def default_qos(topic: str) -> QosSpec:
     return QosSpec.named("SENSOR_DATA" if sensor else "DEFAULT")
 
 
-def shift_header_stamp(cdr: bytes, shift_ns: int) -> bytes:
-    """CDR bytes of a message whose first field is a std_msgs/Header, stamp + shift_ns.
+def set_header_stamp(cdr: bytes, stamp_ns: int) -> bytes:
+    """CDR bytes of a message whose first field is a std_msgs/Header, with a new stamp (ns).
 
     The stamp (int32 sec, uint32 nanosec) follows the 4-byte encapsulation
     header; its byte order is given by the encapsulation (0x0001 little endian).
     """
+    if stamp_ns < 0:
+        raise PlaybackError(f"stamp {stamp_ns} ns is negative")
     order = "<" if cdr[1] == 1 else ">"
-    sec, nanosec = struct.unpack_from(order + "iI", cdr, 4)
-    total = sec * 1_000_000_000 + nanosec + int(shift_ns)
-    if total < 0:
-        raise PlaybackError(f"a shifted stamp would be negative ({total} ns)")
     out = bytearray(cdr)
-    struct.pack_into(order + "iI", out, 4, *divmod(total, 1_000_000_000))
+    struct.pack_into(order + "iI", out, 4, *divmod(int(stamp_ns), 1_000_000_000))
     return bytes(out)
 
 
@@ -120,30 +119,25 @@ class BagPlayback:
             topics[c.topic] = PlaybackTopic(c.topic, c.msgtype, qos, count)
         self.topics = tuple(topics.values())
         self._with_header = {
-            c.id for c in self._connections
+            c.topic for c in self._connections
             if c.msgdef.data.lstrip().startswith(("std_msgs/Header header", "Header header"))
         }  # fmt: skip
         self.start_ns = self._reader.start_time
         self.duration_ns = self._reader.duration
 
-    def messages(self, playback_start_ns: int = 0) -> Iterator[tuple[str, bytes, int, float]]:
-        """(topic, raw bytes, bag time ns, due s after start) of one pass (see module doc).
-
-        With `restamp`, messages starting with a std_msgs/Header get that stamp
-        shifted by (playback_start_ns - bag time of the first played message);
-        the pace is unchanged only at rate 1.
-        """
+    def messages(self) -> Iterator[tuple[str, bytes, int, float]]:
+        """(topic, raw bytes, bag time ns, due s after start) of one pass (see module doc)."""
         offset_ns = round(self.settings.start_offset_s * 1e9)
         first = self.start_ns + offset_ns
         if not self._connections:
             return
         scale = 1e-9 / self.settings.rate
-        shift_ns = playback_start_ns - first
         for connection, time_ns, raw in self._reader.messages(self._connections, start=first):
-            data = bytes(raw)
-            if self.settings.restamp and connection.id in self._with_header:
-                data = shift_header_stamp(data, shift_ns)
-            yield connection.topic, data, time_ns, (time_ns - first) * scale
+            yield connection.topic, bytes(raw), time_ns, (time_ns - first) * scale
+
+    def has_header(self, topic: str) -> bool:
+        """True when the topic's messages start with a std_msgs/Header (restampable)."""
+        return topic in self._with_header
 
     def close(self) -> None:
         """Close the bag."""

@@ -14,7 +14,12 @@ import time
 
 from rclpy.node import Node
 
-from rgbd_camera.playback import BagPlayback, PlaybackError, PlaybackSettings
+from rgbd_camera.playback import (
+    BagPlayback,
+    PlaybackError,
+    PlaybackSettings,
+    set_header_stamp,
+)
 from rgbd_camera.ros_node import (
     NodeConfigError,
     dataclass_parameters,
@@ -67,11 +72,14 @@ class PlayerNode(Node):
         self._wait_for_subscribers()
         while not self._stop.is_set():
             start = time.monotonic()
-            now_ns = self.get_clock().now().nanoseconds
-            for topic, raw, time_ns, due_s in self.playback.messages(now_ns):
+            restamp = {t.name: self.playback.has_header(t.name) and self.settings.restamp
+                       for t in self.playback.topics}  # fmt: skip
+            for topic, raw, time_ns, due_s in self.playback.messages():
                 delay = start + due_s - time.monotonic()
                 if delay > 0 and self._stop.wait(delay):
                     return
+                if restamp[topic]:
+                    raw = set_header_stamp(raw, time.time_ns())
                 if self.clock_publisher is not None:
                     clock = self._clock_class()
                     clock.clock.sec, clock.clock.nanosec = divmod(time_ns, 1_000_000_000)

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from rgbd_camera.camera_sources import SourceError, StreamProfile
 from rgbd_camera.conversions import quaternion_from_matrix
 from rgbd_camera.pairing import StampPairer
-from rgbd_camera.playback import BagPlayback, PlaybackError, PlaybackSettings, shift_header_stamp
+from rgbd_camera.playback import BagPlayback, PlaybackError, PlaybackSettings, set_header_stamp
 from rgbd_camera.qos import QosError, QosSpec
 
 
@@ -68,33 +68,27 @@ def test_schedule_follows_bag_time_rate_and_offset(bag):
     offset.close()
 
 
-def test_restamp_shifts_only_the_header_stamp(bag):
+def test_restamp_sets_only_the_header_stamp(bag):
     path, store = bag
     playback = BagPlayback(PlaybackSettings(bag=str(path), restamp=True))
-    out = [(topic, raw) for topic, raw, _, _ in playback.messages(playback_start_ns=5_000_000_000)]
+    assert playback.has_header("/a") and not playback.has_header("/b")
+    kind = "geometry_msgs/msg/PointStamped"
+    raws = [raw for topic, raw, _, _ in playback.messages() if topic == "/a"]
     playback.close()
-    points = [
-        store.deserialize_cdr(r, "geometry_msgs/msg/PointStamped") for t, r in out if t == "/a"
-    ]
-    headers = [p.header for p in points]
+    points = [store.deserialize_cdr(set_header_stamp(r, 7_000_000_123), kind) for r in raws]
+    assert [(p.header.stamp.sec, p.header.stamp.nanosec) for p in points] == [(7, 123)] * 3
+    assert [p.header.frame_id for p in points] == ["f0", "f1", "f2"]
     assert [p.point.x for p in points] == [0.0, 1.0, 2.0]
-    # shift = 5 s - 1 s (the first played message's bag time)
-    assert [(h.stamp.sec, h.stamp.nanosec) for h in headers] == [(5, 0), (5, 1), (5, 2)]
-    assert [h.frame_id for h in headers] == ["f0", "f1", "f2"]
-    strings = [
-        store.deserialize_cdr(raw, "std_msgs/msg/String").data for t, raw in out if t == "/b"
-    ]
-    assert strings == ["s5", "s15"]  # no header: untouched
 
 
-def test_shift_header_stamp_handles_both_byte_orders():
+def test_set_header_stamp_handles_both_byte_orders():
     little = b"\x00\x01\x00\x00" + struct.pack("<iI", 3, 999_999_999) + b"rest"
-    shifted = shift_header_stamp(little, 2)
-    assert struct.unpack_from("<iI", shifted, 4) == (4, 1) and shifted.endswith(b"rest")
+    stamped = set_header_stamp(little, 4_000_000_001)
+    assert struct.unpack_from("<iI", stamped, 4) == (4, 1) and stamped.endswith(b"rest")
     big = b"\x00\x00\x00\x00" + struct.pack(">iI", 3, 5)
-    assert struct.unpack_from(">iI", shift_header_stamp(big, -5), 4) == (3, 0)
+    assert struct.unpack_from(">iI", set_header_stamp(big, 3_000_000_000), 4) == (3, 0)
     with pytest.raises(PlaybackError, match="negative"):
-        shift_header_stamp(big, -10_000_000_000)
+        set_header_stamp(big, -1)
 
 
 def test_bad_playback_settings(bag, tmp_path):

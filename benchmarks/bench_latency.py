@@ -1,0 +1,135 @@
+"""Benchmark: end-to-end latency through the real node graph, with and without the Fast DDS
+shared-memory profile.
+
+Synthesizes a session, brings the graph up (`biomech_pipeline.bringup`:
+player -> tracker -> biomech, emg) with the player restamping every message
+with its playback time, and measures in a probe node (this process) the
+delay from a frame's stamp to the arrival of: the frame itself
+(`/camera/rgbd`: RGBD transport), its `/markers`, and its
+`/biomech/muscle_forces`. Several runs per configuration; median and p95 ms.
+All traffic stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, a
+random ROS_DOMAIN_ID; the profile's UDP transport is restricted to 127.0.0.1).
+
+Usage (environment sourced): python benchmarks/bench_latency.py [--runs 2] [--duration 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from machine import describe
+
+WORKSPACE = Path(__file__).resolve().parents[1]
+PROFILES = {
+    "shared memory (config/fastdds_shm_localhost.xml)": WORKSPACE
+    / "config"
+    / "fastdds_shm_localhost.xml",
+    "Fast DDS defaults": None,
+}
+TOPICS = {
+    "/camera/rgbd": "rgbd_msgs/msg/RGBD",
+    "/markers": "rgbd_msgs/msg/MarkerArray",
+    "/biomech/muscle_forces": "rgbd_msgs/msg/MuscleForces",
+}
+
+
+def probe_run(session: Path, profile: Path | None, domain: int) -> dict[str, list[float]]:
+    """One bring-up; latencies (ms) per topic measured in a child probe process."""
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
+    env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+    if profile is not None:
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder) / "latency.npz"
+        probe = subprocess.Popen([sys.executable, __file__, "--probe", str(out)], env=env)
+        time.sleep(2.0)  # the probe subscribes before the player starts
+        bringup = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
+                   "--restamp", "--quiet"]  # fmt: skip
+        bringup += ["--fastdds-profile", str(profile)] if profile else ["--no-fastdds-profile"]
+        result = subprocess.run(bringup, env=env, capture_output=True, text=True, timeout=600)
+        if result.returncode != 0:
+            probe.kill()
+            raise RuntimeError(f"bring-up failed:\n{result.stderr[-3000:]}")
+        probe.send_signal(2)
+        probe.wait(timeout=30)
+        data = np.load(out)
+        return {topic: data[topic.strip("/").replace("/", "_")].tolist() for topic in TOPICS}
+
+
+def probe(out: Path) -> None:
+    """Child process: subscribe, record (receive time - stamp) per topic until Ctrl-C."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.qos import qos_profile_sensor_data
+
+    from rgbd_camera.conversions import RclpyBackend
+
+    rclpy.init()
+    node = rclpy.create_node("latency_probe")
+    latencies: dict[str, list[float]] = {t: [] for t in TOPICS}
+    backend = RclpyBackend()
+
+    def recorder(topic: str) -> Callable[[bytes], None]:
+        def record(raw: bytes) -> None:  # the header stamp follows the 4-byte CDR header
+            sec, nanosec = struct.unpack_from("<iI", raw, 4)
+            latencies[topic].append((time.time_ns() - sec * 1_000_000_000 - nanosec) / 1e6)
+
+        return record
+
+    for topic, kind in TOPICS.items():  # serialized: the probe does not slow the graph down
+        qos = qos_profile_sensor_data if topic == "/camera/rgbd" else 100
+        node.create_subscription(backend.message_class(kind), topic, recorder(topic), qos,
+                                 raw=True)  # fmt: skip
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        np.savez(out, **{t.strip("/").replace("/", "_"): np.array(v) for t, v in latencies.items()})
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def main() -> None:
+    """Run and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=2)
+    parser.add_argument("--duration", type=float, default=6.0)
+    parser.add_argument("--probe", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.probe:
+        probe(args.probe)
+        return
+    from biomech_pipeline.simulate import SessionSettings, write_session
+
+    print(describe())
+    with tempfile.TemporaryDirectory() as folder:
+        session = Path(folder)
+        write_session(session, SessionSettings(duration_s=args.duration, preset="easy", seed=5,
+                                               camera_topics=False), progress=False)  # fmt: skip
+        print(f"session: {args.duration} s easy, 848x480 @ 60 Hz; {args.runs} runs per setting\n")
+        print(f"{'transport':48s} {'topic':24s} {'n':>5s} {'median ms':>10s} {'p95 ms':>8s}")
+        for label, profile in PROFILES.items():
+            merged: dict[str, list[float]] = {t: [] for t in TOPICS}
+            for _ in range(args.runs):
+                run = probe_run(session, profile, random.randint(1, 100))
+                for topic, values in run.items():
+                    merged[topic].extend(values)
+            for topic, values in merged.items():
+                v = np.array(values)
+                print(f"{label:48s} {topic:24s} {v.size:5d} {np.median(v):10.2f}"
+                      f" {np.percentile(v, 95):8.2f}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
