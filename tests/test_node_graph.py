@@ -200,7 +200,8 @@ def test_outputs_reach_a_sensor_data_subscriber(session, ros_context, ros_env, s
     spin_until(executor, lambda: node.count_publishers("/markers") > 0, 30.0)
     player = start_executable("rgbd_camera", "player", "--ros-args", "-p",
                               f"bag:={session / 'session'}", "-p", "topics:=[/camera/rgbd]",
-                              "-p", "wait_for_topics:=[/camera/rgbd]")  # fmt: skip
+                              "-p", "wait_for_topics:=[/camera/rgbd]",
+                              "-p", "min_subscribers:=2")  # tracker + this test  # fmt: skip
     spin_until(executor, lambda: player.process.poll() is not None, 120.0)
     spin_until(executor, lambda: False, 1.0)
     executor.shutdown()

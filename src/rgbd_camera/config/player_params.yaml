@@ -10,5 +10,6 @@ player:
     # exclude_topics: topics never replayed
     publish_clock: false  # publish /clock with the bag time
     # wait_for_topics: topics that need a subscriber before playback starts
+    min_subscribers: 1  # subscribers each of those topics needs
     wait_timeout_s: 15.0  # longest wait for those subscribers (s)
     restamp: false  # shift top-level header stamps so the bag's start is the playback start

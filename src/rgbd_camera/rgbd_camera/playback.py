@@ -41,6 +41,7 @@ class PlaybackSettings:
     wait_for_topics: tuple[str, ...] = setting(
         (), "topics that need a subscriber before playback starts"
     )
+    min_subscribers: int = setting(1, "subscribers each of those topics needs")
     wait_timeout_s: float = setting(15.0, "longest wait for those subscribers (s)")
     restamp: bool = setting(
         False, "stamp top-level headers with the publish time (live-like replay, latency)"

@@ -59,10 +59,11 @@ class PlayerNode(Node):
 
     def _wait_for_subscribers(self) -> None:
         deadline = time.monotonic() + self.settings.wait_timeout_s
+        needed = self.settings.min_subscribers
         waiting = [t for t in self.settings.wait_for_topics if t in self.publishers_by_topic]
         while waiting and time.monotonic() < deadline and not self._stop.is_set():
             waiting = [
-                t for t in waiting if self.publishers_by_topic[t].get_subscription_count() == 0
+                t for t in waiting if self.publishers_by_topic[t].get_subscription_count() < needed
             ]
             time.sleep(0.05)
         if waiting:
