@@ -436,3 +436,40 @@ def test_emg_mvc_calibration_service(session, tmp_path, ros_context, start_execu
     executor.shutdown()
     node.destroy_node()
     assert emg.stop() == 0
+
+
+def test_a_dead_publisher_and_a_restarted_source(session, ros_context, start_executable):
+    """The player is killed mid-session (no goodbye), then a new one starts the session again
+    (frame numbers restart, stamps newer): tracker and biomech keep running and follow."""
+    tracker = start_executable("marker_tracker", "tracker", "--ros-args",
+                               "-p", f"config_file:={session / 'tracker.yaml'}",
+                               "-p", f"labels_file:={session / 'labels.yaml'}")  # fmt: skip
+    biomech = start_executable("biomech_pipeline", "biomech", "--ros-args",
+                               "-p", f"mapping_file:={session / 'mapping.yaml'}")  # fmt: skip
+    backend = conv.RclpyBackend()
+    node = Node("watcher", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    outputs = []
+    node.create_subscription(backend.message_class("rgbd_msgs/msg/MuscleForces"),
+                             "/biomech/muscle_forces", outputs.append, 100)  # fmt: skip
+    assert spin_until(executor, lambda: node.count_publishers("/biomech/muscle_forces") > 0, 30)
+    player_args = ("--ros-args", "-p", f"bag:={session / 'session'}", "-p", "restamp:=true",
+                   "-p", "topics:=[/camera/rgbd,/pedal/wrench]",
+                   "-p", "wait_for_topics:=[/camera/rgbd,/pedal/wrench]",
+                   "-p", "rate:=0.5")  # fmt: skip
+    first = start_executable("rgbd_camera", "player", *player_args)
+    assert spin_until(executor, lambda: len(outputs) >= 10, 60.0), tracker.output[-2000:]
+    first.process.kill()  # a dead publisher: no clean shutdown
+    first.stop()
+    before = len(outputs)
+    spin_until(executor, lambda: False, 2.0)
+    assert tracker.process.poll() is None and biomech.process.poll() is None
+    second = start_executable("rgbd_camera", "player", *player_args)
+    assert spin_until(executor, lambda: len(outputs) >= before + 10, 60.0), tracker.output[-2000:]
+    second.process.kill()
+    second.stop()
+    executor.shutdown()
+    node.destroy_node()
+    assert tracker.stop() == 0 and biomech.stop() == 0
+    assert "source_restart" in tracker.output

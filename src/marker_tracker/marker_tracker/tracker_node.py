@@ -91,6 +91,7 @@ class TrackerNode(Node):
                        "skipped": 0}  # fmt: skip
         self._last_frame_number: int | None = None
         self._dropped_at_last = 0
+        self._last_stamp_ns = -1
         self._latest: RgbdFrame | None = None
         self._mailbox: object | None = None
         self._pending_labels: dict[str, tuple[float, float]] | None = None
@@ -197,17 +198,24 @@ class TrackerNode(Node):
             except Exception as err:  # rclpy raises bare errors for malformed CDR
                 raise conv.ConversionError(f"undecodable RGBD message: {err}") from err
             frame = conv.rgbd_from_msg(decoded)
-        if self._last_frame_number is not None and frame.frame_number <= self._last_frame_number:
-            self.problems.report("out_of_order", f"frame {frame.frame_number} is not newer"
-                                 f" than {self._last_frame_number}; skipped")  # fmt: skip
-            self.counts["skipped"] += 1
-            return
-        if self._last_frame_number is not None:  # jumps not explained by our own drops
+        last = self._last_frame_number
+        if last is not None and frame.frame_number <= last:
+            if frame.stamp_ns <= self._last_stamp_ns:
+                self.problems.report("out_of_order", f"frame {frame.frame_number} is not newer"
+                                     f" than {last}; skipped")  # fmt: skip
+                self.counts["skipped"] += 1
+                return
+            # newer stamp, lower number: the source restarted (e.g. a camera driver)
+            self.problems.report("source_restart", f"frame numbers restarted at"
+                                 f" {frame.frame_number} (last {last})")  # fmt: skip
+            last = None
+        if last is not None:  # jumps not explained by our own drops
             dropped = self.counts["dropped_behind"] - self._dropped_at_last
-            jump = frame.frame_number - self._last_frame_number - 1
+            jump = frame.frame_number - last - 1
             self.counts["camera_gaps"] += max(jump - dropped, 0)
         self._dropped_at_last = self.counts["dropped_behind"]
         self._last_frame_number = frame.frame_number
+        self._last_stamp_ns = frame.stamp_ns
         self._latest = frame
         if self.tracker is None:
             self.tracker = MarkerTracker(self.config, frame.intrinsics)

@@ -1,0 +1,97 @@
+"""Validation statistics on hand-computed examples and known transforms."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from biomech_pipeline.validation import (
+    ValidationError,
+    apply,
+    apply_inverse,
+    bland_altman,
+    cycle_profiles,
+    cycles,
+    fill_frame_gaps,
+    resample,
+    rigid_registration,
+    rmse,
+    time_offset,
+)
+
+
+def test_bland_altman_by_hand():
+    # differences 1, 0, 1, -1: mean 0.25; SD sqrt(2.75 / 3) = 0.957427...
+    agreement = bland_altman([1, 2, 3, 4], [0, 2, 2, 5])
+    assert agreement.bias == pytest.approx(0.25)
+    assert agreement.sd == pytest.approx(0.9574271077563381)
+    assert agreement.lower == pytest.approx(0.25 - 1.96 * 0.9574271077563381)
+    assert agreement.upper == pytest.approx(0.25 + 1.96 * 0.9574271077563381)
+    assert agreement.n == 4
+    assert bland_altman([1, np.nan, 3], [0, 1, 2]).n == 2  # NaN pairs left out
+    with pytest.raises(ValidationError, match="at least 2"):
+        bland_altman([1.0], [0.0])
+
+
+def test_rmse_by_hand():
+    assert rmse([3, 0], [0, 4]) == pytest.approx(np.sqrt((9 + 16) / 2))
+    assert rmse([1, np.nan], [0, 5]) == pytest.approx(1.0)
+    assert np.isnan(rmse([np.nan], [1.0]))
+
+
+def test_registration_recovers_a_known_transform_with_noise():
+    rng = np.random.default_rng(0)
+    rotation = Rotation.from_euler("xyz", [20, -35, 110], degrees=True).as_matrix()
+    translation = np.array([0.4, -1.2, 0.9])
+    source = rng.uniform(-0.3, 0.3, (60, 13, 3)) + np.array([0, 0, 1.0])  # camera frame
+    target = apply(rotation, translation, source) + rng.normal(0, 0.0002, source.shape)
+    source[3, 5] = np.nan  # a missing marker is skipped
+    r, t = rigid_registration(source, target)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+    probe = rng.uniform(-0.5, 0.5, (100, 3))
+    moved = apply(r, t, probe) - apply(rotation, translation, probe)
+    assert np.abs(moved).max() < 1e-4  # < 0.1 mm over the whole working volume
+    np.testing.assert_allclose(apply_inverse(r, t, apply(r, t, probe)), probe, atol=1e-12)
+    with pytest.raises(ValidationError, match="at least 3"):
+        rigid_registration(source[:1, :2], target[:1, :2])
+
+
+def test_gaps_are_interpolated_from_frame_numbers():
+    numbers = np.array([10, 11, 13, 14, 60])
+    values = np.array([[0.0], [1.0], [3.0], [4.0], [50.0]])
+    full, filled = fill_frame_gaps(numbers, values, max_gap=5)
+    assert full.tolist() == list(range(10, 61))
+    assert filled[2, 0] == pytest.approx(2.0)  # frame 12, one missing frame
+    assert np.isnan(filled[20, 0])  # frame 30: inside a 45-frame gap
+    assert filled[-1, 0] == 50.0
+    nan_inside = np.array([[0.0], [np.nan], [2.0]])
+    _, filled = fill_frame_gaps(np.array([0, 1, 2]), nan_inside)
+    assert filled[1, 0] == pytest.approx(1.0)
+
+
+def test_resampling_60_to_120_hz_is_exact_on_a_ramp():
+    t60 = np.arange(60) / 60.0
+    ramp = np.column_stack([2.0 * t60, -t60])
+    t120 = np.arange(118) / 120.0
+    out = resample(t60, ramp, t120)
+    np.testing.assert_allclose(out, np.column_stack([2.0 * t120, -t120]), atol=1e-12)
+    assert np.isnan(resample(t60, ramp, np.array([2.0]))).all()  # outside the data
+
+
+def test_cross_correlation_finds_a_known_lag():
+    rate = 120.0
+    t = np.arange(600) / rate
+    a = np.sin(2 * np.pi * 1.0 * t) + 0.3 * np.sin(2 * np.pi * 2.7 * t)
+    shifted = np.sin(2 * np.pi * 1.0 * (t + 0.125)) + 0.3 * np.sin(2 * np.pi * 2.7 * (t + 0.125))
+    assert time_offset(a, shifted, rate, max_lag_s=0.4) == pytest.approx(0.125, abs=1 / rate)
+
+
+def test_cycles_of_a_sine():
+    rate = 60.0
+    t = np.arange(int(5.2 * rate)) / rate
+    signal = np.sin(2 * np.pi * t - 0.3)
+    starts = cycles(signal, rate)  # upward crossings at t = 0.3 / (2 pi) + k s, k = 0..5
+    assert starts.tolist() == [3, 63, 123, 183, 243, 303]
+    np.testing.assert_allclose(np.diff(starts), rate, atol=1)
+    profiles = cycle_profiles(np.column_stack([signal]), starts)
+    assert profiles.shape == (5, 101, 1)
+    np.testing.assert_allclose(profiles.std(axis=0), 0.0, atol=0.02)  # identical cycles
