@@ -473,3 +473,44 @@ def test_a_dead_publisher_and_a_restarted_source(session, ros_context, start_exe
     node.destroy_node()
     assert tracker.stop() == 0 and biomech.stop() == 0
     assert "source_restart" in tracker.output
+
+
+def test_validation_of_the_recorded_run_agrees_with_an_independent_recount(
+    session, graph_run, tmp_path
+):
+    """`biomech_pipeline.validate` on the graph's recording: metrics.json against values
+    recomputed here from the bags (frame counts, marker errors vs ground truth, latency off)."""
+    import json
+
+    from biomech_pipeline import validate
+
+    _, record = graph_run
+    assert validate.main([str(record), "--session", str(session), "--out", str(tmp_path)]) == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text(encoding="utf-8"))
+    outputs = read_bag(record, {"/markers", "/biomech/muscle_forces"})
+    truth = {int(m.frame_number): conv.markers_from_msg(m)
+             for _, _, m in read_bag(session / "session", {"/ground_truth/markers"})
+             ["/ground_truth/markers"]}  # fmt: skip
+    assert metrics["frames"]["tracked"] == len(outputs["/markers"])
+    assert metrics["frames"]["processed"] == len(outputs["/biomech/muscle_forces"])
+    errors, swaps = [], 0
+    for _, _, msg in outputs["/markers"]:
+        markers = conv.markers_from_msg(msg)
+        gt = truth[markers.frame_number]
+        for i, name in enumerate(markers.names):
+            j = gt.names.index(name)
+            if gt.status[j] != 1 or markers.status[i] != 1:
+                continue
+            nearest = int(np.argmin(np.linalg.norm(gt.pixels - markers.pixels[i], axis=1)))
+            if nearest != j:
+                swaps += 1
+            elif np.isfinite(markers.positions_m[i]).all():
+                errors.append(markers.positions_m[i] - gt.positions_m[j])
+    errors = np.array(errors)
+    recount = 1000 * np.sqrt(np.mean(np.sum(errors**2, axis=1)))
+    reported = metrics["markers_vs_ground_truth"]
+    assert reported["marker_rmse_3d_mm"]["all"] == pytest.approx(recount, rel=1e-9)
+    assert reported["label_swaps"] == swaps
+    assert metrics["latency_ms"] is None  # the run was not stamped live: no latency claimed
+    report = (tmp_path / "report.md").read_text(encoding="utf-8")
+    assert "markers_agreement.png" in report and (tmp_path / "markers_agreement.png").exists()

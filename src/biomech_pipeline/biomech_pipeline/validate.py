@@ -343,8 +343,14 @@ def reference_run_metrics(run: RunData, folder: Path, start_ns: int) -> dict:
     t = (np.array([run.frame_stamps[n] for n in numbers], dtype=np.float64) - start_ns) / 1e9
     q = np.array([run.kinematics[n].q for n in numbers])
     at = resample(ref_t, ref_q, t)
-    q = wrapped(q, at, run.kinematics[numbers[0]].names)
+    dofs = run.kinematics[numbers[0]].names
+    q = wrapped(q, at, dofs)
+    reference_vs_truth = float("nan")
+    if all(n in run.truth_kinematics for n in numbers):  # the reference run against the truth
+        q_true = np.array([run.truth_kinematics[n].q for n in numbers])
+        reference_vs_truth = float(np.degrees(rmse(wrapped(at, q_true, dofs), q_true)))
     return {
+        "reference_run_vs_ground_truth_deg": reference_vs_truth,
         "joint_angle_rmsd_deg": float(np.degrees(rmse(q, at))),
         "joint_angle_bland_altman_deg": bland_altman(np.degrees(q), np.degrees(at)).as_dict(),
         "frames_compared": len(numbers),
@@ -381,17 +387,21 @@ def _figures(out: Path, reference: dict | None, run: RunData, ref_run: dict | No
         plt.close(fig)
         written.append("markers_agreement.png")
     if run.kinematics:
-        numbers = sorted(run.kinematics)
-        q = np.degrees(np.array([run.kinematics[n].q for n in numbers]))
-        dofs = run.kinematics[numbers[0]].names
+        measured = sorted(run.kinematics)
+        dofs = run.kinematics[measured[0]].names
+        numbers, q = fill_frame_gaps(
+            np.array(measured), np.degrees([run.kinematics[n].q for n in measured])
+        )  # one sample per camera frame
         elbow = dofs.index("ulna_RotZ") if "ulna_RotZ" in dofs else 0
-        starts = cycles(q[:, elbow], CAMERA_RATE_HZ)
+        qt = None
+        if all(n in run.truth_kinematics for n in numbers):
+            qt = np.degrees(np.array([run.truth_kinematics[n].q for n in numbers]))
+            q = np.degrees(wrapped(np.radians(q), np.radians(qt), dofs))
+        # cycles from the true elbow angle when there is one (the measured one otherwise)
+        starts = cycles((q if qt is None else qt)[:, elbow], CAMERA_RATE_HZ)
         if len(starts) >= 3:
             profiles = cycle_profiles(q, starts)
-            truth = None
-            if all(n in run.truth_kinematics for n in numbers):
-                qt = np.degrees(np.array([run.truth_kinematics[n].q for n in numbers]))
-                truth = cycle_profiles(qt, starts)
+            truth = None if qt is None else cycle_profiles(qt, starts)
             fig, axes = plt.subplots(2, 5, figsize=(15, 5.5), sharex=True)
             phase = np.linspace(0, 100, profiles.shape[1])
             for k, ax in enumerate(axes.flat[: len(dofs)]):
@@ -636,6 +646,22 @@ def summary(m: dict) -> str:
                 "joint torque RMSD vs ground truth",
                 _fmt(joints["joint_torque_rmsd_nm"], " N m"),
                 "0.88 N m",
+            )
+        )
+    ref_run = m["joints_vs_reference_run"]
+    if ref_run:
+        rows.append(
+            (
+                "same pipeline on the reference C3D markers",
+                _fmt(ref_run["reference_run_vs_ground_truth_deg"], " deg"),
+                "(vs truth)",
+            )
+        )
+        rows.append(
+            (
+                "joint angles: RGBD run vs reference run",
+                _fmt(ref_run["joint_angle_rmsd_deg"], " deg"),
+                "2.34 deg",
             )
         )
     rows.append(
