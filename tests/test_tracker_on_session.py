@@ -172,3 +172,59 @@ def test_offline_tool_errors(tmp_path, capsys):
     assert track.main([str(tmp_path), "--config", str(tmp_path / "none.yaml"), "--labels",
                        str(tmp_path / "l.yaml"), "--out", str(tmp_path / "o")]) == 2  # fmt: skip
     assert "cannot read tracker configuration" in capsys.readouterr().err
+
+
+FOREARM = ("epic_l", "larm_l", "styl_r", "styl_u")
+
+
+def forearm_counts(tracker, results):
+    """(availability, swaps) of the elbow and forearm markers while they are visible."""
+    columns = [tracker.names.index(n) for n in FOREARM]
+    seen = detected = swaps = 0
+    for markers, truth in results:
+        order = [truth.names.index(n) for n in markers.names]
+        for i in columns:
+            if truth.status[order[i]] != MARKER_DETECTED:
+                continue
+            seen += 1
+            if markers.status[i] != MARKER_DETECTED:
+                continue
+            nearest = np.argmin(np.linalg.norm(truth.pixels[order] - markers.pixels[i], axis=1))
+            if nearest == i:
+                detected += 1
+            else:
+                swaps += 1
+    return detected / seen, swaps
+
+
+@pytest.fixture(scope="module")
+def easy_session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rigid")
+    write_session(out, SessionSettings(duration_s=4.0, preset="easy", seed=7,
+                                       camera_topics=False), progress=False)  # fmt: skip
+    return out, load(out)
+
+
+def track(out, frames, truth, config):
+    content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    start = content["frame_number"]
+    tracker = MarkerTracker(config, frames[0].intrinsics)
+    tracker.label(frames[start], content["markers"])
+    return tracker, [(tracker.step(f)[0], truth[f.frame_number]) for f in frames[start + 1 :]]
+
+
+def test_rigid_groups_recover_the_forearm_markers_with_fewer_swaps(easy_session):
+    """The rigid-group check and re-acquisition against the same tracker without them:
+    forearm availability must at least double and swaps must not grow."""
+    out, (frames, truth) = easy_session
+    config = TrackerConfig.load(out / "tracker.yaml")
+    assert config.rigid_groups  # the session's configuration has the four segments
+    with_groups, results = track(out, frames, truth, config)
+    without, plain = track(out, frames, truth, replace(config, rigid_groups=()))
+    availability, swaps = forearm_counts(with_groups, results)
+    plain_availability, plain_swaps = forearm_counts(without, plain)
+    assert availability >= max(2 * plain_availability, 0.5), (availability, plain_availability)
+    assert swaps <= plain_swaps, (swaps, plain_swaps)
+    assert with_groups.reacquired > 0
+    _, _, upper_availability, upper_swaps = upper_errors(with_groups, results)
+    assert upper_swaps == 0 and upper_availability >= BOUNDS["easy"]["availability"]

@@ -6,6 +6,13 @@ with enough markers is fitted by least squares (scipy, analytic Jacobian)
 and seeds the EKF, which then runs one step per camera frame. A jump in frame
 numbers (dropped camera frames) advances the EKF by prediction steps, so
 velocities and accelerations stay in physical units.
+
+Robustness: before each update, a marker farther than `outlier_m` from where
+the EKF's prediction puts it is left out of that update (a mislabelled
+marker must not drag the model away); after the update, when the markers
+used are still `restart_m` (RMS) away from the model for `restart_frames`
+frames in a row, the filter restarts from a least-squares fit. Both are
+counted (`outliers`, `restarts`).
 """
 
 from __future__ import annotations
@@ -25,7 +32,10 @@ class KinematicsError(ValueError):
 @dataclass(frozen=True)
 class IkSettings:
     """EKF settings: rate_hz of the camera; noise_factor (biorbd's measurement noise
-    factor); error_factor = initial state variance; min_markers to initialize.
+    factor); error_factor = initial state variance; min_markers to initialize;
+    outlier_m: largest distance (m) of a marker from its predicted position, for at
+    most outlier_frames frames in a row;
+    restart_m / restart_frames: residual RMS (m) and run length that restart the EKF.
 
     noise_factor 1e-8 gave the lowest angle error on 60 RPM motion with 2 mm
     marker noise (mean RMSE 1.2 deg vs 1.4 at 1e-10, 2.0 at 1e-7, 4.7 at 1e-6):
@@ -36,6 +46,10 @@ class IkSettings:
     noise_factor: float = 1e-8
     error_factor: float = 1e-5
     min_markers: int = 6
+    outlier_m: float = 0.05
+    outlier_frames: int = 3
+    restart_m: float = 0.02
+    restart_frames: int = 5
 
     def __post_init__(self) -> None:
         if self.rate_hz <= 0 or self.noise_factor <= 0 or self.error_factor <= 0:
@@ -67,6 +81,10 @@ class MarkerIK:
         self._qdot = biorbd.GeneralizedVelocity(model.biorbd)
         self._qddot = biorbd.GeneralizedAcceleration(model.biorbd)
         self._last_frame: int | None = None
+        self._diverging = 0
+        self._refused = np.zeros(len(model.names.technical_markers), dtype=int)
+        self.outliers = 0
+        self.restarts = 0
 
     @property
     def initialized(self) -> bool:
@@ -111,10 +129,14 @@ class MarkerIK:
                 self._kalman.reconstructFrame(
                     self.model.biorbd, missing, self._q, self._qdot, self._qddot
                 )
+        measured = markers_m
+        if self._kalman is not None and self._last_frame is not None:
+            markers_m = self._without_outliers(markers_m)
         self._kalman.reconstructFrame(
             self.model.biorbd, markers_m.reshape(-1), self._q, self._qdot, self._qddot
         )
         self._last_frame = frame_number
+        self._check_divergence(measured)
         return JointState(
             frame_number=frame_number,
             q=self._q.to_array().copy(),
@@ -123,10 +145,45 @@ class MarkerIK:
             markers_used=valid,
         )
 
-    def _start(self, markers_m: np.ndarray) -> None:
+    def _without_outliers(self, markers_m: np.ndarray) -> np.ndarray:
+        """The markers with those far from the EKF's predicted positions set to NaN."""
+        dt = 1.0 / self.settings.rate_hz
+        q, qdot = self._q.to_array(), self._qdot.to_array()
+        predicted = self.model.technical_markers(
+            q + qdot * dt + 0.5 * self._qddot.to_array() * dt**2
+        )
+        distance = np.linalg.norm(markers_m - predicted, axis=1)
+        far = distance > self.settings.outlier_m  # NaN distances compare False
+        # a marker refused a few frames in a row is right and the model wrong (e.g. a
+        # segment that drifted while its markers were hidden): take it again
+        self._refused = np.where(far, self._refused + 1, 0)
+        far &= self._refused <= self.settings.outlier_frames
+        if far.any():
+            markers_m = markers_m.copy()
+            markers_m[far] = np.nan
+            self.outliers += int(far.sum())
+        return markers_m
+
+    def _check_divergence(self, markers_m: np.ndarray) -> None:
+        """Restart from a least-squares fit after `restart_frames` frames of large residuals."""
+        valid = ~np.isnan(markers_m).any(axis=1)
+        if valid.sum() < self.settings.min_markers:
+            return
+        residual = self.model.technical_markers(self._q.to_array())[valid] - markers_m[valid]
+        rms = float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
+        self._diverging = self._diverging + 1 if rms > self.settings.restart_m else 0
+        if self._diverging >= self.settings.restart_frames:
+            self._start(markers_m, self._q.to_array().copy())
+            self._kalman.reconstructFrame(
+                self.model.biorbd, markers_m.reshape(-1), self._q, self._qdot, self._qddot
+            )
+            self._diverging = 0
+            self.restarts += 1
+
+    def _start(self, markers_m: np.ndarray, q_guess: np.ndarray | None = None) -> None:
         biorbd = self._biorbd
         s = self.settings
-        q0 = self.fit_least_squares(markers_m)
+        q0 = self.fit_least_squares(markers_m, q_guess)
         self._kalman = biorbd.KalmanReconsMarkers(
             self.model.biorbd, biorbd.KalmanParam(s.rate_hz, s.noise_factor, s.error_factor)
         )

@@ -82,6 +82,16 @@ START_NS = 1_765_000_000_000_000_000
 SKIN = (0.55, 0.66, 0.86)
 CLOTH = (0.42, 0.30, 0.25)
 METAL = (0.50, 0.50, 0.52)
+# Markers that keep their mutual 3D distances, for the tracker's rigid-group check:
+# one group per segment; the lateral epicondyle sits on the elbow's flexion axis, so
+# it stays at a near-constant distance from the forearm markers too.
+RIGID_GROUPS = (
+    ("xiph", "ster", "clavsc"),
+    ("M1", "M2", "M3", "clavac"),
+    ("delt", "arm_l", "epic_l"),
+    ("epic_l", "larm_l", "styl_r", "styl_u"),
+)
+
 # Marker areas of the tracker configuration (paper: thorax, shoulder, arm).
 AREAS = {
     "thorax": ("xiph", "ster", "clavsc"),
@@ -543,7 +553,12 @@ def _tracker_config(names: tuple[str, ...], pixels: np.ndarray) -> dict:
                 },
             }
         )
-    return {"areas": areas, "gating_radius_px": 10.0}
+    return {
+        "areas": areas,
+        "gating_radius_px": 10.0,
+        "rigid_groups": [list(g) for g in RIGID_GROUPS],
+        "rigid_tolerance_m": 0.04,
+    }
 
 
 def _points_c3d(

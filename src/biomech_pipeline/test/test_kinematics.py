@@ -84,3 +84,42 @@ def test_waits_for_enough_markers(right_model):
 def test_bad_settings():
     with pytest.raises(KinematicsError, match="must be positive"):
         IkSettings(noise_factor=0)
+
+
+FOREARM = (9, 10, 11, 12)  # epic_l, larm_l, styl_r, styl_u in technical-marker order
+
+
+def test_forearm_hidden_for_half_a_cycle_is_recovered(right_model):
+    """The elbow and forearm markers vanish for 0.5 s (occlusion), then return: the EKF,
+    which drifts meanwhile, must be back on the true angles within 0.5 s."""
+    q_true, _ = motion(240)
+    rng = np.random.default_rng(5)
+    ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ))
+    errors = []
+    for i, q in enumerate(q_true):
+        markers = right_model.technical_markers(q) + rng.normal(0, NOISE_M, (13, 3))
+        if 60 <= i < 90:
+            markers[list(FOREARM)] = np.nan
+        state = ik.step(markers, i)
+        if i >= 120:
+            errors.append(np.degrees(state.q - q))
+    rmse = np.sqrt(np.mean(np.square(errors), axis=0))
+    assert rmse.max() < 8.0, dict(zip(DOF_NAMES_ARM, rmse.round(1), strict=True))
+
+
+def test_a_mislabelled_marker_is_left_out(right_model):
+    """A wrist marker put on the elbow for 3 frames is refused (counted) and does not
+    throw the angles off."""
+    q_true, _ = motion(120)
+    rng = np.random.default_rng(6)
+    ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ))
+    worst = 0.0
+    for i, q in enumerate(q_true):
+        markers = right_model.technical_markers(q) + rng.normal(0, NOISE_M, (13, 3))
+        if 70 <= i < 73:
+            markers[12] = markers[9] + 0.01  # styl_u where epic_l is: a label swap
+        state = ik.step(markers, i)
+        if i >= 60:
+            worst = max(worst, float(np.abs(np.degrees(state.q - q)).max()))
+    assert ik.outliers >= 3
+    assert worst < 8.0

@@ -15,6 +15,10 @@
           blur_kernel_px: 3                        # Gaussian blur kernel (0: off)
     gating_radius_px: 10.0                         # snap distance to a blob
     kalman: {process_noise: 1.0, measurement_noise: 0.005}
+    rigid_groups:                                  # markers keeping their 3D distances (optional):
+      - [xiph, ster, clavsc]                       # a detection breaking them is refused (a
+      - [epic_l, larm_l, styl_r, styl_u]           # swap, a wrong blob); lost markers are found
+    rigid_tolerance_m: 0.04                        # again among the free blobs that keep them
     tracking_model:                                # 3D correction (optional)
       segments:                                    # root first, parents before children
         - {name: thorax, markers: [xiph, ster, clavsc], translations: xyz, rotations: xyz}
@@ -110,12 +114,19 @@ class TrackerConfig:
     gating_radius_px: float = 10.0
     kalman: KalmanSettings = field(default_factory=KalmanSettings)
     tracking_model: TrackingModelSettings | None = None
+    rigid_groups: tuple[tuple[str, ...], ...] = ()
+    rigid_tolerance_m: float = 0.04
 
     def __post_init__(self) -> None:
         names = [m for a in self.areas for m in a.markers]
         duplicates = sorted({m for m in names if names.count(m) > 1})
         if duplicates:
             raise ConfigError(f"markers {duplicates} are listed in several areas")
+        unknown = sorted({m for g in self.rigid_groups for m in g} - set(names))
+        if unknown:
+            raise ConfigError(f"rigid_groups markers {unknown} are in no area")
+        if self.rigid_tolerance_m <= 0:
+            raise ConfigError("rigid_tolerance_m must be positive")
         if self.tracking_model is not None:
             unknown = sorted(set(self.tracking_model.marker_names) - set(names))
             if unknown:
@@ -150,7 +161,10 @@ class TrackerConfig:
             model = content.get("tracking_model")
             if model is not None:
                 model = TrackingModelSettings.from_dict(model)
-            return cls(areas, float(content.get("gating_radius_px", 10.0)), kalman, model)
+            groups = tuple(tuple(str(m) for m in g) for g in content.get("rigid_groups") or ())
+            tolerance = float(content.get("rigid_tolerance_m", 0.04))
+            return cls(areas, float(content.get("gating_radius_px", 10.0)), kalman, model,
+                       groups, tolerance)  # fmt: skip
         except (KeyError, TypeError) as err:
             raise ConfigError(f"invalid tracker configuration: {err!r}") from err
         except TrackingModelError as err:

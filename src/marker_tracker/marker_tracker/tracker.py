@@ -38,6 +38,7 @@ per-stage times (ms).
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass
 
@@ -46,6 +47,7 @@ import numpy as np
 
 from marker_tracker.config import TrackerConfig
 from marker_tracker.detection import Blobs, detect_blobs
+from marker_tracker.rigidity import RigidGroups
 from marker_tracker.tracking_model import TrackingModel
 from rgbd_camera.camera_model import deproject_pixels, project_points
 from rgbd_camera.frames import (
@@ -61,6 +63,8 @@ from rgbd_camera.frames import (
 # confidence reported per status (LOST, DETECTED, PREDICTED, MODEL_CORRECTED):
 # a blob this frame; a 2D prediction only; the articulated model's estimate
 CONFIDENCE = np.array([0.0, 1.0, 0.3, 0.6], dtype=np.float32)
+# largest number of marker-to-blob assignments tried per rigid group and frame
+MAX_ASSIGNMENTS = 256
 
 
 class TrackingError(ValueError):
@@ -150,6 +154,11 @@ class MarkerTracker:
             else []
         )
         self.model_resets = 0
+        groups = [np.array([self.names.index(m) for m in g]) for g in config.rigid_groups]
+        self._rigid = RigidGroups(groups, config.rigid_tolerance_m) if groups else None
+        self._last_positions = np.full((n, 3), np.nan)
+        self.rigidity_refusals = 0
+        self.reacquired = 0
 
     # ------------------------------------------------------------ helpers
 
@@ -225,6 +234,7 @@ class MarkerTracker:
         self._depth[:] = np.nan
         self._gray = self._gray_image(frame)
         self._model = None
+        self._forget_rigidity()
         self.labelled = True
         if self._model_order is not None:  # the tracking model from this frame, if complete
             status = np.where(self._unseen == 0, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
@@ -235,8 +245,14 @@ class MarkerTracker:
                                             positions[self._model_order])  # fmt: skip
         return self._pixels.copy()
 
+    def _forget_rigidity(self) -> None:
+        if self._rigid is not None:
+            self._rigid = RigidGroups(self._rigid.groups, self._rigid.tolerance_m)
+        self._last_positions[:] = np.nan
+
     def reset(self) -> None:
         """Forget labels, filters, optical flow and the 3D model; `label()` starts again."""
+        self._forget_rigidity()
         self._pixels[:] = np.nan
         self._gray = None
         self._model = None
@@ -320,6 +336,9 @@ class MarkerTracker:
         t3 = time.perf_counter()
         depth_m = self._lookup_depth(frame, status)
         positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
+        if self._rigid is not None:
+            positions = self._check_rigidity(frame, status, positions, flow, kalman)
+            positions = self._reacquire(frame, blobs, global_id, status, positions)
         t4 = time.perf_counter()
         if self._model_order is not None:
             claimed = {global_id[self._area_of[i]][self._blob_index(blobs, i)]
@@ -345,6 +364,33 @@ class MarkerTracker:
         if self._model_order is not None:
             timings["model_3d"] = (t5 - t4) * 1e3
         return markers, timings
+
+    def _check_rigidity(
+        self,
+        frame: RgbdFrame,
+        status: np.ndarray,
+        positions: np.ndarray,
+        flow: np.ndarray,
+        kalman: np.ndarray,
+    ) -> np.ndarray:
+        """Refuse detections that break their rigid group's 3D distances (module doc)."""
+        measured = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
+        self._rigid.learn(positions, measured)
+        refused = self._rigid.violators(positions, measured, self._last_positions)
+        for i in refused:
+            status[i] = MARKER_PREDICTED
+            self._unseen[i] = 1
+            self._pixels[i] = flow[i] if np.isfinite(flow[i]).all() else kalman[i]
+            self.rigidity_refusals += 1
+        if refused:
+            which = np.array(refused)
+            depth = self._lookup_depth(frame, status, which)
+            positions[which] = deproject_pixels(self._pixels[which], depth[which],
+                                                self.intrinsics)  # fmt: skip
+        accepted = measured.copy()
+        accepted[refused] = False
+        self._last_positions[accepted] = positions[accepted]
+        return positions
 
     def _blob_index(self, blobs: list[Blobs], i: int) -> int:
         """Index of the blob of marker i's area at its current pixel (it was snapped to it)."""
@@ -428,24 +474,14 @@ class MarkerTracker:
         """Median valid depth (m) around markers (`which`, default all); NaN without
         one or after a jump."""
         s = self.settings
-        h, w = frame.depth.shape
         out = np.full(len(self.names), np.nan)
         for i in range(len(self.names)) if which is None else which:
             u, v = self._pixels[i]
             if status[i] == MARKER_LOST or np.isnan(u):
                 continue
-            cu, cv = int(np.rint(u)), int(np.rint(v))
-            if not (0 <= cu < w and 0 <= cv < h):
+            depth = self._depth_at(frame, u, v)
+            if np.isnan(depth):
                 continue
-            valid = np.zeros(0)
-            for r in range(1, s.depth_window_px + 1):  # grow until valid pixels are found
-                window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
-                valid = window[window > 0]
-                if valid.size:
-                    break
-            if not valid.size:
-                continue
-            depth = float(np.median(valid)) * frame.depth_scale_m
             last = self._depth[i]
             jump = not np.isnan(last) and abs(depth - last) > s.max_depth_jump_m
             if jump and self._rejected[i] < s.max_rejected_depths:
@@ -455,3 +491,128 @@ class MarkerTracker:
             out[i] = depth
             self._depth[i] = depth
         return out
+
+    def _depth_at(self, frame: RgbdFrame, u: float, v: float) -> float:
+        """Median of the valid depth pixels (m) around (u, v), the window growing from
+        3x3 up to the configured size; NaN outside the image or without valid pixels."""
+        h, w = frame.depth.shape
+        cu, cv = int(np.rint(u)), int(np.rint(v))
+        if not (0 <= cu < w and 0 <= cv < h):
+            return float("nan")
+        for r in range(1, self.settings.depth_window_px + 1):
+            window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
+            valid = window[window > 0]
+            if valid.size:
+                return float(np.median(valid)) * frame.depth_scale_m
+        return float("nan")
+
+    def _reacquire(
+        self,
+        frame: RgbdFrame,
+        blobs: list[Blobs],
+        global_id: list[np.ndarray],
+        status: np.ndarray,
+        positions: np.ndarray,
+    ) -> np.ndarray:
+        """Markers of a rigid group without a blob this frame, found again among the free
+        blobs of their areas: the assignment (markers -> distinct free blobs) that keeps
+        every learned distance to the group's detected markers and between the assigned
+        ones within the tolerance, each assigned marker anchored by at least two such
+        distances; the most markers, then the smallest mean error, win."""
+        rigid = self._rigid
+        claimed = {global_id[self._area_of[i]][self._blob_index(blobs, i)]
+                   for i in np.flatnonzero(status == MARKER_DETECTED)}  # fmt: skip
+        for k, group in enumerate(rigid.groups):
+            reference = rigid.reference[k]
+            if reference is None or len(group) < 3:
+                continue
+            usable = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
+            found = [b for b, j in enumerate(group) if usable[j]]
+            missing = [b for b in range(len(group)) if b not in found]
+            if not missing:
+                continue
+            candidates = self._free_blobs(frame, blobs, global_id, claimed, group, missing)
+            best = self._best_assignment(reference, positions[group], found, missing, candidates)
+            for b, (gid, center, point, depth) in best.items():
+                i = group[b]
+                claimed.add(gid)
+                status[i] = MARKER_DETECTED
+                self._pixels[i] = center
+                self._kalman.reset(i, center)
+                self._unseen[i] = 0
+                self._depth[i] = depth
+                self._rejected[i] = 0
+                positions[i] = point
+                self._last_positions[i] = point
+                self.reacquired += 1
+        return positions
+
+    def _free_blobs(
+        self,
+        frame: RgbdFrame,
+        blobs: list[Blobs],
+        global_id: list[np.ndarray],
+        claimed: set[int],
+        group: np.ndarray,
+        missing: list[int],
+    ) -> dict[int, list[tuple]]:
+        """For each missing marker, (global id, pixel, 3D point, depth) of its area's free blobs."""
+        out: dict[int, list[tuple]] = {}
+        for b in missing:
+            area = self._area_of[group[b]]
+            entries = []
+            for index, center in enumerate(blobs[area].centers):
+                gid = int(global_id[area][index])
+                if gid in claimed:
+                    continue
+                depth = self._depth_at(frame, *center)
+                if np.isnan(depth):
+                    continue
+                point = deproject_pixels(center[None], np.array([depth]), self.intrinsics)[0]
+                entries.append((gid, center, point, depth))
+            out[b] = entries
+        return out
+
+    def _best_assignment(
+        self,
+        reference: np.ndarray,
+        group_positions: np.ndarray,
+        found: list[int],
+        missing: list[int],
+        candidates: dict[int, list[tuple]],
+    ) -> dict[int, tuple]:
+        """The consistent assignment of missing markers to candidate blobs (see _reacquire)."""
+        tolerance = self._rigid.tolerance_m
+
+        def fits_found(b: int, candidate: tuple) -> bool:
+            return all(abs(np.linalg.norm(candidate[2] - group_positions[o]) - reference[b, o])
+                       <= tolerance for o in found)  # fmt: skip
+
+        # candidates must already keep the distances to the detected markers
+        options = {b: [None, *(c for c in candidates[b] if fits_found(b, c))] for b in missing}
+        if np.prod([len(o) for o in options.values()]) > MAX_ASSIGNMENTS:
+            return {}  # too ambiguous this frame: leave the markers as they are
+        best: dict[int, tuple] = {}
+        best_key = (0, 0.0)
+        for choice in itertools.product(*(options[b] for b in missing)):
+            picked = {b: c for b, c in zip(missing, choice, strict=True) if c is not None}
+            if len(picked) < best_key[0]:
+                continue
+            ids = [c[0] for c in picked.values()]
+            if not picked or len(set(ids)) != len(ids):
+                continue
+            points = {b: group_positions[b] for b in found} | {b: c[2] for b, c in picked.items()}
+            errors, consistent = [], True
+            for b in picked:
+                anchors = [abs(np.linalg.norm(points[b] - points[o]) - reference[b, o])
+                           for o in points if o != b]  # fmt: skip
+                if len(anchors) < 2 or max(anchors) > tolerance:
+                    consistent = False
+                    break
+                errors.extend(anchors)
+            if not consistent:
+                continue
+            key = (len(picked), -float(np.mean(errors)))
+            if key > best_key or not best:
+                best, best_key = picked, key
+        return best

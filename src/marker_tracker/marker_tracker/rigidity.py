@@ -1,0 +1,63 @@
+"""Rigid-group check in 3D: markers on one segment keep their mutual distances.
+
+A label swap or a snap onto another marker's blob moves a marker onto the
+wrong body point; in 3D that breaks the distances to the other markers of its
+segment. `RigidGroups(groups, tolerance_m)` learns each group's pairwise
+distances from the first frame where all its markers are measured, then
+`violators(positions_m, measured, last_m)` returns the markers to refuse this
+frame: repeatedly the marker breaking the most distances (by more than the
+tolerance) among the measured ones of its group; when two measured markers
+only disagree with each other, the one that jumped farther from its last
+accepted position. Positions in metres, camera frame; NaN = not measured.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+
+class RigidGroups:
+    """Pairwise-distance memory and check of marker groups (indices into the marker list)."""
+
+    def __init__(self, groups: list[np.ndarray], tolerance_m: float = 0.03) -> None:
+        self.groups = [np.asarray(g, dtype=int) for g in groups if len(g) >= 2]
+        self.tolerance_m = tolerance_m
+        self.reference: list[np.ndarray | None] = [None] * len(self.groups)
+
+    def learn(self, positions_m: np.ndarray, measured: np.ndarray) -> None:
+        """Store the distances of every group not learned yet whose markers are all measured."""
+        for k, group in enumerate(self.groups):
+            if self.reference[k] is None and measured[group].all():
+                p = positions_m[group]
+                self.reference[k] = np.linalg.norm(p[:, None] - p[None, :], axis=2)
+
+    def violators(
+        self, positions_m: np.ndarray, measured: np.ndarray, last_m: np.ndarray
+    ) -> list[int]:
+        """Indices of measured markers inconsistent with their group (see module doc)."""
+        refused: list[int] = []
+        for k, group in enumerate(self.groups):
+            reference = self.reference[k]
+            if reference is None:
+                continue
+            active = [a for a in range(len(group)) if measured[group[a]]]
+            while len(active) >= 2:
+                broken = {a: 0 for a in active}
+                for a, b in itertools.combinations(active, 2):
+                    d = np.linalg.norm(positions_m[group[a]] - positions_m[group[b]])
+                    if abs(d - reference[a, b]) > self.tolerance_m:
+                        broken[a] += 1
+                        broken[b] += 1
+                worst = max(broken.values())
+                if worst == 0:
+                    break
+                candidates = [a for a in active if broken[a] == worst]
+                jumps = [np.linalg.norm(positions_m[group[a]] - last_m[group[a]])
+                         for a in candidates]  # fmt: skip
+                jumps = [j if np.isfinite(j) else np.inf for j in jumps]
+                culprit = candidates[int(np.argmax(jumps))]
+                refused.append(int(group[culprit]))
+                active.remove(culprit)
+        return refused

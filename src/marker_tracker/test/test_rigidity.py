@@ -1,0 +1,35 @@
+"""Rigid-group check: learned distances, the culprit of a broken group."""
+
+import numpy as np
+
+from marker_tracker.rigidity import RigidGroups
+
+TRIANGLE = np.array([[0.0, 0.0, 1.0], [0.15, 0.0, 1.0], [0.15, 0.05, 1.02], [0.5, 0.5, 1.5]])
+
+
+def test_a_marker_on_the_wrong_body_point_is_the_one_refused():
+    groups = RigidGroups([np.array([0, 1, 2])], tolerance_m=0.02)
+    measured = np.ones(4, dtype=bool)
+    groups.learn(TRIANGLE, measured)
+    moved = TRIANGLE.copy()
+    moved[:3] += [0.03, -0.01, 0.02]  # the whole segment moved: nothing to refuse
+    assert groups.violators(moved, measured, TRIANGLE) == []
+    swapped = moved.copy()
+    swapped[0] = moved[2] + [0.005, 0.0, 0.0]  # marker 0 snapped next to marker 2
+    assert groups.violators(swapped, measured, moved) == [0]
+
+
+def test_two_markers_disagreeing_the_one_that_jumped_is_refused():
+    groups = RigidGroups([np.array([0, 1])], tolerance_m=0.02)
+    groups.learn(TRIANGLE, np.ones(4, dtype=bool))
+    now = TRIANGLE.copy()
+    now[1] = [0.3, 0.0, 1.0]  # marker 1 jumped 15 cm
+    assert groups.violators(now, np.ones(4, dtype=bool), TRIANGLE) == [1]
+
+
+def test_groups_are_learned_only_when_complete():
+    groups = RigidGroups([np.array([0, 1, 2])])
+    partial = np.array([True, True, False, True])
+    groups.learn(TRIANGLE, partial)
+    assert groups.reference[0] is None
+    assert groups.violators(TRIANGLE + 1.0, partial, TRIANGLE) == []  # nothing learned yet
