@@ -104,6 +104,8 @@ class NodeProcess:
         try:
             self.output, _ = self.process.communicate(timeout=timeout_s)
         except subprocess.TimeoutExpired:
+            self.process.send_signal(signal.SIGUSR1)  # nodes print their stacks (faulthandler)
+            time.sleep(1.0)
             self.process.kill()
             self.output, _ = self.process.communicate()
         return self.process.returncode

@@ -22,6 +22,7 @@
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-ezc3d-pip</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-biorbd-pip</exec_depend>
   <exec_depend>python3-daqp-pip</exec_depend>
   <exec_depend>python3-osqp-pip</exec_depend>

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import faulthandler
 import importlib
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -58,6 +60,8 @@ def run_node(
         usage="%(prog)s [--ros-args -p NAME:=VALUE ... | --params-file FILE ...]",
     )
     parser.parse_args(user_args)
+    # `kill -USR1 <pid>` prints every thread's stack: a hung node can be diagnosed
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=argv)
     node = None
     code = 0
