@@ -9,9 +9,9 @@ velocities and accelerations stay in physical units.
 
 Robustness: before each update, a marker farther than `outlier_m` from where
 the EKF's prediction puts it is left out of that update (a mislabelled
-marker must not drag the model away); after the update, when the markers
-used are still `restart_m` (RMS) away from the model for `restart_frames`
-frames in a row, the filter restarts from a least-squares fit. Both are
+marker must not drag the model away); when the markers are `restart_m` (RMS,
+outliers included) away from that prediction for `restart_frames` frames in
+a row, the filter restarts from a least-squares fit. Both are
 counted (`outliers`, `restarts`).
 """
 
@@ -35,7 +35,7 @@ class IkSettings:
     factor); error_factor = initial state variance; min_markers to initialize;
     outlier_m: largest distance (m) of a marker from its predicted position, for at
     most outlier_frames frames in a row;
-    restart_m / restart_frames: residual RMS (m) and run length that restart the EKF.
+    restart_m / restart_frames: prediction error RMS (m) and run length that restart the EKF.
 
     noise_factor 1e-8 gave the lowest angle error on 60 RPM motion with 2 mm
     marker noise (mean RMSE 1.2 deg vs 1.4 at 1e-10, 2.0 at 1e-7, 4.7 at 1e-6):
@@ -82,6 +82,7 @@ class MarkerIK:
         self._qddot = biorbd.GeneralizedAcceleration(model.biorbd)
         self._last_frame: int | None = None
         self._diverging = 0
+        self._innovation_rms: float | None = None
         self._refused = np.zeros(len(model.names.technical_markers), dtype=int)
         self.outliers = 0
         self.restarts = 0
@@ -130,6 +131,7 @@ class MarkerIK:
                     self.model.biorbd, missing, self._q, self._qdot, self._qddot
                 )
         measured = markers_m
+        self._innovation_rms = None
         if self._kalman is not None and self._last_frame is not None:
             markers_m = self._without_outliers(markers_m)
         self._kalman.reconstructFrame(
@@ -153,6 +155,9 @@ class MarkerIK:
             q + qdot * dt + 0.5 * self._qddot.to_array() * dt**2
         )
         distance = np.linalg.norm(markers_m - predicted, axis=1)
+        seen = np.isfinite(distance)
+        enough = seen.sum() >= self.settings.min_markers
+        self._innovation_rms = float(np.sqrt(np.mean(distance[seen] ** 2))) if enough else None
         far = distance > self.settings.outlier_m  # NaN distances compare False
         # a marker refused a few frames in a row is right and the model wrong (e.g. a
         # segment that drifted while its markers were hidden): take it again
@@ -165,13 +170,13 @@ class MarkerIK:
         return markers_m
 
     def _check_divergence(self, markers_m: np.ndarray) -> None:
-        """Restart from a least-squares fit after `restart_frames` frames of large residuals."""
-        valid = ~np.isnan(markers_m).any(axis=1)
-        if valid.sum() < self.settings.min_markers:
+        """Restart from a least-squares fit after `restart_frames` frames in a row whose
+        markers (all of them, outliers included) were far from the EKF's prediction."""
+        if self._innovation_rms is None:
             return
-        residual = self.model.technical_markers(self._q.to_array())[valid] - markers_m[valid]
-        rms = float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
-        self._diverging = self._diverging + 1 if rms > self.settings.restart_m else 0
+        self._diverging = (
+            self._diverging + 1 if self._innovation_rms > self.settings.restart_m else 0
+        )
         if self._diverging >= self.settings.restart_frames:
             self._start(markers_m, self._q.to_array().copy())
             self._kalman.reconstructFrame(

@@ -107,9 +107,11 @@ class _PixelKalman:
         self.x[index] = (pixel[0], pixel[1], 0.0, 0.0)
         self.p[index] = np.eye(4)
 
-    def predict(self) -> np.ndarray:
-        self.x = self.x @ self.f.T
-        self.p = self.f @ self.p @ self.f.T + self.q
+    def predict(self, steps: int = 1) -> np.ndarray:
+        """Advance `steps` frames (more than one after dropped frames); the pixels (n, 2)."""
+        for _ in range(max(steps, 1)):
+            self.x = self.x @ self.f.T
+            self.p = self.f @ self.p @ self.f.T + self.q
         return self.x[:, :2].copy()
 
     def update(self, index: int, pixel: np.ndarray) -> None:
@@ -159,6 +161,7 @@ class MarkerTracker:
         self._last_positions = np.full((n, 3), np.nan)
         self.rigidity_refusals = 0
         self.reacquired = 0
+        self._frame_number: int | None = None
 
     # ------------------------------------------------------------ helpers
 
@@ -235,6 +238,7 @@ class MarkerTracker:
         self._gray = self._gray_image(frame)
         self._model = None
         self._forget_rigidity()
+        self._frame_number = frame.frame_number
         self.labelled = True
         if self._model_order is not None:  # the tracking model from this frame, if complete
             status = np.where(self._unseen == 0, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
@@ -280,7 +284,10 @@ class MarkerTracker:
         blobs = self._blobs(frame)
         t1 = time.perf_counter()
         gray = self._gray_image(frame)
-        kalman = self._kalman.predict()
+        # dropped frames (a jump in frame numbers): the filters advance as many frames
+        gap = frame.frame_number - self._frame_number if self._frame_number is not None else 1
+        kalman = self._kalman.predict(min(max(gap, 1), self.settings.lost_after))
+        self._frame_number = frame.frame_number
         flow = np.full_like(self._pixels, np.nan)
         known = ~np.isnan(self._pixels).any(axis=1)
         if known.any() and self._gray is not None:
