@@ -21,6 +21,7 @@ import faulthandler
 import importlib
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -28,12 +29,15 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from rgbd_camera.qos import DURABILITY, HISTORY, RELIABILITY, QosSpec
+
+SPIN_PERIOD_S = 0.1  # longest time between two checks for a stop request
 
 
 class NodeConfigError(ValueError):
@@ -62,12 +66,19 @@ def run_node(
     parser.parse_args(user_args)
     # `kill -USR1 <pid>` prints every thread's stack: a hung node can be diagnosed
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    rclpy.init(args=argv)
+    # SIGINT / SIGTERM set a flag that the spin loop checks at least every 0.1 s: a stop
+    # never depends on a signal reaching a blocked wait (rclpy's own handlers are off)
+    stop = threading.Event()
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     code = 0
     try:
         node = factory()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and node.context.ok():
+            executor.spin_once(timeout_sec=SPIN_PERIOD_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except NodeConfigError as err:
@@ -77,6 +88,8 @@ def run_node(
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for number, handler in previous.items():
+            signal.signal(number, handler)
     return code
 
 
