@@ -1,10 +1,11 @@
 """Synthesize a recorded hand-cycling session with ground truth.
 
     python -m biomech_pipeline.simulate --out DIR [--duration S] [--preset easy|hard]
-        [--seed N] [--cadence RPM] [--power W] [--no-camera-topics] [--motion FILE.c3d]
+        [--seed N] [--cadence RPM] [--power W] [--no-camera-topics] [--compress]
+        [--motion FILE.c3d]
 
 Writes DIR/
-- `session/`: rosbag2 (mcap, zstd chunks) with `/camera/rgbd` (rgbd_msgs/RGBD),
+- `session/`: rosbag2 (mcap; zstd chunks with --compress) with `/camera/rgbd` (rgbd_msgs/RGBD),
   the realsense2_camera topics (`/camera/camera/color/image_raw`,
   `.../color/camera_info`, `.../aligned_depth_to_color/image_raw`),
   `/pedal/wrench` (100 Hz, sensor frame, the hand's load on the sensor),
@@ -108,7 +109,9 @@ class SimulationError(ValueError):
 class SessionSettings:
     """What to synthesize. camera_position_m: lens centre in the lab (m), in front
     of the subject, toward the arm and above the shoulder; camera_target_m: the
-    point it looks at; drop_rate: fraction of camera frames lost (hard: 1 %)."""
+    point it looks at; drop_rate: fraction of camera frames lost (hard: 1 %);
+    compress: zstd chunks in the bag (~20 % smaller, but 3-4 ms per frame to
+    decompress on replay: off, so a session replays at camera rate)."""
 
     duration_s: float = 10.0
     preset: str = "easy"
@@ -118,6 +121,7 @@ class SessionSettings:
     camera_target_m: tuple[float, float, float] = (0.10, -0.15, -0.22)
     drop_rate: float | None = None
     camera_topics: bool = True
+    compress: bool = False
     motion_c3d: Path | None = None
     soft_tissue_m: float = 0.0
 
@@ -342,7 +346,8 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
     torques = ground_truth_torques(model, hand, q, qdot, qddot, force_hand)
 
     writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    if settings.compress:
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     writer.open()
     topics = {
         "/camera/rgbd": "rgbd_msgs/msg/RGBD",
@@ -651,6 +656,9 @@ def main(argv: list[str] | None = None) -> int:
         help="only /camera/rgbd, not the realsense2_camera image topics",
     )
     parser.add_argument(
+        "--compress", action="store_true", help="zstd-compress the bag (slower to replay)"
+    )
+    parser.add_argument(
         "--motion",
         type=Path,
         default=None,
@@ -673,6 +681,7 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed,
             cycling=CyclingSettings(cadence_rpm=args.cadence, power_w=args.power),
             camera_topics=not args.no_camera_topics,
+            compress=args.compress,
         )
         info = write_session(args.out, settings, progress=not args.quiet)
     except (SimulationError, ValueError, OSError) as err:
