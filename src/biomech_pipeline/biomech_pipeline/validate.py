@@ -14,8 +14,8 @@ compare joint angles and torques between the two marker sources (paper
 Table 2).
 
 Steps (paper §2.3, §2.6): the RGBD markers are interpolated over frame
-gaps at the camera rate from their frame numbers and resampled to the
-reference rate; time alignment by the shared trigger (`start_ns`) or, with
+gaps of up to 3 frames at the camera rate from their frame numbers and
+resampled to the reference rate; time alignment by the shared trigger (`start_ns`) or, with
 `--time-offset auto`, by cross-correlation of a marker coordinate;
 registration = the rigid transform camera -> lab fitted on the first
 synchronized frames (`--registration-frames`), its inverse brings the
@@ -54,6 +54,7 @@ from biomech_pipeline.validation import (
 
 CAMERA_RATE_HZ = 60.0
 SETTLE_S = 0.5  # IK / filter start-up left out of the joint statistics
+MAX_FILLED_GAP = 3  # camera frames interpolated at most (50 ms at 60 Hz)
 PAPER = {  # Ceglia et al.: RGBD vs Vicon on real data, for scale
     "marker_rmse_3d_mm": 3.32,
     "joint_angle_rmsd_deg": 2.34,
@@ -243,7 +244,8 @@ def reference_comparison(run: RunData, session: Path, frames: int, offset: str) 
         ]
     )
     index = [names.index(n) for n in common]
-    full, filled = fill_frame_gaps(numbers, positions[:, index])
+    # dropped frames and short detection gaps only: a wrist hidden for 0.3 s is not a line
+    full, filled = fill_frame_gaps(numbers, positions[:, index], max_gap=MAX_FILLED_GAP)
     start_ns = int(info["start_ns"])
     stamps = np.array(
         [run.frame_stamps.get(int(n), start_ns + round(n * 1e9 / CAMERA_RATE_HZ)) for n in full],
