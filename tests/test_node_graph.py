@@ -222,10 +222,10 @@ def test_ctrl_c_stops_every_node(session, ros_env, tmp_path):
     reader = threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True)
     reader.start()
     deadline = time.monotonic() + 120
-    while not any("[player]: playing" in line for line in list(lines)):
+    while not any("[player]: publishing" in line for line in list(lines)):
         assert time.monotonic() < deadline and process.poll() is None, "".join(lines)[-3000:]
         time.sleep(0.1)
-    time.sleep(3.0)  # mid-session: the replay takes 8 s at this rate
+    time.sleep(4.0)  # mid-session: the replay takes 8 s at this rate, tracking starts at ~3 s
     process.send_signal(signal.SIGINT)
     process.wait(timeout=90)
     reader.join(timeout=5)

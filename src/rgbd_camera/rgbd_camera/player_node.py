@@ -71,6 +71,7 @@ class PlayerNode(Node):
 
     def _play(self) -> None:
         self._wait_for_subscribers()
+        self.get_logger().info("publishing")
         while not self._stop.is_set():
             start = time.monotonic()
             restamp = {t.name: self.playback.has_header(t.name) and self.settings.restamp
