@@ -32,19 +32,14 @@ from biomech_pipeline.dynamics import WrenchResampler
 from biomech_pipeline.emg import EmgProcessor, EnvelopeSettings, mvc_from_trials
 from biomech_pipeline.mapping import MappingError, SessionMapping
 from biomech_pipeline.pipeline import (
+    OUTPUT_TOPICS,
     BiomechPipeline,
     FrameResult,
     PipelineInputError,
     PipelineSettings,
+    result_messages,
 )
 from biomech_pipeline.static_optimization import SoSettings
-
-OUTPUT_TOPICS = {
-    "/biomech/joint_states": "sensor_msgs/msg/JointState",
-    "/biomech/kinematics": "rgbd_msgs/msg/JointKinematics",
-    "/biomech/joint_torques": "rgbd_msgs/msg/JointTorques",
-    "/biomech/muscle_forces": "rgbd_msgs/msg/MuscleForces",
-}
 
 
 class SessionError(ValueError):
@@ -230,41 +225,10 @@ class OutputWriter:
 
     def write(self, result: FrameResult) -> None:
         """One frame into the bag and the tables."""
-        from rgbd_camera import conversions as conv
-        from rgbd_camera.frames import JointSample, KinematicsSample, MuscleSample, TorqueSample
-
         names = self.mapping.model.names
         k, m = result.kinematics, result.muscles
         stamp, frame = result.stamp_ns, result.frame_number
-        messages = {
-            "/biomech/joint_states": conv.joint_state_to_msg(
-                JointSample(stamp, names.dofs, k.q, k.qdot, result.torques, "lab"), self.backend
-            ),
-            "/biomech/kinematics": conv.kinematics_to_msg(
-                KinematicsSample(stamp, frame, names.dofs, k.q, k.qdot, k.qddot, "lab"),
-                self.backend,
-            ),
-            "/biomech/joint_torques": conv.torques_to_msg(
-                TorqueSample(stamp, frame, names.dofs, result.torques, m.residual, "lab"),
-                self.backend,
-            ),
-            "/biomech/muscle_forces": conv.muscles_to_msg(
-                MuscleSample(
-                    stamp,
-                    frame,
-                    names.muscles,
-                    m.activation,
-                    m.force_n,
-                    names.dofs,
-                    m.residual,
-                    m.status,
-                    m.cost,
-                    m.iterations,
-                    "lab",
-                ),
-                self.backend,
-            ),
-        }
+        messages = result_messages(result, names.dofs, names.muscles, "lab", self.backend)
         for topic, msg in messages.items():
             raw = self.typestore.serialize_cdr(msg, OUTPUT_TOPICS[topic])
             self.writer.write(self.connections[topic], stamp, raw)

@@ -30,16 +30,18 @@ from rclpy.node import Node
 from biomech_pipeline.dynamics import WrenchResampler
 from biomech_pipeline.mapping import MappingError, SessionMapping
 from biomech_pipeline.model import ModelError
-from biomech_pipeline.pipeline import BiomechPipeline, PipelineInputError, PipelineSettings
+from biomech_pipeline.pipeline import (
+    OUTPUT_TOPICS,
+    BiomechPipeline,
+    PipelineInputError,
+    PipelineSettings,
+    result_messages,
+)
 from biomech_pipeline.static_optimization import OptimizationError, SoSettings
 from rgbd_camera import conversions as conv
 from rgbd_camera.frames import (
     MEASURED_MARKER_STATUS,
-    JointSample,
-    KinematicsSample,
-    MuscleSample,
     StageTiming,
-    TorqueSample,
 )
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.ros_node import (
@@ -114,15 +116,9 @@ class BiomechNode(Node):
         self.counts = {"frames_in": 0, "processed": 0, "waiting_ik": 0, "skipped": 0}
         reliable = qos_profile(QosSpec.named("DEFAULT"))
         sensor = qos_profile(QosSpec.named("SENSOR_DATA"))
-        topics = {
-            "joint_states": ("/biomech/joint_states", "sensor_msgs/msg/JointState"),
-            "kinematics": ("/biomech/kinematics", "rgbd_msgs/msg/JointKinematics"),
-            "torques": ("/biomech/joint_torques", "rgbd_msgs/msg/JointTorques"),
-            "muscles": ("/biomech/muscle_forces", "rgbd_msgs/msg/MuscleForces"),
-            "timing": ("/biomech/timing", "rgbd_msgs/msg/StageTimings"),
-        }
-        self.pubs = {k: self.create_publisher(message_class(t), name, reliable)
-                     for k, (name, t) in topics.items()}  # fmt: skip
+        topics = {**OUTPUT_TOPICS, "/biomech/timing": "rgbd_msgs/msg/StageTimings"}
+        self.pubs = {name: self.create_publisher(message_class(kind), name, reliable)
+                     for name, kind in topics.items()}  # fmt: skip
         pose_class = message_class("geometry_msgs/msg/PoseStamped")
         self.pose_pubs = {n: self.create_publisher(pose_class, f"/biomech/pose/{n}", reliable)
                           for n, _ in self.pose_segments}  # fmt: skip
@@ -191,42 +187,15 @@ class BiomechNode(Node):
     # ----------------------------------------------------------- outputs
 
     def _publish(self, result: object, camera_frame: str, total_ms: float) -> None:
-        names, k, m, b = self.names, result.kinematics, result.muscles, self.backend
+        names, k, b = self.names, result.kinematics, self.backend
         stamp, frame, lab = result.stamp_ns, result.frame_number, self.settings.lab_frame
-        self.pubs["kinematics"].publish(
-            conv.kinematics_to_msg(
-                KinematicsSample(stamp, frame, names.dofs, k.q, k.qdot, k.qddot, lab), b
-            )
-        )
-        self.pubs["torques"].publish(
-            conv.torques_to_msg(
-                TorqueSample(stamp, frame, names.dofs, result.torques, m.residual, lab), b
-            )
-        )
-        self.pubs["muscles"].publish(
-            conv.muscles_to_msg(
-                MuscleSample(
-                    stamp,
-                    frame,
-                    names.muscles,
-                    m.activation,
-                    m.force_n,
-                    names.dofs,
-                    m.residual,
-                    m.status,
-                    m.cost,
-                    m.iterations,
-                    lab,
-                ),
-                b,
-            )
-        )
-        self.pubs["joint_states"].publish(conv.joint_state_to_msg(
-            JointSample(stamp, names.dofs, k.q, k.qdot, result.torques, lab), b))  # fmt: skip
+        messages = result_messages(result, names.dofs, names.muscles, lab, b)
+        for topic, msg in messages.items():
+            self.pubs[topic].publish(msg)
         self._publish_poses(k.q, stamp)
         stages = (*result.timings_ms, "total")
         durations = np.array([*result.timings_ms.values(), total_ms])
-        self.pubs["timing"].publish(conv.timing_to_msg(
+        self.pubs["/biomech/timing"].publish(conv.timing_to_msg(
             StageTiming(stamp, frame, stages, durations, camera_frame), b))  # fmt: skip
 
     def _publish_poses(self, q: np.ndarray, stamp_ns: int) -> None:
