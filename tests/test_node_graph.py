@@ -514,3 +514,27 @@ def test_validation_of_the_recorded_run_agrees_with_an_independent_recount(
     assert metrics["latency_ms"] is None  # the run was not stamped live: no latency claimed
     report = (tmp_path / "report.md").read_text(encoding="utf-8")
     assert "markers_agreement.png" in report and (tmp_path / "markers_agreement.png").exists()
+
+
+def test_validation_against_the_reference_marker_run(session, graph_run, tmp_path):
+    """The pipeline on the reference C3D (analyze) as the second run: the comparison is
+    reported for angles, torques and muscle forces, and that run itself matches the truth."""
+    import json
+
+    from biomech_pipeline import analyze, validate
+
+    _, record = graph_run
+    info = json.loads((session / "session.json").read_text(encoding="utf-8"))
+    reference = tmp_path / "reference"
+    assert analyze.main([str(session / "reference.c3d"), "--out", str(reference),
+                         "--start-ns", str(info["start_ns"]), "--mapping",
+                         str(session / "mapping.yaml"), "--force-channels", "Fx,Fy,Fz",
+                         "--quiet"]) == 0  # fmt: skip
+    out = tmp_path / "report"
+    assert validate.main([str(record), "--session", str(session), "--out", str(out),
+                          "--reference-results", str(reference)]) == 0  # fmt: skip
+    runs = json.loads((out / "metrics.json").read_text(encoding="utf-8"))["joints_vs_reference_run"]
+    assert runs["frames_compared"] > 0
+    assert runs["reference_run_vs_ground_truth_deg"] < 3.0  # correct markers: the true angles
+    for key in ("joint_angle_rmsd_deg", "joint_torque_rmsd_nm", "muscle_force_rmsd_n"):
+        assert np.isfinite(runs[key]) and runs[key] >= 0.0

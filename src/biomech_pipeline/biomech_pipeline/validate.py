@@ -333,12 +333,18 @@ def joint_truth_metrics(run: RunData) -> tuple[dict, list[dict]]:
     }, rows
 
 
-def reference_run_metrics(run: RunData, folder: Path, start_ns: int) -> dict:
-    """RGBD joint angles vs the pipeline run on the reference markers (resampled to RGBD)."""
-    with (folder / "q.csv").open(encoding="utf-8") as handle:
+def _analyze_table(path: Path, start_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Times (s from start_ns) and values of an analyze CSV (frame, stamp_ns, time_s, ...)."""
+    with path.open(encoding="utf-8") as handle:
         rows = list(csv.reader(handle))
-    ref_t = (np.array([int(r[1]) for r in rows[1:]], dtype=np.float64) - start_ns) / 1e9
-    ref_q = np.array([[float(v) for v in r[3:]] for r in rows[1:]])
+    times = (np.array([int(r[1]) for r in rows[1:]], dtype=np.float64) - start_ns) / 1e9
+    return times, np.array([[float(v) for v in r[3:]] for r in rows[1:]])
+
+
+def reference_run_metrics(run: RunData, folder: Path, start_ns: int) -> dict:
+    """RGBD joint angles, torques and muscle forces vs the pipeline run on the reference
+    markers (`biomech_pipeline.analyze` output), resampled to the RGBD frames."""
+    ref_t, ref_q = _analyze_table(folder / "q.csv", start_ns)
     numbers = sorted(run.kinematics)
     settle = numbers[0] + round(SETTLE_S * CAMERA_RATE_HZ)
     numbers = [n for n in numbers if n >= settle and n in run.frame_stamps]
@@ -351,7 +357,23 @@ def reference_run_metrics(run: RunData, folder: Path, start_ns: int) -> dict:
     if all(n in run.truth_kinematics for n in numbers):  # the reference run against the truth
         q_true = np.array([run.truth_kinematics[n].q for n in numbers])
         reference_vs_truth = float(np.degrees(rmse(wrapped(at, q_true, dofs), q_true)))
+    extra = {}
+    for name, csv_name, samples, field in (
+        ("joint_torque_rmsd_nm", "tau.csv", run.torques, "effort"),
+        ("muscle_force_rmsd_n", "muscle_force.csv", run.muscles, "force_n"),
+    ):
+        path = folder / csv_name
+        common = [n for n in numbers if n in samples]
+        if not path.exists() or not common:
+            continue
+        table_t, table = _analyze_table(path, start_ns)
+        stamps = np.array([run.frame_stamps[n] for n in common], dtype=np.float64)
+        mine = np.array([getattr(samples[n], field) for n in common])
+        theirs = resample(table_t, table, (stamps - start_ns) / 1e9)
+        extra[name] = rmse(mine, theirs)
+        extra[name.replace("rmsd", "bland_altman")] = bland_altman(mine, theirs).as_dict()
     return {
+        **extra,
         "reference_run_vs_ground_truth_deg": reference_vs_truth,
         "joint_angle_rmsd_deg": float(np.degrees(rmse(q, at))),
         "joint_angle_bland_altman_deg": bland_altman(np.degrees(q), np.degrees(at)).as_dict(),
@@ -555,6 +577,14 @@ def _report(m: dict, figures: list[str]) -> str:
             f" {_fmt(m['joints_vs_reference_run']['joint_angle_rmsd_deg'])} deg |"
             f" 2.34 deg |"
         )
+        ref_run = m["joints_vs_reference_run"]
+        for key, label, unit, paper in (
+            ("joint_torque_rmsd_nm", "joint torque RMSD", "N m", "0.88 N m"),
+            ("muscle_force_rmsd_n", "muscle force RMSD", "N", "—"),
+        ):
+            if key in ref_run:
+                lines.append(f"| {label} vs the reference-marker run | {_fmt(ref_run[key])}"
+                             f" {unit} | {paper} |")  # fmt: skip
     if m["latency_ms"]:
         lat = m["latency_ms"]["muscle_forces"]
         lines.append(
@@ -666,6 +696,12 @@ def summary(m: dict) -> str:
                 "2.34 deg",
             )
         )
+        if "joint_torque_rmsd_nm" in ref_run:
+            torques = _fmt(ref_run["joint_torque_rmsd_nm"], " N m")
+            rows.append(("joint torques: RGBD run vs reference run", torques, "0.88 N m"))
+        if "muscle_force_rmsd_n" in ref_run:
+            forces = _fmt(ref_run["muscle_force_rmsd_n"], " N")
+            rows.append(("muscle forces: RGBD run vs reference run", forces, ""))
     rows.append(
         (
             "2D tracking per frame (median)",
