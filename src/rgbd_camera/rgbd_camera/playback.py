@@ -114,7 +114,7 @@ class BagPlayback:
         topics: dict[str, PlaybackTopic] = {}
         for c in self._connections:
             profiles = c.ext.offered_qos_profiles
-            qos = QosSpec.from_rosbags(profiles[0]) if profiles else default_qos(c.topic)
+            qos = QosSpec.from_profile(profiles[0]) if profiles else default_qos(c.topic)
             previous = topics.get(c.topic)
             count = c.msgcount + (previous.count if previous else 0)
             topics[c.topic] = PlaybackTopic(c.topic, c.msgtype, qos, count)

@@ -76,8 +76,9 @@ class QosSpec:
         )  # fmt: skip
 
     @classmethod
-    def from_rosbags(cls, qos: Any) -> QosSpec:
-        """The spec of a `rosbags.interfaces.Qos`; unknown policies fall back to defaults."""
+    def from_profile(cls, qos: Any) -> QosSpec:
+        """The spec of a `rosbags.interfaces.Qos` or an rclpy `QoSProfile` (anything with
+        reliability, durability, history and depth); unknown policies fall back to defaults."""
         tables = (RELIABILITY, DURABILITY, HISTORY)
         by_value = [{v: k for k, v in table.items()} for table in tables]
         base = cls()

@@ -24,7 +24,6 @@ from rgbd_camera.ros_node import (
     log_final,
     message_class,
     qos_profile,
-    qos_spec,
     run_node,
 )
 from rgbd_camera.settings import setting
@@ -69,7 +68,7 @@ class RecorderNode(Node):
             if not publishers:
                 continue
             msgtype = types[topic][0]
-            offered = tuple(qos_spec(p.qos_profile) for p in publishers)
+            offered = tuple(QosSpec.from_profile(p.qos_profile) for p in publishers)
             try:
                 self.recorder.add_topic(topic, msgtype, offered)
             except RecordingError as err:

@@ -7,7 +7,8 @@
   frozen settings dataclass (same names, types and defaults, a descriptor
   with the field's description), read once into a new instance so the
   dataclass's own checks run.
-- `qos_profile(spec)` / `qos_spec(profile)`: `rgbd_camera.qos.QosSpec` <-> rclpy.
+- `qos_profile(spec)`: the rclpy profile of a `rgbd_camera.qos.QosSpec`
+  (`QosSpec.from_profile` goes back).
 - `message_class("pkg/msg/Name")`: the generated class, imported by name.
 - `log_final(node, text)`: a last log line that survives the context shutdown.
 - `ProblemLog`: counts bad inputs per kind and logs them throttled.
@@ -163,18 +164,6 @@ def qos_profile(spec: QosSpec) -> QoSProfile:
         depth=spec.depth,
         reliability=ReliabilityPolicy(RELIABILITY[spec.reliability]),
         durability=DurabilityPolicy(DURABILITY[spec.durability]),
-    )
-
-
-def qos_spec(profile: QoSProfile) -> QosSpec:
-    """The `QosSpec` of an rclpy profile (e.g. a discovered publisher's)."""
-    names = [{v: k for k, v in table.items()} for table in (RELIABILITY, DURABILITY, HISTORY)]
-    base = QosSpec()
-    return QosSpec(
-        names[0].get(int(profile.reliability), base.reliability),
-        names[1].get(int(profile.durability), base.durability),
-        names[2].get(int(profile.history), base.history),
-        max(int(profile.depth), 1),
     )
 
 

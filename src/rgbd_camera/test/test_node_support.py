@@ -20,7 +20,7 @@ def test_named_profiles_and_rosbags_round_trip():
     assert (sensor.reliability, sensor.depth) == ("best_effort", 5)
     assert QosSpec.named("DEFAULT", depth=50).depth == 50
     for spec in (sensor, QosSpec.named("LATCHED"), QosSpec()):
-        assert QosSpec.from_rosbags(spec.to_rosbags()) == spec
+        assert QosSpec.from_profile(spec.to_rosbags()) == spec
     with pytest.raises(QosError, match="expected one of SENSOR_DATA"):
         QosSpec.named("FAST")
     with pytest.raises(QosError, match="reliability 'sometimes'"):
