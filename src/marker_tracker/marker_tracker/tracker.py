@@ -348,8 +348,7 @@ class MarkerTracker:
             positions = self._reacquire(frame, blobs, global_id, status, positions)
         t4 = time.perf_counter()
         if self._model_order is not None:
-            claimed = {global_id[self._area_of[i]][self._blob_index(blobs, i)]
-                       for i in range(n) if status[i] == MARKER_DETECTED}  # fmt: skip
+            claimed = self._claimed_blobs(blobs, global_id, status)
             positions = self._correct_3d(frame, blobs, global_id, claimed, status, positions)
         t5 = time.perf_counter()
         for i in range(n):  # the final pixels correct the Kalman filters
@@ -398,6 +397,13 @@ class MarkerTracker:
         accepted[refused] = False
         self._last_positions[accepted] = positions[accepted]
         return positions
+
+    def _claimed_blobs(
+        self, blobs: list[Blobs], global_id: list[np.ndarray], status: np.ndarray
+    ) -> set[int]:
+        """Global ids of the blobs the detected markers sit on."""
+        return {int(global_id[self._area_of[i]][self._blob_index(blobs, i)])
+                for i in np.flatnonzero(status == MARKER_DETECTED)}  # fmt: skip
 
     def _blob_index(self, blobs: list[Blobs], i: int) -> int:
         """Index of the blob of marker i's area at its current pixel (it was snapped to it)."""
@@ -527,8 +533,7 @@ class MarkerTracker:
         ones within the tolerance, each assigned marker anchored by at least two such
         distances; the most markers, then the smallest mean error, win."""
         rigid = self._rigid
-        claimed = {global_id[self._area_of[i]][self._blob_index(blobs, i)]
-                   for i in np.flatnonzero(status == MARKER_DETECTED)}  # fmt: skip
+        claimed: set[int] | None = None  # found once a group needs it: most frames do not
         for k, group in enumerate(rigid.groups):
             reference = rigid.reference[k]
             if reference is None or len(group) < 3:
@@ -538,6 +543,8 @@ class MarkerTracker:
             missing = [b for b in range(len(group)) if b not in found]
             if not missing:
                 continue
+            if claimed is None:
+                claimed = self._claimed_blobs(blobs, global_id, status)
             candidates = self._free_blobs(frame, blobs, global_id, claimed, group, missing)
             best = self._best_assignment(reference, positions[group], found, missing, candidates)
             for b, (gid, center, point, depth) in best.items():
