@@ -1,13 +1,17 @@
 #!/usr/bin/env bash
 # `make demo` (called after setup): the whole system on a synthetic session.
 #
-# 1. synthesize a hand-cycling session with ground truth (out/demo/session);
-# 2. replay it through the real node graph with the pip-only bring-up
+# 1. synthesize a hand-cycling session with ground truth (out/demo/session), its
+#    subject scaled away from the generic model;
+# 2. scale one model per method from its static trial: RGBD (the tracker on the
+#    camera's static trial), minimal and redundant reference marker sets (static.c3d);
+# 3. replay the session through the real node graph with the pip-only bring-up
 #    (player -> tracker -> biomech, emg; each node its own process; live
-#    stamps), recording every output (out/demo/results/graph);
-# 3. run the pipeline on the reference C3D markers (out/demo/results/reference);
-# 4. validate the recorded run against the reference and the ground truth
-#    (out/demo/report: report.md, figures, metrics.json, CSV) and print the summary.
+#    stamps; the RGBD-scaled model), recording every output (out/demo/results/graph);
+# 4. run the pipeline on the reference C3D markers with the minimal and the
+#    redundant marker sets (out/demo/results/{minimal,redundant});
+# 5. validate the recorded run against the reference, the other runs and the ground
+#    truth (out/demo/report: report.md, figures, metrics.json, CSV); print the summary.
 # All ROS traffic stays on loopback (LOCALHOST discovery, a random domain).
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -21,18 +25,35 @@ OUT=out/demo
 DURATION=${DEMO_DURATION_S:-8}
 rm -rf "$OUT"
 mkdir -p "$OUT/results"
-echo "[demo] 1/4 synthesizing a ${DURATION} s hand-cycling session (60 RPM, 30 W, easy preset)"
-python -m biomech_pipeline.simulate --out "$OUT/session" --duration "$DURATION" --preset easy \
-    --seed 1 --no-camera-topics
-echo "[demo] 2/4 replaying it through the node graph (player, tracker, biomech, emg, recorder)"
-python -m biomech_pipeline.bringup --session "$OUT/session" --record "$OUT/results/graph" \
-    --restamp --fastdds-profile config/fastdds_shm_localhost.xml --quiet
-START_NS=$(python -c "import json, sys; print(json.load(open(sys.argv[1]))['start_ns'])" \
-    "$OUT/session/session.json")
-echo "[demo] 3/4 the same pipeline on the reference C3D markers (120 Hz, EMG-informed)"
-python -m biomech_pipeline.analyze "$OUT/session/reference.c3d" --out "$OUT/results/reference" \
-    --start-ns "$START_NS" --mapping "$OUT/session/mapping.yaml" --force-channels Fx,Fy,Fz \
-    --mvc-c3d "$OUT/session/mvc_1.c3d" "$OUT/session/mvc_2.c3d" --quiet
-echo "[demo] 4/4 validation against the reference and the ground truth"
-python -m biomech_pipeline.validate "$OUT/results/graph" --session "$OUT/session" \
-    --out "$OUT/report" --reference-results "$OUT/results/reference" --summary
+S="$OUT/session"
+R="$OUT/results"
+echo "[demo] 1/5 synthesizing a ${DURATION} s hand-cycling session (60 RPM, 30 W, easy preset)"
+python -m biomech_pipeline.simulate --out "$S" --duration "$DURATION" --preset easy \
+    --seed 1 --no-camera-topics \
+    --subject-scales thorax=1.04,thorax_depth=0.97,clavicle=1.07,scapula=1.05,humerus=0.96,forearm=1.03
+json_field() { python -c "import json, sys; print(json.load(open(sys.argv[1]))[sys.argv[2]])" "$@"; }
+START_NS=$(json_field "$S/session.json" start_ns)
+CALIPER=$(json_field "$S/session.json" caliper_c7_manubrium_m)
+echo "[demo] 2/5 scaling: RGBD static trial (tracked), minimal and redundant reference sets"
+python -m marker_tracker.track "$S/static_rgbd" --config "$S/tracker.yaml" \
+    --labels "$S/static_labels.yaml" --out "$R/static_rgbd_markers" --quiet
+python -m biomech_pipeline.scale "$R/static_rgbd_markers" --mapping "$S/mapping.yaml" \
+    --c7-manubrium "$CALIPER" --out "$R/scaling/rgbd" --quiet
+python -m biomech_pipeline.scale "$S/static.c3d" --mapping "$S/mapping.yaml" \
+    --c7-manubrium "$CALIPER" --out "$R/scaling/minimal" --quiet
+python -m biomech_pipeline.scale "$S/static.c3d" --mapping "$S/mapping_redundant.yaml" \
+    --out "$R/scaling/redundant" --quiet
+echo "[demo] 3/5 replaying it through the node graph (player, tracker, biomech, emg, recorder)"
+python -m biomech_pipeline.bringup --session "$S" --mapping "$R/scaling/rgbd/mapping.yaml" \
+    --record "$R/graph" --restamp --fastdds-profile config/fastdds_shm_localhost.xml --quiet
+echo "[demo] 4/5 the same pipeline on the reference C3D markers (120 Hz, EMG-informed)"
+for SET in minimal redundant; do
+    python -m biomech_pipeline.analyze "$S/reference.c3d" --out "$R/$SET" \
+        --start-ns "$START_NS" --mapping "$R/scaling/$SET/mapping.yaml" --force-channels Fx,Fy,Fz \
+        --mvc-c3d "$S/mvc_1.c3d" "$S/mvc_2.c3d" --quiet
+done
+echo "[demo] 5/5 validation against the reference, the other runs and the ground truth"
+python -m biomech_pipeline.validate "$R/graph" --session "$S" --out "$OUT/report" \
+    --run minimal="$R/minimal" --run redundant="$R/redundant" \
+    --scaling rgbd="$R/scaling/rgbd" --scaling minimal="$R/scaling/minimal" \
+    --scaling redundant="$R/scaling/redundant" --summary

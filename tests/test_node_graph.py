@@ -23,12 +23,15 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
 
 from biomech_pipeline.bringup import OUTPUT_TOPICS
+from biomech_pipeline.model_builder import SegmentScales
 from biomech_pipeline.simulate import SessionSettings, write_session
 from rgbd_camera import conversions as conv
 from rgbd_camera.typestore import rgbd_typestore
 
 LOCAL_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
 RATE = 0.5  # replay at half speed: every frame is tracked on this 2-core machine
+SUBJECT = SegmentScales(thorax=1.05, thorax_depth=0.96, clavicle=1.08, scapula=1.1,
+                        humerus=0.95, forearm=1.04)  # fmt: skip
 # The tracker must track at least this share of the frames after the labelled one
 # at half speed (a frame is dropped only when tracking falls behind).
 MIN_TRACKED_SHARE = 0.9
@@ -47,8 +50,8 @@ TYPES = {
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("graph_session")
-    write_session(out, SessionSettings(duration_s=2.0, preset="easy", seed=7,
-                                       camera_topics=False), progress=False)  # fmt: skip
+    write_session(out, SessionSettings(duration_s=2.0, preset="easy", seed=7, camera_topics=False,
+                                       subject_scales=SUBJECT), progress=False)  # fmt: skip
     return out
 
 
@@ -516,25 +519,77 @@ def test_validation_of_the_recorded_run_agrees_with_an_independent_recount(
     assert "markers_agreement.png" in report and (tmp_path / "markers_agreement.png").exists()
 
 
-def test_validation_against_the_reference_marker_run(session, graph_run, tmp_path):
-    """The pipeline on the reference C3D (analyze) as the second run: the comparison is
-    reported for angles, torques and muscle forces, and that run itself matches the truth."""
+def test_three_methods_scaling_and_comparison(session, graph_run, tmp_path):
+    """The paper's three methods: a model scaled per method (RGBD static trial through the
+    tracker; minimal and redundant reference sets from static.c3d), the pipeline on the
+    reference C3D with each reference set, and the validation's Tables 1 and 2; one
+    comparison recomputed here from the analyze CSVs. (2 s: too short for cycle plots.)"""
+    import csv
     import json
 
-    from biomech_pipeline import analyze, validate
+    from biomech_pipeline import analyze, scale, validate
+    from marker_tracker import track
 
     _, record = graph_run
     info = json.loads((session / "session.json").read_text(encoding="utf-8"))
-    reference = tmp_path / "reference"
-    assert analyze.main([str(session / "reference.c3d"), "--out", str(reference),
-                         "--start-ns", str(info["start_ns"]), "--mapping",
-                         str(session / "mapping.yaml"), "--force-channels", "Fx,Fy,Fz",
-                         "--quiet"]) == 0  # fmt: skip
+    caliper = str(info["caliper_c7_manubrium_m"])
+    static = tmp_path / "static_markers"
+    assert track.main([str(session / "static_rgbd"), "--config", str(session / "tracker.yaml"),
+                       "--labels", str(session / "static_labels.yaml"), "--out", str(static),
+                       "--quiet"]) == 0  # fmt: skip
+    trials = {
+        "rgbd": (static, "mapping.yaml", ["--c7-manubrium", caliper]),
+        "minimal": (session / "static.c3d", "mapping.yaml", ["--c7-manubrium", caliper]),
+        "redundant": (session / "static.c3d", "mapping_redundant.yaml", []),
+    }
+    for name, (trial, mapping, extra) in trials.items():
+        assert scale.main([str(trial), "--mapping", str(session / mapping), "--out",
+                           str(tmp_path / "scale" / name), "--quiet", *extra]) == 0  # fmt: skip
+    for name in ("minimal", "redundant"):
+        assert analyze.main([str(session / "reference.c3d"), "--out", str(tmp_path / name),
+                             "--start-ns", str(info["start_ns"]), "--mapping",
+                             str(tmp_path / "scale" / name / "mapping.yaml"),
+                             "--force-channels", "Fx,Fy,Fz", "--quiet"]) == 0  # fmt: skip
     out = tmp_path / "report"
     assert validate.main([str(record), "--session", str(session), "--out", str(out),
-                          "--reference-results", str(reference)]) == 0  # fmt: skip
-    runs = json.loads((out / "metrics.json").read_text(encoding="utf-8"))["joints_vs_reference_run"]
-    assert runs["frames_compared"] > 0
-    assert runs["reference_run_vs_ground_truth_deg"] < 3.0  # correct markers: the true angles
-    for key in ("joint_angle_rmsd_deg", "joint_torque_rmsd_nm", "muscle_force_rmsd_n"):
-        assert np.isfinite(runs[key]) and runs[key] >= 0.0
+                          "--run", f"minimal={tmp_path / 'minimal'}",
+                          "--run", f"redundant={tmp_path / 'redundant'}",
+                          *[f"--scaling={n}={tmp_path / 'scale' / n}" for n in trials]
+                          ]) == 0  # fmt: skip
+    metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+
+    table = metrics["scaling_factors"]
+    assert table["ground truth"]["scales"] == SUBJECT.__dict__
+    for segment, value in SUBJECT.__dict__.items():
+        # every marker: 0.5 mm noise on >= 8 cm pairs; the caliper has 1 mm noise
+        assert table["redundant"]["scales"][segment] == pytest.approx(value, rel=0.015), segment
+        if table["minimal"]["measured"][segment]:
+            assert table["minimal"]["scales"][segment] == pytest.approx(value, rel=0.015)
+        if table["rgbd"]["measured"][segment]:
+            # tracked markers: ~1 mm per marker (depth noise) on the same pairs
+            assert table["rgbd"]["scales"][segment] == pytest.approx(value, rel=0.04), segment
+    assert not table["minimal"]["measured"]["scapula"] and table["redundant"]["measured"]["scapula"]
+
+    pairs = metrics["method_comparison"]["pairs"]
+    assert set(pairs) == {"rgbd vs minimal", "rgbd vs redundant", "minimal vs redundant"}
+    assert set(pairs["rgbd vs minimal"]) == {"q", "tau", "force"}
+    truth = metrics["method_comparison"]["vs_ground_truth"]
+    assert truth["redundant"]["q"]["rmsd"] < 2.0 and truth["minimal"]["q"]["rmsd"] < 3.0
+
+    def table_of(name, file):
+        with (tmp_path / name / file).open(encoding="utf-8") as handle:
+            rows = list(csv.reader(handle))[1:]
+        t = (np.array([int(r[1]) for r in rows]) - info["start_ns"]) / 1e9
+        return t, np.array([[float(v) for v in r[3:]] for r in rows])
+
+    t_min, q_min = table_of("minimal", "q.csv")
+    t_red, q_red = table_of("redundant", "q.csv")
+    keep = t_min >= t_min[0] + 0.5
+    inside = keep & (t_min <= t_red[-1]) & (t_min >= t_red[0])
+    red_at = np.column_stack([np.interp(t_min[inside], t_red, q_red[:, k]) for k in range(10)])
+    recount = np.degrees(np.sqrt(np.mean((q_min[inside] - red_at) ** 2)))
+    assert pairs["minimal vs redundant"]["q"]["rmsd"] == pytest.approx(recount, rel=1e-6)
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert "Scaling factors (paper Table 1)" in report and "Runs compared (paper Table 2)" in report
+    with (out / "method_comparison.csv").open(encoding="utf-8") as handle:
+        assert len(list(csv.DictReader(handle))) == 9  # 3 pairs x (angles, torques, forces)

@@ -278,3 +278,30 @@ def test_soft_tissue_moves_skin_markers_relative_to_bone(tmp_path):
     lab = (camera - lab_to_camera[:3, 3]) @ lab_to_camera[:3, :3]
     for j, name in enumerate(markers[3].names):
         np.testing.assert_allclose(c3d_lab[labels.index(name)], lab[j], atol=1e-6)
+
+
+def test_scaling_inputs_static_rgbd_trial_redundant_mapping_and_caliper(session):
+    """What the three scaling methods need: an RGBD static trial in the labelled pose, a
+    mapping of every reference marker, and a caliper C7 - manubrium near the true one."""
+    from biomech_pipeline.mapping import SessionMapping
+    from biomech_pipeline.simulate import STATIC_RGBD_FRAMES
+
+    out, info = session
+    frames = [conv.rgbd_from_msg(m) for m, _, _ in read_topic(out / "static_rgbd", "/camera/rgbd")]
+    assert [f.frame_number for f in frames] == list(range(STATIC_RGBD_FRAMES))
+    assert all(f.stamp_ns < info["start_ns"] for f in frames)  # recorded before the session
+    # the subject holds still: frames differ by sensor noise only, far less than a marker
+    difference = np.abs(frames[0].color.astype(int) - frames[-1].color.astype(int))
+    assert np.percentile(difference, 99) < 40
+    static_labels = yaml.safe_load((out / "static_labels.yaml").read_text(encoding="utf-8"))
+    labels = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    assert static_labels == {"frame_number": 0, "markers": labels["markers"]}
+    _, kinematics, _, _ = truth(out, info)
+    label_q = next(k.q for k in kinematics if k.frame_number == labels["frame_number"])
+    model, *_ = truth(out, info)
+    redundant = SessionMapping.load(out / "mapping_redundant.yaml")
+    assert len(redundant.model.names.technical_markers) == 19
+    positions = dict(zip(model.names.markers, model.markers(label_q), strict=True))
+    true_distance = np.linalg.norm(positions["C7"] - positions["ster"])
+    assert abs(info["caliper_c7_manubrium_m"] - true_distance) < 0.005
+    assert info["subject_scales"] == SessionSettings().subject_scales.__dict__

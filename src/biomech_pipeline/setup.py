@@ -30,6 +30,8 @@ setup(
             "biomech = biomech_pipeline.biomech_node:main",
             "emg = biomech_pipeline.emg_node:main",
             "bringup = biomech_pipeline.bringup:main",
+            "scale = biomech_pipeline.scale:main",
+            "validate = biomech_pipeline.validate:main",
         ],
     },
 )

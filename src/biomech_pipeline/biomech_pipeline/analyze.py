@@ -192,6 +192,27 @@ def read_bag(path: Path, mapping: SessionMapping, topics: dict[str, str]) -> Ses
     return Session(frames(), n_frames, emg_rate[0] if emg_rate else None)
 
 
+def open_session(
+    path: Path,
+    mapping: SessionMapping,
+    topics: dict[str, str] | None = None,
+    force_channels: tuple[str, ...] = (),
+    start_ns: int = 0,
+) -> Session:
+    """A C3D file (by its suffix) or a rosbag2 folder as a frame stream.
+
+    topics: bag topic names by role (markers, wrench, emg); default /markers,
+    /pedal/wrench, /emg/raw.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise SessionError(f"{path} does not exist")
+    if path.suffix.lower() == ".c3d":
+        return read_c3d(path, mapping, force_channels, start_ns)
+    roles = {"markers": "/markers", "wrench": "/pedal/wrench", "emg": "/emg/raw"}
+    return read_bag(path, mapping, {**roles, **(topics or {})})
+
+
 # ------------------------------------------------------------------ outputs
 
 
@@ -397,18 +418,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         mapping = SessionMapping.load(args.mapping) if args.mapping else SessionMapping.default()
-        if not args.session.exists():
-            raise SessionError(f"{args.session} does not exist")
-        if args.session.suffix.lower() == ".c3d":
-            channels = tuple(c for c in args.force_channels.split(",") if c)
-            session = read_c3d(args.session, mapping, channels, args.start_ns)
-        else:
-            topics = {
-                "markers": args.markers_topic,
-                "wrench": args.wrench_topic,
-                "emg": args.emg_topic,
-            }
-            session = read_bag(args.session, mapping, topics)
+        topics = {"markers": args.markers_topic, "wrench": args.wrench_topic,
+                  "emg": args.emg_topic}  # fmt: skip
+        channels = tuple(c for c in args.force_channels.split(",") if c)
+        session = open_session(args.session, mapping, topics, channels, args.start_ns)
         rate = args.rate or session.marker_rate_hz or 60.0  # RGBD camera default
         base = PipelineSettings()
         settings = PipelineSettings(

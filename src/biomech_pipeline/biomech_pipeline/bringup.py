@@ -1,7 +1,7 @@
 """Bring up the node graph without `ros2 launch` (pip-only Jazzy has no launch).
 
     python -m biomech_pipeline.bringup --session DIR [--record OUT] [--rate 1.0] [--restamp]
-        [--fastdds-profile XML | --no-fastdds-profile] [--quiet]
+        [--mapping YAML] [--fastdds-profile XML | --no-fastdds-profile] [--quiet]
     python -m biomech_pipeline.bringup --live [--tracker-config YAML --labels YAML
         --mapping YAML] [--camera-source synthetic|folder|realsense|realsense_file ...]
 
@@ -12,7 +12,8 @@ full Jazzy install, each as its own process (`install/<pkg>/lib/<pkg>/<exe>
 optionally `rgbd_camera recorder` (the output topics into OUT), then the
 source: `rgbd_camera player` replaying DIR/session (a session written by
 `biomech_pipeline.simulate`, or any folder holding session/, tracker.yaml,
-labels.yaml, mapping.yaml) or, with --live, `rgbd_camera camera`. Each node
+labels.yaml, mapping.yaml; --mapping replaces the last, e.g. by a scaled one
+from `biomech_pipeline.scale`) or, with --live, `rgbd_camera camera`. Each node
 is started after the previous one reported it is ready; the player waits for
 the tracker's and EMG node's subscriptions, so no frame is lost. With a
 session, when the player reaches the end of the bag every node is stopped
@@ -149,10 +150,17 @@ class NodeProcess:
 
 
 def session_specs(
-    session: Path, record: Path | None, rate: float, restamp: bool = False
+    session: Path,
+    record: Path | None,
+    rate: float,
+    restamp: bool = False,
+    mapping_file: Path | None = None,
 ) -> list[NodeSpec]:
-    """Nodes replaying a session folder (session/, tracker.yaml, labels.yaml, mapping.yaml)."""
+    """Nodes replaying a session folder (session/, tracker.yaml, labels.yaml, mapping.yaml
+    unless `mapping_file` is given)."""
     needed = {n: session / n for n in ("session", "tracker.yaml", "labels.yaml", "mapping.yaml")}
+    if mapping_file is not None:
+        needed["mapping.yaml"] = mapping_file
     missing = [str(p) for p in needed.values() if not p.exists()]
     if missing:
         raise BringupError(f"the session folder lacks {missing}")
@@ -252,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--tracker-config", type=Path, help="tracker YAML (--live)")
     parser.add_argument("--labels", type=Path, help="labels YAML (--live)")
-    parser.add_argument("--mapping", type=Path, help="mapping YAML (--live)")
+    parser.add_argument("--mapping", type=Path, help="mapping YAML (--session: default its own)")
     parser.add_argument("--camera-source", default="realsense", help="camera node source (--live)")
     parser.add_argument("--camera-path", default="", help="folder or .bag of the camera source")
     profile = parser.add_mutually_exclusive_group()
@@ -267,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
             env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(xml).resolve())
     try:
         if args.session:
-            specs = session_specs(args.session, args.record, args.rate, args.restamp)
+            specs = session_specs(args.session, args.record, args.rate, args.restamp, args.mapping)
         else:
             if not args.tracker_config:
                 raise BringupError("--live needs --tracker-config (and usually --labels)")

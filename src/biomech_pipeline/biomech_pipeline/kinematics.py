@@ -150,14 +150,14 @@ class MarkerIK:
     def _without_outliers(self, markers_m: np.ndarray) -> np.ndarray:
         """The markers with those far from the EKF's predicted positions set to NaN."""
         dt = 1.0 / self.settings.rate_hz
-        q, qdot = self._q.to_array(), self._qdot.to_array()
-        predicted = self.model.technical_markers(
-            q + qdot * dt + 0.5 * self._qddot.to_array() * dt**2
-        )
-        distance = np.linalg.norm(markers_m - predicted, axis=1)
-        seen = np.isfinite(distance)
-        enough = seen.sum() >= self.settings.min_markers
-        self._innovation_rms = float(np.sqrt(np.mean(distance[seen] ** 2))) if enough else None
+        step = self._qdot.to_array() + (0.5 * dt) * self._qddot.to_array()
+        predicted = self.model.technical_markers(self._q.to_array() + dt * step)
+        difference = markers_m - predicted
+        squared = np.einsum("ij,ij->i", difference, difference)
+        seen = squared[~np.isnan(squared)]
+        enough = seen.size >= self.settings.min_markers
+        self._innovation_rms = float(np.sqrt(seen.mean())) if enough else None
+        distance = np.sqrt(squared)
         far = distance > self.settings.outlier_m  # NaN distances compare False
         # a marker refused a few frames in a row is right and the model wrong (e.g. a
         # segment that drifted while its markers were hidden): take it again

@@ -85,7 +85,8 @@ class ModelOptions:
     "free" (6 more DoFs, thorax translations then rotations xyz);
     muscles: include the muscles; excluded_muscles: names of
     `model_data.MUSCLES` to leave out (e.g. a smaller set to match another
-    model); reference_markers: include C7, T10, ...
+    model); reference_markers: include C7, T10, ...; technical_reference_markers:
+    make them technical too, so the IK uses them (a redundant optoelectronic set)
     """
 
     side: str = "right"
@@ -96,6 +97,7 @@ class ModelOptions:
     muscles: bool = True
     excluded_muscles: tuple[str, ...] = ()
     reference_markers: bool = True
+    technical_reference_markers: bool = False
     scales: SegmentScales = SegmentScales()
 
     def __post_init__(self) -> None:
@@ -262,7 +264,8 @@ def _markers(options: ModelOptions, geo: _Geometry) -> str:
         blocks.append(
             f"marker {spec.name}\n    parent {spec.segment}\n"
             f"    position {_fmt(geo.point(spec.segment, spec.position))}\n"
-            f"    technical {int(spec.technical)}\nendmarker\n"
+            f"    technical {int(spec.technical or options.technical_reference_markers)}\n"
+            "endmarker\n"
         )
     return "\n".join(blocks)
 

@@ -1,21 +1,31 @@
 """Segment-wise scaling of the default model from a static trial.
 
-Each segment's factor is the mean ratio, measured / generic, of distances
-between marker pairs that move with that segment (so the ratio does not
-depend on the static pose); the thorax depth comes from a caliper C7 -
-manubrium measure when no C7 marker was recorded (RGBD marker set). The
-scaled model is the default model regenerated with those factors: its
-segment masses stay the published fractions of the subject's body mass
-(the mass of the model, about 22 % of the body here, is not set to the body
-mass), and its lengths and inertias follow the scaled segments.
+A segment's factor comes from distances between marker pairs that move with
+it; a measured distance is the median over the trial's frames of the
+per-frame distance (frames missing either marker left out), so it depends
+neither on the pose nor on the frame the markers are expressed in (lab or
+camera), and a short dynamic trial works as well as a static one. How a
+factor acts decides how it is solved: the clavicle and scapula factors scale
+the whole segment (mean ratio measured / generic); the humerus and forearm
+factors scale the segment length only (each pair's long-axis component);
+the thorax factor T scales every direction and the depth factor D the
+antero-posterior one in addition, solved together by least squares from the
+thorax pairs and C7 - manubrium (a caliper measure when no C7 marker was
+recorded; D = 1 without either). A segment without a usable pair takes its
+parent's factor (clavicle <- thorax, scapula <- clavicle, humerus <-
+scapula, forearm <- humerus; the thorax 1) and is reported as not measured:
+the 13 RGBD markers have no scapula landmark pair. The scaled model is the
+default model regenerated with those factors: its segment masses stay the
+published fractions of the subject's body mass (the mass of the model,
+about 22 % of the body here, is not set to the body mass), and its lengths
+and inertias follow the scaled segments.
 
-Markers of the static trial: `(n_frames, n_markers, 3)` metres in the lab
-frame with their names; NaN marks missing samples.
+Markers of the trial: `(n_frames, n_markers, 3)` metres with their names
+(default-model names); NaN marks missing samples.
 """
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -32,6 +42,8 @@ SCALING_PAIRS = {
     "forearm": (("larm_l", "styl_u"),),
 }
 DEPTH_PAIR = ("C7", "ster")  # manubrium: the sternum marker of the RGBD set
+LENGTH_ONLY = ("humerus", "forearm")  # factors of the segment length, not of its width
+PARENT = {"clavicle": "thorax", "scapula": "clavicle", "humerus": "scapula", "forearm": "humerus"}
 
 
 class ScalingError(ValueError):
@@ -40,10 +52,12 @@ class ScalingError(ValueError):
 
 @dataclass(frozen=True)
 class ScalingResult:
-    """Factors, the pairs they came from, and the options of the scaled model."""
+    """Factors, the pairs they came from, which segments were measured, and the options
+    of the scaled model."""
 
     scales: SegmentScales
     pair_ratios: dict[str, dict[tuple[str, str], float]]
+    measured: dict[str, bool]
     options: ModelOptions
 
     def build(self) -> BiomechModel:
@@ -51,16 +65,23 @@ class ScalingResult:
         return BiomechModel.default(self.options)
 
 
-def _mean_positions(markers_m: np.ndarray, names: list[str]) -> dict[str, np.ndarray]:
+def pair_distances(
+    markers_m: np.ndarray, names: list[str], pairs: list[tuple[str, str]]
+) -> dict[tuple[str, str], float]:
+    """Median over frames of each pair's distance (m); pairs never seen together left out."""
     markers = np.asarray(markers_m, dtype=np.float64)
     if markers.ndim != 3 or markers.shape[1:] != (len(names), 3):
         raise ScalingError(
             f"static trial has shape {markers.shape}; expected (n_frames, {len(names)}, 3)"
         )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN markers: mean is NaN
-        mean = np.nanmean(markers, axis=0)
-    return {n: mean[i] for i, n in enumerate(names) if not np.isnan(mean[i]).any()}
+    out = {}
+    for a, b in pairs:
+        if a in names and b in names:
+            d = np.linalg.norm(markers[:, names.index(a)] - markers[:, names.index(b)], axis=1)
+            d = d[np.isfinite(d)]
+            if d.size:
+                out[(a, b)] = float(np.median(d))
+    return out
 
 
 def scale_default_model(
@@ -70,44 +91,63 @@ def scale_default_model(
     c7_manubrium_m: float | None = None,
 ) -> ScalingResult:
     """Scale factors of the default model for a subject (height and mass in `options`)."""
-    measured = _mean_positions(static_markers_m, list(marker_names))
-    generic_options = replace(options, scales=SegmentScales(), muscles=False)
-    generic = BiomechModel.default(generic_options)
+    names = list(marker_names)
+    wanted = [p for pairs in SCALING_PAIRS.values() for p in pairs] + [DEPTH_PAIR]
+    measured = pair_distances(static_markers_m, names, wanted)
+    generic = BiomechModel.default(
+        replace(options, scales=SegmentScales(), muscles=False, reference_markers=True)
+    )  # its markers at q = 0 (lab) and in their segments' frames
     reference = dict(zip(generic.names.markers, generic.markers(np.zeros(generic.nq)), strict=True))
+    local = {n: generic.biorbd.marker(i).to_array() for i, n in enumerate(generic.names.markers)}
 
-    def ratio(a: str, b: str) -> float:
-        return float(
-            np.linalg.norm(measured[a] - measured[b]) / np.linalg.norm(reference[a] - reference[b])
-        )
+    def ratio(segment: str, a: str, b: str) -> float:
+        if segment in LENGTH_ONLY:  # only the long axis (y of the segment frame) scales
+            v = local[a] - local[b]
+            return float(
+                np.sqrt(max(measured[(a, b)] ** 2 - v[0] ** 2 - v[2] ** 2, 0.0)) / abs(v[1])
+            )
+        return measured[(a, b)] / float(np.linalg.norm(reference[a] - reference[b]))
 
     factors: dict[str, float] = {}
-    ratios: dict[str, dict[tuple[str, str], float]] = {}
-    for segment, pairs in SCALING_PAIRS.items():
-        usable = [p for p in pairs if p[0] in measured and p[1] in measured]
-        ratios[segment] = {p: ratio(*p) for p in usable}
-        factors[segment] = float(np.mean(list(ratios[segment].values()))) if usable else 1.0
+    ratios: dict[str, dict[tuple[str, str], float]] = {
+        segment: {p: ratio(segment, *p) for p in pairs if p in measured}
+        for segment, pairs in SCALING_PAIRS.items()
+    }
     if not any(ratios.values()):
         raise ScalingError(
-            "no marker pair of the static trial matches the model; names given:"
-            f" {', '.join(marker_names)}"
+            f"no marker pair of the static trial matches the model; names given: {', '.join(names)}"
         )
-    # thorax depth: C7 - manubrium, from markers if recorded, else from the caliper.
-    # Only the antero-posterior (lab x at q = 0) part of that vector has the depth factor.
-    generic_vector = reference[DEPTH_PAIR[0]] - reference[DEPTH_PAIR[1]]
-    if DEPTH_PAIR[0] in measured and DEPTH_PAIR[1] in measured:
-        depth = float(np.linalg.norm(measured[DEPTH_PAIR[0]] - measured[DEPTH_PAIR[1]]))
+    # The thorax factor T scales every direction and the depth factor D the
+    # antero-posterior one (lab x at q = 0) in addition, so a thorax pair whose generic
+    # vector is v measures d^2 = T^2 D^2 vx^2 + T^2 (vy^2 + vz^2): linear in (T^2, T^2 D^2),
+    # solved by least squares over the thorax pairs and C7 - manubrium (from markers if
+    # recorded, else the caliper). Without C7 - manubrium, D = 1.
+    thorax = {p: measured[p] for p in ratios["thorax"]}
+    if DEPTH_PAIR in measured:
+        thorax[DEPTH_PAIR] = measured[DEPTH_PAIR]
     elif c7_manubrium_m is not None:
-        depth = float(c7_manubrium_m)
+        thorax[DEPTH_PAIR] = float(c7_manubrium_m)
+    ratios["thorax_depth"] = {}
+    factors["thorax_depth"] = 1.0
+    if DEPTH_PAIR in thorax and len(thorax) >= 2:
+        vectors = np.array([reference[a] - reference[b] for a, b in thorax])
+        design = np.column_stack([vectors[:, 1] ** 2 + vectors[:, 2] ** 2, vectors[:, 0] ** 2])
+        (t2, t2d2), *_ = np.linalg.lstsq(design, np.array(list(thorax.values())) ** 2)
+        if t2 <= 0 or t2d2 <= 0:
+            raise ScalingError(
+                f"C7-manubrium distance {thorax[DEPTH_PAIR]:.3f} m does not fit the thorax"
+                " markers; check the caliper value (metres)"
+            )
+        factors["thorax"] = float(np.sqrt(t2))
+        factors["thorax_depth"] = float(np.sqrt(t2d2 / t2))
+        ratios["thorax_depth"] = {DEPTH_PAIR: factors["thorax_depth"]}
+    elif ratios["thorax"]:
+        factors["thorax"] = float(np.mean(list(ratios["thorax"].values())))
     else:
-        depth = float(np.linalg.norm(generic_vector) * factors["thorax"])
-    other = float(generic_vector[1] ** 2 + generic_vector[2] ** 2)
-    squared = (depth / factors["thorax"]) ** 2 - other
-    if squared <= 0:
-        raise ScalingError(
-            f"C7-manubrium distance {depth:.3f} m is shorter than the thorax's vertical offset"
-            " between them; check the caliper value (metres)"
-        )
-    factors["thorax_depth"] = float(np.sqrt(squared) / abs(generic_vector[0]))
-    ratios["thorax_depth"] = {DEPTH_PAIR: factors["thorax_depth"]}
+        factors["thorax"] = 1.0
+    for segment in PARENT:  # parents first
+        values = list(ratios[segment].values())
+        factors[segment] = float(np.mean(values)) if values else factors[PARENT[segment]]
     scales = SegmentScales(**factors)
-    return ScalingResult(scales, ratios, replace(options, scales=scales))
+    was_measured = {segment: bool(r) for segment, r in ratios.items()}
+    return ScalingResult(scales, ratios, was_measured, replace(options, scales=scales))

@@ -2,7 +2,7 @@
 
     python -m biomech_pipeline.simulate --out DIR [--duration S] [--preset easy|hard]
         [--seed N] [--cadence RPM] [--power W] [--no-camera-topics] [--compress]
-        [--motion FILE.c3d]
+        [--motion FILE.c3d] [--subject-scales thorax=1.04,...]
 
 Writes DIR/
 - `session/`: rosbag2 (mcap; zstd chunks with --compress) with `/camera/rgbd` (rgbd_msgs/RGBD),
@@ -15,13 +15,21 @@ Writes DIR/
   `/ground_truth/kinematics` (q, qdot, qddot), `/ground_truth/joint_torques`;
 - `reference.c3d`: "optoelectronic" markers at 120 Hz (lab frame, z up, mm,
   RGBD + reference markers) with EMG and force analogs at 2160 Hz;
-- `static.c3d` (anatomical pose for scaling), `mvc_1.c3d`, `mvc_2.c3d`
-  (maximal-effort EMG);
+- `static.c3d` (anatomical pose for scaling, every marker), `mvc_1.c3d`,
+  `mvc_2.c3d` (maximal-effort EMG);
+- `static_rgbd/`: an RGBD static trial (rosbag2, `/camera/rgbd`, 0.5 s in the
+  labelled frame's pose) with `static_labels.yaml`, to scale the RGBD model;
 - `labels.yaml` (pixel positions on the first frame showing every marker, and
   that frame's number: what a user clicks),
   `tracker.yaml` (areas around thorax / shoulder / arm with filter settings),
-  `mapping.yaml` (for `biomech_pipeline.analyze`), `session.json` (time base,
-  camera-to-lab transform, intrinsics, settings, MVC values).
+  `mapping.yaml` (the 13 RGBD markers, for the nodes and `biomech_pipeline.analyze`),
+  `mapping_redundant.yaml` (every reference marker, for the reference C3D),
+  `session.json` (time base, camera-to-lab transform, intrinsics, settings,
+  MVC values, the subject's true segment scales and a caliper C7 - manubrium
+  distance).
+
+The subject is the default model scaled by `--subject-scales` (the ground
+truth of `biomech_pipeline.scale`).
 
 Time base: every stream is stamped from `start_ns` (in `session.json`); the
 C3D frame i is at start_ns + i / 120 s. Dropped camera frames leave gaps in
@@ -43,8 +51,8 @@ import yaml
 
 from biomech_pipeline.dynamics import HandForce
 from biomech_pipeline.model import BiomechModel
-from biomech_pipeline.model_builder import HAND_GRIP_MARKER, ModelOptions
-from biomech_pipeline.model_data import RECORDED_MUSCLES, RGBD_MARKERS
+from biomech_pipeline.model_builder import HAND_GRIP_MARKER, ModelOptions, SegmentScales
+from biomech_pipeline.model_data import RECORDED_MUSCLES, REFERENCE_MARKERS, RGBD_MARKERS
 from biomech_pipeline.synthesis import (
     CyclingSettings,
     EmgSettings,
@@ -111,7 +119,8 @@ class SessionSettings:
     of the subject, toward the arm and above the shoulder; camera_target_m: the
     point it looks at; drop_rate: fraction of camera frames lost (hard: 1 %);
     compress: zstd chunks in the bag (~20 % smaller, but 3-4 ms per frame to
-    decompress on replay: off, so a session replays at camera rate)."""
+    decompress on replay: off, so a session replays at camera rate);
+    subject_scales: the subject's segment factors over the default model."""
 
     duration_s: float = 10.0
     preset: str = "easy"
@@ -124,6 +133,7 @@ class SessionSettings:
     compress: bool = False
     motion_c3d: Path | None = None
     soft_tissue_m: float = 0.0
+    subject_scales: SegmentScales = field(default_factory=SegmentScales)
 
     def __post_init__(self) -> None:
         if self.preset not in EFFECT_PRESETS:
@@ -312,7 +322,7 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
         raise SimulationError(f"{bag_path} exists; choose another --out or remove it")
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(settings.seed)
-    model = BiomechModel.default(ModelOptions(side="right"))
+    model = BiomechModel.default(ModelOptions(side="right", scales=settings.subject_scales))
     if settings.motion_c3d is not None:
         motion = recorded_motion(model, str(settings.motion_c3d), settings.cycling.cadence_rpm)
         if motion.duration_s < settings.duration_s:
@@ -470,7 +480,12 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
                 conv.image_to_msg(depth, "16UC1", backend, stamp_ns=stamp, frame_id=fid),
             )
     writer.close()
-
+    _write_static_rgbd(
+        out_dir, camera, motion.state(frame_times[label_frame : label_frame + 1])[0][0],
+        lambda qs: body_scene(model, qs, lab_to_cam, center,
+                              motion.hand_target(frame_times[label_frame : label_frame + 1])[0]),
+        labels, settings.duration_s,
+    )  # fmt: skip
     _write_reference_c3d(out_dir / "reference.c3d", model, motion, settings, emg, hand, sta_axes)
     _write_static_c3d(out_dir / "static.c3d", model, rng)
     mvc = np.array([emg_settings.mvc_v[c] for c in channels])
@@ -502,6 +517,16 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
     (out_dir / "mapping.yaml").write_text(
         yaml.safe_dump(mapping, sort_keys=False), encoding="utf-8"
     )
+    redundant = {
+        **mapping,
+        "model_options": {"side": "right", "technical_reference_markers": True},
+        "markers": {m.name: m.name for m in RGBD_MARKERS + REFERENCE_MARKERS},
+    }
+    (out_dir / "mapping_redundant.yaml").write_text(
+        yaml.safe_dump(redundant, sort_keys=False), encoding="utf-8"
+    )
+    positions = dict(zip(model.names.markers, model.markers(np.zeros(model.nq)), strict=True))
+    caliper = float(np.linalg.norm(positions["C7"] - positions["ster"]) + rng.normal(0, 0.001))
     info = {
         "start_ns": START_NS,
         "camera_rate_hz": CAMERA_RATE_HZ,
@@ -518,12 +543,50 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
         "cadence_rpm": settings.cycling.cadence_rpm,
         "power_w": settings.cycling.power_w,
         "mvc_v": dict(zip(channels, mvc.tolist(), strict=True)),
+        "subject_scales": asdict(settings.subject_scales),
+        "caliper_c7_manubrium_m": round(caliper, 4),
         "marker_visibility": {
             p.name: float(visibility[:, j].mean()) for j, p in enumerate(patches)
         },
     }
     (out_dir / "session.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
     return info
+
+
+STATIC_RGBD_FRAMES = 30
+
+
+def _write_static_rgbd(
+    out_dir: Path,
+    camera: SyntheticCamera,
+    q: np.ndarray,
+    scene: object,
+    labels: dict[str, list[float]],
+    t0_s: float,
+) -> None:
+    """`static_rgbd/` (the subject holding pose q, camera noise per frame) and its labels."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from rgbd_camera.typestore import rgbd_typestore
+
+    typestore = rgbd_typestore()
+    backend = conv.RosbagsBackend(typestore)
+    capsules, patches, _ = scene(q)
+    writer = Writer(out_dir / "static_rgbd", version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    kind = "rgbd_msgs/msg/RGBD"
+    connection = writer.add_connection("/camera/rgbd", kind, typestore=typestore)
+    start = START_NS - round(60e9)  # recorded a minute before the session
+    for i in range(STATIC_RGBD_FRAMES):
+        stamp = start + round(i * 1e9 / CAMERA_RATE_HZ)
+        color, depth = camera.render([(capsules, patches)], t0_s + 1.0 + i / CAMERA_RATE_HZ)
+        frame = RgbdFrame(stamp, i, color, depth, 0.001, camera.intrinsics)
+        writer.write(connection, stamp, typestore.serialize_cdr(
+            conv.rgbd_to_msg(frame, backend), kind))  # fmt: skip
+    writer.close()
+    (out_dir / "static_labels.yaml").write_text(
+        yaml.safe_dump({"frame_number": 0, "markers": labels}, sort_keys=False), encoding="utf-8"
+    )
 
 
 def _tracker_config(names: tuple[str, ...], pixels: np.ndarray) -> dict:
@@ -566,7 +629,7 @@ def _tracker_config(names: tuple[str, ...], pixels: np.ndarray) -> dict:
     }
 
 
-def _points_c3d(
+def write_points_c3d(
     path: Path,
     names: list[str],
     points_m: np.ndarray,
@@ -575,6 +638,8 @@ def _points_c3d(
     analogs: np.ndarray | None = None,
     analog_rate: float = 2160.0,
 ) -> None:
+    """A C3D of marker trajectories (n_frames, n_markers, 3) m, stored in mm, at `rate` Hz,
+    with optional analog channels (n_channels, n_samples) at `analog_rate`."""
     import ezc3d
 
     c3d = ezc3d.c3d()
@@ -616,7 +681,7 @@ def _write_reference_c3d(
     analog_t = np.arange(emg.shape[1]) / 2160.0
     reading = np.array([hand.sensor_reading(f) for f in motion.hand_force(analog_t)]).T
     analogs = np.vstack([emg, reading])
-    _points_c3d(
+    write_points_c3d(
         path, names, points, REFERENCE_RATE_HZ, (*RECORDED_MUSCLES, "Fx", "Fy", "Fz"), analogs
     )
 
@@ -626,11 +691,11 @@ def _write_static_c3d(path: Path, model: BiomechModel, rng: np.random.Generator)
     q[model.names.dofs.index("ulna_RotZ")] = 0.2
     names = list(model.names.markers)
     points = model.markers(q)[None] + rng.normal(0.0, 0.0005, (240, len(names), 3))
-    _points_c3d(path, names, points, REFERENCE_RATE_HZ)
+    write_points_c3d(path, names, points, REFERENCE_RATE_HZ)
 
 
 def _write_analog_c3d(path: Path, channels: tuple[str, ...], emg: np.ndarray, rate: float) -> None:
-    _points_c3d(
+    write_points_c3d(
         path,
         ["none"],
         np.zeros((emg.shape[1] // 18, 1, 3)),
@@ -670,9 +735,21 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="skin-marker motion amplitude (m), e.g. 0.005",
     )
+    parser.add_argument(
+        "--subject-scales",
+        default="",
+        help="the subject's segment factors, e.g. thorax=1.04,clavicle=1.06,humerus=0.97"
+        f" (segments: {', '.join(SegmentScales().__dict__)})",
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     try:
+        scales = {}
+        for item in filter(None, args.subject_scales.split(",")):
+            name, _, value = item.partition("=")
+            if name.strip() not in SegmentScales().__dict__:
+                raise SimulationError(f"--subject-scales: unknown segment {name.strip()!r}")
+            scales[name.strip()] = float(value)
         settings = SessionSettings(
             motion_c3d=args.motion,
             soft_tissue_m=args.soft_tissue,
@@ -682,6 +759,7 @@ def main(argv: list[str] | None = None) -> int:
             cycling=CyclingSettings(cadence_rpm=args.cadence, power_w=args.power),
             camera_topics=not args.no_camera_topics,
             compress=args.compress,
+            subject_scales=SegmentScales(**scales),
         )
         info = write_session(args.out, settings, progress=not args.quiet)
     except (SimulationError, ValueError, OSError) as err:

@@ -1,17 +1,20 @@
 """Validate a recorded RGBD run against the session's reference (C3D) and ground truth.
 
     python -m biomech_pipeline.validate RESULTS_BAG --session DIR --out DIR
-        [--reference-results DIR] [--registration-frames 60] [--time-offset auto|trigger]
+        [--run NAME=DIR ...] [--scaling NAME=DIR ...]
+        [--registration-frames 60] [--time-offset auto|trigger]
 
 RESULTS_BAG: what the node graph published (`/markers`, `/biomech/kinematics`,
 `/biomech/joint_torques`, `/biomech/muscle_forces`, `/tracker/timing`,
 `/biomech/timing`, recorded by `rgbd_camera recorder`). DIR (--session):
 `session/` (the input bag: `/camera/rgbd` frame numbers and stamps, and,
 for synthetic sessions, `/ground_truth/*`), `reference.c3d` (optoelectronic
-markers, lab frame) and `session.json` (`start_ns`: the reference trigger).
---reference-results: `biomech_pipeline.analyze` of the reference C3D, to
-compare joint angles and torques between the two marker sources (paper
-Table 2).
+markers, lab frame) and `session.json` (`start_ns`: the reference trigger;
+`subject_scales` for synthetic sessions). --run: other runs of the pipeline
+(`biomech_pipeline.analyze` output folders), e.g. the reference C3D with the
+minimal (RGBD) and the redundant marker set, compared pairwise with the RGBD
+run (named `rgbd`) and each other (paper Table 2). --scaling: each method's
+`biomech_pipeline.scale` folder, for the scaling-factor table (Table 1).
 
 Steps (paper §2.3, §2.6): the RGBD markers are interpolated over frame
 gaps of up to 3 frames at the camera rate from their frame numbers and
@@ -21,11 +24,12 @@ registration = the rigid transform camera -> lab fitted on the first
 synchronized frames (`--registration-frames`), its inverse brings the
 reference into the camera frame, where errors split into image plane (x, y)
 and depth (z); Bland-Altman per axis and RMSE by depth bin; joint angles,
-torques and muscle forces against the ground truth and the reference run;
-cycle mean ± SD plots; per-stage timing and end-to-end latency (receive time
-minus the camera stamp: meaningful when the run was stamped live, e.g.
-`bringup --restamp`). Writes `report.md` with PNG figures, `metrics.json`
-(ARCHITECTURE.md §6 keys) and CSV tables.
+torques and muscle forces of every pair of runs (the second interpolated at
+the first's times, start-up left out) and of each run against the ground
+truth; cycle mean ± SD plots per run; per-stage timing and end-to-end
+latency (receive time minus the camera stamp: meaningful when the run was
+stamped live, e.g. `bringup --restamp`). Writes `report.md` with PNG
+figures, `metrics.json` (ARCHITECTURE.md §6 keys) and CSV tables.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import argparse
 import csv
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -333,57 +338,142 @@ def joint_truth_metrics(run: RunData) -> tuple[dict, list[dict]]:
     }, rows
 
 
-def _analyze_table(path: Path, start_ns: int) -> tuple[np.ndarray, np.ndarray]:
-    """Times (s from start_ns) and values of an analyze CSV (frame, stamp_ns, time_s, ...)."""
-    with path.open(encoding="utf-8") as handle:
-        rows = list(csv.reader(handle))
-    times = (np.array([int(r[1]) for r in rows[1:]], dtype=np.float64) - start_ns) / 1e9
-    return times, np.array([[float(v) for v in r[3:]] for r in rows[1:]])
+@dataclass(frozen=True)
+class Series:
+    """One pipeline run's outputs, each quantity on its own times (s from the trigger):
+    q (rad or m), tau (N m), force (N); names are the columns' DoFs or muscles."""
+
+    name: str
+    quantities: dict[str, tuple[np.ndarray, np.ndarray, tuple[str, ...]]]
 
 
-def reference_run_metrics(run: RunData, folder: Path, start_ns: int) -> dict:
-    """RGBD joint angles, torques and muscle forces vs the pipeline run on the reference
-    markers (`biomech_pipeline.analyze` output), resampled to the RGBD frames."""
-    ref_t, ref_q = _analyze_table(folder / "q.csv", start_ns)
-    numbers = sorted(run.kinematics)
-    settle = numbers[0] + round(SETTLE_S * CAMERA_RATE_HZ)
-    numbers = [n for n in numbers if n >= settle and n in run.frame_stamps]
-    t = (np.array([run.frame_stamps[n] for n in numbers], dtype=np.float64) - start_ns) / 1e9
-    q = np.array([run.kinematics[n].q for n in numbers])
-    at = resample(ref_t, ref_q, t)
-    dofs = run.kinematics[numbers[0]].names
-    q = wrapped(q, at, dofs)
-    reference_vs_truth = float("nan")
-    if all(n in run.truth_kinematics for n in numbers):  # the reference run against the truth
-        q_true = np.array([run.truth_kinematics[n].q for n in numbers])
-        reference_vs_truth = float(np.degrees(rmse(wrapped(at, q_true, dofs), q_true)))
-    extra = {}
-    for name, csv_name, samples, field in (
-        ("joint_torque_rmsd_nm", "tau.csv", run.torques, "effort"),
-        ("muscle_force_rmsd_n", "muscle_force.csv", run.muscles, "force_n"),
+QUANTITIES = {  # key: (label, unit, scale of the stored values to the unit)
+    "q": ("joint angles", "deg", float(np.degrees(1.0))),
+    "tau": ("joint torques", "N m", 1.0),
+    "force": ("muscle forces", "N", 1.0),
+}
+
+
+def series_from_run(run: RunData, start_ns: int) -> Series:
+    """The RGBD run (node graph recording), start-up frames left out."""
+    first = min(run.kinematics) if run.kinematics else 0
+    settle = first + round(SETTLE_S * CAMERA_RATE_HZ)
+    quantities = {}
+    for key, samples, field_name in (
+        ("q", run.kinematics, "q"),
+        ("tau", run.torques, "effort"),
+        ("force", run.muscles, "force_n"),
     ):
-        path = folder / csv_name
-        common = [n for n in numbers if n in samples]
-        if not path.exists() or not common:
+        numbers = [n for n in sorted(samples) if n >= settle]
+        if not numbers:
             continue
-        table_t, table = _analyze_table(path, start_ns)
-        stamps = np.array([run.frame_stamps[n] for n in common], dtype=np.float64)
-        mine = np.array([getattr(samples[n], field) for n in common])
-        theirs = resample(table_t, table, (stamps - start_ns) / 1e9)
-        extra[name] = rmse(mine, theirs)
-        extra[name.replace("rmsd", "bland_altman")] = bland_altman(mine, theirs).as_dict()
-    return {
-        **extra,
-        "reference_run_vs_ground_truth_deg": reference_vs_truth,
-        "joint_angle_rmsd_deg": float(np.degrees(rmse(q, at))),
-        "joint_angle_bland_altman_deg": bland_altman(np.degrees(q), np.degrees(at)).as_dict(),
-        "frames_compared": len(numbers),
-        "_q": q,
-        "_ref": at,
-    }
+        stamps = [run.frame_stamps.get(n, start_ns + round(n * 1e9 / CAMERA_RATE_HZ))
+                  for n in numbers]  # fmt: skip
+        t = (np.array(stamps, dtype=np.float64) - start_ns) / 1e9
+        values = np.array([getattr(samples[n], field_name) for n in numbers])
+        quantities[key] = (t, values, tuple(samples[numbers[0]].names))
+    return Series("rgbd", quantities)
 
 
-def _figures(out: Path, reference: dict | None, run: RunData, ref_run: dict | None) -> list[str]:
+def series_from_analyze(name: str, folder: Path, start_ns: int) -> Series:
+    """A `biomech_pipeline.analyze` output folder (q.csv, tau.csv, muscle_force.csv)."""
+    quantities = {}
+    for key, csv_name in (("q", "q.csv"), ("tau", "tau.csv"), ("force", "muscle_force.csv")):
+        path = folder / csv_name
+        if not path.exists():
+            continue
+        with path.open(encoding="utf-8") as handle:
+            rows = list(csv.reader(handle))
+        if len(rows) < 3:
+            continue
+        t = (np.array([int(r[1]) for r in rows[1:]], dtype=np.float64) - start_ns) / 1e9
+        values = np.array([[float(v) for v in r[3:]] for r in rows[1:]])
+        keep = t >= t[0] + SETTLE_S
+        quantities[key] = (t[keep], values[keep], tuple(rows[0][3:]))
+    if "q" not in quantities:
+        raise ValidationError(f"{folder} has no q.csv: not an analyze output folder")
+    return Series(name, quantities)
+
+
+def compare_series(a: Series, b: Series) -> dict:
+    """a vs b for each quantity both have: b interpolated at a's times (overlap only);
+    RMSD over every sample and DoF/muscle, rmsd_sd the SD of the per-column RMSDs (the
+    paper's SD), Bland-Altman of the pooled differences (bias, sd, limits)."""
+    out = {}
+    for key, (label, unit, scale) in QUANTITIES.items():
+        if key not in a.quantities or key not in b.quantities:
+            continue
+        t, mine, names = a.quantities[key]
+        tb, theirs, names_b = b.quantities[key]
+        if names != names_b:
+            raise ValidationError(f"{a.name} and {b.name} have different {label}: {names_b}")
+        theirs = resample(tb, theirs, t)
+        if key == "q":
+            mine = wrapped(mine, theirs, names)
+        usable = np.isfinite(theirs).all(axis=1) & np.isfinite(mine).all(axis=1)
+        if usable.sum() < 2:
+            continue
+        x, y = mine[usable] * scale, theirs[usable] * scale
+        per_column = np.sqrt(np.mean((x - y) ** 2, axis=0))
+        out[key] = {
+            "quantity": label,
+            "unit": unit,
+            "rmsd": rmse(x, y),
+            "rmsd_sd": float(per_column.std()),
+            **bland_altman(x, y).as_dict(),
+            "frames": int(usable.sum()),
+        }
+    return out
+
+
+def truth_series(run: RunData, start_ns: int) -> Series | None:
+    """The synthetic ground truth (q, tau), when the session has one."""
+    if not run.truth_kinematics:
+        return None
+    quantities = {}
+    for key, samples, field_name in (
+        ("q", run.truth_kinematics, "q"),
+        ("tau", run.truth_torques, "effort"),
+    ):
+        numbers = sorted(samples)
+        if numbers:
+            t = (np.array([samples[n].stamp_ns for n in numbers], dtype=np.float64)
+                 - start_ns) / 1e9  # fmt: skip
+            values = np.array([getattr(samples[n], field_name) for n in numbers])
+            quantities[key] = (t, values, tuple(samples[numbers[0]].names))
+    return Series("ground truth", quantities)
+
+
+def method_comparison(series: list[Series], truth: Series | None) -> dict:
+    """Every pair of runs (paper Table 2: RGBD vs redundant, minimal vs redundant, RGBD vs
+    minimal; the second of a pair interpolated at the first's times), and each run
+    against the ground truth."""
+    pairs = {}
+    for i, a in enumerate(series):
+        for b in series[i + 1 :]:
+            pairs[f"{a.name} vs {b.name}"] = compare_series(a, b)
+    versus_truth = {s.name: compare_series(s, truth) for s in series} if truth else {}
+    return {"pairs": pairs, "vs_ground_truth": versus_truth}
+
+
+def scaling_table(scalings: dict[str, Path], session_info: dict) -> dict:
+    """Segment scale factors per method (`biomech_pipeline.scale` folders) and the truth."""
+    table = {}
+    if "subject_scales" in session_info:
+        table["ground truth"] = {"scales": session_info["subject_scales"], "measured": {}}
+    for name, folder in scalings.items():
+        path = folder / "scaling.json"
+        if not path.exists():
+            raise ValidationError(f"{folder} has no scaling.json (biomech_pipeline.scale output)")
+        record = json.loads(path.read_text(encoding="utf-8"))
+        table[name] = {"scales": record["scales"], "measured": record["measured"],
+                       "markers": len(record["markers"])}  # fmt: skip
+    return table
+
+
+def _figures(
+    out: Path, reference: dict | None, series: list[Series], truth: Series | None
+) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -410,39 +500,66 @@ def _figures(out: Path, reference: dict | None, run: RunData, ref_run: dict | No
         fig.savefig(out / "markers_agreement.png", dpi=110)
         plt.close(fig)
         written.append("markers_agreement.png")
-    if run.kinematics:
-        measured = sorted(run.kinematics)
-        dofs = run.kinematics[measured[0]].names
-        numbers, q = fill_frame_gaps(
-            np.array(measured), np.degrees([run.kinematics[n].q for n in measured])
-        )  # one sample per camera frame
-        elbow = dofs.index("ulna_RotZ") if "ulna_RotZ" in dofs else 0
-        qt = None
-        if all(n in run.truth_kinematics for n in numbers):
-            qt = np.degrees(np.array([run.truth_kinematics[n].q for n in numbers]))
-            q = np.degrees(wrapped(np.radians(q), np.radians(qt), dofs))
-        # cycles from the true elbow angle when there is one (the measured one otherwise)
-        starts = cycles((q if qt is None else qt)[:, elbow], CAMERA_RATE_HZ)
-        if len(starts) >= 3:
-            profiles = cycle_profiles(q, starts)
-            truth = None if qt is None else cycle_profiles(qt, starts)
-            fig, axes = plt.subplots(2, 5, figsize=(15, 5.5), sharex=True)
-            phase = np.linspace(0, 100, profiles.shape[1])
-            for k, ax in enumerate(axes.flat[: len(dofs)]):
-                mean, sd = profiles[:, :, k].mean(axis=0), profiles[:, :, k].std(axis=0)
-                ax.fill_between(phase, mean - sd, mean + sd, color="C0", alpha=0.3)
-                ax.plot(phase, mean, color="C0", label="RGBD")
-                if truth is not None:
-                    ax.plot(
-                        phase, truth[:, :, k].mean(axis=0), color="k", ls="--", label="ground truth"
-                    )
-                ax.set_title(dofs[k], fontsize=9)
-            axes.flat[0].legend(fontsize=8)
-            fig.suptitle(f"Joint angles (deg) over {len(starts) - 1} cycles, mean ± SD")
-            fig.tight_layout()
-            fig.savefig(out / "joint_angle_cycles.png", dpi=110)
-            plt.close(fig)
-            written.append("joint_angle_cycles.png")
+    written += _cycle_figures(plt, out, series, truth)
+    return written
+
+
+CYCLE_FIGURES = {"q": "joint_angle_cycles.png", "tau": "joint_torque_cycles.png",
+                 "force": "muscle_force_cycles.png"}  # fmt: skip
+
+
+def _cycle_figures(plt: object, out: Path, series: list[Series], truth: Series | None) -> list[str]:
+    """Mean ± SD over the crank cycles of each run (paper Figs. 7-9), on the RGBD run's
+    time span at the camera rate; cycles start where the elbow angle (the true one when
+    there is a ground truth) crosses its mean upwards."""
+    rgbd = series[0]
+    if "q" not in rgbd.quantities:
+        return []
+    t_rgbd, _, dofs = rgbd.quantities["q"]
+    grid = np.arange(t_rgbd[0], t_rgbd[-1], 1.0 / CAMERA_RATE_HZ)
+    timing = truth if truth is not None and "q" in truth.quantities else rgbd
+    t, q, _ = timing.quantities["q"]
+    elbow = dofs.index("ulna_RotZ") if "ulna_RotZ" in dofs else 0
+    starts = cycles(resample(t, q[:, elbow], grid), CAMERA_RATE_HZ)
+    if len(starts) < 3:
+        return []
+    written = []
+    curves = series + ([truth] if truth is not None else [])
+    for key, filename in CYCLE_FIGURES.items():
+        if key not in rgbd.quantities:
+            continue
+        label, unit, scale = QUANTITIES[key]
+        names = rgbd.quantities[key][2]
+        columns = min(len(names), 5)
+        rows = -(-len(names) // columns)
+        fig, axes = plt.subplots(rows, columns, figsize=(3 * columns, 2.6 * rows + 0.6),
+                                 sharex=True, squeeze=False)  # fmt: skip
+        phase = np.linspace(0, 100, 101)
+        for index, s in enumerate(curves):
+            if key not in s.quantities:
+                continue
+            ts, values, _ = s.quantities[key]
+            on_grid = resample(ts, values, grid) * scale
+            if key == "q" and s is not rgbd:  # same turn as the RGBD run
+                mine = resample(t_rgbd, rgbd.quantities["q"][1], grid) * scale
+                on_grid = np.degrees(wrapped(np.radians(on_grid), np.radians(mine), names))
+            profiles = cycle_profiles(on_grid, starts)
+            mean, sd = np.nanmean(profiles, axis=0), np.nanstd(profiles, axis=0)
+            style = {"color": "k", "ls": "--"} if s is truth else {"color": f"C{index}"}
+            for k, ax in enumerate(axes.flat[: len(names)]):
+                if s is not truth:
+                    ax.fill_between(phase, mean[:, k] - sd[:, k], mean[:, k] + sd[:, k],
+                                    color=style["color"], alpha=0.2)  # fmt: skip
+                ax.plot(phase, mean[:, k], label=s.name, **style)
+                ax.set_title(names[k], fontsize=9)
+        for ax in axes.flat[len(names) :]:
+            ax.axis("off")
+        axes.flat[0].legend(fontsize=7)
+        fig.suptitle(f"{label.capitalize()} ({unit}) over {len(starts) - 1} cycles, mean ± SD")
+        fig.tight_layout()
+        fig.savefig(out / filename, dpi=100)
+        plt.close(fig)
+        written.append(filename)
     return written
 
 
@@ -450,9 +567,10 @@ def validate(
     results: Path,
     session: Path,
     out: Path,
-    reference_results: Path | None = None,
+    runs: dict[str, Path] | None = None,
     registration_frames: int = 60,
     offset: str = "trigger",
+    scalings: dict[str, Path] | None = None,
 ) -> dict:
     """Compute everything, write the report; returns metrics.json's content."""
     out.mkdir(parents=True, exist_ok=True)
@@ -465,11 +583,12 @@ def validate(
     truth, marker_rows = marker_truth_metrics(run)
     reference = reference_comparison(run, session, registration_frames, offset)
     joints, joint_rows = joint_truth_metrics(run)
-    ref_run = (
-        reference_run_metrics(run, reference_results, int(info["start_ns"]))
-        if reference_results
-        else None
-    )
+    start_ns = int(info["start_ns"])
+    series = [series_from_run(run, start_ns)] + [
+        series_from_analyze(name, folder, start_ns) for name, folder in (runs or {}).items()
+    ]
+    truth_run = truth_series(run, start_ns)
+    methods = method_comparison(series, truth_run)
     stage = {name: _stats(values) for name, values in sorted(run.timings.items())}
     pick = {
         "tracking_2d": "tracker.total",
@@ -490,9 +609,8 @@ def validate(
         "markers_vs_ground_truth": truth,
         "markers_vs_reference": {k: v for k, v in reference.items() if not k.startswith("_")},
         "joints_vs_ground_truth": joints,
-        "joints_vs_reference_run": {
-            k: v for k, v in (ref_run or {}).items() if not k.startswith("_")
-        },
+        "method_comparison": methods,
+        "scaling_factors": scaling_table(scalings or {}, info),
         "timing_ms": {k: stage.get(v, _stats([])) for k, v in pick.items()},
         "stage_timing_ms": stage,
         "latency_ms": latency if live else None,
@@ -502,7 +620,14 @@ def validate(
     _write_csv(out / "markers.csv", marker_rows)
     _write_csv(out / "joints.csv", joint_rows)
     _write_csv(out / "timing.csv", [{"stage": k, **v} for k, v in stage.items()])
-    figures = _figures(out, reference, run, ref_run)
+    _write_csv(out / "scaling_factors.csv", [
+        {"method": name, **entry["scales"]} for name, entry in metrics["scaling_factors"].items()
+    ])  # fmt: skip
+    _write_csv(out / "method_comparison.csv", [
+        {"comparison": pair, **values} for pair, by_quantity in methods["pairs"].items()
+        for values in by_quantity.values()
+    ])  # fmt: skip
+    figures = _figures(out, reference, series, truth_run)
     (out / "report.md").write_text(_report(metrics, figures), encoding="utf-8")
     return metrics
 
@@ -571,20 +696,14 @@ def _report(m: dict, figures: list[str]) -> str:
             f"| joint torque RMSD vs ground truth |"
             f" {_fmt(joints['joint_torque_rmsd_nm'])} N m | 0.88 N m |"
         )
-    if m["joints_vs_reference_run"]:
-        lines.append(
-            f"| joint angle RMSD vs the reference-marker run |"
-            f" {_fmt(m['joints_vs_reference_run']['joint_angle_rmsd_deg'])} deg |"
-            f" 2.34 deg |"
-        )
-        ref_run = m["joints_vs_reference_run"]
-        for key, label, unit, paper in (
-            ("joint_torque_rmsd_nm", "joint torque RMSD", "N m", "0.88 N m"),
-            ("muscle_force_rmsd_n", "muscle force RMSD", "N", "—"),
-        ):
-            if key in ref_run:
-                lines.append(f"| {label} vs the reference-marker run | {_fmt(ref_run[key])}"
-                             f" {unit} | {paper} |")  # fmt: skip
+    rgbd_pairs = {k: v for k, v in m["method_comparison"]["pairs"].items()
+                  if k.startswith("rgbd vs ")}  # fmt: skip
+    for pair, by_quantity in rgbd_pairs.items():
+        for key, paper in (("q", "2.34 deg"), ("tau", "0.88 N m"), ("force", "3.55 N")):
+            if key in by_quantity:
+                c = by_quantity[key]
+                lines.append(f"| {c['quantity']} RMSD, {pair} run | {_fmt(c['rmsd'])}"
+                             f" {c['unit']} | {paper} (RGBD vs minimal) |")  # fmt: skip
     if m["latency_ms"]:
         lat = m["latency_ms"]["muscle_forces"]
         lines.append(
@@ -625,15 +744,51 @@ def _report(m: dict, figures: list[str]) -> str:
                 for k, v in m["latency_ms"].items()
             ),
         ]
+    lines += _scaling_lines(m["scaling_factors"]) + _comparison_lines(m["method_comparison"])
     for figure in figures:
         lines += ["", f"![{figure}]({figure})"]
-    lines += [
-        "",
-        "Left out of this report: the scaling-factor table (paper Table 1) and the",
-        "minimal-vs-redundant reference marker-set comparison.",
-        "",
-    ]
+    lines.append("")
     return "\n".join(lines)
+
+
+def _scaling_lines(table: dict) -> list[str]:
+    """Paper Table 1: scale factor per segment and method (* = taken from the parent)."""
+    if not table:
+        return []
+    methods = list(table)
+    lines = [
+        "",
+        "## Scaling factors (paper Table 1)",
+        "",
+        "| segment | " + " | ".join(methods) + " |",
+        "|---" * (len(methods) + 1) + "|",
+    ]
+    for segment in next(iter(table.values()))["scales"]:
+        cells = []
+        for name in methods:
+            entry = table[name]
+            flag = "" if entry["measured"].get(segment, True) else " *"
+            cells.append(f"{entry['scales'][segment]:.3f}{flag}")
+        lines.append(f"| {segment} | " + " | ".join(cells) + " |")
+    lines += ["", "\\* not measured by that marker set: the parent segment's factor."]
+    return lines
+
+
+def _comparison_lines(methods: dict) -> list[str]:
+    """Paper Table 2: RMSD, SD over DoFs / muscles, limits of agreement and bias."""
+    if not methods["pairs"] and not methods["vs_ground_truth"]:
+        return []
+    lines = ["", "## Runs compared (paper Table 2)", "",
+             "| quantity | comparison | RMSD | SD of DoF RMSDs | LOA lower | LOA upper | bias |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    rows = [(pair, c) for pair, by in methods["pairs"].items() for c in by.values()]
+    rows += [(f"{name} vs ground truth", c) for name, by in methods["vs_ground_truth"].items()
+             for c in by.values()]  # fmt: skip
+    for pair, c in sorted(rows, key=lambda r: r[1]["quantity"]):
+        lines.append(f"| {c['quantity']} ({c['unit']}) | {pair} | {_fmt(c['rmsd'])} |"
+                     f" {_fmt(c['rmsd_sd'])} | {_fmt(c['loa_lower'])} | {_fmt(c['loa_upper'])} |"
+                     f" {_fmt(c['bias'])} |")  # fmt: skip
+    return lines
 
 
 def summary(m: dict) -> str:
@@ -680,28 +835,19 @@ def summary(m: dict) -> str:
                 "0.88 N m",
             )
         )
-    ref_run = m["joints_vs_reference_run"]
-    if ref_run:
-        rows.append(
-            (
-                "same pipeline on the reference C3D markers",
-                _fmt(ref_run["reference_run_vs_ground_truth_deg"], " deg"),
-                "(vs truth)",
-            )
-        )
-        rows.append(
-            (
-                "joint angles: RGBD run vs reference run",
-                _fmt(ref_run["joint_angle_rmsd_deg"], " deg"),
-                "2.34 deg",
-            )
-        )
-        if "joint_torque_rmsd_nm" in ref_run:
-            torques = _fmt(ref_run["joint_torque_rmsd_nm"], " N m")
-            rows.append(("joint torques: RGBD run vs reference run", torques, "0.88 N m"))
-        if "muscle_force_rmsd_n" in ref_run:
-            forces = _fmt(ref_run["muscle_force_rmsd_n"], " N")
-            rows.append(("muscle forces: RGBD run vs reference run", forces, ""))
+    methods = m["method_comparison"]
+    for name, by_quantity in methods["vs_ground_truth"].items():
+        if name != "rgbd" and "q" in by_quantity:
+            rows.append((f"joint angles: {name} reference run vs truth",
+                         _fmt(by_quantity["q"]["rmsd"], " deg"), ""))  # fmt: skip
+    papers = {"rgbd vs minimal": ("2.34 deg", "0.88 N m", "3.55 N"),
+              "rgbd vs redundant": ("4.50 deg", "2.26 N m", ""),
+              "minimal vs redundant": ("4.46 deg", "2.25 N m", "")}  # fmt: skip
+    for pair, by_quantity in methods["pairs"].items():
+        for key, paper in zip(("q", "tau", "force"), papers.get(pair, ("", "", "")), strict=True):
+            if key in by_quantity:
+                c = by_quantity[key]
+                rows.append((f"{c['quantity']}: {pair}", _fmt(c["rmsd"], f" {c['unit']}"), paper))
     rows.append(
         (
             "2D tracking per frame (median)",
@@ -727,13 +873,39 @@ def summary(m: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _named_folders(items: list[str], option: str) -> dict[str, Path]:
+    """NAME=DIR arguments as {name: folder}; a clear error for any other form."""
+    out = {}
+    for item in items:
+        name, sep, folder = item.partition("=")
+        if not sep or not name or not folder:
+            raise SystemExit(f"validate: {option} {item!r}: expected NAME=DIR")
+        if name == "rgbd" and option == "--run":
+            raise SystemExit("validate: --run rgbd: the name of the recorded RGBD run is taken")
+        out[name] = Path(folder)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
     parser = argparse.ArgumentParser(prog="validate", description=__doc__.splitlines()[0])
     parser.add_argument("results", type=Path, help="rosbag2 of the RGBD run's outputs")
     parser.add_argument("--session", type=Path, required=True, help="session folder")
     parser.add_argument("--out", type=Path, required=True, help="report folder")
-    parser.add_argument("--reference-results", type=Path, help="analyze output of the C3D")
+    parser.add_argument(
+        "--run",
+        action="append",
+        default=[],
+        metavar="NAME=DIR",
+        help="another pipeline run to compare with (analyze output), e.g. minimal=DIR",
+    )
+    parser.add_argument(
+        "--scaling",
+        action="append",
+        default=[],
+        metavar="NAME=DIR",
+        help="a method's scale output (scaling.json), e.g. rgbd=DIR",
+    )
     parser.add_argument("--registration-frames", type=int, default=60)
     parser.add_argument("--time-offset", choices=("trigger", "auto"), default="trigger")
     parser.add_argument("--summary", action="store_true", help="print the summary table")
@@ -743,9 +915,10 @@ def main(argv: list[str] | None = None) -> int:
             args.results,
             args.session,
             args.out,
-            args.reference_results,
+            _named_folders(args.run, "--run"),
             args.registration_frames,
             args.time_offset,
+            _named_folders(args.scaling, "--scaling"),
         )
     except (ValidationError, OSError, KeyError) as err:
         print(f"validate: {err}", file=sys.stderr)

@@ -7,6 +7,7 @@ from biomech_pipeline import model_data as data
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.model_builder import ModelBuildError, ModelOptions, SegmentScales
 from biomech_pipeline.scaling import ScalingError, scale_default_model
+from biomech_pipeline.simulate import write_points_c3d
 
 TRUE = SegmentScales(
     thorax=1.06, thorax_depth=0.95, clavicle=1.10, scapula=1.21, humerus=0.97, forearm=1.03
@@ -43,7 +44,31 @@ def test_rgbd_marker_set_with_caliper(static_trial):
     result = scale_default_model(markers[:, keep], [names[i] for i in keep], SUBJECT, caliper)
     assert result.scales.thorax_depth == pytest.approx(TRUE.thorax_depth, rel=0.01)
     assert result.scales.humerus == pytest.approx(TRUE.humerus, rel=0.01)
-    assert result.scales.scapula == 1.0  # no scapula landmarks in the RGBD set: generic
+    # no scapula landmark pair in the RGBD set: the clavicle's factor, flagged
+    assert not result.measured["scapula"] and result.measured["clavicle"]
+    assert result.scales.scapula == result.scales.clavicle == pytest.approx(TRUE.clavicle, rel=0.01)
+
+
+def test_a_moving_trial_in_another_frame_gives_the_same_factors():
+    """Per-frame pair distances: poses that change every frame, and every marker moved by
+    one rigid transform (a camera frame), scale the same as the static lab trial."""
+    subject = BiomechModel.default(ModelOptions(height_m=1.72, mass_kg=65.0, scales=TRUE,
+                                                muscles=False))  # fmt: skip
+    names = list(subject.names.markers)
+    rng = np.random.default_rng(1)
+    poses = np.zeros((80, 10))
+    poses[:, 5:9] = rng.uniform(-0.6, 0.9, (80, 4))  # humerus rotations and elbow flexion
+    angle = 0.7
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0.0],
+                         [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])  # fmt: skip
+    moving = np.array([subject.markers(q) @ rotation.T + [0.4, -1.2, 0.9] for q in poses])
+    moving[::7, names.index("epic_l")] = np.nan  # occasional gaps
+    result = scale_default_model(moving, names, SUBJECT)
+    for field, value in TRUE.__dict__.items():
+        # the clavicle pair starts at clavsc, a thorax marker: its ratio mixes in the thorax
+        # factor by < 0.1 %; the other pairs lie within one segment
+        tolerance = 1e-3 if field == "clavicle" else 1e-5  # bioMod: 6 significant digits
+        assert getattr(result.scales, field) == pytest.approx(value, rel=tolerance), field
 
 
 def test_scaled_model_fits_the_trial_and_keeps_segment_masses(static_trial):
@@ -69,3 +94,48 @@ def test_errors():
         scale_default_model(np.zeros((5, 2, 3)), ["a", "b"], SUBJECT)
     with pytest.raises(ModelBuildError, match="scale factor humerus = 3"):
         SegmentScales(humerus=3)
+
+
+def test_scale_tool_writes_a_mapping_the_pipeline_loads(static_trial, tmp_path, capsys):
+    """`python -m biomech_pipeline.scale` on a C3D with the redundant marker set: the written
+    mapping builds the scaled model, model.bioMod loads, scaling.json records the factors."""
+    import json
+
+    import yaml
+
+    from biomech_pipeline import scale
+    from biomech_pipeline.mapping import SessionMapping
+
+    _, markers, names = static_trial
+    keep = [i for i, n in enumerate(names) if n != "hand_grip"]
+    write_points_c3d(tmp_path / "static.c3d", [names[i] for i in keep], markers[:, keep], 120.0)
+    mapping = {
+        "model": "default",
+        "model_options": {"height_m": 1.72, "mass_kg": 65.0, "technical_reference_markers": True},
+        "markers": {names[i]: names[i] for i in keep},
+    }
+    (tmp_path / "mapping.yaml").write_text(yaml.safe_dump(mapping), encoding="utf-8")
+    out = tmp_path / "scaled"
+    code = scale.main([str(tmp_path / "static.c3d"), "--mapping", str(tmp_path / "mapping.yaml"),
+                       "--out", str(out)])  # fmt: skip
+    assert code == 0
+    assert "scapula" in capsys.readouterr().out
+    scaled = SessionMapping.load(out / "mapping.yaml")
+    for field, value in TRUE.__dict__.items():
+        assert getattr(scaled.model_options.scales, field) == pytest.approx(value, rel=0.01)
+    record = json.loads((out / "scaling.json").read_text(encoding="utf-8"))
+    assert record["frames"] == markers.shape[0] and all(record["measured"].values())
+    from_file = BiomechModel.load(out / "model.bioMod")
+    q = np.zeros(10)
+    np.testing.assert_allclose(from_file.markers(q), scaled.model.markers(q), atol=1e-9)
+
+    mapping["model"] = "other.bioMod"  # a user model is not scaled by this tool
+    (tmp_path / "user.yaml").write_text(yaml.safe_dump(mapping), encoding="utf-8")
+    (tmp_path / "other.bioMod").write_text(from_file.path.read_text(encoding="utf-8"),
+                                           encoding="utf-8")  # fmt: skip
+    assert scale.main([str(tmp_path / "static.c3d"), "--mapping", str(tmp_path / "user.yaml"),
+                       "--out", str(tmp_path / "x")]) == 2  # fmt: skip
+    assert "only the default model" in capsys.readouterr().err
+    missing = [str(tmp_path / "missing.c3d"), "--mapping", str(tmp_path / "mapping.yaml")]
+    assert scale.main([*missing, "--out", str(tmp_path / "y")]) == 2
+    assert "does not exist" in capsys.readouterr().err

@@ -95,3 +95,47 @@ def test_cycles_of_a_sine():
     profiles = cycle_profiles(np.column_stack([signal]), starts)
     assert profiles.shape == (5, 101, 1)
     np.testing.assert_allclose(profiles.std(axis=0), 0.0, atol=0.02)  # identical cycles
+
+
+def _series(name, t, offset_deg=0.0, turn=0.0):
+    from biomech_pipeline.validate import Series
+
+    dofs = ("humerus_RotZ", "ulna_RotZ")
+    q = np.column_stack([0.5 * np.sin(2 * np.pi * t), 1.2 + 0.6 * np.sin(2 * np.pi * t)])
+    q = q + np.radians(offset_deg) + turn
+    force = np.column_stack([100 + 50 * np.sin(2 * np.pi * t)])
+    return Series(name, {"q": (t, q, dofs), "tau": (t, q * 10, dofs),
+                         "force": (t, force, ("biceps",))})  # fmt: skip
+
+
+def test_run_comparison_by_hand():
+    """A constant 2 deg offset (and a whole turn on top, which is not an error) gives RMSD 2,
+    bias 2, zero spread; the second run is interpolated at the first's times."""
+    from biomech_pipeline.validate import compare_series
+
+    t = np.arange(0, 4, 1 / 60)
+    a = _series("a", t, offset_deg=2.0, turn=2 * np.pi)
+    b = _series("b", np.arange(0, 4, 1 / 120))
+    c = compare_series(a, b)
+    assert c["q"]["rmsd"] == pytest.approx(2.0, abs=1e-3)
+    assert c["q"]["bias"] == pytest.approx(2.0, abs=1e-3) and c["q"]["sd"] < 1e-2
+    assert c["q"]["rmsd_sd"] == pytest.approx(0.0, abs=1e-3)  # both DoFs 2 deg off
+    assert c["force"]["rmsd"] < 0.05 and c["force"]["frames"] == t.size
+
+
+def test_cycle_figures_of_every_run(tmp_path):
+    """Mean ± SD cycle plots: one PNG per quantity, every run drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from biomech_pipeline.validate import _cycle_figures
+
+    t = np.arange(0, 6, 1 / 60)
+    written = _cycle_figures(plt, tmp_path, [_series("rgbd", t), _series("minimal", t, 1.0)],
+                             _series("ground truth", t))  # fmt: skip
+    assert written == ["joint_angle_cycles.png", "joint_torque_cycles.png",
+                       "muscle_force_cycles.png"]  # fmt: skip
+    assert all((tmp_path / f).stat().st_size > 10_000 for f in written)
+    assert _cycle_figures(plt, tmp_path, [_series("rgbd", t[:60])], None) == []  # < 2 cycles
