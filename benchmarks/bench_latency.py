@@ -73,7 +73,9 @@ def probe(out: Path) -> None:
     from rclpy.qos import qos_profile_sensor_data
 
     from rgbd_camera.conversions import RclpyBackend
+    from rgbd_camera.ros_node import keep_frames_in_heap
 
+    keep_frames_in_heap()  # as the workspace's nodes do (a subscriber of 2 MB frames)
     rclpy.init()
     node = rclpy.create_node("latency_probe")
     latencies: dict[str, list[float]] = {t: [] for t in TOPICS}

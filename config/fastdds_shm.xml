@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
   Fast DDS profile for the RGBD pipeline: a shared-memory transport with a
-  32 MB segment, so 1.2 MB RGBD frames between processes on one machine go
+  32 MB segment, so 2 MB RGBD frames between processes on one machine go
   through shared memory (measured: ~3 ms instead of ~13 ms over UDP), plus
   UDPv4 for everything else (other machines, robots).
   Use: export FASTRTPS_DEFAULT_PROFILES_FILE=$PWD/config/fastdds_shm.xml

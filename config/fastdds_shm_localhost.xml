@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
   Fast DDS profile for the RGBD pipeline: a shared-memory transport with a
-  32 MB segment, so 1.2 MB RGBD frames between processes on one machine go
+  32 MB segment, so 2 MB RGBD frames between processes on one machine go
   through shared memory, plus UDPv4 restricted to the loopback interface.
   This variant never sends to another address: the tests, the demo and the
   benchmarks use it (with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).

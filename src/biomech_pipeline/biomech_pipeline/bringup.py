@@ -21,7 +21,7 @@ with SIGINT (as Ctrl-C), in order, the recorder last, and waited for (killed
 after a timeout): no orphan process. Ctrl-C stops everything the same way.
 The exit code is 0 when every node exited cleanly.
 
-The Fast DDS profile (shared memory with a 32 MB segment, for 1.2 MB
+The Fast DDS profile (shared memory with a 32 MB segment, for 2 MB
 frames) is `config/fastdds_shm.xml` of the workspace unless told otherwise.
 The ROS environment (ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE) is
 passed on unchanged.

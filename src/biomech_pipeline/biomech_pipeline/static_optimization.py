@@ -142,7 +142,7 @@ class StaticOptimization:
         diagonal[self._informed_index] = self.settings.w_emg
         self._diagonal = np.concatenate([diagonal, np.full(nq, self.settings.w_residual)])
         self._previous: np.ndarray | None = None
-        self._active: np.ndarray | None = None
+        self._daqp = None
         self._osqp = None
 
     def problem(
@@ -208,22 +208,20 @@ class StaticOptimization:
     def _solve_daqp(self, qp: QpProblem) -> tuple[np.ndarray | None, int, int]:
         import daqp
 
-        empty = np.zeros((0, qp.gradient.size))
-        # warm start from the previous frame's active bounds (daqp: 1 active, 2 lower)
-        if self._active is None:
-            self._active = np.zeros(qp.gradient.size, dtype=np.int32)
-        x, _, exitflag, info = daqp.solve(
-            qp.hessian, qp.gradient, empty, qp.upper, qp.lower, self._active.copy()
-        )
+        # one workspace for the stream: set up once (the bounds never change), then each
+        # frame updates H and f and starts from the previous frame's active set
+        if self._daqp is None:
+            self._daqp = daqp.Model()
+            empty = np.zeros((0, qp.gradient.size))
+            self._daqp.setup(qp.hessian, qp.gradient, empty, qp.upper, qp.lower)
+        else:
+            self._daqp.update(H=qp.hessian, f=qp.gradient)
+        x, _, exitflag, info = self._daqp.solve()
         iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         if exitflag < 0:
-            self._active = None
+            self._daqp = None  # start the next frame from scratch
             return None, STATUS_FAILED, iterations
-        x = np.asarray(x)
-        self._active = np.where(
-            x <= qp.lower + 1e-12, 3, np.where(x >= qp.upper - 1e-12, 1, 0)
-        ).astype(np.int32)
-        return x, STATUS_SOLVED, iterations
+        return np.asarray(x), STATUS_SOLVED, iterations
 
     def _solve_osqp(self, qp: QpProblem) -> tuple[np.ndarray | None, int, int]:
         import osqp

@@ -79,6 +79,24 @@ def test_solution_is_optimal_and_matches_quadprog(right_model, seed):
     np.testing.assert_allclose(result.residual, reference[right_model.n_muscles :], atol=1e-4)
 
 
+def test_a_warm_started_stream_stays_exact(right_model):
+    """One optimizer over 40 frames of a moving arm (its daqp workspace updated and warm
+    started frame to frame): every frame is the exact optimum of its own QP."""
+    rng = np.random.default_rng(11)
+    so = StaticOptimization(right_model, INFORMED)
+    q0, _ = random_state(rng)
+    for k in range(40):
+        phase = 2 * np.pi * k / 40
+        q = q0 + 0.3 * np.sin(phase + np.arange(10))
+        qdot = 0.3 * 2 * np.pi * np.cos(phase + np.arange(10))
+        tau = 6 * np.sin(phase + np.arange(10) * 0.5)
+        emg = 0.3 + 0.2 * np.sin(phase + np.arange(len(INFORMED)))
+        result = so.solve(q, qdot, tau, emg)
+        qp = so.problem(muscle_terms(right_model, q, qdot), tau, emg)
+        assert result.status == STATUS_SOLVED
+        assert kkt_violation(qp, np.concatenate([result.activation, result.residual])) < 1e-9
+
+
 @pytest.mark.parametrize("solver", ["daqp", "osqp"])
 def test_bounds_always_hold(right_model, solver):
     rng = np.random.default_rng(7)

@@ -3,6 +3,8 @@
 - `run_node(factory, description, argv)`: the Jazzy `main()` skeleton with
   `--help` (usage and the node's parameter table, no ROS started), a clean
   exit on Ctrl-C, and exit code 2 when the node refuses its configuration.
+- `keep_frames_in_heap()`: glibc keeps frame-sized blocks for reuse (called
+  by `run_node`; measured below).
 - `declare_parameters(node, defaults)`: one ROS parameter per field of a
   frozen settings dataclass (same names, types and defaults, a descriptor
   with the field's description), read once into a new instance so the
@@ -17,6 +19,8 @@
 from __future__ import annotations
 
 import argparse
+import ctypes
+import ctypes.util
 import dataclasses
 import faulthandler
 import importlib
@@ -45,6 +49,33 @@ class NodeConfigError(ValueError):
     """A node parameter set that the node refuses at start-up."""
 
 
+# glibc mallopt parameters (malloc.h)
+M_TRIM_THRESHOLD = -1
+M_MMAP_THRESHOLD = -3
+FRAME_BLOCK_BYTES = 16 * 1024 * 1024
+
+
+def keep_frames_in_heap() -> bool:
+    """Let glibc serve blocks up to 16 MB from its heap and keep freed memory for reuse.
+
+    By default glibc maps every block over 128 kB (then up to 32 MB, adaptively) with
+    mmap and gives it back on free, so each 2 MB RGBD frame copied by DDS, rmw and rclpy
+    lands in fresh pages that page-fault in again: 2.3 ms per MB on these VMs, most of a
+    frame's transport time (5.5 -> 2.1 ms for 2 MB between two processes, measured).
+    The same as MALLOC_MMAP_THRESHOLD_=16777216 MALLOC_TRIM_THRESHOLD_=67108864 in the
+    environment. False (nothing changed) without glibc.
+    """
+    try:
+        mallopt = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    mallopt.restype = ctypes.c_int
+    heap = mallopt(M_MMAP_THRESHOLD, FRAME_BLOCK_BYTES)
+    trim = mallopt(M_TRIM_THRESHOLD, 4 * FRAME_BLOCK_BYTES)
+    return bool(heap and trim)
+
+
 def run_node(
     factory: Callable[[], Node],
     description: str,
@@ -65,6 +96,7 @@ def run_node(
         usage="%(prog)s [--ros-args -p NAME:=VALUE ... | --params-file FILE ...]",
     )
     parser.parse_args(user_args)
+    keep_frames_in_heap()
     # `kill -USR1 <pid>` prints every thread's stack: a hung node can be diagnosed
     faulthandler.register(signal.SIGUSR1, all_threads=True)
     # SIGINT / SIGTERM set a flag that the spin loop checks at least every 0.1 s: a stop

@@ -1,6 +1,7 @@
 """ROS-free helpers of the nodes: QoS specs, replay schedule, stamp pairing, poses, profiles."""
 
 import struct
+import sys
 
 import numpy as np
 import pytest
@@ -130,3 +131,36 @@ def test_stream_profiles_parse_like_realsense2_camera():
     assert StreamProfile.parse("640x360x30") == StreamProfile(640, 360, 30)
     with pytest.raises(SourceError, match="W,H,FPS"):
         StreamProfile.parse("848,480")
+
+
+MALLINFO_PROBE = """
+import ctypes, sys
+from rgbd_camera.ros_node import keep_frames_in_heap
+
+class Info(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd",
+                "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+libc = ctypes.CDLL("libc.so.6")
+libc.mallinfo2.restype = Info
+if sys.argv[1] == "on":
+    assert keep_frames_in_heap()
+before = libc.mallinfo2().hblks
+frame = bytearray(2_000_000)  # an RGBD frame's size
+print(libc.mallinfo2().hblks - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt is Linux-only")
+def test_frames_are_kept_in_the_heap_not_mapped():
+    """After keep_frames_in_heap a 2 MB buffer comes from the heap (no new mmapped block);
+    without it glibc maps it (each new frame then page-faults in again)."""
+    import subprocess
+
+    def mapped_blocks(mode):
+        run = subprocess.run([sys.executable, "-c", MALLINFO_PROBE, mode], capture_output=True,
+                             text=True, check=True)  # fmt: skip
+        return int(run.stdout.split()[-1])
+
+    assert mapped_blocks("off") == 1
+    assert mapped_blocks("on") == 0
