@@ -357,7 +357,7 @@ def test_tracker_labelling_and_reset_services(session, ros_context, start_execut
                                "/tracker/reset")  # fmt: skip
     content = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
     frames = [raw for _, raw, m in read_bag(session / "session", {"/camera/rgbd"})["/camera/rgbd"]
-              if m.frame_number >= content["frame_number"]][:8]  # fmt: skip
+              if m.frame_number >= content["frame_number"]][:9]  # fmt: skip
     assert spin_until(executor, lambda: frames_pub.get_subscription_count() > 0, 30.0)
 
     def publish(raws):
@@ -367,7 +367,12 @@ def test_tracker_labelling_and_reset_services(session, ros_context, start_execut
 
     request = label.srv_type.Request(automatic=True)
     response = call(executor, label, request)
-    assert not response.success and "automatic" in response.message
+    assert not response.success and "no frame received yet" in response.message
+    publish(frames[:1])  # the frame showing every marker: labelled automatically
+    response = call(executor, label, request)
+    assert response.success and response.confidence >= 0.25, response.message
+    for name, u, v in zip(response.names, response.u, response.v, strict=True):
+        assert np.hypot(u - content["markers"][name][0], v - content["markers"][name][1]) < 2.0
     request = label.srv_type.Request(names=["xiph"], u=[1.0], v=[2.0])
     response = call(executor, label, request)
     assert not response.success and "miss markers" in response.message
@@ -375,13 +380,13 @@ def test_tracker_labelling_and_reset_services(session, ros_context, start_execut
     request = label.srv_type.Request(names=names, u=[content["markers"][n][0] for n in names],
                                      v=[content["markers"][n][1] for n in names])  # fmt: skip
     assert call(executor, label, request).success
-    publish(frames[:4])  # labelled on the first, tracked on the next three
+    publish(frames[1:5])  # labelled on the first, tracked on the next three
     assert spin_until(executor, lambda: len(markers) == 3, 10.0), len(markers)
     assert call(executor, reset, reset.srv_type.Request(keep_labels=True)).success
-    publish(frames[4:6])  # re-labelled from the last positions, then tracked
+    publish(frames[5:7])  # re-labelled from the last positions, then tracked
     assert spin_until(executor, lambda: len(markers) == 4, 10.0), len(markers)
     assert call(executor, reset, reset.srv_type.Request(keep_labels=False)).success
-    publish(frames[6:8])
+    publish(frames[7:9])
     spin_until(executor, lambda: False, 1.0)
     assert len(markers) == 4  # no labels any more: nothing tracked
     executor.shutdown()

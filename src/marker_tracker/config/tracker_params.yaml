@@ -4,6 +4,8 @@ tracker:
   ros__parameters:
     # config_file: tracker YAML (or the original tool's project JSON)
     # labels_file: labels YAML applied automatically (empty: use the service)
+    auto_label: false  # without labels_file: label automatically when possible
+    auto_label_every: 10  # auto_label: try every n-th frame until labelled
     input_mode: rgbd  # rgbd (one RGBD topic) or separate (color/depth/info)
     rgbd_topic: /camera/rgbd  # input rgbd_msgs/RGBD topic
     color_topic: /camera/camera/color/image_raw  # separate: color image

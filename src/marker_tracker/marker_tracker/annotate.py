@@ -3,7 +3,8 @@
 `annotate(color_bgr, markers, areas)` returns a copy of a bgr8 image with each
 area's rectangle and each marker as a circle coloured by status (green
 detected, yellow predicted, cyan model-corrected; lost markers are not
-drawn) and its name.
+drawn) and its name; `annotate_frame(frame, markers, areas)` the same on an
+RGBD frame of either color encoding.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from rgbd_camera.frames import (
     MARKER_MODEL_CORRECTED,
     MARKER_PREDICTED,
     LabelledMarkers,
+    RgbdFrame,
 )
 
 STATUS_COLORS_BGR = {
@@ -48,3 +50,11 @@ def annotate(
         cv2.putText(image, name, (center[0] + 7, center[1] - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
                     color, 1, cv2.LINE_AA)  # fmt: skip
     return image
+
+
+def annotate_frame(
+    frame: RgbdFrame, markers: LabelledMarkers, areas: Sequence[Area] = ()
+) -> np.ndarray:
+    """`annotate` on a frame's color image (bgr8 or rgb8); returns bgr8."""
+    color = frame.color if frame.color_encoding == "bgr8" else frame.color[..., ::-1]
+    return annotate(color, markers, areas)

@@ -19,6 +19,9 @@
       - [xiph, ster, clavsc]                       # a detection breaking them is refused (a
       - [epic_l, larm_l, styl_r, styl_u]           # swap, a wrong blob); lost markers are found
     rigid_tolerance_m: 0.04                        # again among the free blobs that keep them
+    marker_layout_m:                               # automatic labelling (optional): each marker's
+      xiph: [0.045, 0.0, -0.175]                   # 3D position in one body pose (m, any frame;
+      ...                                          # default: autolabel.DEFAULT_LAYOUT_M)
     tracking_model:                                # 3D correction (optional)
       segments:                                    # root first, parents before children
         - {name: thorax, markers: [xiph, ster, clavsc], translations: xyz, rotations: xyz}
@@ -116,6 +119,7 @@ class TrackerConfig:
     tracking_model: TrackingModelSettings | None = None
     rigid_groups: tuple[tuple[str, ...], ...] = ()
     rigid_tolerance_m: float = 0.04
+    marker_layout_m: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         names = [m for a in self.areas for m in a.markers]
@@ -135,6 +139,12 @@ class TrackerConfig:
                 )
         if self.gating_radius_px <= 0:
             raise ConfigError("gating_radius_px must be positive")
+        unknown = sorted(set(self.marker_layout_m) - set(names))
+        if unknown:
+            raise ConfigError(f"marker_layout_m has markers {unknown} that are in no area")
+        bad = [m for m, p in self.marker_layout_m.items() if len(p) != 3]
+        if bad:
+            raise ConfigError(f"marker_layout_m positions of {bad} are not [x, y, z] (m)")
 
     @property
     def marker_names(self) -> tuple[str, ...]:
@@ -163,12 +173,16 @@ class TrackerConfig:
                 model = TrackingModelSettings.from_dict(model)
             groups = tuple(tuple(str(m) for m in g) for g in content.get("rigid_groups") or ())
             tolerance = float(content.get("rigid_tolerance_m", 0.04))
+            layout = {str(m): tuple(float(c) for c in p)
+                      for m, p in (content.get("marker_layout_m") or {}).items()}  # fmt: skip
             return cls(areas, float(content.get("gating_radius_px", 10.0)), kalman, model,
-                       groups, tolerance)  # fmt: skip
-        except (KeyError, TypeError) as err:
-            raise ConfigError(f"invalid tracker configuration: {err!r}") from err
+                       groups, tolerance, layout)  # fmt: skip
+        except ConfigError:
+            raise
         except TrackingModelError as err:
             raise ConfigError(str(err)) from err
+        except (KeyError, TypeError, ValueError) as err:  # e.g. a non-numeric value
+            raise ConfigError(f"invalid tracker configuration: {err!r}") from err
 
     @classmethod
     def from_original_project(cls, content: dict) -> TrackerConfig:

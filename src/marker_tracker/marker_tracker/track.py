@@ -1,16 +1,20 @@
 """Track the markers of a recorded session offline.
 
-    python -m marker_tracker.track BAG --config tracker.yaml --labels labels.yaml --out OUT
-        [--rgbd-topic /camera/rgbd] [--quiet]
+    python -m marker_tracker.track BAG --config tracker.yaml (--labels labels.yaml | --auto)
+        --out OUT [--annotate-every N] [--rgbd-topic /camera/rgbd] [--quiet]
 
-Reads `rgbd_msgs/RGBD` frames from a rosbag2, labels one frame from the
-labels file (`markers: {name: [u, v]}`, the pixels a user clicks, and
-optionally `frame_number:` of the frame they were clicked on, default the
-first frame; frames before it are not tracked), tracks every following
-frame and writes OUT (a rosbag2) with `/markers` (rgbd_msgs/MarkerArray,
-camera optical frame, stamps and frame numbers of the input frames) and
-`/tracker/timing` (rgbd_msgs/StageTimings). Frames that cannot be used are
-counted and skipped; the summary says how many.
+Reads `rgbd_msgs/RGBD` frames from a rosbag2, labels one frame and tracks
+every following frame. Labels come from the labels file (`markers: {name:
+[u, v]}`, the pixels a user clicks, and optionally `frame_number:` of the
+frame they were clicked on, default the first frame; frames before it are
+not tracked) or, with --auto, from `marker_tracker.autolabel` on the first
+frame it labels unambiguously (the reason is printed when no frame
+qualifies). Writes OUT (a rosbag2) with `/markers` (rgbd_msgs/MarkerArray,
+camera optical frame, stamps and frame numbers of the input frames),
+`/tracker/timing` (rgbd_msgs/StageTimings) and, with --annotate-every N,
+every Nth tracked frame as `/tracker/annotated_image` (sensor_msgs/Image,
+bgr8: areas and markers by status). Frames that cannot be used are counted
+and skipped; the summary says how many.
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from marker_tracker.annotate import annotate_frame
+from marker_tracker.autolabel import AutoLabelError, auto_label
 from marker_tracker.config import ConfigError, TrackerConfig
 from marker_tracker.tracker import MarkerTracker, TrackingError
 
@@ -53,9 +59,16 @@ def read_labels(path: Path) -> Labels:
 
 
 def track_bag(
-    bag: Path, config: TrackerConfig, labels: Labels, out: Path, topic: str, progress: bool
-) -> dict[str, int]:
-    """Track every frame of `bag` into `out`; returns frame counts."""
+    bag: Path,
+    config: TrackerConfig,
+    labels: Labels | None,
+    out: Path,
+    topic: str = "/camera/rgbd",
+    progress: bool = True,
+    annotate_every: int = 0,
+) -> dict[str, int | float]:
+    """Track every frame of `bag` into `out` (labels None: automatic); returns frame
+    counts, the labelled frame's number and the labelling confidence."""
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import StoragePlugin, Writer
     from tqdm import tqdm
@@ -68,7 +81,12 @@ def track_bag(
         raise TrackingError(f"{out} exists; choose another --out")
     typestore = rgbd_typestore()
     backend = conv.RosbagsBackend(typestore)
-    counts = {"frames_in": 0, "frames_tracked": 0, "frames_skipped": 0, "frames_before_labels": 0}
+    counts: dict[str, int | float] = {"frames_in": 0, "frames_tracked": 0, "frames_skipped": 0,
+                                      "frames_before_labels": 0}  # fmt: skip
+    topics = dict(OUTPUT_TOPICS)
+    if annotate_every > 0:
+        topics["/tracker/annotated_image"] = "sensor_msgs/msg/Image"
+    refusal = "no frame"
     with AnyReader([Path(bag)], default_typestore=typestore) as reader:
         connections = [c for c in reader.connections if c.topic == topic]
         if not connections:
@@ -76,7 +94,11 @@ def track_bag(
         total = sum(c.msgcount for c in connections)
         with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
             outputs = {t: writer.add_connection(t, k, typestore=typestore)
-                       for t, k in OUTPUT_TOPICS.items()}  # fmt: skip
+                       for t, k in topics.items()}  # fmt: skip
+
+            def write(name: str, stamp: int, msg: object) -> None:
+                writer.write(outputs[name], stamp, typestore.serialize_cdr(msg, topics[name]))
+
             tracker = None
             messages = reader.messages(connections=connections)
             bar = tqdm(messages, total=total, disable=not progress, unit="frame", mininterval=2.0)
@@ -84,13 +106,15 @@ def track_bag(
                 counts["frames_in"] += 1
                 try:
                     frame = conv.rgbd_from_msg(reader.deserialize(raw, connection.msgtype))
-                    if tracker is None:
-                        if (labels.frame_number is not None
-                                and frame.frame_number < labels.frame_number):  # fmt: skip
+                    if tracker is None or not tracker.labelled:
+                        positions, confidence, refusal = _labels_for(frame, config, labels)
+                        if positions is None:
                             counts["frames_before_labels"] += 1
                             continue
-                        tracker = MarkerTracker(config, frame.intrinsics)
-                        tracker.label(frame, labels.positions)
+                        tracker = tracker or MarkerTracker(config, frame.intrinsics)
+                        tracker.label(frame, positions)
+                        counts["labelled_frame"] = frame.frame_number
+                        counts["label_confidence"] = confidence
                         continue
                     markers, timings = tracker.step(frame)
                 except (conv.ConversionError, TrackingError) as err:
@@ -99,15 +123,34 @@ def track_bag(
                     counts["frames_skipped"] += 1
                     continue
                 stamp = markers.stamp_ns
-                writer.write(outputs["/markers"], stamp, typestore.serialize_cdr(
-                    conv.markers_to_msg(markers, backend), OUTPUT_TOPICS["/markers"]))  # fmt: skip
-                timing = conv.timing_to_msg(StageTiming(
+                write("/markers", stamp, conv.markers_to_msg(markers, backend))
+                write("/tracker/timing", stamp, conv.timing_to_msg(StageTiming(
                     stamp, markers.frame_number, tuple(timings),
-                    np.array(list(timings.values())), markers.frame_id), backend)  # fmt: skip
-                writer.write(outputs["/tracker/timing"], stamp, typestore.serialize_cdr(
-                    timing, OUTPUT_TOPICS["/tracker/timing"]))  # fmt: skip
+                    np.array(list(timings.values())), markers.frame_id), backend))  # fmt: skip
                 counts["frames_tracked"] += 1
+                if annotate_every > 0 and (counts["frames_tracked"] - 1) % annotate_every == 0:
+                    image = annotate_frame(frame, markers, config.areas)
+                    msg = conv.image_to_msg(image, "bgr8", backend, stamp_ns=stamp,
+                                            frame_id=markers.frame_id)  # fmt: skip
+                    write("/tracker/annotated_image", stamp, msg)
+    if "labelled_frame" not in counts:
+        raise TrackingError(f"no frame was labelled ({counts['frames_in']} read): {refusal}")
     return counts
+
+
+def _labels_for(
+    frame: object, config: TrackerConfig, labels: Labels | None
+) -> tuple[dict[str, tuple[float, float]] | None, float, str]:
+    """Labels to start from on this frame, their confidence, and why not when None."""
+    if labels is not None:
+        if labels.frame_number is not None and frame.frame_number < labels.frame_number:
+            return None, 0.0, f"the labels are for frame {labels.frame_number}"
+        return labels.positions, 1.0, ""
+    try:
+        result = auto_label(frame, config)
+    except AutoLabelError as err:
+        return None, 0.0, f"automatic labelling of the last frame: {err}"
+    return result.positions, result.confidence, ""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,21 +158,28 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="track", description=__doc__.splitlines()[0])
     parser.add_argument("bag", type=Path)
     parser.add_argument("--config", type=Path, required=True, help="tracker YAML or project JSON")
-    parser.add_argument("--labels", type=Path, required=True, help="labels YAML")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--labels", type=Path, help="labels YAML")
+    source.add_argument("--auto", action="store_true", help="label automatically")
     parser.add_argument("--out", type=Path, required=True, help="rosbag2 folder to create")
+    parser.add_argument("--annotate-every", type=int, default=0, metavar="N",
+                        help="write every Nth tracked frame annotated (0: none)")  # fmt: skip
     parser.add_argument("--rgbd-topic", default="/camera/rgbd")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     try:
         config = TrackerConfig.load(args.config)
-        counts = track_bag(args.bag, config, read_labels(args.labels), args.out, args.rgbd_topic,
-                           not args.quiet)  # fmt: skip
+        labels = None if args.auto else read_labels(args.labels)
+        counts = track_bag(args.bag, config, labels, args.out, args.rgbd_topic, not args.quiet,
+                           args.annotate_every)  # fmt: skip
     except (ConfigError, TrackingError, OSError) as err:
         print(f"track: {err}", file=sys.stderr)
         return 2
+    how = "automatically" if args.auto else "from the labels"
     print(f"track: {counts['frames_tracked']} of {counts['frames_in']} frames tracked"
           f" ({counts['frames_skipped']} skipped, {counts['frames_before_labels']} before the"
-          f" labelled frame) -> {args.out}")  # fmt: skip
+          f" labelled frame {counts['labelled_frame']}, labelled {how}, confidence"
+          f" {counts['label_confidence']:.2f}) -> {args.out}")  # fmt: skip
     return 0
 
 

@@ -92,6 +92,21 @@ class TrackingSettings:
     model_reset_distance_m: float = 0.03
 
 
+def depth_at(frame: RgbdFrame, u: float, v: float, window_px: int) -> float:
+    """Median of the valid depth pixels (m) around (u, v), the window growing from 3x3
+    up to (2 window_px + 1)^2; NaN outside the image or without valid pixels."""
+    h, w = frame.depth.shape
+    cu, cv = int(np.rint(u)), int(np.rint(v))
+    if not (0 <= cu < w and 0 <= cv < h):
+        return float("nan")
+    for r in range(1, window_px + 1):
+        window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
+        valid = window[window > 0]
+        if valid.size:
+            return float(np.median(valid)) * frame.depth_scale_m
+    return float("nan")
+
+
 class _PixelKalman:
     """Constant-velocity Kalman filters of all markers: state (u, v, du, dv) per frame."""
 
@@ -492,7 +507,7 @@ class MarkerTracker:
             u, v = self._pixels[i]
             if status[i] == MARKER_LOST or np.isnan(u):
                 continue
-            depth = self._depth_at(frame, u, v)
+            depth = depth_at(frame, u, v, self.settings.depth_window_px)
             if np.isnan(depth):
                 continue
             last = self._depth[i]
@@ -504,20 +519,6 @@ class MarkerTracker:
             out[i] = depth
             self._depth[i] = depth
         return out
-
-    def _depth_at(self, frame: RgbdFrame, u: float, v: float) -> float:
-        """Median of the valid depth pixels (m) around (u, v), the window growing from
-        3x3 up to the configured size; NaN outside the image or without valid pixels."""
-        h, w = frame.depth.shape
-        cu, cv = int(np.rint(u)), int(np.rint(v))
-        if not (0 <= cu < w and 0 <= cv < h):
-            return float("nan")
-        for r in range(1, self.settings.depth_window_px + 1):
-            window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
-            valid = window[window > 0]
-            if valid.size:
-                return float(np.median(valid)) * frame.depth_scale_m
-        return float("nan")
 
     def _reacquire(
         self,
@@ -579,7 +580,7 @@ class MarkerTracker:
                 gid = int(global_id[area][index])
                 if gid in claimed:
                     continue
-                depth = self._depth_at(frame, *center)
+                depth = depth_at(frame, *center, self.settings.depth_window_px)
                 if np.isnan(depth):
                     continue
                 point = deproject_pixels(center[None], np.array([depth]), self.intrinsics)[0]

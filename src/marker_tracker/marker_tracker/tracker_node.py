@@ -9,8 +9,12 @@ frame number), `/tracker/annotated_image` (sensor_msgs/Image, every
 `annotated_every`-th frame) and `/tracker/timing` (rgbd_msgs/StageTimings).
 
 Labelling: from `labels_file` on the first frame at or after its
-`frame_number`, or through the service `/tracker/label_markers`
-(rgbd_msgs/LabelMarkers, on the latest frame). `/tracker/reset`
+`frame_number`; with `auto_label`, by `marker_tracker.autolabel` on the
+first frame it labels unambiguously (tried every `auto_label_every`-th
+frame until then); or through the service `/tracker/label_markers`
+(rgbd_msgs/LabelMarkers on the latest frame: pixel positions, or
+`automatic`, which answers with the labels and their confidence or the
+reason of the refusal). `/tracker/reset`
 (rgbd_msgs/ResetTracker) restarts tracking, keeping the labels (from the
 last positions) or not. Frames are tracked on a worker thread from a
 one-frame mailbox: when tracking falls behind, the older frame is dropped
@@ -29,7 +33,8 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
-from marker_tracker.annotate import annotate
+from marker_tracker.annotate import annotate_frame
+from marker_tracker.autolabel import AutoLabelError, auto_label
 from marker_tracker.config import ConfigError, TrackerConfig
 from marker_tracker.track import Labels, read_labels
 from marker_tracker.tracker import MarkerTracker, TrackingError
@@ -56,6 +61,8 @@ class TrackerNodeSettings:
 
     config_file: str = setting("", "tracker YAML (or the original tool's project JSON)")
     labels_file: str = setting("", "labels YAML applied automatically (empty: use the service)")
+    auto_label: bool = setting(False, "without labels_file: label automatically when possible")
+    auto_label_every: int = setting(10, "auto_label: try every n-th frame until labelled")
     input_mode: str = setting("rgbd", "rgbd (one RGBD topic) or separate (color/depth/info)")
     rgbd_topic: str = setting("/camera/rgbd", "input rgbd_msgs/RGBD topic")
     color_topic: str = setting("/camera/camera/color/image_raw", "separate: color image")
@@ -229,6 +236,16 @@ class TrackerNode(Node):
                 self.labels.frame_number is None or frame.frame_number >= self.labels.frame_number
             ):
                 self.tracker.label(frame, self.labels.positions)
+            elif self.labels is None and self._auto_label_due():
+                try:
+                    result = auto_label(frame, self.config)
+                except AutoLabelError as err:
+                    self.problems.report("not_labelled", f"automatic labelling: {err}")
+                    return
+                self.tracker.label(frame, result.positions)
+                self.labels = Labels(result.positions, frame.frame_number)
+                self.get_logger().info(f"labelled automatically on frame {frame.frame_number}"
+                                       f" (confidence {result.confidence:.2f})")  # fmt: skip
             return
         start = time.perf_counter()
         markers, timings = self.tracker.step(frame)
@@ -241,8 +258,7 @@ class TrackerNode(Node):
         self.counts["tracked"] += 1
         s = self.settings
         if s.publish_annotated and self.counts["tracked"] % max(s.annotated_every, 1) == 0:
-            color = frame.color if frame.color_encoding == "bgr8" else frame.color[..., ::-1]
-            image = annotate(color, markers, self.config.areas)
+            image = annotate_frame(frame, markers, self.config.areas)
             self.image_pub.publish(conv.image_to_msg(image, "bgr8", self.backend,
                 stamp_ns=frame.stamp_ns, frame_id=frame.frame_id))  # fmt: skip
 
@@ -250,9 +266,7 @@ class TrackerNode(Node):
 
     def _on_label(self, request: object, response: object) -> object:
         if request.automatic:
-            response.success = False
-            response.message = "automatic labelling is not available yet; give pixel positions"
-            return response
+            return self._label_automatically(response)
         names, u, v = list(request.names), list(request.u), list(request.v)
         if not (len(names) == len(u) == len(v)) or not names:
             response.success = False
@@ -275,6 +289,35 @@ class TrackerNode(Node):
             [p[0] for p in positions.values()],
             [p[1] for p in positions.values()],
         )
+        return response
+
+    def _auto_label_due(self) -> bool:
+        s = self.settings
+        return s.auto_label and self.counts["received"] % max(s.auto_label_every, 1) == 0
+
+    def _label_automatically(self, response: object) -> object:
+        """Automatic labels of the latest frame, applied on the next one."""
+        frame = self._latest
+        if frame is None:
+            response.success = False
+            response.message = "no frame received yet"
+            return response
+        try:
+            result = auto_label(frame, self.config)
+        except AutoLabelError as err:
+            response.success = False
+            response.message = f"automatic labelling refused frame {frame.frame_number}: {err}"
+            return response
+        with self._lock:
+            self._pending_labels = result.positions
+        self.labels = Labels(result.positions, frame.frame_number)
+        response.success = True
+        response.confidence = result.confidence
+        response.message = (f"labelled frame {frame.frame_number} automatically (confidence"
+                            f" {result.confidence:.2f}); applied on the next frame")  # fmt: skip
+        response.names = list(result.positions)
+        response.u = [p[0] for p in result.positions.values()]
+        response.v = [p[1] for p in result.positions.values()]
         return response
 
     def _on_reset(self, request: object, response: object) -> object:

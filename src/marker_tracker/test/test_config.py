@@ -71,6 +71,9 @@ def test_original_project_json(tmp_path):
             ),
             "distinct axes",
         ),
+        (lambda c: c.update(marker_layout_m={"M1": [0, 0, 0]}), r"\['M1'\] that are in no area"),
+        (lambda c: c.update(marker_layout_m={"xiph": [0, 0]}), r"\['xiph'\] are not \[x, y, z\]"),
+        (lambda c: c.update(marker_layout_m={"xiph": [0, "a", 0]}), "invalid tracker config"),
     ],
 )
 def test_bad_configurations(edit, match):
