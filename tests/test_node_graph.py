@@ -509,7 +509,8 @@ def test_validation_of_the_recorded_run_agrees_with_an_independent_recount(
             j = gt.names.index(name)
             if gt.status[j] != 1 or markers.status[i] != 1:
                 continue
-            nearest = int(np.argmin(np.linalg.norm(gt.pixels - markers.pixels[i], axis=1)))
+            distances = np.linalg.norm(gt.pixels - markers.pixels[i], axis=1)
+            nearest = int(np.argmin(np.where(gt.status == 1, distances, np.inf)))
             if nearest != j:
                 swaps += 1
             elif np.isfinite(markers.positions_m[i]).all():

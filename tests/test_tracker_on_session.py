@@ -76,7 +76,8 @@ def upper_errors(tracker, results):
                 continue
             detected += 1
             distances = np.linalg.norm(true_pixels - markers.pixels[i], axis=1)
-            swaps += int(np.argmin(distances) != i)
+            hidden = truth.status[order] != MARKER_DETECTED  # no blob to be swapped onto
+            swaps += int(np.argmin(np.where(hidden, np.inf, distances)) != i)
             pixel_errors.append(distances[i])
             if not np.isnan(markers.positions_m[i]).any():
                 point_errors.append(markers.positions_m[i] - true_points[i])
@@ -189,7 +190,9 @@ def forearm_counts(tracker, results):
             seen += 1
             if markers.status[i] != MARKER_DETECTED:
                 continue
-            nearest = np.argmin(np.linalg.norm(truth.pixels[order] - markers.pixels[i], axis=1))
+            distances = np.linalg.norm(truth.pixels[order] - markers.pixels[i], axis=1)
+            hidden = truth.status[order] != MARKER_DETECTED  # no blob to be swapped onto
+            nearest = np.argmin(np.where(hidden, np.inf, distances))
             if nearest == i:
                 detected += 1
             else:
@@ -214,8 +217,9 @@ def track(out, frames, truth, config):
 
 
 def test_rigid_groups_recover_the_forearm_markers_with_fewer_swaps(easy_session):
-    """The rigid-group check and re-acquisition against the same tracker without them:
-    forearm availability must at least double and swaps must not grow."""
+    """The rigid-group check, confirmation and re-acquisition against the same tracker
+    without them: forearm availability must at least double, with no swap at all (measured:
+    0.26/0.21/0.19/0.09 and 21 swaps without, 0.93/1.0/0.93/1.0 and 0 with)."""
     out, (frames, truth) = easy_session
     config = TrackerConfig.load(out / "tracker.yaml")
     assert config.rigid_groups  # the session's configuration has the four segments
@@ -224,7 +228,7 @@ def test_rigid_groups_recover_the_forearm_markers_with_fewer_swaps(easy_session)
     availability, swaps = forearm_counts(with_groups, results)
     plain_availability, plain_swaps = forearm_counts(without, plain)
     assert availability >= max(2 * plain_availability, 0.5), (availability, plain_availability)
-    assert swaps <= plain_swaps, (swaps, plain_swaps)
+    assert swaps == 0 < plain_swaps, (swaps, plain_swaps)
     assert with_groups.reacquired > 0
     _, _, upper_availability, upper_swaps = upper_errors(with_groups, results)
     assert upper_swaps == 0 and upper_availability >= BOUNDS["easy"]["availability"]

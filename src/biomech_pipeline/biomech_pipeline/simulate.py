@@ -625,7 +625,7 @@ def _tracker_config(names: tuple[str, ...], pixels: np.ndarray) -> dict:
         "areas": areas,
         "gating_radius_px": 10.0,
         "rigid_groups": [list(g) for g in RIGID_GROUPS],
-        "rigid_tolerance_m": 0.04,
+        "rigid_tolerance_m": 0.02,
     }
 
 

@@ -190,6 +190,7 @@ def marker_truth_metrics(run: RunData) -> tuple[dict, list[dict]]:
             if markers.status[i] != 1:
                 continue
             distances = np.linalg.norm(truth.pixels[order] - markers.pixels[i], axis=1)
+            distances[truth.status[order] != 1] = np.inf  # a hidden marker has no blob to take
             if np.argmin(distances) != i:
                 swaps += 1
                 continue

@@ -18,7 +18,7 @@
     rigid_groups:                                  # markers keeping their 3D distances (optional):
       - [xiph, ster, clavsc]                       # a detection breaking them is refused (a
       - [epic_l, larm_l, styl_r, styl_u]           # swap, a wrong blob); lost markers are found
-    rigid_tolerance_m: 0.04                        # again among the free blobs that keep them
+    rigid_tolerance_m: 0.02                        # again among the free blobs that keep them
     marker_layout_m:                               # automatic labelling (optional): each marker's
       xiph: [0.045, 0.0, -0.175]                   # 3D position in one body pose (m, any frame;
       ...                                          # default: autolabel.DEFAULT_LAYOUT_M)
@@ -118,7 +118,7 @@ class TrackerConfig:
     kalman: KalmanSettings = field(default_factory=KalmanSettings)
     tracking_model: TrackingModelSettings | None = None
     rigid_groups: tuple[tuple[str, ...], ...] = ()
-    rigid_tolerance_m: float = 0.04
+    rigid_tolerance_m: float = 0.02
     marker_layout_m: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -172,7 +172,7 @@ class TrackerConfig:
             if model is not None:
                 model = TrackingModelSettings.from_dict(model)
             groups = tuple(tuple(str(m) for m in g) for g in content.get("rigid_groups") or ())
-            tolerance = float(content.get("rigid_tolerance_m", 0.04))
+            tolerance = float(content.get("rigid_tolerance_m", 0.02))
             layout = {str(m): tuple(float(c) for c in p)
                       for m, p in (content.get("marker_layout_m") or {}).items()}  # fmt: skip
             return cls(areas, float(content.get("gating_radius_px", 10.0)), kalman, model,

@@ -8,7 +8,10 @@ distances from the first frame where all its markers are measured, then
 frame: repeatedly the marker breaking the most distances (by more than the
 tolerance) among the measured ones of its group; when two measured markers
 only disagree with each other, the one that jumped farther from its last
-accepted position. Positions in metres, camera frame; NaN = not measured.
+accepted position. `confirmed(i, measured)`: whether a marker has another
+measured marker in one of its learned groups (what a marker coming back
+after an occlusion needs before it is believed). Positions in metres, camera
+frame; NaN = not measured.
 """
 
 from __future__ import annotations
@@ -61,3 +64,13 @@ class RigidGroups:
                 refused.append(int(group[culprit]))
                 active.remove(culprit)
         return refused
+
+    def confirmed(self, index: int, measured: np.ndarray) -> bool | None:
+        """True when another measured marker shares a learned group with `index` (its
+        distances were just checked by `violators`), False when none does, None when
+        `index` is in no learned group (nothing to check it against)."""
+        groups = [g for g, ref in zip(self.groups, self.reference, strict=True)
+                  if ref is not None and index in g]  # fmt: skip
+        if not groups:
+            return None
+        return any(measured[m] for g in groups for m in g if m != index)

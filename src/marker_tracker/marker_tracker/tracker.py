@@ -16,6 +16,14 @@
   grows from 3x3 until it holds valid pixels); 3D positions
   come from deprojection with the color intrinsics.
 
+With rigid groups (`marker_tracker.rigidity`): a detection that breaks its
+group's 3D distances is refused, and a marker unseen for
+`confirm_after_unseen` frames that snaps onto a blob again is believed only
+when another measured marker of its group agrees — alone, it may have
+snapped onto a neighbour's blob (e.g. the lateral forearm marker onto the
+ulnar styloid's after the forearm was hidden), so it stays PREDICTED until a
+witness is back. Lost markers are then searched among the free blobs.
+
 3D correction (paper §2.2.4), when the configuration has a tracking model:
 the model is built from the first frame where every marker was detected
 with a depth; then every frame its EKF takes the detected markers' 3D
@@ -78,7 +86,10 @@ class TrackingSettings:
     largest accepted depth jump (m), accepted anyway after max_rejected_depths frames;
     3D correction: gate (px) of the second gating around model reprojections,
     largest distance (px) of a detected marker from the model's prediction, and the
-    model-to-detection median distance (m) that restarts the EKF."""
+    model-to-detection median distance (m) that restarts the EKF; confirm_after_unseen:
+    with rigid groups, a marker unseen for this many frames that snaps onto a blob again
+    is believed only when another measured marker of its group agrees (else it stays
+    PREDICTED: a lone marker coming back may have snapped onto a neighbour's blob)."""
 
     lost_after: int = 30
     flow_window_px: int = 15
@@ -90,6 +101,7 @@ class TrackingSettings:
     model_gate_px: float = 15.0
     model_reject_px: float = 12.0
     model_reset_distance_m: float = 0.03
+    confirm_after_unseen: int = 3
 
 
 def depth_at(frame: RgbdFrame, u: float, v: float, window_px: int) -> float:
@@ -341,6 +353,7 @@ class MarkerTracker:
             for _, loser in contenders[1:]:
                 estimate[loser] = np.nan
         status = np.full(n, MARKER_LOST, dtype=np.uint8)
+        unseen_before = self._unseen.copy()
         for i in range(n):
             if detected[i]:
                 self._pixels[i] = estimate[i]
@@ -359,7 +372,8 @@ class MarkerTracker:
         depth_m = self._lookup_depth(frame, status)
         positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
         if self._rigid is not None:
-            positions = self._check_rigidity(frame, status, positions, flow, kalman)
+            positions = self._check_rigidity(frame, status, positions, flow, kalman,
+                                             unseen_before)  # fmt: skip
             positions = self._reacquire(frame, blobs, global_id, status, positions)
         t4 = time.perf_counter()
         if self._model_order is not None:
@@ -393,24 +407,36 @@ class MarkerTracker:
         positions: np.ndarray,
         flow: np.ndarray,
         kalman: np.ndarray,
+        unseen_before: np.ndarray,
     ) -> np.ndarray:
-        """Refuse detections that break their rigid group's 3D distances (module doc)."""
+        """Refuse detections that break their rigid group's 3D distances, and markers back
+        from an occlusion that no measured group member confirms (module doc)."""
         measured = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
         self._rigid.learn(positions, measured)
         refused = self._rigid.violators(positions, measured, self._last_positions)
-        for i in refused:
+        kept = measured.copy()
+        kept[refused] = False
+        returning = (status == MARKER_DETECTED) & (
+            unseen_before >= self.settings.confirm_after_unseen
+        )
+        returning[refused] = False
+        unconfirmed = []
+        for i in np.flatnonzero(returning):
+            verdict = self._rigid.confirmed(int(i), kept)
+            if verdict is not None and not (kept[i] and verdict):  # no depth, or no witness
+                unconfirmed.append(int(i))
+        kept[unconfirmed] = False
+        for i in refused + unconfirmed:
             status[i] = MARKER_PREDICTED
-            self._unseen[i] = 1
+            self._unseen[i] = unseen_before[i] + 1 if i in unconfirmed else 1
             self._pixels[i] = flow[i] if np.isfinite(flow[i]).all() else kalman[i]
             self.rigidity_refusals += 1
-        if refused:
-            which = np.array(refused)
+        if refused or unconfirmed:
+            which = np.array(refused + unconfirmed)
             depth = self._lookup_depth(frame, status, which)
             positions[which] = deproject_pixels(self._pixels[which], depth[which],
                                                 self.intrinsics)  # fmt: skip
-        accepted = measured.copy()
-        accepted[refused] = False
-        self._last_positions[accepted] = positions[accepted]
+        self._last_positions[kept] = positions[kept]
         return positions
 
     def _claimed_blobs(
