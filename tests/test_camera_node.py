@@ -134,6 +134,11 @@ def test_bad_camera_parameters_fail_at_start_up(start_executable):
     assert camera.process.wait(timeout=30) == 2
     camera.stop()
     assert "source 'kinect'" in camera.output
+    camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p", "source:=synthetic",
+                              "-p", "wait_for_topic:=/markers")  # fmt: skip
+    assert camera.process.wait(timeout=30) == 2
+    camera.stop()
+    assert "wait_for_topic '/markers' is not an output" in camera.output
 
 
 def test_tracker_on_realsense_topics_from_an_sdk_recording(tmp_path, collector, start_executable):
@@ -166,10 +171,12 @@ def test_tracker_on_realsense_topics_from_an_sdk_recording(tmp_path, collector, 
     collector.node.create_subscription(backend.message_class("rgbd_msgs/msg/MarkerArray"),
                                        "/markers", markers.append, 10)  # fmt: skip
     spin_until(collector.executor, lambda: collector.node.count_publishers("/markers") > 0, 30.0)
+    # streaming starts once both the collector and the tracker subscribe to the color topic
     camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p",
                               "source:=realsense_file", "-p", f"path:={tmp_path / 'session.bag'}",
-                              "-p", "rate_hz:=15.0",
-                              "-p", "wait_for_subscriber_s:=20.0")  # fmt: skip
+                              "-p", "rate_hz:=15.0", "-p", "wait_for_subscriber_s:=30.0",
+                              "-p", "wait_for_topic:=/camera/camera/color/image_raw",
+                              "-p", "wait_for_count:=2")  # fmt: skip
     spin_until(collector.executor, lambda: camera.process.poll() is not None, 120.0)
     spin_until(collector.executor, lambda: False, 1.0)
     assert camera.stop() == 0 and tracker.stop() == 0, tracker.output[-2000:]

@@ -94,6 +94,11 @@ class CameraNode(Node):
                 "depth_info": self.create_publisher(
                     info, f"{COMPAT_PREFIX}/aligned_depth_to_color/camera_info", depth_qos),
             }  # fmt: skip
+        outputs = {p.topic_name: p for p in (self.rgbd_pub, *self.compat_pubs.values())}
+        if self.settings.wait_for_topic not in outputs:
+            raise NodeConfigError(f"wait_for_topic {self.settings.wait_for_topic!r} is not an"
+                                  f" output; outputs: {', '.join(outputs)}")  # fmt: skip
+        self._watched = outputs[self.settings.wait_for_topic]
         self.backend = conv.RclpyBackend()
         self.problems = ProblemLog(self)
         self.counts = {"published": 0, "source_gaps": 0, "connection_attempts": 0}
@@ -124,7 +129,8 @@ class CameraNode(Node):
                 self.context.try_shutdown()
             return
         deadline = time.monotonic() + self.settings.wait_for_subscriber_s
-        while self.rgbd_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        while (self._watched.get_subscription_count() < self.settings.wait_for_count
+               and time.monotonic() < deadline):  # fmt: skip
             if self._stop.wait(0.05):
                 source.close()
                 return

@@ -44,8 +44,10 @@ class CameraSettings:
     frame_id: str = setting("camera_color_optical_frame", "optical frame of the color stream")
     retry_period_s: float = setting(2.0, "realsense: wait between connection attempts (s)")
     wait_for_subscriber_s: float = setting(
-        0.0, "wait up to this long for a /camera/rgbd subscriber before streaming (s)"
+        0.0, "wait up to this long for wait_for_count subscribers of wait_for_topic (s)"
     )
+    wait_for_topic: str = setting("/camera/rgbd", "the output topic wait_for_subscriber_s watches")
+    wait_for_count: int = setting(1, "subscribers of wait_for_topic to wait for")
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
