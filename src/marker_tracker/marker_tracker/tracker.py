@@ -113,9 +113,10 @@ def depth_at(frame: RgbdFrame, u: float, v: float, window_px: int) -> float:
         return float("nan")
     for r in range(1, window_px + 1):
         window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
-        valid = window[window > 0]
+        valid = np.sort(window[window > 0])  # the median of a few values: sort beats np.median
         if valid.size:
-            return float(np.median(valid)) * frame.depth_scale_m
+            middle = (float(valid[(valid.size - 1) // 2]) + float(valid[valid.size // 2])) / 2
+            return middle * frame.depth_scale_m
     return float("nan")
 
 
@@ -163,6 +164,8 @@ class MarkerTracker:
         self.settings = settings or TrackingSettings()
         self.names = config.marker_names
         self._area_of = [i for i, a in enumerate(config.areas) for _ in a.markers]
+        self._members_of_area = [np.flatnonzero(np.array(self._area_of) == k)
+                                 for k in range(len(config.areas))]  # fmt: skip
         n = len(self.names)
         self._kalman = _PixelKalman(n, config.kalman.process_noise,
                                     config.kalman.measurement_noise)  # fmt: skip
@@ -211,20 +214,13 @@ class MarkerTracker:
 
     @staticmethod
     def _global_blob_ids(blobs: list[Blobs], tolerance_px: float = 1.0) -> list[np.ndarray]:
-        """An id per blob of each area; blobs within tolerance_px share one id."""
-        centers: list[np.ndarray] = []
-        ids = []
-        for area_blobs in blobs:
-            area_ids = np.empty(area_blobs.centers.shape[0], dtype=int)
-            for j, c in enumerate(area_blobs.centers):
-                match = next((k for k, other in enumerate(centers)
-                              if np.linalg.norm(other - c) <= tolerance_px), None)  # fmt: skip
-                if match is None:
-                    centers.append(c)
-                    match = len(centers) - 1
-                area_ids[j] = match
-            ids.append(area_ids)
-        return ids
+        """An id per blob of each area; blobs within tolerance_px share one id (the first's)."""
+        centers = np.concatenate([b.centers for b in blobs]) if blobs else np.zeros((0, 2))
+        ids = np.arange(centers.shape[0])
+        if centers.shape[0] > 1:
+            close = np.linalg.norm(centers[:, None] - centers[None], axis=2) <= tolerance_px
+            ids = np.argmax(close, axis=1)  # the first blob within the tolerance (maybe itself)
+        return np.split(ids, np.cumsum([b.centers.shape[0] for b in blobs])[:-1])
 
     def _gray_image(self, frame: RgbdFrame) -> np.ndarray:
         code = cv2.COLOR_BGR2GRAY if frame.color_encoding == "bgr8" else cv2.COLOR_RGB2GRAY
@@ -335,17 +331,23 @@ class MarkerTracker:
         global_id = self._global_blob_ids(blobs)
         claims: dict[int, list[tuple[float, int]]] = {}
         estimate = np.full((n, 2), np.nan)
-        for i in range(n):
-            area = self._area_of[i]
-            snapped = []
-            for guess in (flow[i], kalman[i]):
-                index, distance = self._snap(guess, blobs[area])
-                if index >= 0:
-                    snapped.append((distance, index))
-            if snapped:
-                distance, index = min(snapped)
-                claims.setdefault(global_id[area][index], []).append((distance, i))
-                estimate[i] = blobs[area].centers[index]
+        for area, members in enumerate(self._members_of_area):
+            centers = blobs[area].centers
+            if not centers.shape[0]:
+                continue
+            # both guesses (optical flow, Kalman) of every marker of the area at once
+            guesses = np.concatenate([flow[members], kalman[members]])
+            distances = np.linalg.norm(guesses[:, None] - centers[None], axis=2)
+            distances[np.isnan(distances)] = np.inf
+            nearest = np.argmin(distances, axis=1)
+            gap = distances[np.arange(len(guesses)), nearest]
+            for k, i in enumerate(members):
+                options = [(gap[g], nearest[g]) for g in (k, k + len(members))
+                           if gap[g] <= self.config.gating_radius_px]  # fmt: skip
+                if options:
+                    distance, index = min(options)
+                    claims.setdefault(global_id[area][index], []).append((float(distance), i))
+                    estimate[i] = centers[index]
         detected = np.zeros(n, dtype=bool)
         for contenders in claims.values():
             contenders.sort()
@@ -561,6 +563,7 @@ class MarkerTracker:
         distances; the most markers, then the smallest mean error, win."""
         rigid = self._rigid
         claimed: set[int] | None = None  # found once a group needs it: most frames do not
+        area_points: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per area, this frame
         for k, group in enumerate(rigid.groups):
             reference = rigid.reference[k]
             if reference is None or len(group) < 3:
@@ -572,7 +575,8 @@ class MarkerTracker:
                 continue
             if claimed is None:
                 claimed = self._claimed_blobs(blobs, global_id, status)
-            candidates = self._free_blobs(frame, blobs, global_id, claimed, group, missing)
+            candidates = self._free_blobs(frame, blobs, global_id, claimed, group, missing,
+                                          area_points)  # fmt: skip
             best = self._best_assignment(reference, positions[group], found, missing, candidates)
             for b, (gid, center, point, depth) in best.items():
                 i = group[b]
@@ -596,22 +600,25 @@ class MarkerTracker:
         claimed: set[int],
         group: np.ndarray,
         missing: list[int],
+        area_points: dict[int, tuple[np.ndarray, np.ndarray]],
     ) -> dict[int, list[tuple]]:
-        """For each missing marker, (global id, pixel, 3D point, depth) of its area's free blobs."""
+        """For each missing marker, (global id, pixel, 3D point, depth) of its area's free
+        blobs; each area's blob depths and points are computed once per frame (area_points)."""
         out: dict[int, list[tuple]] = {}
         for b in missing:
             area = self._area_of[group[b]]
-            entries = []
-            for index, center in enumerate(blobs[area].centers):
-                gid = int(global_id[area][index])
-                if gid in claimed:
-                    continue
-                depth = depth_at(frame, *center, self.settings.depth_window_px)
-                if np.isnan(depth):
-                    continue
-                point = deproject_pixels(center[None], np.array([depth]), self.intrinsics)[0]
-                entries.append((gid, center, point, depth))
-            out[b] = entries
+            if area not in area_points:
+                centers = blobs[area].centers
+                depth = np.array([depth_at(frame, u, v, self.settings.depth_window_px)
+                                  for u, v in centers])  # fmt: skip
+                points = (deproject_pixels(centers, depth, self.intrinsics) if depth.size
+                          else np.zeros((0, 3)))  # fmt: skip
+                area_points[area] = (depth, points)
+            depth, points = area_points[area]
+            out[b] = [(int(global_id[area][index]), center, points[index], depth[index])
+                      for index, center in enumerate(blobs[area].centers)
+                      if int(global_id[area][index]) not in claimed
+                      and np.isfinite(depth[index])]  # fmt: skip
         return out
 
     def _best_assignment(
