@@ -23,7 +23,9 @@ resampled to the reference rate; time alignment by the shared trigger (`start_ns
 registration = the rigid transform camera -> lab fitted on the first
 synchronized frames (`--registration-frames`), its inverse brings the
 reference into the camera frame, where errors split into image plane (x, y)
-and depth (z); Bland-Altman per axis and RMSE by depth bin; joint angles,
+and depth (z); Bland-Altman per axis and RMSE by depth bin; against the
+ground truth, label swaps, availability and the frames a marker takes to be
+found again after an occlusion; joint angles,
 torques and muscle forces of every pair of runs (the second interpolated at
 the first's times, start-up left out) and of each run against the ground
 truth; cycle mean ± SD plots per run; per-stage timing and end-to-end
@@ -228,8 +230,45 @@ def marker_truth_metrics(run: RunData) -> tuple[dict, list[dict]]:
         },
         "label_swaps": swaps,
         "availability": {r["marker"]: r["availability"] for r in rows},
+        "recovery_frames": recovery_frames(run),
     }
     return metrics, rows
+
+
+def recovery_frames(run: RunData) -> dict:
+    """Frames from a marker's reappearance (ground truth: hidden, then visible again) to
+    its first correct detection (DETECTED, nearest visible true marker); an occlusion that
+    ends before the marker is found again counts as unrecovered."""
+    pending: dict[str, int] = {}
+    was_visible: dict[str, bool] = {}
+    recoveries: list[int] = []
+    unrecovered = 0
+    for number, (_, markers) in sorted(run.markers.items()):
+        truth = run.truth_markers.get(number)
+        if truth is None:
+            continue
+        order = [truth.names.index(n) for n in markers.names]
+        visible_truth = truth.status[order] == 1
+        for i, name in enumerate(markers.names):
+            visible = bool(visible_truth[i])
+            if visible and was_visible.get(name) is False:
+                pending[name] = number  # back in view
+            if not visible and name in pending:
+                del pending[name]
+                unrecovered += 1
+            was_visible[name] = visible
+            if name in pending and markers.status[i] == 1:
+                distances = np.linalg.norm(truth.pixels[order] - markers.pixels[i], axis=1)
+                if np.argmin(np.where(visible_truth, distances, np.inf)) == i:
+                    recoveries.append(number - pending.pop(name))
+    values = np.array(recoveries, dtype=np.float64)
+    return {
+        "episodes": len(recoveries) + unrecovered + len(pending),
+        "median": float(np.median(values)) if values.size else float("nan"),
+        "p95": float(np.percentile(values, 95)) if values.size else float("nan"),
+        "max": int(values.max()) if values.size else 0,
+        "unrecovered": unrecovered + len(pending),
+    }
 
 
 def reference_comparison(run: RunData, session: Path, frames: int, offset: str) -> dict:
@@ -683,6 +722,10 @@ def _report(m: dict, figures: list[str]) -> str:
             f" 3.32 mm |"
         )
         lines.append(f"| label swaps | {truth['label_swaps']} | — |")
+        rec = truth["recovery_frames"]
+        lines.append(f"| frames to re-find a marker back in view (median / p95 / max;"
+                     f" episodes, unrecovered) | {_fmt(rec['median'])} / {_fmt(rec['p95'])} /"
+                     f" {rec['max']} ({rec['episodes']}, {rec['unrecovered']}) | — |")  # fmt: skip
     r = ref["rmse_mm"]
     lines.append(
         f"| marker RMSE vs reference C3D (all / image plane / depth) | {_fmt(r['all'])}"
@@ -820,6 +863,9 @@ def summary(m: dict) -> str:
             )
         )
         rows.append(("label swaps", str(truth["label_swaps"]), ""))
+        rec = truth["recovery_frames"]
+        rows.append(("frames to re-find a marker (median / max)",
+                     f"{_fmt(rec['median'])} / {rec['max']}", ""))  # fmt: skip
     rows.append(("marker RMSE vs reference C3D", _fmt(ref["rmse_mm"]["all"], " mm"), "3.32 mm"))
     if joints:
         rows.append(

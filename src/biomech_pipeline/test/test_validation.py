@@ -139,3 +139,27 @@ def test_cycle_figures_of_every_run(tmp_path):
                        "muscle_force_cycles.png"]  # fmt: skip
     assert all((tmp_path / f).stat().st_size > 10_000 for f in written)
     assert _cycle_figures(plt, tmp_path, [_series("rgbd", t[:60])], None) == []  # < 2 cycles
+
+
+def test_recovery_frames_by_hand():
+    """Marker a: visible 0-4, hidden 5-7, back at 8, tracked PREDICTED 8-9 and DETECTED from
+    10 (2 frames); marker b: hidden at 3-4, back at 5 but never found before the end."""
+    from types import SimpleNamespace
+
+    from biomech_pipeline.validate import recovery_frames
+    from rgbd_camera.frames import LabelledMarkers
+
+    def markers(number, pixels, status):
+        return LabelledMarkers(number, number, ("a", "b"), np.array(pixels, dtype=float),
+                               np.zeros((2, 3)), np.array(status, dtype=np.uint8),
+                               np.ones(2, np.float32))  # fmt: skip
+
+    tracked, truth = {}, {}
+    for n in range(13):
+        a_visible, b_visible = not 5 <= n <= 7, not 3 <= n <= 4
+        truth[n] = markers(n, [[10, 10], [50, 50]], [int(a_visible), int(b_visible)])
+        a_status = 1 if (n <= 4 or n >= 10) else 2
+        b_status = 1 if n <= 2 else 2
+        tracked[n] = (0, markers(n, [[10, 10], [50, 50]], [a_status, b_status]))
+    result = recovery_frames(SimpleNamespace(markers=tracked, truth_markers=truth))
+    assert result == {"episodes": 2, "median": 2.0, "p95": 2.0, "max": 2, "unrecovered": 1}
