@@ -317,7 +317,7 @@ def reference_comparison(run: RunData, session: Path, frames: int, offset: str) 
     depth = ref_in_camera[..., 2]
     bins = {}
     for low in np.arange(0.6, 1.6, 0.2):
-        inside = (depth >= low) & (depth < low + 0.2)
+        inside = (depth >= low) & (depth < low + 0.2) & np.isfinite(error).all(axis=-1)
         if inside.sum() > 10:
             bins[f"{low:.1f}-{low + 0.2:.1f} m"] = 1000 * rmse(
                 np.linalg.norm(error[inside], axis=1), 0.0
