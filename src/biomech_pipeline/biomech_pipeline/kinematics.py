@@ -13,6 +13,12 @@ marker must not drag the model away); when the markers are `restart_m` (RMS,
 outliers included) away from that prediction for `restart_frames` frames in
 a row, the filter restarts from a least-squares fit. Both are
 counted (`outliers`, `restarts`).
+
+A DoF that no measured marker observes (none on its segment or the segments
+it carries, e.g. pronation while the radial styloid is hidden) is held at
+its last observed value with zero velocity and acceleration once that lasts
+`hold_after_frames` frames: the EKF alone would extrapolate the last velocity
+through the whole occlusion (counted: `held_frames`, DoF-frames).
 """
 
 from __future__ import annotations
@@ -35,7 +41,8 @@ class IkSettings:
     factor); error_factor = initial state variance; min_markers to initialize;
     outlier_m: largest distance (m) of a marker from its predicted position, for at
     most outlier_frames frames in a row;
-    restart_m / restart_frames: prediction error RMS (m) and run length that restart the EKF.
+    restart_m / restart_frames: prediction error RMS (m) and run length that restart the EKF;
+    hold_after_frames: frames without an observing marker before a DoF is held.
 
     noise_factor 1e-8 gave the lowest angle error on 60 RPM motion with 2 mm
     marker noise (mean RMSE 1.2 deg vs 1.4 at 1e-10, 2.0 at 1e-7, 4.7 at 1e-6):
@@ -50,6 +57,7 @@ class IkSettings:
     outlier_frames: int = 3
     restart_m: float = 0.02
     restart_frames: int = 5
+    hold_after_frames: int = 3
 
     def __post_init__(self) -> None:
         if self.rate_hz <= 0 or self.noise_factor <= 0 or self.error_factor <= 0:
@@ -84,8 +92,12 @@ class MarkerIK:
         self._diverging = 0
         self._innovation_rms: float | None = None
         self._refused = np.zeros(len(model.names.technical_markers), dtype=int)
+        self._observers = _dof_observers(model)
+        self._unobserved = np.zeros(model.nq, dtype=int)
+        self._held = np.zeros(model.nq)
         self.outliers = 0
         self.restarts = 0
+        self.held_frames = 0
 
     @property
     def initialized(self) -> bool:
@@ -139,13 +151,18 @@ class MarkerIK:
         )
         self._last_frame = frame_number
         self._check_divergence(measured)
-        return JointState(
-            frame_number=frame_number,
-            q=self._q.to_array().copy(),
-            qdot=self._qdot.to_array().copy(),
-            qddot=self._qddot.to_array().copy(),
-            markers_used=valid,
-        )
+        q, qdot, qddot = self._q.to_array().copy(), self._qdot.to_array().copy(), \
+            self._qddot.to_array().copy()  # fmt: skip
+        seen = ~np.isnan(markers_m).any(axis=1)
+        observed = np.array([seen[o].any() for o in self._observers])
+        self._unobserved = np.where(observed, 0, self._unobserved + 1)
+        hold = self._unobserved >= self.settings.hold_after_frames
+        self._held = np.where(hold, self._held, q)
+        if hold.any():
+            q[hold], qdot[hold], qddot[hold] = self._held[hold], 0.0, 0.0
+            self.held_frames += int(hold.sum())
+        return JointState(frame_number=frame_number, q=q, qdot=qdot, qddot=qddot,
+                          markers_used=valid)  # fmt: skip
 
     def _without_outliers(self, markers_m: np.ndarray) -> np.ndarray:
         """The markers with those far from the EKF's predicted positions set to NaN."""
@@ -186,6 +203,7 @@ class MarkerIK:
             self.restarts += 1
 
     def _start(self, markers_m: np.ndarray, q_guess: np.ndarray | None = None) -> None:
+        self._unobserved[:] = 0
         biorbd = self._biorbd
         s = self.settings
         q0 = self.fit_least_squares(markers_m, q_guess)
@@ -194,3 +212,26 @@ class MarkerIK:
         )
         zeros = np.zeros(self.model.nq)
         self._kalman.setInitState(q0, zeros, zeros)
+
+
+def _dof_observers(model: BiomechModel) -> list[np.ndarray]:
+    """For each DoF, the technical markers on its segment or on the segments it carries."""
+    b = model.biorbd
+    segments = [b.segment(i) for i in range(b.nbSegment())]
+    parent = {s.name().to_string(): s.parent().to_string() for s in segments}
+
+    def carried_by(segment: str, ancestor: str) -> bool:
+        while segment in parent:
+            if segment == ancestor:
+                return True
+            segment = parent[segment]
+        return False
+
+    technical = [b.marker(i) for i in range(b.nbMarkers()) if b.marker(i).isTechnical()]
+    out = []
+    for s in segments:
+        name = s.name().to_string()
+        markers = np.array([k for k, m in enumerate(technical)
+                            if carried_by(m.parent().to_string(), name)], dtype=int)  # fmt: skip
+        out += [markers] * s.nbDof()
+    return out

@@ -123,3 +123,28 @@ def test_a_mislabelled_marker_is_left_out(right_model):
             worst = max(worst, float(np.abs(np.degrees(state.q - q)).max()))
     assert ik.outliers >= 3
     assert worst < 8.0
+
+
+def test_a_dof_without_observing_markers_is_held(right_model):
+    """The radial styloid (the only marker on the radius) hidden for 30 frames: from the
+    third frame pronation is held at its last observed value with zero velocity and
+    acceleration, every other DoF keeps following; the angle is recovered afterwards."""
+    q_true, _ = motion(200)
+    rng = np.random.default_rng(8)
+    ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ, hold_after_frames=3))
+    pronation = DOF_NAMES_ARM.index("radius_RotY")
+    styl_r = right_model.names.technical_markers.index("styl_r")
+    states = {}
+    for i, q in enumerate(q_true):
+        markers = right_model.technical_markers(q) + rng.normal(0, NOISE_M, (13, 3))
+        if 80 <= i < 110:
+            markers[styl_r] = np.nan
+        states[i] = ik.step(markers, i)
+    held = [states[i] for i in range(82, 110)]
+    assert all(s.q[pronation] == states[81].q[pronation] for s in held)
+    assert all(s.qdot[pronation] == 0.0 and s.qddot[pronation] == 0.0 for s in held)
+    assert all(np.abs(np.delete(s.qdot, pronation)).max() > 0 for s in held)
+    assert states[80].q[pronation] != states[81].q[pronation]  # still the EKF's for 2 frames
+    assert ik.held_frames == len(held)
+    after = np.degrees([states[i].q[pronation] - q_true[i][pronation] for i in range(140, 200)])
+    assert np.sqrt(np.mean(np.square(after))) < RMSE_BOUND_DEG["radius_RotY"]
