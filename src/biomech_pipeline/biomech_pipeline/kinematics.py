@@ -153,12 +153,13 @@ class MarkerIK:
         self._check_divergence(measured)
         q, qdot, qddot = self._q.to_array().copy(), self._qdot.to_array().copy(), \
             self._qddot.to_array().copy()  # fmt: skip
-        seen = ~np.isnan(markers_m).any(axis=1)
-        observed = np.array([seen[o].any() for o in self._observers])
+        observed = self._observers @ ~np.isnan(markers_m[:, 0])  # markers seen per DoF
         self._unobserved = np.where(observed, 0, self._unobserved + 1)
         hold = self._unobserved >= self.settings.hold_after_frames
-        self._held = np.where(hold, self._held, q)
-        if hold.any():
+        if not hold.any():
+            self._held = q.copy()
+        else:
+            self._held[~hold] = q[~hold]
             q[hold], qdot[hold], qddot[hold] = self._held[hold], 0.0, 0.0
             self.held_frames += int(hold.sum())
         return JointState(frame_number=frame_number, q=q, qdot=qdot, qddot=qddot,
@@ -214,8 +215,9 @@ class MarkerIK:
         self._kalman.setInitState(q0, zeros, zeros)
 
 
-def _dof_observers(model: BiomechModel) -> list[np.ndarray]:
-    """For each DoF, the technical markers on its segment or on the segments it carries."""
+def _dof_observers(model: BiomechModel) -> np.ndarray:
+    """(nq, n_technical) 0/1: the technical markers on each DoF's segment or on the
+    segments it carries."""
     b = model.biorbd
     segments = [b.segment(i) for i in range(b.nbSegment())]
     parent = {s.name().to_string(): s.parent().to_string() for s in segments}
@@ -228,10 +230,9 @@ def _dof_observers(model: BiomechModel) -> list[np.ndarray]:
         return False
 
     technical = [b.marker(i) for i in range(b.nbMarkers()) if b.marker(i).isTechnical()]
-    out = []
+    rows = []
     for s in segments:
         name = s.name().to_string()
-        markers = np.array([k for k, m in enumerate(technical)
-                            if carried_by(m.parent().to_string(), name)], dtype=int)  # fmt: skip
-        out += [markers] * s.nbDof()
-    return out
+        row = [int(carried_by(m.parent().to_string(), name)) for m in technical]
+        rows += [row] * s.nbDof()
+    return np.array(rows, dtype=np.int64).reshape(-1, len(technical))
