@@ -40,9 +40,11 @@ PY=$(pick_python) || exit 1
 PY_VERSION=$("$PY" -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')
 
 # ------------------------------------------------------------ system packages
-# libusb for pyrealsense2, a C/C++ compiler for the rosidl typesupport of rgbd_msgs.
+# libusb for pyrealsense2, a C/C++ compiler for the rosidl typesupport of rgbd_msgs,
+# Debian's chromium for the set-up page tests (Playwright drives it; no browser download).
 missing=()
 dpkg-query -W -f='${Status}' libusb-1.0-0 2>/dev/null | grep -q 'ok installed' || missing+=(libusb-1.0-0)
+command -v chromium >/dev/null || missing+=(chromium)
 command -v g++ >/dev/null || missing+=(g++)
 command -v make >/dev/null || missing+=(make)
 if ((${#missing[@]})); then

@@ -44,14 +44,16 @@ def _crop(image: np.ndarray, rect: tuple[int, int, int, int]) -> tuple[np.ndarra
     return image[y0 : y1 + 1, x0 : x1 + 1], x0, y0
 
 
-def detect_blobs(
+def area_mask(
     color_bgr: np.ndarray, depth: np.ndarray, depth_scale_m: float, area: Area
-) -> Blobs:
-    """Blobs of one area (see the module docstring)."""
+) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """The area's filtered grey image and binary mask (crop of the area) and the crop's
+    top-left pixel (x0, y0): what blob detection sees (and the set-up page previews)."""
     f = area.filters
     color, x0, y0 = _crop(color_bgr, area.rect_px)
     if color.size == 0:
-        return Blobs.empty()
+        empty = np.zeros((0, 0), np.uint8)
+        return empty, empty, x0, y0
     depth_crop, _, _ = _crop(depth, area.rect_px)
     gray = cv2.cvtColor(color, cv2.COLOR_BGR2GRAY)
     near, far = (int(d / depth_scale_m) for d in f.depth_range_m)
@@ -66,6 +68,17 @@ def detect_blobs(
         gray = clahe.apply(gray)
     low, high = f.threshold
     mask = ((gray >= low) & (gray <= high)).astype(np.uint8)
+    return gray, mask, x0, y0
+
+
+def detect_blobs(
+    color_bgr: np.ndarray, depth: np.ndarray, depth_scale_m: float, area: Area
+) -> Blobs:
+    """Blobs of one area (see the module docstring)."""
+    f = area.filters
+    gray, mask, x0, y0 = area_mask(color_bgr, depth, depth_scale_m, area)
+    if mask.size == 0:
+        return Blobs.empty()
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     centers, areas = [], []
     min_area, max_area = f.blob_area_px

@@ -1,0 +1,324 @@
+"""Session set-up in the browser: areas, filters with a live blob preview, labels.
+
+    python -m marker_tracker.setup_gui BAG --out DIR [--config tracker.yaml]
+        [--labels labels.yaml] [--host 127.0.0.1] [--port 8765]
+
+Serves a page (loopback only by default) showing the frames of BAG
+(`/camera/rgbd`, rgbd_msgs/RGBD): draw and resize the areas, tune each
+area's filters while its filtered image and detected blobs update, place,
+drag, rename and delete the markers (each belongs to the area it is placed
+in), label automatically (`marker_tracker.autolabel`) and review, and save
+DIR/tracker.yaml and DIR/labels.yaml (the labels' `frame_number` is the
+frame shown) — the files the tracker node and `marker_tracker.track` take.
+An existing configuration and labels load with --config / --labels. Every
+edit is checked: errors (an invalid number, a marker without a position, a
+marker in no area, two markers with one name) block saving and nothing is
+written; warnings (a marker outside its area's rectangle, overlapping areas)
+are shown. Both files are written to temporary names and renamed only when
+both are complete.
+
+HTTP API (JSON; the page uses it, tests too): GET /api/session, GET
+/api/frame/<number>.png, POST /api/preview {frame, area}, POST /api/check
+{config, labels}, POST /api/autolabel {frame, config}, POST /api/save
+{config, labels}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import json
+import os
+import sys
+import threading
+from dataclasses import asdict
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import cv2
+import yaml
+
+from marker_tracker.autolabel import DEFAULT_LAYOUT_M, AutoLabelError, auto_label
+from marker_tracker.config import Area, AreaFilters, ConfigError, TrackerConfig
+from marker_tracker.detection import area_mask, detect_blobs
+from marker_tracker.track import read_labels
+from marker_tracker.tracker import TrackingError
+
+
+class SetupError(ValueError):
+    """A request the set-up page cannot serve (the message is shown to the user)."""
+
+
+class SessionFrames:
+    """Random access to the RGBD frames of a bag (frame number -> decoded frame)."""
+
+    def __init__(self, bag: Path, topic: str = "/camera/rgbd") -> None:
+        from rosbags.highlevel import AnyReader
+
+        from rgbd_camera.typestore import rgbd_typestore
+
+        self._reader = AnyReader([Path(bag)], default_typestore=rgbd_typestore())
+        self._reader.open()
+        self._connections = [c for c in self._reader.connections if c.topic == topic]
+        if not self._connections:
+            self._reader.close()
+            raise SetupError(f"{bag} has no {topic} topic")
+        self._times: dict[int, int] = {}
+        for connection, time_ns, raw in self._reader.messages(connections=self._connections):
+            # the frame number follows the header (stamp 8 bytes, frame_id string)
+            self._times[self._number(raw, connection)] = time_ns
+        self._lock = threading.Lock()
+        self._cache: dict[int, object] = {}
+
+    def _number(self, raw: bytes, connection: object) -> int:
+        return int(self._reader.deserialize(raw, connection.msgtype).frame_number)
+
+    @property
+    def numbers(self) -> list[int]:
+        """Frame numbers in the bag, in order."""
+        return sorted(self._times)
+
+    def frame(self, number: int) -> object:
+        """The decoded frame (rgbd_camera.frames.RgbdFrame) with this number."""
+        from rgbd_camera import conversions as conv
+
+        if number not in self._times:
+            raise SetupError(f"no frame {number} in the session")
+        with self._lock:
+            if number not in self._cache:
+                time_ns = self._times[number]
+                for connection, _, raw in self._reader.messages(
+                    connections=self._connections, start=time_ns, stop=time_ns + 1
+                ):
+                    msg = self._reader.deserialize(raw, connection.msgtype)
+                    if int(msg.frame_number) == number:
+                        self._cache = {number: conv.rgbd_from_msg(msg, copy=True)}
+                        break
+            return self._cache[number]
+
+    def close(self) -> None:
+        """Close the bag."""
+        self._reader.close()
+
+
+def check(config: dict, labels: dict) -> tuple[list[str], list[str]]:
+    """(errors, warnings) of a configuration and labels as the page edits them; the
+    warnings (geometry) are given even while the configuration has errors."""
+    errors: list[str] = []
+    try:
+        TrackerConfig.from_dict(config)
+    except ConfigError as err:
+        errors.append(str(err))
+    areas = [a for a in config.get("areas") or []
+             if isinstance(a, dict) and len(a.get("rect_px") or ()) == 4]  # fmt: skip
+    positions = labels.get("markers") or {}
+    names = [m for a in areas for m in a.get("markers") or ()]
+    unplaced = [n for n in names if n not in positions]
+    if unplaced:
+        errors.append(f"markers without a position: {', '.join(unplaced)}")
+    stray = [n for n in positions if n not in names]
+    if stray:
+        errors.append(f"markers in no area: {', '.join(stray)}")
+    warnings = []
+    for area in areas:
+        x0, y0, x1, y1 = area["rect_px"]
+        for name in area.get("markers") or ():
+            if name in positions:
+                u, v = positions[name]
+                if not (x0 <= u <= x1 and y0 <= v <= y1):
+                    warnings.append(f"marker {name} is outside its area {area['name']}")
+    for i, a in enumerate(areas):
+        for b in areas[i + 1 :]:
+            ra, rb = a["rect_px"], b["rect_px"]
+            if ra[0] <= rb[2] and rb[0] <= ra[2] and ra[1] <= rb[3] and rb[1] <= ra[3]:
+                warnings.append(f"areas {a['name']} and {b['name']} overlap")
+    return errors, warnings
+
+
+def preview(frame: object, area: dict) -> dict:
+    """The area's blobs and its filtered mask (PNG, base64) with the given filters."""
+    try:
+        filters = AreaFilters(**{k: tuple(v) if isinstance(v, list) else v
+                                 for k, v in (area.get("filters") or {}).items()})  # fmt: skip
+        rect = tuple(int(v) for v in area["rect_px"])
+        spec = Area(str(area.get("name", "area")), rect, ("preview",), filters)
+    except (ConfigError, KeyError, TypeError, ValueError) as err:
+        raise SetupError(f"area {area.get('name', '?')}: {err}") from err
+    color = frame.color if frame.color_encoding == "bgr8" else frame.color[..., ::-1]
+    blobs = detect_blobs(color, frame.depth, frame.depth_scale_m, spec)
+    _, mask, _, _ = area_mask(color, frame.depth, frame.depth_scale_m, spec)
+    ok, png = cv2.imencode(".png", mask * 255) if mask.size else (False, b"")
+    found = [[float(u), float(v), float(a)]
+             for (u, v), a in zip(blobs.centers, blobs.areas, strict=True)]  # fmt: skip
+    return {"blobs": found, "mask_png": base64.b64encode(png.tobytes()).decode() if ok else ""}
+
+
+def save(out: Path, config: dict, labels: dict) -> list[Path]:
+    """Write tracker.yaml and labels.yaml into `out` after `check`; both or neither."""
+    errors, _ = check(config, labels)
+    if errors:
+        raise SetupError("not saved: " + "; ".join(errors))
+    out.mkdir(parents=True, exist_ok=True)
+    files = {
+        out / "tracker.yaml": config,
+        out / "labels.yaml": {"frame_number": int(labels["frame_number"]),
+                              "markers": {k: [float(u), float(v)] for k, (u, v)
+                                          in labels["markers"].items()}},
+    }  # fmt: skip
+    temporary = []
+    try:
+        for path, content in files.items():
+            tmp = path.with_name(f".{path.name}.tmp")
+            tmp.write_text(yaml.safe_dump(content, sort_keys=False), encoding="utf-8")
+            temporary.append(tmp)
+        for tmp, path in zip(temporary, files, strict=True):
+            os.replace(tmp, path)
+    finally:
+        for tmp in temporary:
+            tmp.unlink(missing_ok=True)
+    return list(files)
+
+
+class SetupApp:
+    """The page's state and actions: frames, the configuration being edited, the output."""
+
+    def __init__(self, frames: SessionFrames, out: Path, config: dict, labels: dict) -> None:
+        self.frames = frames
+        self.out = out
+        self.config = config
+        self.labels = labels
+
+    def session(self) -> dict:
+        """What the page needs at start-up."""
+        numbers = self.frames.numbers
+        shown = self.labels.get("frame_number")
+        first = self.frames.frame(shown if shown in numbers else numbers[0])
+        return {
+            "frames": numbers,
+            "width": first.intrinsics.width,
+            "height": first.intrinsics.height,
+            "config": self.config,
+            "labels": self.labels,
+            "default_filters": asdict(AreaFilters()),
+            "suggested_names": list(DEFAULT_LAYOUT_M),
+            "out": str(self.out),
+        }
+
+    def handle(self, method: str, path: str, body: dict) -> tuple[int, str, bytes]:
+        """(status, content type, payload) of one request."""
+        if method == "GET" and path in ("/", "/index.html"):
+            page = resources.files("marker_tracker").joinpath("web/setup.html").read_bytes()
+            return HTTPStatus.OK, "text/html; charset=utf-8", page
+        if method == "GET" and path == "/api/session":
+            return self._json(self.session())
+        if method == "GET" and path.startswith("/api/frame/") and path.endswith(".png"):
+            frame = self.frames.frame(int(path[len("/api/frame/") : -len(".png")]))
+            color = frame.color if frame.color_encoding == "bgr8" else frame.color[..., ::-1]
+            return HTTPStatus.OK, "image/png", cv2.imencode(".png", color)[1].tobytes()
+        if method == "POST" and path == "/api/preview":
+            return self._json(preview(self.frames.frame(int(body["frame"])), body["area"]))
+        if method == "POST" and path == "/api/check":
+            errors, warnings = check(body["config"], body["labels"])
+            return self._json({"errors": errors, "warnings": warnings})
+        if method == "POST" and path == "/api/autolabel":
+            try:
+                config = TrackerConfig.from_dict(body["config"])
+                result = auto_label(self.frames.frame(int(body["frame"])), config)
+            except (ConfigError, AutoLabelError) as err:
+                raise SetupError(f"automatic labelling: {err}") from err
+            return self._json({"markers": result.positions, "confidence": result.confidence})
+        if method == "POST" and path == "/api/save":
+            written = save(self.out, body["config"], body["labels"])
+            self.config, self.labels = body["config"], body["labels"]
+            _, warnings = check(body["config"], body["labels"])
+            return self._json({"saved": [str(p) for p in written], "warnings": warnings})
+        return HTTPStatus.NOT_FOUND, "application/json", b'{"error": "not found"}'
+
+    @staticmethod
+    def _json(content: Any) -> tuple[int, str, bytes]:
+        return HTTPStatus.OK, "application/json", json.dumps(content).encode()
+
+
+def make_server(app: SetupApp, host: str = "127.0.0.1", port: int = 8765) -> ThreadingHTTPServer:
+    """An HTTP server of the app (port 0: any free port; `server.server_address`)."""
+
+    class Handler(BaseHTTPRequestHandler):
+        def _serve(self, method: str) -> None:
+            try:
+                length = int(self.headers.get("Content-Length") or 0)
+                body = json.loads(self.rfile.read(length) or b"{}") if method == "POST" else {}
+                status, kind, payload = app.handle(method, self.path.split("?")[0], body)
+            except (SetupError, ConfigError, TrackingError, KeyError, TypeError,
+                    ValueError) as err:  # fmt: skip
+                message = err.args[0] if isinstance(err, KeyError) else str(err)
+                status, kind = HTTPStatus.BAD_REQUEST, "application/json"
+                payload = json.dumps({"error": f"{message}"}).encode()
+            self.send_response(status)
+            self.send_header("Content-Type", kind)
+            self.send_header("Content-Length", str(len(payload)))
+            self.send_header("Cache-Control", "no-store")
+            self.end_headers()
+            self.wfile.write(payload)
+
+        def do_GET(self) -> None:  # http.server's naming
+            self._serve("GET")
+
+        def do_POST(self) -> None:
+            self._serve("POST")
+
+        def log_message(self, *args: object) -> None:  # quiet: one line per request is noise
+            pass
+
+    return ThreadingHTTPServer((host, port), Handler)
+
+
+def load_app(bag: Path, out: Path, config: Path | None, labels: Path | None) -> SetupApp:
+    """The app for a bag, starting from an existing configuration and labels if given."""
+    content: dict = {"areas": []}
+    if config is not None:
+        try:
+            content = yaml.safe_load(Path(config).read_text(encoding="utf-8")) or {"areas": []}
+        except (OSError, yaml.YAMLError) as err:
+            raise SetupError(f"cannot read {config}: {err}") from err
+        TrackerConfig.from_dict(content)  # a clear error now rather than in the page
+    marks: dict = {"markers": {}}
+    if labels is not None:
+        given = read_labels(labels)
+        marks = {"frame_number": given.frame_number,
+                 "markers": {k: list(v) for k, v in given.positions.items()}}  # fmt: skip
+    return SetupApp(SessionFrames(bag), out, content, marks)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point."""
+    parser = argparse.ArgumentParser(prog="setup_gui", description=__doc__.splitlines()[0])
+    parser.add_argument("bag", type=Path, help="rosbag2 with /camera/rgbd")
+    parser.add_argument("--out", type=Path, required=True, help="folder for the saved files")
+    parser.add_argument("--config", type=Path, help="tracker YAML to start from")
+    parser.add_argument("--labels", type=Path, help="labels YAML to start from")
+    parser.add_argument("--host", default="127.0.0.1", help="address to serve on (loopback)")
+    parser.add_argument("--port", type=int, default=8765)
+    args = parser.parse_args(argv)
+    try:
+        app = load_app(args.bag, args.out, args.config, args.labels)
+        server = make_server(app, args.host, args.port)
+    except (SetupError, ConfigError, TrackingError, OSError) as err:
+        print(f"setup_gui: {err}", file=sys.stderr)
+        return 2
+    host, port = server.server_address[:2]
+    print(f"setup_gui: open http://{host}:{port}/ (Ctrl-C to stop); saves into {args.out}")
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.server_close()
+        app.frames.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

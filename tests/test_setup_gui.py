@@ -1,0 +1,202 @@
+"""The set-up page end to end in headless Chromium (Debian's, driven by Playwright):
+draw areas, tune a threshold and see the blob count change, label by clicking, save, and
+the tracker tracks with the saved files; bad input; a loaded config labelled automatically."""
+
+import shutil
+import threading
+
+import numpy as np
+import pytest
+import yaml
+
+from biomech_pipeline.simulate import SessionSettings, write_session
+from marker_tracker.config import TrackerConfig
+from marker_tracker.setup_gui import load_app, make_server
+from marker_tracker.track import read_labels, track_bag
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+# root in CI: no sandbox; the closed network: no background connections
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update",
+         "--disable-sync"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gui_session")
+    write_session(out, SessionSettings(duration_s=1.0, preset="easy", seed=3, camera_topics=False),
+                  progress=False)  # fmt: skip
+    return out
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        yield chromium
+        chromium.close()
+
+
+@pytest.fixture
+def serve(session):
+    """start(out, config=None, labels=None) -> page URL; servers stop after the test."""
+    servers = []
+
+    def start(out, config=None, labels=None):
+        app = load_app(session / "session", out, config, labels)
+        server = make_server(app, "127.0.0.1", 0)
+        threading.Thread(target=server.serve_forever, daemon=True).start()
+        servers.append((server, app))
+        return f"http://127.0.0.1:{server.server_address[1]}/"
+
+    yield start
+    for server, app in servers:
+        server.shutdown()
+        server.server_close()
+        app.frames.close()
+
+
+def open_page(browser, url):
+    page = browser.new_page(viewport={"width": 1300, "height": 800})
+    page.goto(url)
+    page.wait_for_function("document.getElementById('status').textContent === 'ready'")
+    return page
+
+
+def canvas_point(page, u, v):
+    """Viewport coordinates of image pixel (u, v) (the canvas shows the image 1:1)."""
+    left, top = page.evaluate(
+        "(() => { const c = document.getElementById('canvas');"
+        " const r = c.getBoundingClientRect();"
+        " return [r.left + c.clientLeft, r.top + c.clientTop]; })()"
+    )
+    return left + u, top + v
+
+
+def drag(page, start, end):
+    page.mouse.move(*canvas_point(page, *start))
+    page.mouse.down()
+    page.mouse.move(*canvas_point(page, *end), steps=4)
+    page.mouse.up()
+
+
+def blob_count(page):
+    page.wait_for_timeout(300)  # the preview request
+    return int(page.text_content("#blob-count"))
+
+
+def set_field(page, field, value):
+    page.fill(f"#{field}", str(value))
+    page.dispatch_event(f"#{field}", "change")
+
+
+def messages(page):
+    return page.inner_text("#messages")
+
+
+def shows(page, text, timeout_ms=5000):
+    """True once the page's messages contain `text` (they follow asynchronous requests)."""
+    try:
+        page.wait_for_function("(t) => document.getElementById('messages').innerText"
+                               ".includes(t)", arg=text, timeout=timeout_ms)  # fmt: skip
+    except Exception:  # playwright's TimeoutError: report through the assertion
+        return False
+    return True
+
+
+def test_draw_tune_label_save_then_track(session, browser, serve, tmp_path):
+    content = yaml.safe_load((session / "tracker.yaml").read_text(encoding="utf-8"))
+    labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
+    out = tmp_path / "saved"
+    page = open_page(browser, serve(out))
+    page.select_option("#frame", str(labels["frame_number"]))
+    page.wait_for_timeout(500)
+    page.check("#mode-area")
+    for k, area in enumerate(content["areas"]):
+        x0, y0, x1, y1 = area["rect_px"]
+        drag(page, (x0, y0), (x1, y1))
+        assert page.locator("#area-list li").count() == k + 1
+        filters = area["filters"]
+        set_field(page, "f-clahe-clip", filters["clahe_clip"])
+        set_field(page, "f-blur", filters["blur_kernel_px"])
+        set_field(page, "f-area-min", filters["blob_area_px"][0])
+        set_field(page, "f-area-max", 100000)
+        set_field(page, "f-threshold-low", 60)  # skin and cloth count as white too
+        loose = blob_count(page)
+        set_field(page, "f-area-max", filters["blob_area_px"][1])
+        set_field(page, "f-threshold-low", filters["threshold"][0])
+        strict = blob_count(page)
+        assert strict != loose, (area["name"], loose, strict)  # the preview follows
+        assert strict >= len(area["markers"]), (area["name"], strict)  # every marker seen
+    page.check("#mode-marker")
+    for name, (u, v) in labels["markers"].items():
+        page.fill("#marker-name", name)
+        page.mouse.click(*canvas_point(page, u, v))
+    page.click("#save")
+    page.wait_for_function("document.getElementById('status').textContent === 'saved'")
+    assert shows(page, "saved")
+    page.screenshot(path=str(tmp_path / "setup_gui.png"))
+    page.close()
+
+    config = TrackerConfig.load(out / "tracker.yaml")
+    saved = read_labels(out / "labels.yaml")
+    assert sorted(config.marker_names) == sorted(labels["markers"])
+    assert saved.frame_number == labels["frame_number"]
+    for name, (u, v) in labels["markers"].items():
+        assert np.hypot(u - saved.positions[name][0], v - saved.positions[name][1]) < 1.5, name
+    counts = track_bag(session / "session", config, saved, tmp_path / "tracked", progress=False)
+    assert counts["frames_tracked"] == counts["frames_in"] - counts["frames_before_labels"] - 1
+
+
+def test_bad_input_is_reported_and_nothing_is_written(browser, serve, tmp_path):
+    out = tmp_path / "never"
+    page = open_page(browser, serve(out))
+    page.check("#mode-area")
+    drag(page, (300, 100), (500, 300))
+    set_field(page, "f-threshold-low", "215.5")  # a number field still takes fractions
+    assert shows(page, "is not a whole number")
+    page.click("#save")
+    page.wait_for_timeout(300)
+    assert shows(page, "fix the invalid numbers first")
+    set_field(page, "f-threshold-low", 200)
+    drag(page, (450, 250), (600, 400))  # overlaps the first
+    page.wait_for_timeout(300)
+    assert shows(page, "overlap")
+    page.check("#mode-marker")
+    page.fill("#marker-name", "ster")
+    page.mouse.click(*canvas_point(page, 350, 150))
+    page.fill("#marker-name", "ster")
+    page.mouse.click(*canvas_point(page, 360, 160))
+    assert shows(page, "a marker named ster exists")
+    page.fill("#marker-name", "xiph")
+    page.mouse.click(*canvas_point(page, 700, 450))  # outside every area
+    assert shows(page, "inside an area")
+    page.click("#save")  # the second area has no marker
+    page.wait_for_timeout(400)
+    assert shows(page, "not saved") and "has no markers" in messages(page)
+    assert not out.exists()
+    page.close()
+
+
+def test_a_loaded_config_is_labelled_automatically(session, browser, serve, tmp_path):
+    labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
+    out = tmp_path / "auto"
+    page = open_page(browser, serve(out, config=session / "tracker.yaml"))
+    assert page.locator("#area-list li").count() == 3
+    assert shows(page, "markers without a position")
+    page.click("#save")
+    page.wait_for_timeout(400)
+    assert shows(page, "not saved") and not out.exists()
+    page.select_option("#frame", str(labels["frame_number"]))
+    page.wait_for_timeout(500)
+    page.click("#autolabel")
+    page.wait_for_timeout(800)
+    assert shows(page, "labelled automatically")
+    page.click("#save")
+    page.wait_for_function("document.getElementById('status').textContent === 'saved'")
+    saved = read_labels(out / "labels.yaml")
+    for name, (u, v) in labels["markers"].items():
+        assert np.hypot(u - saved.positions[name][0], v - saved.positions[name][1]) < 2.0, name
+    page.close()
