@@ -200,3 +200,72 @@ def test_a_loaded_config_is_labelled_automatically(session, browser, serve, tmp_
     for name, (u, v) in labels["markers"].items():
         assert np.hypot(u - saved.positions[name][0], v - saved.positions[name][1]) < 2.0, name
     page.close()
+
+
+def test_live_frames_from_a_running_camera(session, browser, ros_context, ros_domain_id,
+                                           monkeypatch, tmp_path):  # fmt: skip
+    """--live: frames published on /camera/rgbd (a camera test double) reach the page, the
+    "newest frames" button follows the stream, and the labels are saved without a frame
+    number (the tracker applies them to its first frame)."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import qos_profile_sensor_data
+    from rosbags.highlevel import AnyReader
+
+    from rgbd_camera import conversions as conv
+    from rgbd_camera.typestore import rgbd_typestore
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain_id))
+    labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
+    with AnyReader([session / "session"], default_typestore=rgbd_typestore()) as reader:
+        connections = [c for c in reader.connections if c.topic == "/camera/rgbd"]
+        raws = {reader.deserialize(raw, c.msgtype).frame_number: bytes(raw)
+                for c, _, raw in reader.messages(connections=connections)}  # fmt: skip
+    backend = conv.RclpyBackend()
+    node = Node("camera_double", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    publisher = node.create_publisher(backend.message_class("rgbd_msgs/msg/RGBD"), "/camera/rgbd",
+                                      qos_profile_sensor_data)  # fmt: skip
+    app = load_app(None, tmp_path / "live", session / "tracker.yaml", None, "/camera/rgbd")
+    server = make_server(app, "127.0.0.1", 0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        deadline = 0
+        while publisher.get_subscription_count() == 0 and deadline < 100:
+            executor.spin_once(timeout_sec=0.1)
+            deadline += 1
+        first = [n for n in sorted(raws) if n <= labels["frame_number"]][-3:]
+        for _ in range(10):  # best effort (sensor QoS): again until the labelled frame is in
+            for number in first:
+                publisher.publish(raws[number])
+                executor.spin_once(timeout_sec=0.2)
+            if labels["frame_number"] in app.frames.numbers:
+                break
+        held = app.frames.numbers
+        assert held[-1] == labels["frame_number"] and set(held) <= set(first)
+        page = open_page(browser, f"http://127.0.0.1:{server.server_address[1]}/")
+        assert page.input_value("#frame") == str(labels["frame_number"])  # the newest
+        assert page.is_visible("#newest")
+        newer = [n for n in sorted(raws) if n > labels["frame_number"]][:2]
+        for number in newer:
+            publisher.publish(raws[number])
+            executor.spin_once(timeout_sec=0.2)
+        page.click("#newest")
+        page.wait_for_function("(n) => document.getElementById('frame').value === n",
+                               arg=str(newer[-1]))  # fmt: skip
+        page.select_option("#frame", str(labels["frame_number"]))
+        page.wait_for_timeout(500)
+        page.click("#autolabel")
+        assert shows(page, "labelled automatically")
+        page.click("#save")
+        page.wait_for_function("document.getElementById('status').textContent === 'saved'")
+        page.close()
+    finally:
+        server.shutdown()
+        server.server_close()
+        app.frames.close()
+        executor.shutdown()
+        node.destroy_node()
+    saved = yaml.safe_load((tmp_path / "live" / "labels.yaml").read_text(encoding="utf-8"))
+    assert "frame_number" not in saved and len(saved["markers"]) == 13

@@ -1,10 +1,13 @@
 """Session set-up in the browser: areas, filters with a live blob preview, labels.
 
-    python -m marker_tracker.setup_gui BAG --out DIR [--config tracker.yaml]
-        [--labels labels.yaml] [--host 127.0.0.1] [--port 8765]
+    python -m marker_tracker.setup_gui (BAG | --live [--topic /camera/rgbd]) --out DIR
+        [--config tracker.yaml] [--labels labels.yaml] [--host 127.0.0.1] [--port 8765]
 
 Serves a page (loopback only by default) showing the frames of BAG
-(`/camera/rgbd`, rgbd_msgs/RGBD): draw and resize the areas, tune each
+(`/camera/rgbd`, rgbd_msgs/RGBD) or, with --live, the newest frames of a
+running camera (`setup_gui_node.LiveFrames`; the page's "newest frames"
+button refreshes them, and the labels are saved without a frame number, so
+the tracker applies them to its first frame): draw and resize the areas, tune each
 area's filters while its filtered image and detected blobs update, place,
 drag, rename and delete the markers (each belongs to the area it is placed
 in), label automatically (`marker_tracker.autolabel`) and review, and save
@@ -156,18 +159,16 @@ def preview(frame: object, area: dict) -> dict:
     return {"blobs": found, "mask_png": base64.b64encode(png.tobytes()).decode() if ok else ""}
 
 
-def save(out: Path, config: dict, labels: dict) -> list[Path]:
+def save(out: Path, config: dict, labels: dict, with_frame_number: bool = True) -> list[Path]:
     """Write tracker.yaml and labels.yaml into `out` after `check`; both or neither."""
     errors, _ = check(config, labels)
     if errors:
         raise SetupError("not saved: " + "; ".join(errors))
     out.mkdir(parents=True, exist_ok=True)
-    files = {
-        out / "tracker.yaml": config,
-        out / "labels.yaml": {"frame_number": int(labels["frame_number"]),
-                              "markers": {k: [float(u), float(v)] for k, (u, v)
-                                          in labels["markers"].items()}},
-    }  # fmt: skip
+    marks = {"markers": {k: [float(u), float(v)] for k, (u, v) in labels["markers"].items()}}
+    if with_frame_number:
+        marks = {"frame_number": int(labels["frame_number"]), **marks}
+    files = {out / "tracker.yaml": config, out / "labels.yaml": marks}
     temporary = []
     try:
         for path, content in files.items():
@@ -185,17 +186,22 @@ def save(out: Path, config: dict, labels: dict) -> list[Path]:
 class SetupApp:
     """The page's state and actions: frames, the configuration being edited, the output."""
 
-    def __init__(self, frames: SessionFrames, out: Path, config: dict, labels: dict) -> None:
-        self.frames = frames
+    def __init__(
+        self, frames: object, out: Path, config: dict, labels: dict, live: bool = False
+    ) -> None:
+        self.frames = frames  # SessionFrames or setup_gui_node.LiveFrames
         self.out = out
         self.config = config
         self.labels = labels
+        self.live = live
 
     def session(self) -> dict:
         """What the page needs at start-up."""
         numbers = self.frames.numbers
+        if not numbers:
+            raise SetupError("no frame yet: is the camera publishing?")
         shown = self.labels.get("frame_number")
-        first = self.frames.frame(shown if shown in numbers else numbers[0])
+        first = self.frames.frame(shown if shown in numbers else numbers[-1])
         return {
             "frames": numbers,
             "width": first.intrinsics.width,
@@ -205,6 +211,7 @@ class SetupApp:
             "default_filters": asdict(AreaFilters()),
             "suggested_names": list(DEFAULT_LAYOUT_M),
             "out": str(self.out),
+            "live": self.live,
         }
 
     def handle(self, method: str, path: str, body: dict) -> tuple[int, str, bytes]:
@@ -231,7 +238,7 @@ class SetupApp:
                 raise SetupError(f"automatic labelling: {err}") from err
             return self._json({"markers": result.positions, "confidence": result.confidence})
         if method == "POST" and path == "/api/save":
-            written = save(self.out, body["config"], body["labels"])
+            written = save(self.out, body["config"], body["labels"], not self.live)
             self.config, self.labels = body["config"], body["labels"]
             _, warnings = check(body["config"], body["labels"])
             return self._json({"saved": [str(p) for p in written], "warnings": warnings})
@@ -275,8 +282,15 @@ def make_server(app: SetupApp, host: str = "127.0.0.1", port: int = 8765) -> Thr
     return ThreadingHTTPServer((host, port), Handler)
 
 
-def load_app(bag: Path, out: Path, config: Path | None, labels: Path | None) -> SetupApp:
-    """The app for a bag, starting from an existing configuration and labels if given."""
+def load_app(
+    bag: Path | None,
+    out: Path,
+    config: Path | None,
+    labels: Path | None,
+    live_topic: str | None = None,
+) -> SetupApp:
+    """The app for a bag (or a live topic), starting from an existing configuration and
+    labels if given."""
     content: dict = {"areas": []}
     if config is not None:
         try:
@@ -289,21 +303,30 @@ def load_app(bag: Path, out: Path, config: Path | None, labels: Path | None) -> 
         given = read_labels(labels)
         marks = {"frame_number": given.frame_number,
                  "markers": {k: list(v) for k, v in given.positions.items()}}  # fmt: skip
+    if live_topic is not None:
+        from marker_tracker.setup_gui_node import LiveFrames
+
+        return SetupApp(LiveFrames(live_topic), out, content, marks, live=True)
     return SetupApp(SessionFrames(bag), out, content, marks)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
     parser = argparse.ArgumentParser(prog="setup_gui", description=__doc__.splitlines()[0])
-    parser.add_argument("bag", type=Path, help="rosbag2 with /camera/rgbd")
+    parser.add_argument("bag", type=Path, nargs="?", help="rosbag2 with /camera/rgbd")
+    parser.add_argument("--live", action="store_true", help="frames of a running camera")
+    parser.add_argument("--topic", default="/camera/rgbd", help="--live: the RGBD topic")
     parser.add_argument("--out", type=Path, required=True, help="folder for the saved files")
     parser.add_argument("--config", type=Path, help="tracker YAML to start from")
     parser.add_argument("--labels", type=Path, help="labels YAML to start from")
     parser.add_argument("--host", default="127.0.0.1", help="address to serve on (loopback)")
     parser.add_argument("--port", type=int, default=8765)
     args = parser.parse_args(argv)
+    if (args.bag is None) == (not args.live):
+        parser.error("give a BAG or --live (one of them)")
     try:
-        app = load_app(args.bag, args.out, args.config, args.labels)
+        app = load_app(args.bag, args.out, args.config, args.labels,
+                       args.topic if args.live else None)  # fmt: skip
         server = make_server(app, args.host, args.port)
     except (SetupError, ConfigError, TrackingError, OSError) as err:
         print(f"setup_gui: {err}", file=sys.stderr)

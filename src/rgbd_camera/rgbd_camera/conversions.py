@@ -326,6 +326,19 @@ def rgbd_to_msg(frame: RgbdFrame, backend: MessageBackend) -> Any:
     )
 
 
+def rgbd_frame_number(cdr: bytes) -> int:
+    """The frame number of serialized rgbd_msgs/RGBD bytes without decoding the images.
+
+    CDR: 4-byte encapsulation (byte order), then the header (stamp: 8 bytes,
+    frame_id: uint32 length + bytes), then the uint64 frame number aligned to 8
+    from the start of the data.
+    """
+    order = "little" if cdr[1] == 1 else "big"
+    length = int.from_bytes(cdr[12:16], order)
+    offset = -(-(12 + length) // 8) * 8  # data offset of the frame number
+    return int.from_bytes(cdr[4 + offset : 12 + offset], order)
+
+
 def rgbd_from_msg(msg: Any, *, copy: bool = False) -> RgbdFrame:
     """An `RgbdFrame` from an `rgbd_msgs/RGBD` message; checks sizes and encodings."""
     intrinsics = intrinsics_from_camera_info(msg.camera_info)

@@ -1,5 +1,6 @@
 """Round trips and error paths of rgbd_camera.conversions, on rclpy and rosbags messages."""
 
+import dataclasses
 import math
 import sys
 
@@ -255,6 +256,17 @@ def test_rgbd_round_trip_is_exact(backend, typestore):
         np.testing.assert_array_equal(back.color, frame.color)
         np.testing.assert_array_equal(back.depth, frame.depth)
         assert decoded.color.header.stamp.nanosec == 123  # every part carries the frame stamp
+
+
+@pytest.mark.parametrize("frame_id", ["", "cam", "camera_color_optical_frame", "x" * 13])
+def test_rgbd_frame_number_is_read_from_the_bytes(typestore, frame_id):
+    """Every frame_id length (so every alignment padding): the number read from the CDR
+    bytes equals the decoded one."""
+    backend = conv.RosbagsBackend(typestore)
+    small = dataclasses.replace(D455_COLOR, width=8, height=4)
+    frame = make_frame(np.random.default_rng(5), small, frame_id=frame_id)
+    raw = bytes(typestore.serialize_cdr(conv.rgbd_to_msg(frame, backend), "rgbd_msgs/msg/RGBD"))
+    assert conv.rgbd_frame_number(raw) == frame.frame_number == 2**40 + 3
 
 
 def test_rgbd_rejects_depth_not_aligned_to_color(backend):
