@@ -269,3 +269,28 @@ def test_live_frames_from_a_running_camera(session, browser, ros_context, ros_do
         node.destroy_node()
     saved = yaml.safe_load((tmp_path / "live" / "labels.yaml").read_text(encoding="utf-8"))
     assert "frame_number" not in saved and len(saved["markers"]) == 13
+
+
+def test_resize_areas_and_drag_rename_delete_markers(browser, serve, tmp_path):
+    page = open_page(browser, serve(tmp_path / "edit"))
+    page.check("#mode-area")
+    drag(page, (300, 100), (500, 300))
+    page.check("#mode-select")
+    drag(page, (500, 300), (560, 340))  # the bottom-right corner
+    assert page.evaluate("state.config.areas[0].rect_px") == [300, 100, 560, 340]
+    page.check("#mode-marker")
+    page.fill("#marker-name", "ster")
+    page.mouse.click(*canvas_point(page, 350, 150))
+    page.check("#mode-select")
+    drag(page, (350, 150), (380, 170))
+    assert page.evaluate("state.labels.markers.ster") == [380, 170]
+    page.fill("#marker-name", "xiph")
+    page.click("#rename")
+    assert page.evaluate("Object.keys(state.labels.markers)") == ["xiph"]
+    assert page.evaluate("state.config.areas[0].markers") == ["xiph"]
+    drag(page, (380, 170), (620, 420))  # out of its area
+    assert shows(page, "marker xiph is outside its area area1")
+    page.click("#delete")
+    assert page.evaluate("Object.keys(state.labels.markers)") == []
+    assert page.evaluate("state.config.areas[0].markers") == []
+    page.close()
