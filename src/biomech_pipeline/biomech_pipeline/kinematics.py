@@ -153,10 +153,15 @@ class MarkerIK:
         self._check_divergence(measured)
         q, qdot, qddot = self._q.to_array().copy(), self._qdot.to_array().copy(), \
             self._qddot.to_array().copy()  # fmt: skip
-        observed = self._observers @ ~np.isnan(markers_m[:, 0])  # markers seen per DoF
-        self._unobserved = np.where(observed, 0, self._unobserved + 1)
-        hold = self._unobserved >= self.settings.hold_after_frames
-        if not hold.any():
+        seen = ~np.isnan(markers_m[:, 0])
+        hold = None
+        if seen.all():  # the usual frame: every DoF observed
+            self._unobserved.fill(0)
+        else:
+            observed = self._observers @ seen  # markers seen per DoF
+            self._unobserved = np.where(observed, 0, self._unobserved + 1)
+            hold = self._unobserved >= self.settings.hold_after_frames
+        if hold is None or not hold.any():
             self._held = q.copy()
         else:
             self._held[~hold] = q[~hold]
