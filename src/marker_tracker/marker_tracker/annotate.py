@@ -56,5 +56,4 @@ def annotate_frame(
     frame: RgbdFrame, markers: LabelledMarkers, areas: Sequence[Area] = ()
 ) -> np.ndarray:
     """`annotate` on a frame's color image (bgr8 or rgb8); returns bgr8."""
-    color = frame.color if frame.color_encoding == "bgr8" else frame.color[..., ::-1]
-    return annotate(color, markers, areas)
+    return annotate(frame.color_bgr, markers, areas)

@@ -150,9 +150,8 @@ def preview(frame: object, area: dict) -> dict:
         spec = Area(str(area.get("name", "area")), rect, ("preview",), filters)
     except (ConfigError, KeyError, TypeError, ValueError) as err:
         raise SetupError(f"area {area.get('name', '?')}: {err}") from err
-    color = frame.color if frame.color_encoding == "bgr8" else frame.color[..., ::-1]
-    blobs = detect_blobs(color, frame.depth, frame.depth_scale_m, spec)
-    _, mask, _, _ = area_mask(color, frame.depth, frame.depth_scale_m, spec)
+    blobs = detect_blobs(frame.color_bgr, frame.depth, frame.depth_scale_m, spec)
+    _, mask, _, _ = area_mask(frame.color_bgr, frame.depth, frame.depth_scale_m, spec)
     ok, png = cv2.imencode(".png", mask * 255) if mask.size else (False, b"")
     found = [[float(u), float(v), float(a)]
              for (u, v), a in zip(blobs.centers, blobs.areas, strict=True)]  # fmt: skip
@@ -223,8 +222,7 @@ class SetupApp:
             return self._json(self.session())
         if method == "GET" and path.startswith("/api/frame/") and path.endswith(".png"):
             frame = self.frames.frame(int(path[len("/api/frame/") : -len(".png")]))
-            color = frame.color if frame.color_encoding == "bgr8" else frame.color[..., ::-1]
-            return HTTPStatus.OK, "image/png", cv2.imencode(".png", color)[1].tobytes()
+            return HTTPStatus.OK, "image/png", cv2.imencode(".png", frame.color_bgr)[1].tobytes()
         if method == "POST" and path == "/api/preview":
             return self._json(preview(self.frames.frame(int(body["frame"])), body["area"]))
         if method == "POST" and path == "/api/check":

@@ -120,6 +120,11 @@ class RgbdFrame:
         if self.frame_number < 0:
             raise FrameError(f"frame_number = {self.frame_number} must be >= 0")
 
+    @property
+    def color_bgr(self) -> np.ndarray:
+        """The color image in bgr8 channel order (a view; OpenCV's order)."""
+        return self.color if self.color_encoding == "bgr8" else self.color[..., ::-1]
+
 
 @dataclass(frozen=True)
 class LabelledMarkers:

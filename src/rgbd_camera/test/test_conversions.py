@@ -269,6 +269,14 @@ def test_rgbd_frame_number_is_read_from_the_bytes(typestore, frame_id):
     assert conv.rgbd_frame_number(raw) == frame.frame_number == 2**40 + 3
 
 
+def test_color_bgr_reorders_rgb_frames_only():
+    small = dataclasses.replace(D455_COLOR, width=8, height=4)
+    bgr = make_frame(np.random.default_rng(6), small)
+    assert bgr.color_bgr is bgr.color
+    rgb = dataclasses.replace(bgr, color=bgr.color[..., ::-1].copy(), color_encoding="rgb8")
+    np.testing.assert_array_equal(rgb.color_bgr, bgr.color)
+
+
 def test_rgbd_rejects_depth_not_aligned_to_color(backend):
     small = CameraIntrinsics(width=8, height=6, fx=5.0, fy=5.0, ppx=4.0, ppy=3.0)
     msg = conv.rgbd_to_msg(make_frame(np.random.default_rng(4), small), backend)
