@@ -35,9 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from marker_tracker.config import TrackerConfig
-from marker_tracker.detection import detect_blobs
-from marker_tracker.tracker import depth_at
-from rgbd_camera.camera_model import deproject_pixels
+from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids
+from marker_tracker.tracker import blob_positions
 from rgbd_camera.frames import RgbdFrame
 
 DEFAULT_LAYOUT_M = {
@@ -109,16 +108,14 @@ def _similarity_costs(layout: np.ndarray, points: np.ndarray, scale_range: tuple
 
 def blob_points(
     frame: RgbdFrame, config: TrackerConfig, depth_window_px: int = 3
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per area: blob pixels (n, 2) and 3D positions (n, 3) m in the camera frame
-    (NaN rows for blobs without a valid depth)."""
+) -> list[tuple[Blobs, np.ndarray]]:
+    """Per area: its blobs and their 3D positions (n, 3) m in the camera frame (NaN rows
+    for blobs without a valid depth)."""
     out = []
     for area in config.areas:
         blobs = detect_blobs(frame.color, frame.depth, frame.depth_scale_m, area)
-        depth = np.array([depth_at(frame, u, v, depth_window_px) for u, v in blobs.centers])
-        points = deproject_pixels(blobs.centers, depth, frame.intrinsics) if depth.size else (
-            np.zeros((0, 3)))  # fmt: skip
-        out.append((blobs.centers, points.reshape(-1, 3)))
+        points = blob_positions(frame, blobs.centers, frame.intrinsics, depth_window_px)[1]
+        out.append((blobs, points))
     return out
 
 
@@ -143,16 +140,7 @@ def auto_label(
         raise AutoLabelError(f"markers {ungrouped} are in no rigid group: they cannot be matched")
     area_of = {m: k for k, a in enumerate(config.areas) for m in a.markers}
     per_area = blob_points(frame, config, s.depth_window_px)
-    # global blob ids: (area, index) -> id shared by blobs seen in two overlapping areas
-    pixels = [c for centers, _ in per_area for c in centers]
-    ids, offset = [], 0
-    for centers, _ in per_area:
-        ids.append(np.arange(offset, offset + len(centers)))
-        offset += len(centers)
-    for i, j in itertools.combinations(range(len(pixels)), 2):
-        if np.linalg.norm(pixels[i] - pixels[j]) < 1.0:
-            for area_ids in ids:
-                area_ids[area_ids == j] = i
+    ids = global_blob_ids([blobs for blobs, _ in per_area])  # one id per physical blob
     candidates = [_group_candidates(g, layout, area_of, per_area, ids, s) for g in groups]
     for group, found in zip(groups, candidates, strict=True):
         if not found:
@@ -180,8 +168,8 @@ def auto_label(
             f"ambiguous: the best labelling costs {cost * 1000:.1f} mm, the next"
             f" {second_cost * 1000:.1f} mm (confidence {confidence:.2f} < {s.min_confidence})"
         )
-    blob_pixel = {int(i): p for area_ids, (centers, _) in zip(ids, per_area, strict=True)
-                  for i, p in zip(area_ids, centers, strict=True)}  # fmt: skip
+    blob_pixel = {int(i): p for area_ids, (blobs, _) in zip(ids, per_area, strict=True)
+                  for i, p in zip(area_ids, blobs.centers, strict=True)}  # fmt: skip
     positions = {}
     for k, group in enumerate(groups):
         for marker, blob in zip(group, candidates[k][choice[k]][1], strict=True):
@@ -194,7 +182,7 @@ def _group_candidates(
     group: tuple[str, ...],
     layout: dict,
     area_of: dict[str, int],
-    per_area: list[tuple[np.ndarray, np.ndarray]],
+    per_area: list[tuple[Blobs, np.ndarray]],
     ids: list[np.ndarray],
     s: AutoLabelSettings,
 ) -> list[tuple[float, tuple[int, ...]]]:

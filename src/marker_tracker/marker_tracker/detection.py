@@ -126,3 +126,14 @@ def _subpixel_center(
     u = weights.sum(axis=0) @ np.arange(c0, c1, dtype=np.float64)
     v = weights.sum(axis=1) @ np.arange(r0, r1, dtype=np.float64)
     return float(u / total), float(v / total)
+
+
+def global_blob_ids(blobs: list[Blobs], tolerance_px: float = 1.0) -> list[np.ndarray]:
+    """An id per blob of each area's Blobs; blobs within tolerance_px (the same physical
+    blob seen by two overlapping areas) share one id, the first one's."""
+    centers = np.concatenate([b.centers for b in blobs]) if blobs else np.zeros((0, 2))
+    ids = np.arange(centers.shape[0])
+    if centers.shape[0] > 1:
+        close = np.linalg.norm(centers[:, None] - centers[None], axis=2) <= tolerance_px
+        ids = np.argmax(close, axis=1)  # the first blob within the tolerance (maybe itself)
+    return np.split(ids, np.cumsum([b.centers.shape[0] for b in blobs])[:-1])

@@ -54,7 +54,7 @@ import cv2
 import numpy as np
 
 from marker_tracker.config import TrackerConfig
-from marker_tracker.detection import Blobs, detect_blobs
+from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids
 from marker_tracker.rigidity import RigidGroups
 from marker_tracker.tracking_model import TrackingModel
 from rgbd_camera.camera_model import deproject_pixels, project_points
@@ -118,6 +118,17 @@ def depth_at(frame: RgbdFrame, u: float, v: float, window_px: int) -> float:
             middle = (float(valid[(valid.size - 1) // 2]) + float(valid[valid.size // 2])) / 2
             return middle * frame.depth_scale_m
     return float("nan")
+
+
+def blob_positions(
+    frame: RgbdFrame, centers: np.ndarray, intrinsics: CameraIntrinsics, window_px: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Depth (n,) m and 3D position (n, 3) m, camera frame, of blob centres (n, 2) px:
+    `depth_at` each, deprojected with the color intrinsics; NaN without depth."""
+    depth = np.array([depth_at(frame, u, v, window_px) for u, v in centers])
+    if not depth.size:
+        return np.zeros(0), np.zeros((0, 3))
+    return depth, deproject_pixels(centers, depth, intrinsics).reshape(-1, 3)
 
 
 class _PixelKalman:
@@ -211,16 +222,6 @@ class MarkerTracker:
         if distances[best] > (gate_px or self.config.gating_radius_px):
             return -1, np.inf
         return best, float(distances[best])
-
-    @staticmethod
-    def _global_blob_ids(blobs: list[Blobs], tolerance_px: float = 1.0) -> list[np.ndarray]:
-        """An id per blob of each area; blobs within tolerance_px share one id (the first's)."""
-        centers = np.concatenate([b.centers for b in blobs]) if blobs else np.zeros((0, 2))
-        ids = np.arange(centers.shape[0])
-        if centers.shape[0] > 1:
-            close = np.linalg.norm(centers[:, None] - centers[None], axis=2) <= tolerance_px
-            ids = np.argmax(close, axis=1)  # the first blob within the tolerance (maybe itself)
-        return np.split(ids, np.cumsum([b.centers.shape[0] for b in blobs])[:-1])
 
     def _gray_image(self, frame: RgbdFrame) -> np.ndarray:
         code = cv2.COLOR_BGR2GRAY if frame.color_encoding == "bgr8" else cv2.COLOR_RGB2GRAY
@@ -328,7 +329,7 @@ class MarkerTracker:
         n = len(self.names)
         # blobs of overlapping areas are the same physical blob: claims are resolved
         # on one global list, so a marker never takes a blob nearer another marker
-        global_id = self._global_blob_ids(blobs)
+        global_id = global_blob_ids(blobs)
         claims: dict[int, list[tuple[float, int]]] = {}
         estimate = np.full((n, 2), np.nan)
         for area, members in enumerate(self._members_of_area):
@@ -608,12 +609,8 @@ class MarkerTracker:
         for b in missing:
             area = self._area_of[group[b]]
             if area not in area_points:
-                centers = blobs[area].centers
-                depth = np.array([depth_at(frame, u, v, self.settings.depth_window_px)
-                                  for u, v in centers])  # fmt: skip
-                points = (deproject_pixels(centers, depth, self.intrinsics) if depth.size
-                          else np.zeros((0, 3)))  # fmt: skip
-                area_points[area] = (depth, points)
+                area_points[area] = blob_positions(frame, blobs[area].centers, self.intrinsics,
+                                                   self.settings.depth_window_px)  # fmt: skip
             depth, points = area_points[area]
             out[b] = [(int(global_id[area][index]), center, points[index], depth[index])
                       for index, center in enumerate(blobs[area].centers)
