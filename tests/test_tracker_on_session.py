@@ -232,3 +232,18 @@ def test_rigid_groups_recover_the_forearm_markers_with_fewer_swaps(easy_session)
     assert with_groups.reacquired > 0
     _, _, upper_availability, upper_swaps = upper_errors(with_groups, results)
     assert upper_swaps == 0 and upper_availability >= BOUNDS["easy"]["availability"]
+
+
+def test_rgb8_frames_track_like_their_bgr8_twins(easy_session):
+    """realsense2_camera publishes rgb8 by default: the same images in rgb8 order must give
+    the same markers (detection converts to OpenCV's bgr order first)."""
+    out, (frames, truth) = easy_session
+    config = TrackerConfig.load(out / "tracker.yaml")
+    twins = [replace(f, color=f.color[..., ::-1].copy(), color_encoding="rgb8")
+             for f in frames]  # fmt: skip
+    _, bgr = track(out, frames, truth, config)
+    _, rgb = track(out, twins, truth, config)
+    assert bgr
+    for (a, _), (b, _) in zip(bgr, rgb, strict=True):
+        np.testing.assert_array_equal(a.status, b.status)
+        np.testing.assert_allclose(a.pixels, b.pixels, atol=1e-9)

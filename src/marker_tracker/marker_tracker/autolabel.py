@@ -113,7 +113,7 @@ def blob_points(
     for blobs without a valid depth)."""
     out = []
     for area in config.areas:
-        blobs = detect_blobs(frame.color, frame.depth, frame.depth_scale_m, area)
+        blobs = detect_blobs(frame.color_bgr, frame.depth, frame.depth_scale_m, area)
         points = blob_positions(frame, blobs.centers, frame.intrinsics, depth_window_px)[1]
         out.append((blobs, points))
     return out

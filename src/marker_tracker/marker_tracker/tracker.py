@@ -207,7 +207,7 @@ class MarkerTracker:
     # ------------------------------------------------------------ helpers
 
     def _blobs(self, frame: RgbdFrame) -> list[Blobs]:
-        return [detect_blobs(frame.color, frame.depth, frame.depth_scale_m, a)
+        return [detect_blobs(frame.color_bgr, frame.depth, frame.depth_scale_m, a)
                 for a in self.config.areas]  # fmt: skip
 
     def _snap(
