@@ -62,6 +62,13 @@ def tracked(request, tmp_path_factory):
     return preset, tracker, results
 
 
+def nearest_visible(truth, order, pixel):
+    """Index (tracked order) of the visible true marker nearest to a pixel: a hidden
+    marker has no blob to be swapped onto."""
+    distances = np.linalg.norm(truth.pixels[order] - pixel, axis=1)
+    return int(np.argmin(np.where(truth.status[order] == MARKER_DETECTED, distances, np.inf)))
+
+
 def upper_errors(tracker, results):
     columns = [tracker.names.index(n) for n in UPPER]
     pixel_errors, point_errors, seen, detected, swaps = [], [], 0, 0, 0
@@ -75,10 +82,8 @@ def upper_errors(tracker, results):
             if markers.status[i] != MARKER_DETECTED:
                 continue
             detected += 1
-            distances = np.linalg.norm(true_pixels - markers.pixels[i], axis=1)
-            hidden = truth.status[order] != MARKER_DETECTED  # no blob to be swapped onto
-            swaps += int(np.argmin(np.where(hidden, np.inf, distances)) != i)
-            pixel_errors.append(distances[i])
+            swaps += int(nearest_visible(truth, order, markers.pixels[i]) != i)
+            pixel_errors.append(np.linalg.norm(true_pixels[i] - markers.pixels[i]))
             if not np.isnan(markers.positions_m[i]).any():
                 point_errors.append(markers.positions_m[i] - true_points[i])
     return np.array(pixel_errors), np.array(point_errors), detected / seen, swaps
@@ -190,10 +195,7 @@ def forearm_counts(tracker, results):
             seen += 1
             if markers.status[i] != MARKER_DETECTED:
                 continue
-            distances = np.linalg.norm(truth.pixels[order] - markers.pixels[i], axis=1)
-            hidden = truth.status[order] != MARKER_DETECTED  # no blob to be swapped onto
-            nearest = np.argmin(np.where(hidden, np.inf, distances))
-            if nearest == i:
+            if nearest_visible(truth, order, markers.pixels[i]) == i:
                 detected += 1
             else:
                 swaps += 1

@@ -176,6 +176,13 @@ class RunData:
         }
 
 
+def _is_itself(truth: object, order: list[int], pixel: np.ndarray, i: int) -> bool:
+    """Whether the visible true marker nearest to a tracked marker's pixel is marker i
+    (truth markers in the tracked order); a hidden marker has no blob to be mistaken for."""
+    distances = np.linalg.norm(truth.pixels[order] - pixel, axis=1)
+    return int(np.argmin(np.where(truth.status[order] == 1, distances, np.inf))) == i
+
+
 def marker_truth_metrics(run: RunData) -> tuple[dict, list[dict]]:
     """Tracked markers vs the ground truth (synthetic sessions), visible markers only."""
     errors, per_marker, swaps, pixel_errors = [], {}, 0, []
@@ -191,13 +198,11 @@ def marker_truth_metrics(run: RunData) -> tuple[dict, list[dict]]:
             entry["seen"] += 1
             if markers.status[i] != 1:
                 continue
-            distances = np.linalg.norm(truth.pixels[order] - markers.pixels[i], axis=1)
-            distances[truth.status[order] != 1] = np.inf  # a hidden marker has no blob to take
-            if np.argmin(distances) != i:
+            if not _is_itself(truth, order, markers.pixels[i], i):
                 swaps += 1
                 continue
             entry["found"] += 1
-            pixel_errors.append(distances[i])
+            pixel_errors.append(float(np.linalg.norm(truth.pixels[order[i]] - markers.pixels[i])))
             error = markers.positions_m[i] - truth.positions_m[order[i]]
             if np.isfinite(error).all():
                 entry["errors"].append(error)
@@ -257,10 +262,9 @@ def recovery_frames(run: RunData) -> dict:
                 del pending[name]
                 unrecovered += 1
             was_visible[name] = visible
-            if name in pending and markers.status[i] == 1:
-                distances = np.linalg.norm(truth.pixels[order] - markers.pixels[i], axis=1)
-                if np.argmin(np.where(visible_truth, distances, np.inf)) == i:
-                    recoveries.append(number - pending.pop(name))
+            back = name in pending and markers.status[i] == 1
+            if back and _is_itself(truth, order, markers.pixels[i], i):
+                recoveries.append(number - pending.pop(name))
     values = np.array(recoveries, dtype=np.float64)
     return {
         "episodes": len(recoveries) + unrecovered + len(pending),

@@ -69,15 +69,12 @@ class SessionFrames:
         if not self._connections:
             self._reader.close()
             raise SetupError(f"{bag} has no {topic} topic")
-        self._times: dict[int, int] = {}
-        for connection, time_ns, raw in self._reader.messages(connections=self._connections):
-            # the frame number follows the header (stamp 8 bytes, frame_id string)
-            self._times[self._number(raw, connection)] = time_ns
+        from rgbd_camera.conversions import rgbd_frame_number
+
+        self._times = {rgbd_frame_number(bytes(raw)): time_ns for _, time_ns, raw
+                       in self._reader.messages(connections=self._connections)}  # fmt: skip
         self._lock = threading.Lock()
         self._cache: dict[int, object] = {}
-
-    def _number(self, raw: bytes, connection: object) -> int:
-        return int(self._reader.deserialize(raw, connection.msgtype).frame_number)
 
     @property
     def numbers(self) -> list[int]:
