@@ -151,8 +151,9 @@ class MarkerIK:
         )
         self._last_frame = frame_number
         self._check_divergence(measured)
-        q, qdot, qddot = self._q.to_array().copy(), self._qdot.to_array().copy(), \
-            self._qddot.to_array().copy()  # fmt: skip
+        q = self._q.to_array().copy()
+        qdot = self._qdot.to_array().copy()
+        qddot = self._qddot.to_array().copy()
         seen = ~np.isnan(markers_m[:, 0])
         hold = None
         if seen.all():  # the usual frame: every DoF observed
