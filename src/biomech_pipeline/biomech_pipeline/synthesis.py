@@ -30,6 +30,7 @@ from biomech_pipeline.dynamics import HandForce, InverseDynamics
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.model_builder import DOF_NAMES_ARM, HAND_GRIP_MARKER, REFERENCE_POSE_ARM
 from biomech_pipeline.model_data import RECORDED_MUSCLES
+from rgbd_camera.rigid import rigid_fit
 
 
 class SynthesisError(ValueError):
@@ -279,15 +280,6 @@ def ground_truth_torques(
 THORAX_MARKERS = ("xiph", "ster", "clavsc", "C7", "T10")
 
 
-def _rigid_fit(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation R and translation t minimizing |R source + t - target| (Kabsch)."""
-    cs, ct = source.mean(axis=0), target.mean(axis=0)
-    u, _, vt = np.linalg.svd((source - cs).T @ (target - ct))
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return rotation, ct - rotation @ cs
-
-
 @dataclass(frozen=True)
 class RecordedMotion:
     """Motion reconstructed from recorded marker trajectories (e.g. a Vicon C3D).
@@ -357,7 +349,7 @@ def recorded_motion(
         raise SynthesisError(f"{c3d_path} needs 3 thorax markers of {THORAX_MARKERS}")
     with np.errstate(invalid="ignore"):
         measured = np.nanmean(points[:, [labels.index(n) for n in thorax]], axis=0)
-    rotation, translation = _rigid_fit(measured, np.array([reference[n] for n in thorax]))
+    rotation, translation = rigid_fit(measured, np.array([reference[n] for n in thorax]))
     markers = markers @ rotation.T + translation
     ik = MarkerIK(model)
     q = np.zeros(model.nq)

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rgbd_camera.rigid import rigid_fit
+
 
 class ValidationError(ValueError):
     """Inputs that cannot be compared (too few common points, empty series)."""
@@ -39,12 +41,7 @@ def rigid_registration(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarr
     valid = np.isfinite(s).all(axis=1) & np.isfinite(r).all(axis=1)
     if valid.sum() < 3:
         raise ValidationError(f"{int(valid.sum())} common points; at least 3 are needed")
-    s, r = s[valid], r[valid]
-    cs, cr = s.mean(axis=0), r.mean(axis=0)
-    u, _, vt = np.linalg.svd((s - cs).T @ (r - cr))
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return rotation, cr - rotation @ cs
+    return rigid_fit(s[valid], r[valid])
 
 
 def apply(rotation: np.ndarray, translation: np.ndarray, points: np.ndarray) -> np.ndarray:
