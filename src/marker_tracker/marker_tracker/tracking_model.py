@@ -3,20 +3,31 @@
 Built once from one frame's 3D marker positions (camera optical frame, m):
 every segment's frame is parallel to the camera axes with its origin at the
 segment's joint, and q = 0 reproduces that frame exactly. The root segment
-is free (3 translations + 3 rotations); the others turn about a joint
-placed at a marker of an ancestor segment (e.g. the forearm about the
-lateral epicondyle). Per frame, biorbd's marker EKF (KalmanReconsMarkers)
-turns the measured markers (NaN = not measured) into q, and forward
-kinematics gives every marker's 3D position — the occluded ones included.
+is free (3 translations + 3 rotations); the others turn about a joint, first
+placed at a marker of an ancestor segment (e.g. the forearm about the lateral
+epicondyle). Skin markers are not joint centres (the glenohumeral centre is
+centimetres from the acromion marker), so over its first `calibration_frames`
+updates the model also collects every segment's pose (rigid fit of its
+markers to the build frame) and then moves each joint to its functional
+centre — the point fixed in both the parent's and the child's frame (SCoRE,
+Ehrig et al. 2006, J Biomech 39:2798), regularized toward the marker so that
+a direction the motion does not reveal (along a hinge axis) stays there —
+and rebuilds itself, keeping its state. Per frame, biorbd's marker EKF
+(KalmanReconsMarkers) turns the measured markers (NaN = not measured) into q,
+and forward kinematics gives every marker's 3D position — the occluded ones
+included.
 """
 
 from __future__ import annotations
 
+import itertools
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from rgbd_camera.rigid import rigid_fit
 
 
 class TrackingModelError(ValueError):
@@ -60,16 +71,26 @@ DEFAULT_SEGMENTS = (
 )
 
 
+SCALAR_SETTINGS = ("rate_hz", "noise_factor", "error_factor", "min_markers",
+                   "calibration_frames", "joint_prior_sd_m", "marker_noise_m")  # fmt: skip
+
+
 @dataclass(frozen=True)
 class TrackingModelSettings:
     """Segments and EKF settings: rate (Hz), biorbd noise and error factors,
-    min_markers: fewest measured markers for a model update."""
+    min_markers: fewest measured markers for a model update; calibration_frames:
+    updates over which the joint centres are estimated (0: they stay on the
+    markers); joint_prior_sd_m: how far (SD, m) a centre may move from its marker
+    without evidence; marker_noise_m: SD of a measured marker (m)."""
 
     segments: tuple[SegmentSpec, ...] = DEFAULT_SEGMENTS
     rate_hz: float = 60.0
     noise_factor: float = 1e-8
     error_factor: float = 1e-5
     min_markers: int = 4
+    calibration_frames: int = 90
+    joint_prior_sd_m: float = 0.05
+    marker_noise_m: float = 0.002
 
     def __post_init__(self) -> None:
         names = [s.name for s in self.segments]
@@ -91,11 +112,20 @@ class TrackingModelSettings:
             raise TrackingModelError(f"markers {duplicates} are on several segments")
         if self.min_markers < 3:
             raise TrackingModelError("min_markers must be >= 3 to place the root segment")
+        if self.calibration_frames < 0:
+            raise TrackingModelError(f"calibration_frames = {self.calibration_frames}; >= 0")
+        if self.joint_prior_sd_m <= 0 or self.marker_noise_m <= 0:
+            raise TrackingModelError("joint_prior_sd_m and marker_noise_m must be > 0")
 
     @property
     def marker_names(self) -> tuple[str, ...]:
         """Markers of the model, segment by segment."""
         return tuple(m for s in self.segments for m in s.markers)
+
+    def segment_indices(self) -> list[np.ndarray]:
+        """Per segment, the indices of its markers in `marker_names`."""
+        bounds = np.cumsum([0] + [len(s.markers) for s in self.segments])
+        return [np.arange(a, b) for a, b in itertools.pairwise(bounds)]
 
     @classmethod
     def from_dict(cls, content: dict) -> TrackingModelSettings:
@@ -115,8 +145,7 @@ class TrackingModelSettings:
                 )
                 or DEFAULT_SEGMENTS
             )
-            extra = {k: content[k] for k in ("rate_hz", "noise_factor", "error_factor",
-                                             "min_markers") if k in content}  # fmt: skip
+            extra = {k: content[k] for k in SCALAR_SETTINGS if k in content}
             return cls(segments, **extra)
         except (KeyError, TypeError, AttributeError) as err:
             raise TrackingModelError(f"invalid tracking_model section: {err!r}") from err
@@ -135,24 +164,22 @@ class TrackingModelSettings:
                 }
                 for s in self.segments
             ],
-            "rate_hz": self.rate_hz,
-            "noise_factor": self.noise_factor,
-            "error_factor": self.error_factor,
-            "min_markers": self.min_markers,
-        }
+        } | {k: getattr(self, k) for k in SCALAR_SETTINGS}
 
 
 def _fmt(v: np.ndarray) -> str:
     return " ".join(f"{x:.9g}" for x in v)
 
 
-def build_biomod(settings: TrackingModelSettings, positions_m: dict[str, np.ndarray]) -> str:
-    """bioMod text of the model whose q = 0 puts every marker at `positions_m` (camera frame)."""
+def joint_priors(
+    settings: TrackingModelSettings, positions_m: dict[str, np.ndarray]
+) -> dict[str, np.ndarray]:
+    """Each non-root segment's joint at its marker (`joint_at`, or its own first marker),
+    camera frame (m); checks that `joint_at` is a marker of an ancestor segment."""
     segment_of = {m: s.name for s in settings.segments for m in s.markers}
     by_name = {s.name: s for s in settings.segments}
-    origin: dict[str, np.ndarray] = {}
-    lines = ["version 4", "", "// marker_tracker tracking model, camera optical frame", ""]
-    for segment in settings.segments:
+    priors = {}
+    for segment in settings.segments[1:]:
         joint_marker = segment.joint_at or segment.markers[0]
         if segment.joint_at is not None:
             ancestors, parent = set(), segment.parent
@@ -164,7 +191,26 @@ def build_biomod(settings: TrackingModelSettings, positions_m: dict[str, np.ndar
                     f"segment {segment.name}: joint_at {joint_marker!r} is not a marker of an"
                     " ancestor segment"
                 )
-        origin[segment.name] = np.asarray(positions_m[joint_marker], dtype=np.float64)
+        priors[segment.name] = np.asarray(positions_m[joint_marker], dtype=np.float64)
+    return priors
+
+
+def build_biomod(
+    settings: TrackingModelSettings,
+    positions_m: dict[str, np.ndarray],
+    joint_centres_m: dict[str, np.ndarray] | None = None,
+) -> str:
+    """bioMod text of the model whose q = 0 puts every marker at `positions_m` (camera
+    frame); joints at `joint_centres_m` (segment name -> camera-frame point, m) where
+    given, else at their markers (`joint_priors`)."""
+    joints = joint_priors(settings, positions_m) | (joint_centres_m or {})
+    origin: dict[str, np.ndarray] = {}
+    lines = ["version 4", "", "// marker_tracker tracking model, camera optical frame", ""]
+    for segment in settings.segments:
+        if segment.parent is None:
+            origin[segment.name] = np.asarray(positions_m[segment.markers[0]], dtype=np.float64)
+        else:
+            origin[segment.name] = np.asarray(joints[segment.name], dtype=np.float64)
         offset = origin[segment.name] - (origin[segment.parent] if segment.parent else 0.0)
         lines += [f"segment {segment.name}"]
         if segment.parent:
@@ -183,10 +229,75 @@ def build_biomod(settings: TrackingModelSettings, positions_m: dict[str, np.ndar
     return "\n".join(lines)
 
 
-class TrackingModel:
-    """The EKF on one built model; markers in `settings.marker_names` order."""
+class JointCalibration:
+    """Functional joint centres from segment poses (module docstring).
 
-    def __init__(self, settings: TrackingModelSettings, positions_m: np.ndarray) -> None:
+    For a joint between parent p and child c, with (R, t) each segment's rigid
+    fit from the build frame to a frame, the centre is the pair of build-frame
+    points (a, b) minimizing sum_frames |R_p a + t_p - R_c b - t_c|^2 / noise^2
+    + (|a - prior|^2 + |b - prior|^2) / prior_sd^2; the centre is (a + b) / 2.
+    Only the 6x6 normal equations are kept per joint.
+    """
+
+    def __init__(self, settings: TrackingModelSettings, reference_m: np.ndarray) -> None:
+        """reference_m: the build frame's markers (n, 3), `settings.marker_names` order."""
+        names = settings.marker_names
+        self.settings = settings
+        self.reference_m = np.asarray(reference_m, dtype=np.float64)
+        self._members = settings.segment_indices()
+        index = {s.name: k for k, s in enumerate(settings.segments)}
+        self._joints = [(index[s.parent], k) for k, s in enumerate(settings.segments) if s.parent]
+        self._normal = np.zeros((len(self._joints), 6, 6))
+        self._rhs = np.zeros((len(self._joints), 6))
+        self.frames_used = np.zeros(len(self._joints), dtype=int)
+        self.frames = 0
+        self.priors = joint_priors(settings, dict(zip(names, self.reference_m, strict=True)))
+
+    def add(self, measured_m: np.ndarray) -> None:
+        """One frame's markers (n, 3) m, NaN = not measured; a segment needs 3 measured
+        markers for its pose, a joint both of its segments' poses."""
+        self.frames += 1
+        poses: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for k, members in enumerate(self._members):
+            valid = members[np.isfinite(measured_m[members]).all(axis=1)]
+            if valid.size >= 3:
+                poses[k] = rigid_fit(self.reference_m[valid], measured_m[valid])
+        for j, (parent, child) in enumerate(self._joints):
+            if parent in poses and child in poses:
+                (rp, tp), (rc, tc) = poses[parent], poses[child]
+                rows = np.hstack([rp, -rc])
+                self._normal[j] += rows.T @ rows
+                self._rhs[j] += rows.T @ (tc - tp)
+                self.frames_used[j] += 1
+
+    def centres(self) -> dict[str, np.ndarray]:
+        """Joint centre per non-root segment name, build (camera) frame, m."""
+        s = self.settings
+        weight = (s.marker_noise_m / s.joint_prior_sd_m) ** 2
+        out = {}
+        for j, (_, child) in enumerate(self._joints):
+            name = s.segments[child].name
+            prior = np.tile(self.priors[name], 2)
+            solution = np.linalg.solve(self._normal[j] + weight * np.eye(6),
+                                       self._rhs[j] + weight * prior)  # fmt: skip
+            out[name] = 0.5 * (solution[:3] + solution[3:])
+        return out
+
+
+class TrackingModel:
+    """The EKF on one built model; markers in `settings.marker_names` order.
+
+    joint_centres_m: joint centres to build with (segment name -> camera-frame
+    point at the build frame, m); None: at the markers, then calibrated over the
+    first `settings.calibration_frames` updates (`calibrated` tells when done).
+    """
+
+    def __init__(
+        self,
+        settings: TrackingModelSettings,
+        positions_m: np.ndarray,
+        joint_centres_m: dict[str, np.ndarray] | None = None,
+    ) -> None:
         """positions_m: (n, 3) camera-frame positions of `settings.marker_names`, all finite."""
         import biorbd
 
@@ -198,70 +309,91 @@ class TrackingModel:
             )
         self.settings = settings
         self.names = names
-        text = build_biomod(settings, dict(zip(names, positions_m, strict=True)))
+        self.reference_m = positions_m
+        self.biorbd = self._load(joint_centres_m)
+        self.nq = self.biorbd.nbQ()
+        zeros = np.zeros(self.nq)
+        self._q = biorbd.GeneralizedCoordinates(zeros)
+        self._qdot = biorbd.GeneralizedVelocity(zeros)
+        self._qddot = biorbd.GeneralizedAcceleration(zeros)
+        self._start_kalman(zeros, zeros, zeros)
+        self._calibration = (
+            JointCalibration(settings, positions_m)
+            if joint_centres_m is None and settings.calibration_frames > 0
+            else None
+        )
+        self.calibrated = joint_centres_m is not None
+        self._members = settings.segment_indices()
+        sizes = [len(g.translations) + len(g.rotations) for g in settings.segments]
+        bounds = np.cumsum([0, *sizes])
+        self._dofs = [slice(a, b) for a, b in itertools.pairwise(bounds)]
+
+    def _load(self, joint_centres_m: dict[str, np.ndarray] | None):  # noqa: ANN202 (biorbd.Model)
+        import biorbd
+
+        positions = dict(zip(self.names, self.reference_m, strict=True))
+        self.joint_centres_m = joint_priors(self.settings, positions) | (joint_centres_m or {})
+        text = build_biomod(self.settings, positions, self.joint_centres_m)
         with tempfile.TemporaryDirectory() as folder:
             path = Path(folder) / "tracking_model.bioMod"
             path.write_text(text, encoding="utf-8")
-            self.biorbd = biorbd.Model(str(path))
-        order = [m.to_string() for m in self.biorbd.markerNames()]
-        if tuple(order) != names:
+            model = biorbd.Model(str(path))
+        order = tuple(m.to_string() for m in model.markerNames())
+        if order != self.names:
             raise TrackingModelError(f"biorbd reordered the markers: {order}")
-        self.nq = self.biorbd.nbQ()
-        self._q = biorbd.GeneralizedCoordinates(self.biorbd)
-        self._qdot = biorbd.GeneralizedVelocity(self.biorbd)
-        self._qddot = biorbd.GeneralizedAcceleration(self.biorbd)
+        return model
+
+    def _start_kalman(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> None:
+        import biorbd
+
+        s = self.settings
         self._kalman = biorbd.KalmanReconsMarkers(
-            self.biorbd,
-            biorbd.KalmanParam(settings.rate_hz, settings.noise_factor, settings.error_factor),
+            self.biorbd, biorbd.KalmanParam(s.rate_hz, s.noise_factor, s.error_factor)
         )
-        zeros = np.zeros(self.nq)
-        self._kalman.setInitState(zeros, zeros, zeros)
+        self._kalman.setInitState(q, qdot, qddot)
 
     @property
     def q(self) -> np.ndarray:
         """Current generalized coordinates (m, rad)."""
         return self._q.to_array().copy()
 
-    def predicted_markers(self) -> np.ndarray:
-        """Markers (n, 3) at the EKF's constant-acceleration prediction for the next frame."""
+    def _predicted_q(self) -> np.ndarray:
+        """The EKF's constant-acceleration prediction of q for the next frame."""
         dt = 1.0 / self.settings.rate_hz
         q, qdot, qddot = self._q.to_array(), self._qdot.to_array(), self._qddot.to_array()
-        return self.markers(q + qdot * dt + 0.5 * qddot * dt * dt)
+        return q + qdot * dt + 0.5 * qddot * dt * dt
+
+    def predicted_markers(self) -> np.ndarray:
+        """Markers (n, 3) at the EKF's prediction for the next frame."""
+        return self.markers(self._predicted_q())
 
     def markers(self, q: np.ndarray | None = None) -> np.ndarray:
         """Forward kinematics (n, 3) m, camera frame, at q (default: the current state)."""
         q = self._q if q is None else q
         return np.array([m.to_array() for m in self.biorbd.markers(q)])
 
-    def fit(self, measured_m: np.ndarray) -> np.ndarray:
-        """Least-squares q (nq,) to the measured markers (n, 3), NaN ignored, from the state."""
-        from scipy.optimize import least_squares
-
+    def fit(self, measured_m: np.ndarray, iterations: int = 30) -> np.ndarray:
+        """Least-squares q (nq,) to the measured markers (n, 3), NaN ignored, by damped
+        Gauss-Newton from the current state (DoFs no marker sees stay where they are)."""
         valid = ~np.isnan(measured_m).any(axis=1)
         target = measured_m[valid].reshape(-1)
-        model = self.biorbd
-
-        def residual(q: np.ndarray) -> np.ndarray:
-            return self.markers(q)[valid].reshape(-1) - target
-
-        def jacobian(q: np.ndarray) -> np.ndarray:
-            rows = np.array([j.to_array() for j in model.markersJacobian(q)])
-            return rows[valid].reshape(-1, self.nq)
-
-        return least_squares(residual, self.q, jac=jacobian, method="lm").x
+        q = self.q
+        damping = 1e-9 * np.eye(self.nq)
+        for _ in range(iterations):
+            residual = self.markers(q)[valid].reshape(-1) - target
+            rows = np.array([j.to_array() for j in self.biorbd.markersJacobian(q)])
+            jacobian = rows[valid].reshape(-1, self.nq)
+            step = np.linalg.solve(jacobian.T @ jacobian + damping, -jacobian.T @ residual)
+            q = q + step
+            if np.abs(step).max() < 1e-9:
+                break
+        return q
 
     def restart(self, measured_m: np.ndarray) -> None:
         """Restart the EKF at rest from a least-squares fit to the measured markers."""
-        import biorbd
-
         measured_m = np.asarray(measured_m, dtype=np.float64)
-        q0 = self.fit(measured_m)
-        s = self.settings
-        self._kalman = biorbd.KalmanReconsMarkers(
-            self.biorbd, biorbd.KalmanParam(s.rate_hz, s.noise_factor, s.error_factor)
-        )
         zeros = np.zeros(self.nq)
-        self._kalman.setInitState(q0, zeros, zeros)
+        self._start_kalman(self.fit(measured_m), zeros, zeros)
         self._kalman.reconstructFrame(
             self.biorbd, measured_m.reshape(-1), self._q, self._qdot, self._qddot
         )
@@ -271,12 +403,41 @@ class TrackingModel:
 
         Returns the model markers (n, 3) and whether the update used
         measurements (False: fewer than min_markers, the state only predicted).
+        A segment with fewer than two measured markers is held in joint space:
+        its other markers count as measured where the predicted pose with that
+        segment's joint angles unchanged puts them, so that the EKF's
+        constant-acceleration prediction does not carry a hidden segment away.
+        During calibration the measured markers also feed the joint centres;
+        the model is rebuilt on them after `calibration_frames` updates.
         """
         measured_m = np.asarray(measured_m, dtype=np.float64)
         valid = ~np.isnan(measured_m).any(axis=1)
         updated = int(valid.sum()) >= self.settings.min_markers
         values = measured_m if updated else np.full_like(measured_m, np.nan)
+        hidden = [k for k, members in enumerate(self._members) if valid[members].sum() < 2]
+        if updated and hidden:
+            held = self._predicted_q()
+            for k in hidden:
+                held[self._dofs[k]] = self._q.to_array()[self._dofs[k]]
+            placed = self.markers(held)
+            values = measured_m.copy()
+            for k in hidden:
+                members = self._members[k][~valid[self._members[k]]]
+                values[members] = placed[members]
         self._kalman.reconstructFrame(
             self.biorbd, values.reshape(-1), self._q, self._qdot, self._qddot
         )
+        if updated and self._calibration is not None:
+            self._calibration.add(measured_m)
+            if self._calibration.frames >= self.settings.calibration_frames:
+                self.recentre(self._calibration.centres())
         return self.markers(), updated
+
+    def recentre(self, joint_centres_m: dict[str, np.ndarray]) -> None:
+        """Rebuild with these joint centres (build frame, m); the EKF goes on with its
+        state and covariance (it takes the model at every update): the rotations mean
+        the same in both models (segment axes parallel to the camera's at q = 0) and the
+        root's origin does not move."""
+        self.biorbd = self._load(joint_centres_m)
+        self._calibration = None
+        self.calibrated = True

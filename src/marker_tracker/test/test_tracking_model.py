@@ -1,10 +1,13 @@
 """The articulated tracking model: construction, forward kinematics, EKF with hidden markers."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from marker_tracker.tracking_model import (
     DEFAULT_SEGMENTS,
+    JointCalibration,
     SegmentSpec,
     TrackingModel,
     TrackingModelError,
@@ -114,3 +117,86 @@ def test_bad_axes_and_joints():
         TrackingModel(settings, positions)
     with pytest.raises(TrackingModelError, match="finite positions"):
         TrackingModel(settings, np.full_like(positions, np.nan))
+
+
+# The subject's true joint centres, off the skin markers like real ones: the SC joint
+# behind the SC marker, the glenohumeral centre ~4 cm below the acromion marker, the
+# elbow centre ~2 cm medial of the lateral epicondyle marker (camera frame, m).
+TRUE_CENTRES = {
+    "shoulder": np.add(FIRST_FRAME["clavsc"], (0.0, 0.0, 0.02)),
+    "arm": np.add(FIRST_FRAME["clavac"], (-0.01, 0.04, 0.01)),
+    "forearm": np.add(FIRST_FRAME["epic_l"], (0.02, 0.0, 0.005)),
+}
+AMPLITUDE = np.array([0.01, 0.01, 0.01, 0.05, 0.05, 0.05, 0.1, 0.1, 0.1, 0.5, 0.4, 0.4,
+                      0.8, 0.4, 0.4])  # fmt: skip
+
+
+def moving(nq, frames, rate_hz=60.0):
+    """q(t) for `frames` frames: every DoF a sine of its own phase, q(0) = 0."""
+    t = np.arange(frames)[:, None] / rate_hz
+    phases = np.arange(nq)
+    return AMPLITUDE * (np.sin(2 * np.pi * 0.7 * t + phases) - np.sin(phases))
+
+
+def test_calibration_finds_joint_centres_off_the_markers(settings):
+    """Markers of a subject whose joints are not on the markers, 1 mm noise, 90 frames:
+    the arm and forearm joints, which turn by 0.4-0.8 rad, are found within 6 mm (the
+    marker-based ones are 2-4 cm off); the shoulder turns by 0.1 rad only, which with 1 mm
+    noise reveals its centre to about a centimetre: the prior holds it, no worse than the
+    marker."""
+    truth = TrackingModel(settings, first_frame(settings), joint_centres_m=TRUE_CENTRES)
+    rng = np.random.default_rng(1)
+    calibration = JointCalibration(settings, first_frame(settings))
+    for q in moving(truth.nq, 90):
+        calibration.add(truth.markers(q) + rng.normal(0.0, 0.001, (len(truth.names), 3)))
+    assert (calibration.frames_used == 90).all()
+    centres = calibration.centres()
+    for name in ("arm", "forearm"):
+        error = np.linalg.norm(centres[name] - TRUE_CENTRES[name])
+        assert error < 0.006, (name, error)
+        assert np.linalg.norm(calibration.priors[name] - TRUE_CENTRES[name]) > 0.015
+    prior_error = np.linalg.norm(calibration.priors["shoulder"] - TRUE_CENTRES["shoulder"])
+    assert np.linalg.norm(centres["shoulder"] - TRUE_CENTRES["shoulder"]) <= prior_error
+
+
+def test_the_model_recentres_itself_and_then_places_hidden_markers_better(settings):
+    """The same subject through the EKF, styl_u hidden after calibration: the calibrated
+    model places it closer to the truth than one with joints on the markers."""
+    truth = TrackingModel(settings, first_frame(settings), joint_centres_m=TRUE_CENTRES)
+    hidden = settings.marker_names.index("styl_u")
+    errors = {}
+    for frames in (0, 90):
+        model = TrackingModel(replace(settings, calibration_frames=frames),
+                              first_frame(settings))  # fmt: skip
+        found = []
+        for k, q in enumerate(moving(truth.nq, 240)):
+            measured = truth.markers(q)
+            if k >= 120:
+                measured[hidden] = np.nan
+            estimate, _ = model.step(measured)
+            if k >= 150:
+                found.append(np.linalg.norm(estimate[hidden] - truth.markers(q)[hidden]))
+        assert model.calibrated == (frames > 0)
+        errors[frames] = np.sqrt(np.mean(np.square(found)))
+    assert errors[90] < 0.004 < errors[0], errors
+
+
+def test_a_hidden_segment_is_held_instead_of_carried_away(settings):
+    """The forearm speeds up to 2 rad/s, then all its markers vanish for a second while
+    nothing else moves: held, its markers stay within 8 cm of where they were last seen
+    (measured 2-7 cm, while the velocity dies out); the EKF alone, on the same input,
+    carries them 19-38 cm away (measured)."""
+    model = TrackingModel(replace(settings, calibration_frames=0), first_frame(settings))
+    forearm = [settings.marker_names.index(m) for m in ("larm_l", "styl_r", "styl_u")]
+    q = np.zeros(model.nq)
+    for k in range(30):
+        q[-3] = 0.5 * (k / 30) ** 2
+        model.step(model.markers(q))
+    last_seen = model.markers(q)[forearm]
+    for _ in range(60):
+        measured = model.markers(q)
+        measured[forearm] = np.nan
+        estimate, updated = model.step(measured)
+        assert updated
+    drift = np.linalg.norm(estimate[forearm] - last_seen, axis=1)
+    assert drift.max() < 0.08, drift
