@@ -1,9 +1,10 @@
 """The marker tracker on synthetic sessions, against their ground truth.
 
 Scope: the thorax, shoulder and deltoid markers must be tracked within the
-noise model, with and without the 3D tracking model; the forearm markers,
-which the forearm and hand hide for part of every cycle, are reported but
-not bounded yet (the 3D correction does not recover them reliably yet).
+noise model, with and without the 3D tracking model; the elbow and forearm
+markers, which the forearm and hand hide for part of every cycle, by their
+availability and swaps (rigid groups), and the model's estimates of hidden
+markers by a model-error bound.
 """
 
 from dataclasses import replace
@@ -249,3 +250,31 @@ def test_rgb8_frames_track_like_their_bgr8_twins(easy_session):
     for (a, _), (b, _) in zip(bgr, rgb, strict=True):
         np.testing.assert_array_equal(a.status, b.status)
         np.testing.assert_allclose(a.pixels, b.pixels, atol=1e-9)
+
+
+def test_the_3d_model_places_hidden_markers_without_costing_detections(easy_session):
+    """With the articulated model (calibrated joint centres, no model gatings): the
+    detections are those of the tracker without it (same forearm availability, no swap)
+    and hidden markers of a segment with two detected markers get the model's estimate,
+    flagged MODEL_CORRECTED. Their 3D error is a model error, not a noise one: measured
+    11-31 mm RMS per marker on this session (skin markers on a four-segment ball-joint
+    model that lags fast motion); bounded here at 40 mm RMS, a marker's width at 1 m."""
+    out, (frames, truth) = easy_session
+    config = TrackerConfig.load(out / "tracker.yaml")
+    modelled = replace(config, tracking_model=TrackingModelSettings())
+    with_model, results = track(out, frames, truth, modelled)
+    without, plain = track(out, frames, truth, config)
+    assert with_model.model is not None and with_model.model.calibrated
+    availability, swaps = forearm_counts(with_model, results)
+    plain_availability, _ = forearm_counts(without, plain)
+    assert swaps == 0
+    assert availability >= plain_availability - 0.02, (availability, plain_availability)
+    errors = []
+    for markers, true in results:
+        order = [true.names.index(n) for n in markers.names]
+        placed = np.flatnonzero(markers.status == 3)
+        errors += list(np.linalg.norm(markers.positions_m[placed] - true.positions_m[order][placed],
+                                      axis=1))  # fmt: skip
+        assert np.isfinite(markers.pixels[placed]).all()
+    assert len(errors) > 50
+    assert np.sqrt(np.mean(np.square(errors))) < 0.04, np.sqrt(np.mean(np.square(errors)))

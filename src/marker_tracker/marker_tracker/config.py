@@ -30,6 +30,12 @@
       noise_factor: 1.0e-8                         # biorbd EKF settings
       error_factor: 1.0e-5
       min_markers: 4                               # fewest detected markers for an update
+      calibration_frames: 90                       # updates to find the joint centres (0: off)
+    tracking:                                      # per-frame settings (optional, defaults:
+      lost_after: 30                               # `TrackingSettings`), e.g. the paper's
+      model_reject_px: 12.0                        # model gatings and seeding, off by default:
+      model_gate_px: 15.0
+      model_seeds_filters: true
 
 `tracking_model: {}` selects the paper's four segments for the 13-marker set
 (`tracking_model.DEFAULT_SEGMENTS`); without the key there is no 3D correction.
@@ -110,6 +116,47 @@ class KalmanSettings:
 
 
 @dataclass(frozen=True)
+class TrackingSettings:
+    """lost_after: frames without a blob before a marker is LOST; LK window (px),
+    pyramid levels and largest accepted LK error; depth window half-size (px) and
+    largest accepted depth jump (m), accepted anyway after max_rejected_depths frames;
+    3D correction: gate (px) of the second gating around model reprojections and
+    largest distance (px) of a detected marker from the model's prediction (None: no
+    such gating, the default, module docstring), the model-to-detection median
+    distance (m) of a segment that restarts the EKF, model_seeds_filters: the model's
+    reprojections of hidden markers also seed the Kalman filters and the optical flow
+    (the paper's choice; off by default, module docstring); confirm_after_unseen:
+    with rigid groups, a marker unseen for this many frames that snaps onto a blob again
+    is believed only when another measured marker of its group agrees (else it stays
+    PREDICTED: a lone marker coming back may have snapped onto a neighbour's blob)."""
+
+    lost_after: int = 30
+    flow_window_px: int = 15
+    flow_levels: int = 2
+    flow_max_error: float = 30.0
+    depth_window_px: int = 3
+    max_depth_jump_m: float = 0.08
+    max_rejected_depths: int = 10
+    model_gate_px: float | None = None
+    model_reject_px: float | None = None
+    model_reset_distance_m: float = 0.03
+    model_seeds_filters: bool = False
+    confirm_after_unseen: int = 3
+
+    def __post_init__(self) -> None:
+        counts = ("lost_after", "flow_window_px", "depth_window_px", "confirm_after_unseen")
+        bad = [k for k in counts if int(getattr(self, k)) < 1]
+        bad += [k for k in ("flow_max_error", "max_depth_jump_m", "model_reset_distance_m")
+                if not getattr(self, k) > 0]  # fmt: skip
+        bad += [k for k in ("model_gate_px", "model_reject_px")
+                if getattr(self, k) is not None and not getattr(self, k) > 0]  # fmt: skip
+        if self.flow_levels < 0 or self.max_rejected_depths < 0:
+            bad.append("flow_levels / max_rejected_depths")
+        if bad:
+            raise ConfigError(f"tracking settings {bad} out of range")
+
+
+@dataclass(frozen=True)
 class TrackerConfig:
     """All tracker settings."""
 
@@ -120,6 +167,7 @@ class TrackerConfig:
     rigid_groups: tuple[tuple[str, ...], ...] = ()
     rigid_tolerance_m: float = 0.02
     marker_layout_m: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    tracking: TrackingSettings = field(default_factory=TrackingSettings)
 
     def __post_init__(self) -> None:
         names = [m for a in self.areas for m in a.markers]
@@ -175,8 +223,9 @@ class TrackerConfig:
             tolerance = float(content.get("rigid_tolerance_m", 0.02))
             layout = {str(m): tuple(float(c) for c in p)
                       for m, p in (content.get("marker_layout_m") or {}).items()}  # fmt: skip
+            tracking = TrackingSettings(**(content.get("tracking") or {}))
             return cls(areas, float(content.get("gating_radius_px", 10.0)), kalman, model,
-                       groups, tolerance, layout)  # fmt: skip
+                       groups, tolerance, layout, tracking)  # fmt: skip
         except ConfigError:
             raise
         except TrackingModelError as err:

@@ -22,6 +22,8 @@ import numpy as np
 
 from marker_tracker.config import Area
 
+_GROW = np.ones((3, 3), np.uint8)  # one-pixel growth of a blob (8-connected)
+
 
 @dataclass(frozen=True)
 class Blobs:
@@ -88,9 +90,9 @@ def detect_blobs(
             continue
         window = labels[top : top + height, left : left + width] == label
         if f.circularity > 0 or f.convexity > 0:
-            contours, _ = cv2.findContours(window.astype(np.uint8), cv2.RETR_EXTERNAL,
+            contours, _ = cv2.findContours(window.view(np.uint8), cv2.RETR_EXTERNAL,
                                            cv2.CHAIN_APPROX_NONE)  # fmt: skip
-            contour = max(contours, key=cv2.contourArea)
+            contour = contours[0] if len(contours) == 1 else max(contours, key=cv2.contourArea)
             perimeter = cv2.arcLength(contour, True)
             contour_area = max(cv2.contourArea(contour), float(pixels))
             circularity = 4 * np.pi * contour_area / max(perimeter * perimeter, 1e-9)
@@ -117,11 +119,12 @@ def _subpixel_center(
     r0, r1 = max(top - 2, 0), min(top + height + 2, h)
     c0, c1 = max(left - 2, 0), min(left + width + 2, w)
     patch = gray[r0:r1, c0:c1].astype(np.float64)
-    mask = (labels[r0:r1, c0:c1] == label).astype(np.uint8)
-    grown = cv2.dilate(mask, np.ones((3, 3), np.uint8)) > 0
-    ring = patch[~grown]
-    background = float(ring.mean()) if ring.size else float(patch.min())
-    weights = np.clip(patch - background, 0.0, None) * grown
+    grown = cv2.dilate((labels[r0:r1, c0:c1] == label).view(np.uint8), _GROW).view(bool)
+    outside = ~grown
+    ring_size = np.count_nonzero(outside)
+    background = patch[outside].sum() / ring_size if ring_size else patch.min()
+    weights = patch - background
+    weights[outside | (weights < 0.0)] = 0.0
     total = weights.sum()
     u = weights.sum(axis=0) @ np.arange(c0, c1, dtype=np.float64)
     v = weights.sum(axis=1) @ np.arange(r0, r1, dtype=np.float64)

@@ -26,19 +26,24 @@ witness is back. Lost markers are then searched among the free blobs.
 
 3D correction (paper §2.2.4), when the configuration has a tracking model:
 the model is built from the first frame where every marker was detected
-with a depth; then every frame its EKF takes the detected markers' 3D
-positions, forward kinematics gives all markers, and their reprojections
-go through a second gating — a marker without a blob so far that finds a
-free blob near its reprojection is DETECTED again, one that does not is
-MODEL_CORRECTED (reprojected pixel, model 3D position) while its segment
-still has a detected marker or it has been unseen for at most `lost_after`
-frames. Before the update, a detected marker farther than `model_reject_px`
-from the model's prediction is refused (its blob is probably another
-marker's). The final
-pixels seed the next frame's Kalman and optical flow. Detected markers
-without a valid depth take the model's depth along their ray. If the model
-drifts from the detected markers (median distance above
-`model_reset_distance_m`) its EKF restarts from a least-squares fit.
+with a depth (it then calibrates its joint centres, `tracking_model`); every
+frame its EKF takes the detected markers' 3D positions and forward
+kinematics gives all markers. A hidden marker whose segment has at least two
+detected markers (a determined pose, with the joint) is MODEL_CORRECTED: the
+model's 3D position and its reprojection. Those estimates are outputs only:
+the Kalman filters and the optical flow go on from blobs and 2D predictions,
+as a model estimate a few centimetres off would otherwise pull a marker onto
+a neighbour's blob (measured: 13 label swaps in 8 s instead of 1; the paper's
+seeding stays available as `model_seeds_filters`). The
+paper's two model gatings are options, off by default because with the rigid
+groups they cost availability (measured, README): `model_reject_px` refuses a
+detection farther than that from the model's prediction while another
+detected marker of its segment agrees with the model; `model_gate_px` snaps
+the reprojection of a hidden marker to a free blob within that radius
+(DETECTED again). Detected markers without a valid depth take the model's
+depth along their ray. If the model drifts from a segment's detected markers
+(median distance above `model_reset_distance_m`) its EKF restarts from a
+least-squares fit.
 
 Returns `rgbd_camera.frames.LabelledMarkers` (camera optical frame) and
 per-stage times (ms).
@@ -48,12 +53,11 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from marker_tracker.config import TrackerConfig
+from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids
 from marker_tracker.rigidity import RigidGroups
 from marker_tracker.tracking_model import TrackingModel
@@ -77,31 +81,6 @@ MAX_ASSIGNMENTS = 256
 
 class TrackingError(ValueError):
     """Labelling or frames that the tracker cannot use."""
-
-
-@dataclass(frozen=True)
-class TrackingSettings:
-    """lost_after: frames without a blob before a marker is LOST; LK window (px),
-    pyramid levels and largest accepted LK error; depth window half-size (px) and
-    largest accepted depth jump (m), accepted anyway after max_rejected_depths frames;
-    3D correction: gate (px) of the second gating around model reprojections,
-    largest distance (px) of a detected marker from the model's prediction, and the
-    model-to-detection median distance (m) that restarts the EKF; confirm_after_unseen:
-    with rigid groups, a marker unseen for this many frames that snaps onto a blob again
-    is believed only when another measured marker of its group agrees (else it stays
-    PREDICTED: a lone marker coming back may have snapped onto a neighbour's blob)."""
-
-    lost_after: int = 30
-    flow_window_px: int = 15
-    flow_levels: int = 2
-    flow_max_error: float = 30.0
-    depth_window_px: int = 3
-    max_depth_jump_m: float = 0.08
-    max_rejected_depths: int = 10
-    model_gate_px: float = 15.0
-    model_reject_px: float = 12.0
-    model_reset_distance_m: float = 0.03
-    confirm_after_unseen: int = 3
 
 
 def depth_at(frame: RgbdFrame, u: float, v: float, window_px: int) -> float:
@@ -153,12 +132,18 @@ class _PixelKalman:
             self.p = self.f @ self.p @ self.f.T + self.q
         return self.x[:, :2].copy()
 
-    def update(self, index: int, pixel: np.ndarray) -> None:
-        p = self.p[index]
-        s = p[:2, :2] + self.r
-        gain = p[:, :2] @ np.linalg.inv(s)
-        self.x[index] += gain @ (pixel - self.x[index, :2])
-        self.p[index] = p - gain @ p[:2, :]
+    def update(self, indices: np.ndarray, pixels: np.ndarray) -> None:
+        """Correct the filters of markers `indices` (k,) with measured pixels (k, 2)."""
+        p = self.p[indices]
+        s = p[:, :2, :2] + self.r
+        # inverse of the 2x2 innovation covariances in closed form
+        det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
+        inverse = np.stack([np.stack([s[:, 1, 1], -s[:, 0, 1]], axis=1),
+                            np.stack([-s[:, 1, 0], s[:, 0, 0]], axis=1)], axis=1)  # fmt: skip
+        gain = p[:, :, :2] @ (inverse / det[:, None, None])
+        innovation = pixels - self.x[indices, :2]
+        self.x[indices] += np.einsum("kij,kj->ki", gain, innovation)
+        self.p[indices] = p - gain @ p[:, :2, :]
 
 
 class MarkerTracker:
@@ -172,7 +157,7 @@ class MarkerTracker:
     ) -> None:
         self.config = config
         self.intrinsics = intrinsics
-        self.settings = settings or TrackingSettings()
+        self.settings = settings or config.tracking
         self.names = config.marker_names
         self._area_of = [i for i, a in enumerate(config.areas) for _ in a.markers]
         self._members_of_area = [np.flatnonzero(np.array(self._area_of) == k)
@@ -379,18 +364,21 @@ class MarkerTracker:
                                              unseen_before)  # fmt: skip
             positions = self._reacquire(frame, blobs, global_id, status, positions)
         t4 = time.perf_counter()
+        pixels = self._pixels.copy()
         if self._model_order is not None:
-            claimed = self._claimed_blobs(blobs, global_id, status)
-            positions = self._correct_3d(frame, blobs, global_id, claimed, status, positions)
+            gating = s.model_reject_px is not None or s.model_gate_px is not None
+            claimed = self._claimed_blobs(blobs, global_id, status) if gating else set()
+            positions = self._correct_3d(frame, blobs, global_id, claimed, status, positions,
+                                         pixels)  # fmt: skip
         t5 = time.perf_counter()
-        for i in range(n):  # the final pixels correct the Kalman filters
-            if status[i] in (MARKER_DETECTED, MARKER_MODEL_CORRECTED):
-                self._kalman.update(i, self._pixels[i])
+        seeding = (MARKER_DETECTED, MARKER_MODEL_CORRECTED if s.model_seeds_filters else -1)
+        corrected = np.flatnonzero(np.isin(status, seeding))  # these pixels correct the Kalman
+        self._kalman.update(corrected, self._pixels[corrected])
         t6 = time.perf_counter()
         confidence = CONFIDENCE[status]
         markers = LabelledMarkers(
             stamp_ns=frame.stamp_ns, frame_number=frame.frame_number, names=self.names,
-            pixels=self._pixels.copy(), positions_m=positions, status=status,
+            pixels=pixels, positions_m=positions, status=status,
             confidence=confidence, frame_id=frame.frame_id,
         )  # fmt: skip
         timings = {
@@ -462,8 +450,10 @@ class MarkerTracker:
         claimed: set[int],
         status: np.ndarray,
         positions: np.ndarray,
+        pixels: np.ndarray,
     ) -> np.ndarray:
-        """The 3D correction (module docstring); updates status and pixels in place."""
+        """The 3D correction (module docstring); updates status, the tracker's pixels and
+        the output `pixels` (model reprojections of MODEL_CORRECTED markers) in place."""
         s = self.settings
         order = self._model_order
         measured = positions.copy()
@@ -474,44 +464,62 @@ class MarkerTracker:
             return positions
         in_model = np.zeros(len(self.names), dtype=bool)
         in_model[order] = True
-        # innovation gate: a detection far from the model's prediction is probably
-        # another marker's blob; it neither feeds the model nor counts as detected
-        predicted = np.full((len(self.names), 2), np.nan)
-        predicted[order] = project_points(self._model.predicted_markers(), self.intrinsics)
-        far = np.linalg.norm(self._pixels - predicted, axis=1) > s.model_reject_px
-        for i in np.flatnonzero(in_model & (status == MARKER_DETECTED) & far):
-            claimed.discard(global_id[self._area_of[i]][self._blob_index(blobs, i)])
-            status[i] = MARKER_PREDICTED
-            self._unseen[i] = 1
-            measured[i] = np.nan
+        # innovation gate: a detection far from the model's prediction, while another
+        # detected marker of its segment agrees with the model, is probably another
+        # marker's blob; it neither feeds the model nor counts as detected. When no
+        # detected marker of a segment agrees, the model has lost the segment: the
+        # detections (already checked by the rigid groups) stand and the model follows.
+        detected = status == MARKER_DETECTED
+        if s.model_reject_px is not None:
+            predicted = np.full((len(self.names), 2), np.nan)
+            predicted[order] = project_points(self._model.predicted_markers(), self.intrinsics)
+            far = np.linalg.norm(self._pixels - predicted, axis=1) > s.model_reject_px
+            for members in self._segment_members:
+                refused = members[detected[members] & far[members]]
+                if refused.size == 0 or not (detected[members] & ~far[members]).any():
+                    continue
+                for i in refused:
+                    claimed.discard(global_id[self._area_of[i]][self._blob_index(blobs, i)])
+                    status[i] = MARKER_PREDICTED
+                    self._unseen[i] = 1
+                    measured[i] = np.nan
         fk_model, updated = self._model.step(measured[order])
         if not updated:
             return positions
         fk = np.full((len(self.names), 3), np.nan)
         fk[order] = fk_model
         valid = np.isfinite(measured).all(axis=1)
-        distance = np.linalg.norm(fk[valid] - measured[valid], axis=1)
-        if distance.size and np.median(distance) > s.model_reset_distance_m:
+        distance = np.linalg.norm(fk - measured, axis=1)
+        worst = max((float(np.median(distance[m[valid[m]]])) for m in self._segment_members
+                     if valid[m].any()), default=0.0)  # fmt: skip
+        if worst > s.model_reset_distance_m:  # the model lost a measured segment
             self._model.restart(measured[order])
             self.model_resets += 1
             fk[order] = self._model.markers()
         fk_pixels = np.full((len(self.names), 2), np.nan)
         fk_pixels[order] = project_points(fk[order], self.intrinsics)
-        segment_seen = [bool((status[m] == MARKER_DETECTED).any()) for m in self._segment_members]
-        seen_of = {int(i): seen for m, seen in zip(self._segment_members, segment_seen,
-                                                    strict=True) for i in m}  # fmt: skip
+        # a segment with two measured markers (and its joint) has a determined pose:
+        # only its hidden markers are re-found near their reprojection or placed there
+        placed = np.zeros(len(self.names), dtype=bool)
+        for members in self._segment_members:
+            if valid[members].sum() >= 2:
+                placed[members] = True
         refound = []
-        for i in np.flatnonzero(in_model & (status != MARKER_DETECTED)):
+        for i in np.flatnonzero(placed & (status != MARKER_DETECTED)):
             area = self._area_of[i]
-            index, _ = self._snap(fk_pixels[i], blobs[area], s.model_gate_px)
+            index = -1
+            if s.model_gate_px is not None:
+                index, _ = self._snap(fk_pixels[i], blobs[area], s.model_gate_px)
             if index >= 0 and global_id[area][index] not in claimed:
                 claimed.add(global_id[area][index])
-                self._pixels[i] = blobs[area].centers[index]
+                self._pixels[i] = pixels[i] = blobs[area].centers[index]
                 status[i] = MARKER_DETECTED
                 self._unseen[i] = 0
                 refound.append(i)
-            elif seen_of[int(i)] or self._unseen[i] <= s.lost_after:
-                self._pixels[i] = fk_pixels[i]
+            else:
+                pixels[i] = fk_pixels[i]
+                if s.model_seeds_filters:
+                    self._pixels[i] = fk_pixels[i]
                 status[i] = MARKER_MODEL_CORRECTED
                 positions[i] = fk[i]
         if refound:

@@ -44,6 +44,16 @@ def test_tracking_model_section(tmp_path):
     assert TrackerConfig.from_dict(CONFIG).tracking_model is None  # no section: no 3D model
 
 
+def test_tracking_section():
+    content = dict(CONFIG, tracking={"lost_after": 12, "model_reject_px": 12.0,
+                                     "model_seeds_filters": True})  # fmt: skip
+    tracking = TrackerConfig.from_dict(content).tracking
+    assert (tracking.lost_after, tracking.model_reject_px) == (12, 12.0)
+    assert tracking.model_seeds_filters and tracking.model_gate_px is None
+    default = TrackerConfig.from_dict(CONFIG).tracking  # no section: the defaults
+    assert default.model_reject_px is None and not default.model_seeds_filters
+
+
 def test_original_project_json(tmp_path):
     project = {"crops": [{"name": "shoulder", "area": [350, 60, 450, 160], "filters": {},
                           "markers": [{"name": "M1", "pos": [40, 30]},
@@ -74,6 +84,9 @@ def test_original_project_json(tmp_path):
         (lambda c: c.update(marker_layout_m={"M1": [0, 0, 0]}), r"\['M1'\] that are in no area"),
         (lambda c: c.update(marker_layout_m={"xiph": [0, 0]}), r"\['xiph'\] are not \[x, y, z\]"),
         (lambda c: c.update(marker_layout_m={"xiph": [0, "a", 0]}), "invalid tracker config"),
+        (lambda c: c.update(tracking={"lost_after": 0}), r"\['lost_after'\] out of range"),
+        (lambda c: c.update(tracking={"model_gate_px": -1}), r"\['model_gate_px'\] out of"),
+        (lambda c: c.update(tracking={"lost_afterr": 3}), "unexpected keyword"),
     ],
 )
 def test_bad_configurations(edit, match):
