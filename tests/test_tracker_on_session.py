@@ -257,8 +257,10 @@ def test_the_3d_model_places_hidden_markers_without_costing_detections(easy_sess
     detections are those of the tracker without it (same forearm availability, no swap)
     and hidden markers of a segment with two detected markers get the model's estimate,
     flagged MODEL_CORRECTED. Their 3D error is a model error, not a noise one: measured
-    11-31 mm RMS per marker on this session (skin markers on a four-segment ball-joint
-    model that lags fast motion); bounded here at 40 mm RMS, a marker's width at 1 m."""
+    8-20 mm RMS per marker, 15 mm overall, on this session (skin markers on a
+    four-segment ball-joint model, the radial styloid turning with pronation on a rigid
+    forearm); bounded here at 25 mm RMS, and every estimate within 8 cm (twice the
+    rigid-group tolerance from each detected group member, plus the model's own error)."""
     out, (frames, truth) = easy_session
     config = TrackerConfig.load(out / "tracker.yaml")
     modelled = replace(config, tracking_model=TrackingModelSettings())
@@ -277,4 +279,5 @@ def test_the_3d_model_places_hidden_markers_without_costing_detections(easy_sess
                                       axis=1))  # fmt: skip
         assert np.isfinite(markers.pixels[placed]).all()
     assert len(errors) > 50
-    assert np.sqrt(np.mean(np.square(errors))) < 0.04, np.sqrt(np.mean(np.square(errors)))
+    assert np.sqrt(np.mean(np.square(errors))) < 0.025, np.sqrt(np.mean(np.square(errors)))
+    assert max(errors) < 0.08, max(errors)

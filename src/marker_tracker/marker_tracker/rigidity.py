@@ -10,8 +10,10 @@ tolerance) among the measured ones of its group; when two measured markers
 only disagree with each other, the one that jumped farther from its last
 accepted position. `confirmed(i, measured)`: whether a marker has another
 measured marker in one of its learned groups (what a marker coming back
-after an occlusion needs before it is believed). Positions in metres, camera
-frame; NaN = not measured.
+after an occlusion needs before it is believed). `deviation(i, point_m,
+positions_m, measured)`: how far (m) a candidate position of marker i breaks its
+learned distances to the measured markers (what an estimate of a hidden marker
+must keep). Positions in metres, camera frame; NaN = not measured.
 """
 
 from __future__ import annotations
@@ -74,3 +76,19 @@ class RigidGroups:
         if not groups:
             return None
         return any(measured[m] for g in groups for m in g if m != index)
+
+    def deviation(
+        self, index: int, point_m: np.ndarray, positions_m: np.ndarray, measured: np.ndarray
+    ) -> float:
+        """Largest |distance - learned distance| (m) from `point_m`, a position of marker
+        `index`, to the measured markers of its learned groups (0 without any)."""
+        worst = 0.0
+        for group, reference in zip(self.groups, self.reference, strict=True):
+            if reference is None or index not in group:
+                continue
+            b = int(np.flatnonzero(group == index)[0])
+            others = [o for o in range(len(group)) if o != b and measured[group[o]]]
+            if others:
+                distances = np.linalg.norm(positions_m[group[others]] - point_m, axis=1)
+                worst = max(worst, float(np.abs(distances - reference[b, others]).max()))
+        return worst

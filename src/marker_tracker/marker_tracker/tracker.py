@@ -29,21 +29,22 @@ the model is built from the first frame where every marker was detected
 with a depth (it then calibrates its joint centres, `tracking_model`); every
 frame its EKF takes the detected markers' 3D positions and forward
 kinematics gives all markers. A hidden marker whose segment has at least two
-detected markers (a determined pose, with the joint) is MODEL_CORRECTED: the
-model's 3D position and its reprojection. Those estimates are outputs only:
-the Kalman filters and the optical flow go on from blobs and 2D predictions,
-as a model estimate a few centimetres off would otherwise pull a marker onto
-a neighbour's blob (measured: 13 label swaps in 8 s instead of 1; the paper's
-seeding stays available as `model_seeds_filters`). The
-paper's two model gatings are options, off by default because with the rigid
-groups they cost availability (measured, README): `model_reject_px` refuses a
-detection farther than that from the model's prediction while another
-detected marker of its segment agrees with the model; `model_gate_px` snaps
-the reprojection of a hidden marker to a free blob within that radius
-(DETECTED again). Detected markers without a valid depth take the model's
-depth along their ray. If the model drifts from a segment's detected markers
-(median distance above `model_reset_distance_m`) its EKF restarts from a
-least-squares fit.
+detected markers (a determined pose, with the joint) and whose model position
+keeps its rigid-group distances to the detected markers within twice the
+tolerance is MODEL_CORRECTED: the model's 3D position and its reprojection.
+Those estimates are outputs only: the Kalman filters and the optical flow go
+on from blobs and 2D predictions, as a model estimate a few centimetres off
+would otherwise pull a marker onto a neighbour's blob (measured: 13 label
+swaps in 8 s instead of 1; the paper's seeding stays available as
+`model_seeds_filters`). The paper's two model gatings are options, off by
+default because with the rigid groups they cost availability (measured,
+README): `model_reject_px` refuses a detection farther than that from the
+model's prediction while another detected marker of its segment agrees with
+the model; `model_gate_px` snaps the reprojection of a hidden marker to a
+free blob within that radius (DETECTED again). Detected markers without a
+valid depth take the model's depth along their ray. If the model drifts from
+a segment's detected markers (median distance above `model_reset_distance_m`)
+its EKF restarts from a least-squares fit.
 
 Returns `rgbd_camera.frames.LabelledMarkers` (camera optical frame) and
 per-stage times (ms).
@@ -52,6 +53,7 @@ per-stage times (ms).
 from __future__ import annotations
 
 import itertools
+import statistics
 import time
 
 import cv2
@@ -146,6 +148,19 @@ class _PixelKalman:
         self.p[indices] = p - gain @ p[:, :2, :]
 
 
+def flow_window(
+    config: TrackerConfig, intrinsics: CameraIntrinsics, settings: TrackingSettings
+) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1), x1 and y1 exclusive, px: the bounding box of the areas grown by
+    the reach of the LK pyramid (window times 2^levels) plus the gate, within the image."""
+    margin = settings.flow_window_px * 2**settings.flow_levels + int(config.gating_radius_px)
+    x0 = min(a.rect_px[0] for a in config.areas) - margin
+    y0 = min(a.rect_px[1] for a in config.areas) - margin
+    x1 = max(a.rect_px[2] for a in config.areas) + margin + 1
+    y1 = max(a.rect_px[3] for a in config.areas) + margin + 1
+    return max(x0, 0), max(y0, 0), min(x1, intrinsics.width), min(y1, intrinsics.height)
+
+
 class MarkerTracker:
     """Labelled 2D/3D markers from RGBD frames."""
 
@@ -157,6 +172,7 @@ class MarkerTracker:
     ) -> None:
         self.config = config
         self.intrinsics = intrinsics
+        self._flow_rect = flow_window(config, intrinsics, settings or config.tracking)
         self.settings = settings or config.tracking
         self.names = config.marker_names
         self._area_of = [i for i, a in enumerate(config.areas) for _ in a.markers]
@@ -209,8 +225,11 @@ class MarkerTracker:
         return best, float(distances[best])
 
     def _gray_image(self, frame: RgbdFrame) -> np.ndarray:
+        """Grey image of the flow window (`flow_window`): the areas' bounding box grown by
+        what LK's pyramid can reach, so the flow never works on the rest of the image."""
+        x0, y0, x1, y1 = self._flow_rect
         code = cv2.COLOR_BGR2GRAY if frame.color_encoding == "bgr8" else cv2.COLOR_RGB2GRAY
-        return cv2.cvtColor(frame.color, code)
+        return cv2.cvtColor(frame.color[y0:y1, x0:x1], code)
 
     def _check(self, frame: RgbdFrame) -> None:
         if (frame.intrinsics.width, frame.intrinsics.height) != (
@@ -300,14 +319,15 @@ class MarkerTracker:
         flow = np.full_like(self._pixels, np.nan)
         known = ~np.isnan(self._pixels).any(axis=1)
         if known.any() and self._gray is not None:
-            points = self._pixels[known].astype(np.float32).reshape(-1, 1, 2)
+            origin = np.array(self._flow_rect[:2], dtype=np.float64)
+            points = (self._pixels[known] - origin).astype(np.float32).reshape(-1, 1, 2)
             moved, status, error = cv2.calcOpticalFlowPyrLK(
                 self._gray, gray, points, None, winSize=(s.flow_window_px, s.flow_window_px),
                 maxLevel=s.flow_levels,
                 criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.03),
             )  # fmt: skip
             good = (status.reshape(-1) == 1) & (error.reshape(-1) < s.flow_max_error)
-            values = moved.reshape(-1, 2).astype(np.float64)
+            values = moved.reshape(-1, 2).astype(np.float64) + origin
             values[~good] = np.nan
             flow[known] = values
         t2 = time.perf_counter()
@@ -490,9 +510,9 @@ class MarkerTracker:
         fk[order] = fk_model
         valid = np.isfinite(measured).all(axis=1)
         distance = np.linalg.norm(fk - measured, axis=1)
-        worst = max((float(np.median(distance[m[valid[m]]])) for m in self._segment_members
-                     if valid[m].any()), default=0.0)  # fmt: skip
-        if worst > s.model_reset_distance_m:  # the model lost a measured segment
+        determined = [m[valid[m]] for m in self._segment_members if valid[m].sum() >= 2]
+        worst = max((statistics.median(distance[m].tolist()) for m in determined), default=0.0)
+        if worst > s.model_reset_distance_m:  # the model lost a determined segment
             self._model.restart(measured[order])
             self.model_resets += 1
             fk[order] = self._model.markers()
@@ -505,6 +525,7 @@ class MarkerTracker:
             if valid[members].sum() >= 2:
                 placed[members] = True
         refound = []
+        detected_3d = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
         for i in np.flatnonzero(placed & (status != MARKER_DETECTED)):
             area = self._area_of[i]
             index = -1
@@ -516,7 +537,11 @@ class MarkerTracker:
                 status[i] = MARKER_DETECTED
                 self._unseen[i] = 0
                 refound.append(i)
-            else:
+            elif (
+                self._rigid is None
+                or self._rigid.deviation(int(i), fk[i], positions, detected_3d)
+                <= 2 * self._rigid.tolerance_m
+            ):  # an estimate must keep its rigid groups
                 pixels[i] = fk_pixels[i]
                 if s.model_seeds_filters:
                     self._pixels[i] = fk_pixels[i]

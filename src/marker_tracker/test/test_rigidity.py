@@ -33,3 +33,15 @@ def test_groups_are_learned_only_when_complete():
     groups.learn(TRIANGLE, partial)
     assert groups.reference[0] is None
     assert groups.violators(TRIANGLE + 1.0, partial, TRIANGLE) == []  # nothing learned yet
+
+
+def test_deviation_of_an_estimate_from_the_learned_distances():
+    groups = RigidGroups([np.array([0, 1, 2]), np.array([2, 3])], tolerance_m=0.02)
+    groups.learn(TRIANGLE, np.ones(4, dtype=bool))
+    measured = np.array([True, True, False, False])  # marker 2 hidden, its estimate checked
+    assert groups.deviation(2, TRIANGLE[2], TRIANGLE, measured) == 0.0
+    off = TRIANGLE[2] + [0.0, 0.03, 0.0]  # 3 cm further from marker 1, ~2.6 cm from marker 0
+    expected = max(abs(np.linalg.norm(off - TRIANGLE[o]) - np.linalg.norm(TRIANGLE[2] -
+                   TRIANGLE[o])) for o in (0, 1))  # fmt: skip
+    assert groups.deviation(2, off, TRIANGLE, measured) == np.float64(expected)
+    assert groups.deviation(3, off, TRIANGLE, measured) == 0.0  # its group has no measured marker

@@ -183,9 +183,9 @@ def test_the_model_recentres_itself_and_then_places_hidden_markers_better(settin
 
 def test_a_hidden_segment_is_held_instead_of_carried_away(settings):
     """The forearm speeds up to 2 rad/s, then all its markers vanish for a second while
-    nothing else moves: held, its markers stay within 8 cm of where they were last seen
-    (measured 2-7 cm, while the velocity dies out); the EKF alone, on the same input,
-    carries them 19-38 cm away (measured)."""
+    nothing else moves: held, its markers stay within 5 mm of where they were last seen
+    (measured < 1 mm); the EKF alone, on the same input, carries them 19-38 cm away
+    (measured)."""
     model = TrackingModel(replace(settings, calibration_frames=0), first_frame(settings))
     forearm = [settings.marker_names.index(m) for m in ("larm_l", "styl_r", "styl_u")]
     q = np.zeros(model.nq)
@@ -199,4 +199,13 @@ def test_a_hidden_segment_is_held_instead_of_carried_away(settings):
         estimate, updated = model.step(measured)
         assert updated
     drift = np.linalg.norm(estimate[forearm] - last_seen, axis=1)
-    assert drift.max() < 0.08, drift
+    assert drift.max() < 0.005, drift
+
+
+def test_forward_kinematics_matches_biorbd_marker_by_marker(settings):
+    model = TrackingModel(settings, first_frame(settings), joint_centres_m=TRUE_CENTRES)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        q = rng.uniform(-1.0, 1.0, model.nq)
+        expected = np.array([m.to_array() for m in model.biorbd.markers(q)])
+        np.testing.assert_allclose(model.markers(q), expected, atol=1e-12)
