@@ -53,7 +53,8 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--duration", type=float, default=4.0)
     parser.add_argument("--tracking-model", action="store_true",
-                        help="with the 3D correction (the paper's four-segment model)")  # fmt: skip
+                        help="also with the 3D correction (the paper's four segments), runs"
+                             " interleaved with the tracker without it")  # fmt: skip
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder)
@@ -67,19 +68,24 @@ def main() -> None:
                                                  copy=True))  # fmt: skip
         config = TrackerConfig.load(out / "tracker.yaml")
         content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
-    if args.tracking_model:
-        config = replace(config, tracking_model=TrackingModelSettings())
     start = content["frame_number"]
     frames = frames[start:]
-    stages: dict[str, list[float]] = {}
+    variants = {"off": config}
+    if args.tracking_model:  # both, run after run, so that the VM's drifts hit both alike
+        variants["on"] = replace(config, tracking_model=TrackingModelSettings())
+    stages: dict[str, dict[str, list[float]]] = {name: {} for name in variants}
+    calibrated_after: int | None = None
     for _ in range(args.runs):
-        tracker = MarkerTracker(config, frames[0].intrinsics)
-        tracker.label(frames[0], content["markers"])
-        for frame in frames[1:]:
-            _, timings = tracker.step(frame)
-            for stage, ms in timings.items():
-                stages.setdefault(stage, []).append(ms)
-            stages.setdefault("total", []).append(sum(timings.values()))
+        for name, variant in variants.items():
+            tracker = MarkerTracker(variant, frames[0].intrinsics)
+            tracker.label(frames[0], content["markers"])
+            for k, frame in enumerate(frames[1:]):
+                _, timings = tracker.step(frame)
+                for stage, ms in timings.items():
+                    stages[name].setdefault(stage, []).append(ms)
+                stages[name].setdefault("total", []).append(sum(timings.values()))
+                if tracker.model is not None and tracker.model.calibrated:
+                    calibrated_after = k if calibrated_after is None else calibrated_after
     detectors = [simple_blob_detector(a) for a in config.areas]
     ours, opencv = [], []
     for frame in frames[1:]:
@@ -96,11 +102,13 @@ def main() -> None:
         opencv.append((t2 - t1) * 1e3)
     print(describe())
     print(f"preset {args.preset}, {len(frames) - 1} frames x {args.runs} runs, 848x480, "
-          f"{len(config.marker_names)} markers in {len(config.areas)} areas, 3D correction"
-          f" {'on' if args.tracking_model else 'off'}\n")  # fmt: skip
-    print(f"{'stage':12s} {'median ms':>10s} {'p95 ms':>8s}")
-    for stage, values in stages.items():
-        print(f"{stage:12s} {np.median(values):10.3f} {np.percentile(values, 95):8.3f}")
+          f"{len(config.marker_names)} markers in {len(config.areas)} areas")  # fmt: skip
+    if calibrated_after is not None:
+        print(f"3D model calibrated after frame {calibrated_after + 1} of each run")
+    for name, table in stages.items():
+        print(f"\n3D correction {name}\n{'stage':12s} {'median ms':>10s} {'p95 ms':>8s}")
+        for stage, values in table.items():
+            print(f"{stage:12s} {np.median(values):10.3f} {np.percentile(values, 95):8.3f}")
     print("\ndetection of all areas, one frame:")
     print(f"  connected components (ours)  median {np.median(ours):.3f} ms")
     print(f"  cv2.SimpleBlobDetector       median {np.median(opencv):.3f} ms")

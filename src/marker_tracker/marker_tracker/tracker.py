@@ -204,6 +204,7 @@ class MarkerTracker:
         self.rigidity_refusals = 0
         self.reacquired = 0
         self._frame_number: int | None = None
+        self._blob_id = np.full(n, -1)
 
     # ------------------------------------------------------------ helpers
 
@@ -355,9 +356,11 @@ class MarkerTracker:
                     claims.setdefault(global_id[area][index], []).append((float(distance), i))
                     estimate[i] = centers[index]
         detected = np.zeros(n, dtype=bool)
-        for contenders in claims.values():
+        self._blob_id = np.full(n, -1)  # global id of each detected marker's blob
+        for gid, contenders in claims.items():
             contenders.sort()
             detected[contenders[0][1]] = True
+            self._blob_id[contenders[0][1]] = gid
             for _, loser in contenders[1:]:
                 estimate[loser] = np.nan
         status = np.full(n, MARKER_LOST, dtype=np.uint8)
@@ -387,7 +390,7 @@ class MarkerTracker:
         pixels = self._pixels.copy()
         if self._model_order is not None:
             gating = s.model_reject_px is not None or s.model_gate_px is not None
-            claimed = self._claimed_blobs(blobs, global_id, status) if gating else set()
+            claimed = self._claimed_blobs(status) if gating else set()
             positions = self._correct_3d(frame, blobs, global_id, claimed, status, positions,
                                          pixels)  # fmt: skip
         t5 = time.perf_counter()
@@ -450,17 +453,9 @@ class MarkerTracker:
         self._last_positions[kept] = positions[kept]
         return positions
 
-    def _claimed_blobs(
-        self, blobs: list[Blobs], global_id: list[np.ndarray], status: np.ndarray
-    ) -> set[int]:
+    def _claimed_blobs(self, status: np.ndarray) -> set[int]:
         """Global ids of the blobs the detected markers sit on."""
-        return {int(global_id[self._area_of[i]][self._blob_index(blobs, i)])
-                for i in np.flatnonzero(status == MARKER_DETECTED)}  # fmt: skip
-
-    def _blob_index(self, blobs: list[Blobs], i: int) -> int:
-        """Index of the blob of marker i's area at its current pixel (it was snapped to it)."""
-        centers = blobs[self._area_of[i]].centers
-        return int(np.argmin(np.linalg.norm(centers - self._pixels[i], axis=1)))
+        return {int(g) for g in self._blob_id[status == MARKER_DETECTED]}
 
     def _correct_3d(
         self,
@@ -499,16 +494,24 @@ class MarkerTracker:
                 if refused.size == 0 or not (detected[members] & ~far[members]).any():
                     continue
                 for i in refused:
-                    claimed.discard(global_id[self._area_of[i]][self._blob_index(blobs, i)])
+                    claimed.discard(int(self._blob_id[i]))
                     status[i] = MARKER_PREDICTED
                     self._unseen[i] = 1
                     measured[i] = np.nan
-        fk_model, updated = self._model.step(measured[order])
+        # a segment with two measured markers (and its joint) has a determined pose:
+        # only its hidden markers are re-found near their reprojection or placed there
+        valid = np.isfinite(measured).all(axis=1)
+        placed = np.zeros(len(self.names), dtype=bool)
+        for members in self._segment_members:
+            if valid[members].sum() >= 2:
+                placed[members] = True
+        no_depth = in_model & (status == MARKER_DETECTED) & np.isnan(positions).any(axis=1)
+        wanted = bool((placed & (status != MARKER_DETECTED)).any() or no_depth.any())
+        fk_model, updated = self._model.step(measured[order], refine=wanted)
         if not updated:
             return positions
         fk = np.full((len(self.names), 3), np.nan)
         fk[order] = fk_model
-        valid = np.isfinite(measured).all(axis=1)
         distance = np.linalg.norm(fk - measured, axis=1)
         determined = [m[valid[m]] for m in self._segment_members if valid[m].sum() >= 2]
         worst = max((statistics.median(distance[m].tolist()) for m in determined), default=0.0)
@@ -518,12 +521,6 @@ class MarkerTracker:
             fk[order] = self._model.markers()
         fk_pixels = np.full((len(self.names), 2), np.nan)
         fk_pixels[order] = project_points(fk[order], self.intrinsics)
-        # a segment with two measured markers (and its joint) has a determined pose:
-        # only its hidden markers are re-found near their reprojection or placed there
-        placed = np.zeros(len(self.names), dtype=bool)
-        for members in self._segment_members:
-            if valid[members].sum() >= 2:
-                placed[members] = True
         refound = []
         detected_3d = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
         for i in np.flatnonzero(placed & (status != MARKER_DETECTED)):
@@ -533,6 +530,7 @@ class MarkerTracker:
                 index, _ = self._snap(fk_pixels[i], blobs[area], s.model_gate_px)
             if index >= 0 and global_id[area][index] not in claimed:
                 claimed.add(global_id[area][index])
+                self._blob_id[i] = global_id[area][index]
                 self._pixels[i] = pixels[i] = blobs[area].centers[index]
                 status[i] = MARKER_DETECTED
                 self._unseen[i] = 0
@@ -552,7 +550,6 @@ class MarkerTracker:
             positions[refound] = deproject_pixels(self._pixels[refound], depth_m[refound],
                                                   self.intrinsics)  # fmt: skip
         # detected markers without a usable depth: the model's depth along their ray
-        no_depth = in_model & (status == MARKER_DETECTED) & np.isnan(positions).any(axis=1)
         if no_depth.any():
             positions[no_depth] = deproject_pixels(self._pixels[no_depth], fk[no_depth, 2],
                                                    self.intrinsics)  # fmt: skip
@@ -608,13 +605,14 @@ class MarkerTracker:
             if not missing:
                 continue
             if claimed is None:
-                claimed = self._claimed_blobs(blobs, global_id, status)
+                claimed = self._claimed_blobs(status)
             candidates = self._free_blobs(frame, blobs, global_id, claimed, group, missing,
                                           area_points)  # fmt: skip
             best = self._best_assignment(reference, positions[group], found, missing, candidates)
             for b, (gid, center, point, depth) in best.items():
                 i = group[b]
                 claimed.add(gid)
+                self._blob_id[i] = gid
                 status[i] = MARKER_DETECTED
                 self._pixels[i] = center
                 self._kalman.reset(i, center)

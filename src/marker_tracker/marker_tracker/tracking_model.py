@@ -327,6 +327,7 @@ class TrackingModel:
         self._qddot = biorbd.GeneralizedAcceleration(zeros)
         self._start_kalman(zeros, zeros, zeros)
         self.estimate_q = zeros.copy()
+        self._damping = settings.refine_damping * np.eye(self.nq)
         self._held: dict[int, np.ndarray] = {}  # hidden segment -> its held joint angles
         self._calibration = (
             JointCalibration(settings, positions_m)
@@ -393,19 +394,14 @@ class TrackingModel:
         frames = frames[self._marker_segment]
         return np.einsum("nij,nj->ni", frames[:, :3, :3], self._marker_local) + frames[:, :3, 3]
 
-    def fit(
-        self,
-        measured_m: np.ndarray,
-        iterations: int = 30,
-        q: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def fit(self, measured_m: np.ndarray, iterations: int = 30) -> tuple[np.ndarray, np.ndarray]:
         """Least-squares q (nq,) to the measured markers (n, 3), NaN ignored, by
-        Gauss-Newton from q (default: the EKF state), damped by `refine_damping` so that
-        DoFs the markers hardly see stay where they are; returns q and its markers (n, 3)."""
+        Gauss-Newton from the EKF state, damped by `refine_damping` so that DoFs the
+        markers hardly see stay where they are; returns q and its markers (n, 3)."""
         valid = ~np.isnan(measured_m).any(axis=1)
         target = measured_m[valid].reshape(-1)
-        q = self._q.to_array().copy() if q is None else q
-        damping = self.settings.refine_damping * np.eye(self.nq)
+        q = self._q.to_array().copy()
+        damping = self._damping
         markers = self.markers(q)
         for _ in range(iterations):
             residual = markers[valid].reshape(-1) - target
@@ -432,7 +428,7 @@ class TrackingModel:
         self.estimate_q = q0.copy()
         self._held.clear()
 
-    def step(self, measured_m: np.ndarray) -> tuple[np.ndarray, bool]:
+    def step(self, measured_m: np.ndarray, refine: bool = True) -> tuple[np.ndarray, bool]:
         """EKF update from measured markers (n, 3) (NaN: not measured).
 
         Returns the model markers (n, 3) and whether the update used
@@ -449,7 +445,8 @@ class TrackingModel:
         `refine_iterations` damped Gauss-Newton steps on this frame's measured
         markers, held segments at their held angles (the EKF's constant-acceleration
         model lags fast motion: on an 8 s session, hidden markers 24 mm RMS off with
-        the EKF alone, 13 mm refined).
+        the EKF alone, 13 mm refined); refine=False skips the refinement (a caller
+        that needs no estimate this frame).
         """
         measured_m = np.asarray(measured_m, dtype=np.float64)
         valid = ~np.isnan(measured_m).any(axis=1)
@@ -475,13 +472,16 @@ class TrackingModel:
             self._calibration.add(measured_m)
             if self._calibration.frames >= self.settings.calibration_frames:
                 self.recentre(self._calibration.centres())
-        estimate = self._q.to_array().copy()
-        if updated and self.settings.refine_iterations:
-            estimate = self.fit(measured_m, self.settings.refine_iterations)[0]
+        if updated and refine and self.settings.refine_iterations:
+            estimate, markers = self.fit(measured_m, self.settings.refine_iterations)
+        else:
+            estimate, markers = self._q.to_array().copy(), None
         for k, angles in self._held.items():
             estimate[self._dofs[k]] = angles
         self.estimate_q = estimate
-        return self.markers(estimate), updated
+        if markers is None or self._held:
+            markers = self.markers(estimate)
+        return markers, updated
 
     def recentre(self, joint_centres_m: dict[str, np.ndarray]) -> None:
         """Rebuild with these joint centres (build frame, m); the EKF goes on with its
