@@ -21,15 +21,12 @@ import cv2
 import numpy as np
 import yaml
 from machine import describe
-from rosbags.highlevel import AnyReader
 
-from biomech_pipeline.simulate import SessionSettings, write_session
+from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
 from marker_tracker.config import Area, TrackerConfig
 from marker_tracker.detection import detect_blobs
 from marker_tracker.tracker import MarkerTracker
 from marker_tracker.tracking_model import TrackingModelSettings
-from rgbd_camera import conversions as conv
-from rgbd_camera.typestore import rgbd_typestore
 
 
 def simple_blob_detector(area: Area) -> cv2.SimpleBlobDetector:
@@ -60,12 +57,7 @@ def main() -> None:
         out = Path(folder)
         write_session(out, SessionSettings(duration_s=args.duration, preset=args.preset, seed=3,
                                            camera_topics=False), progress=False)  # fmt: skip
-        frames = []
-        with AnyReader([out / "session"], default_typestore=rgbd_typestore()) as reader:
-            connections = [c for c in reader.connections if c.topic == "/camera/rgbd"]
-            for connection, _, raw in reader.messages(connections=connections):
-                frames.append(conv.rgbd_from_msg(reader.deserialize(raw, connection.msgtype),
-                                                 copy=True))  # fmt: skip
+        frames, _ = read_tracking_inputs(out)
         config = TrackerConfig.load(out / "tracker.yaml")
         content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
     start = content["frame_number"]

@@ -14,11 +14,10 @@ import pytest
 import yaml
 from rosbags.highlevel import AnyReader
 
-from biomech_pipeline.simulate import SessionSettings, write_session
-from marker_tracker.config import TrackerConfig
+from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
+from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.tracker import MarkerTracker, TrackingError
 from marker_tracker.tracking_model import TrackingModelSettings
-from rgbd_camera import conversions as conv
 from rgbd_camera.frames import MARKER_DETECTED, RgbdFrame
 from rgbd_camera.typestore import rgbd_typestore
 
@@ -30,31 +29,23 @@ BOUNDS = {"easy": {"rmse_3d_mm": 2.0, "p95_2d_px": 1.0, "availability": 0.85},
           "hard": {"rmse_3d_mm": 3.0, "p95_2d_px": 1.5, "availability": 0.8}}  # fmt: skip
 
 
-def load(out):
-    frames, truth = [], {}
-    with AnyReader([out / "session"], default_typestore=rgbd_typestore()) as reader:
-        wanted = ("/camera/rgbd", "/ground_truth/markers")
-        connections = [c for c in reader.connections if c.topic in wanted]
-        for connection, _, raw in reader.messages(connections=connections):
-            msg = reader.deserialize(raw, connection.msgtype)
-            if connection.topic == wanted[0]:
-                frames.append(conv.rgbd_from_msg(msg, copy=True))
-            else:
-                markers = conv.markers_from_msg(msg)
-                truth[markers.frame_number] = markers
-    return frames, truth
+# the paper's 3D correction: model reprojections seed the 2D filters, both model gatings
+PAPER_TRACKING = TrackingSettings(model_reject_px=12.0, model_gate_px=15.0,
+                                  model_seeds_filters=True)  # fmt: skip
 
 
-@pytest.fixture(scope="module", params=["easy", "hard", "easy_with_model"])
+@pytest.fixture(scope="module", params=["easy", "hard", "easy_with_model", "easy_with_paper_model"])
 def tracked(request, tmp_path_factory):
-    preset = request.param.removesuffix("_with_model")
+    preset = request.param.split("_")[0]
     out = tmp_path_factory.mktemp(f"track_{request.param}")
     write_session(out, SessionSettings(duration_s=2.0, preset=preset, seed=7,
                                        camera_topics=False), progress=False)  # fmt: skip
-    frames, truth = load(out)
+    frames, truth = read_tracking_inputs(out)
     config = TrackerConfig.load(out / "tracker.yaml")
-    if request.param.endswith("_with_model"):
+    if request.param.endswith("model"):
         config = replace(config, tracking_model=TrackingModelSettings())
+    if request.param.endswith("paper_model"):
+        config = replace(config, tracking=PAPER_TRACKING)
     content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
     start = content["frame_number"]
     tracker = MarkerTracker(config, frames[0].intrinsics)
@@ -208,7 +199,7 @@ def easy_session(tmp_path_factory):
     out = tmp_path_factory.mktemp("rigid")
     write_session(out, SessionSettings(duration_s=4.0, preset="easy", seed=7,
                                        camera_topics=False), progress=False)  # fmt: skip
-    return out, load(out)
+    return out, read_tracking_inputs(out)
 
 
 def track(out, frames, truth, config):

@@ -553,6 +553,27 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
     return info
 
 
+def read_tracking_inputs(out_dir: Path) -> tuple[list[RgbdFrame], dict[int, LabelledMarkers]]:
+    """The camera frames of a written session (`out_dir/session`, in order) and its true
+    markers by camera frame number: what a tracker is run and judged on."""
+    from rosbags.highlevel import AnyReader
+
+    from rgbd_camera.typestore import rgbd_typestore
+
+    frames, truth = [], {}
+    with AnyReader([Path(out_dir) / "session"], default_typestore=rgbd_typestore()) as reader:
+        wanted = ("/camera/rgbd", "/ground_truth/markers")
+        connections = [c for c in reader.connections if c.topic in wanted]
+        for connection, _, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == wanted[0]:
+                frames.append(conv.rgbd_from_msg(msg, copy=True))
+            else:
+                markers = conv.markers_from_msg(msg)
+                truth[markers.frame_number] = markers
+    return frames, truth
+
+
 STATIC_RGBD_FRAMES = 30
 
 
