@@ -65,19 +65,24 @@ def main() -> None:
     variants = {"off": config}
     if args.tracking_model:  # both, run after run, so that the VM's drifts hit both alike
         variants["on"] = replace(config, tracking_model=TrackingModelSettings())
+    if args.tracking_model:  # the model's first 90 updates also calibrate its joints
+        variants["on, after the calibration"] = variants["on"]
     stages: dict[str, dict[str, list[float]]] = {name: {} for name in variants}
-    calibrated_after: int | None = None
     for _ in range(args.runs):
         for name, variant in variants.items():
+            if name.startswith("on, "):
+                continue  # filled by the "on" runs
             tracker = MarkerTracker(variant, frames[0].intrinsics)
             tracker.label(frames[0], content["markers"])
-            for k, frame in enumerate(frames[1:]):
+            for frame in frames[1:]:
                 _, timings = tracker.step(frame)
-                for stage, ms in timings.items():
-                    stages[name].setdefault(stage, []).append(ms)
-                stages[name].setdefault("total", []).append(sum(timings.values()))
+                timings["total"] = sum(timings.values())
+                tables = [stages[name]]
                 if tracker.model is not None and tracker.model.calibrated:
-                    calibrated_after = k if calibrated_after is None else calibrated_after
+                    tables.append(stages["on, after the calibration"])
+                for table in tables:
+                    for stage, ms in timings.items():
+                        table.setdefault(stage, []).append(ms)
     detectors = [simple_blob_detector(a) for a in config.areas]
     ours, opencv = [], []
     for frame in frames[1:]:
@@ -95,8 +100,6 @@ def main() -> None:
     print(describe())
     print(f"preset {args.preset}, {len(frames) - 1} frames x {args.runs} runs, 848x480, "
           f"{len(config.marker_names)} markers in {len(config.areas)} areas")  # fmt: skip
-    if calibrated_after is not None:
-        print(f"3D model calibrated after frame {calibrated_after + 1} of each run")
     for name, table in stages.items():
         print(f"\n3D correction {name}\n{'stage':12s} {'median ms':>10s} {'p95 ms':>8s}")
         for stage, values in table.items():

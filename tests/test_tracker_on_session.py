@@ -272,3 +272,33 @@ def test_the_3d_model_places_hidden_markers_without_costing_detections(easy_sess
     assert len(errors) > 50
     assert np.sqrt(np.mean(np.square(errors))) < 0.025, np.sqrt(np.mean(np.square(errors)))
     assert max(errors) < 0.08, max(errors)
+
+
+def test_functional_joint_centres_fit_the_true_markers_better(easy_session):
+    """The model's own error, free of tracking: fitted to the session's true markers
+    (every frame, least squares), the model with joints on the markers misses the arm and
+    shoulder markers by up to 4-7 mm RMS (measured); with joint centres calibrated on the
+    first 90 true frames, by at most 1.5 mm (measured <= 1.3)."""
+    from marker_tracker.tracking_model import JointCalibration, TrackingModel
+
+    out, (frames, truth) = easy_session
+    start = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))["frame_number"]
+    settings = TrackingModelSettings(calibration_frames=0)
+    series = []
+    for frame in frames[start:]:
+        true = truth[frame.frame_number]
+        series.append(true.positions_m[[true.names.index(n) for n in settings.marker_names]])
+    calibration = JointCalibration(settings, series[0])
+    for points in series[:90]:
+        calibration.add(points)
+    rms = {}
+    for label, centres in (("markers", None), ("functional", calibration.centres())):
+        model = TrackingModel(settings, series[0], joint_centres_m=centres)
+        errors = []
+        for k, points in enumerate(series):
+            model.restart(points)  # the least-squares pose, from the previous frame's
+            if k >= 90:  # frames the calibration has not seen
+                errors.append(np.linalg.norm(model.markers() - points, axis=1))
+        rms[label] = np.sqrt(np.mean(np.square(errors), axis=0))
+    assert rms["functional"].max() < 0.0015, rms["functional"]
+    assert rms["markers"].max() > 0.004, rms["markers"]
