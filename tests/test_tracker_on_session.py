@@ -302,3 +302,23 @@ def test_functional_joint_centres_fit_the_true_markers_better(easy_session):
         rms[label] = np.sqrt(np.mean(np.square(errors), axis=0))
     assert rms["functional"].max() < 0.0015, rms["functional"]
     assert rms["markers"].max() > 0.004, rms["markers"]
+
+
+def test_markers_are_found_again_within_frames_of_reappearing(easy_session):
+    """Every occlusion of a marker ends with its correct detection (nearest visible true
+    marker), measured from the frame its true marker is visible again (the report's
+    `recovery_frames`): median 0, at most 4 frames on this session (measured; 4-7 on 8 s
+    sessions, easy and hard). A marker unseen for 3 or more frames waits for a witness of
+    its rigid group, and a blob partly covered as it comes back fails the shape filters for
+    a frame or two; bounded at a median of 1 and 10 frames (1/6 s), none unrecovered."""
+    from types import SimpleNamespace
+
+    from biomech_pipeline.validate import recovery_frames
+
+    out, (frames, truth) = easy_session
+    _, results = track(out, frames, truth, TrackerConfig.load(out / "tracker.yaml"))
+    markers = {m.frame_number: (m.stamp_ns, m) for m, _ in results}
+    recovery = recovery_frames(SimpleNamespace(markers=markers, truth_markers=truth))
+    assert recovery["episodes"] >= 10  # the forearm and hand hide markers every cycle
+    assert recovery["unrecovered"] == 0
+    assert recovery["median"] <= 1 and recovery["max"] <= 10, recovery
