@@ -133,9 +133,10 @@ def test_tracker_refuses_unlabelled_use_and_incomplete_labels(tracked):
         fresh.label(frame, {"xiph": (0.0, 0.0)})
 
 
-def test_offline_tool_writes_markers_the_analysis_can_use(tmp_path):
+def test_offline_tool_writes_markers_the_analysis_can_use(tmp_path, capsys):
     from biomech_pipeline import analyze
     from marker_tracker import track
+    from rgbd_camera import conversions as conv
 
     out = tmp_path / "session"
     write_session(out, SessionSettings(duration_s=1.0, preset="easy", seed=2,
@@ -158,6 +159,16 @@ def test_offline_tool_writes_markers_the_analysis_can_use(tmp_path):
     start = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))["frame_number"]
     tracked_frames = 60 - start - 1  # frames after the labelled one
     assert counts == {"/markers": tracked_frames, "/tracker/timing": tracked_frames}
+    # the summary's shares are those of the written markers
+    with AnyReader([tracked], default_typestore=rgbd_typestore()) as reader:
+        connections = [c for c in reader.connections if c.topic == "/markers"]
+        messages = reader.messages(connections=connections)
+        statuses = np.concatenate(
+            [conv.markers_from_msg(reader.deserialize(raw, c.msgtype)).status
+             for c, _, raw in messages]
+        )  # fmt: skip
+    detected = 100 * np.mean(statuses == MARKER_DETECTED)
+    assert f"markers: {detected:.1f} % detected" in capsys.readouterr().out
     results = tmp_path / "analysis"
     assert analyze.main([str(tracked), "--out", str(results), "--mapping",
                          str(out / "mapping.yaml"), "--quiet"]) == 0  # fmt: skip

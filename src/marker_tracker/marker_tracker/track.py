@@ -32,6 +32,8 @@ from marker_tracker.autolabel import AutoLabelError, auto_label
 from marker_tracker.config import ConfigError, TrackerConfig
 from marker_tracker.tracker import MarkerTracker, TrackingError
 
+# marker statuses in rgbd_camera.frames order (LOST, DETECTED, PREDICTED, MODEL_CORRECTED)
+STATUS_NAMES = ("lost", "detected", "predicted", "model_corrected")
 OUTPUT_TOPICS = {
     "/markers": "rgbd_msgs/msg/MarkerArray",
     "/tracker/timing": "rgbd_msgs/msg/StageTimings",
@@ -68,7 +70,9 @@ def track_bag(
     annotate_every: int = 0,
 ) -> dict[str, int | float]:
     """Track every frame of `bag` into `out` (labels None: automatic); returns frame
-    counts, the labelled frame's number and the labelling confidence."""
+    counts, the labelled frame's number, the labelling confidence, marker-frames per
+    status (`markers_<status>`) and the tracker's counters (rigid-group refusals,
+    markers found again, 3D-model restarts, whether the model calibrated)."""
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import StoragePlugin, Writer
     from tqdm import tqdm
@@ -87,6 +91,7 @@ def track_bag(
     if annotate_every > 0:
         topics["/tracker/annotated_image"] = "sensor_msgs/msg/Image"
     refusal = "no frame"
+    statuses = np.zeros(len(STATUS_NAMES), dtype=np.int64)
     with AnyReader([Path(bag)], default_typestore=typestore) as reader:
         connections = [c for c in reader.connections if c.topic == topic]
         if not connections:
@@ -128,6 +133,7 @@ def track_bag(
                     stamp, markers.frame_number, tuple(timings),
                     np.array(list(timings.values())), markers.frame_id), backend))  # fmt: skip
                 counts["frames_tracked"] += 1
+                statuses += np.bincount(markers.status, minlength=len(STATUS_NAMES))
                 if annotate_every > 0 and (counts["frames_tracked"] - 1) % annotate_every == 0:
                     image = annotate_frame(frame, markers, config.areas)
                     msg = conv.image_to_msg(image, "bgr8", backend, stamp_ns=stamp,
@@ -135,7 +141,29 @@ def track_bag(
                     write("/tracker/annotated_image", stamp, msg)
     if "labelled_frame" not in counts:
         raise TrackingError(f"no frame was labelled ({counts['frames_in']} read): {refusal}")
+    counts |= {f"markers_{name}": int(n) for name, n in zip(STATUS_NAMES, statuses, strict=True)}
+    calibrated = tracker.model is not None and tracker.model.calibrated
+    counts |= {
+        "rigidity_refusals": tracker.rigidity_refusals,
+        "reacquired": tracker.reacquired,
+        "model_resets": tracker.model_resets,
+        "model_calibrated": int(calibrated),
+    }
     return counts
+
+
+def summary(counts: dict[str, int | float]) -> str:
+    """One line on what became of the markers (shares of marker-frames by status) and the
+    tracker's checks, from `track_bag`'s counts."""
+    total = max(sum(int(counts[f"markers_{n}"]) for n in STATUS_NAMES), 1)
+    shares = ", ".join(f"{100 * int(counts[f'markers_{n}']) / total:.1f} % {n.replace('_', '-')}"
+                       for n in ("detected", "model_corrected", "predicted", "lost"))  # fmt: skip
+    line = (f"markers: {shares}; {counts['rigidity_refusals']} refused by the rigid groups,"
+            f" {counts['reacquired']} found again")  # fmt: skip
+    if counts["model_calibrated"] or counts["model_resets"]:
+        line += (f"; 3D model {'calibrated' if counts['model_calibrated'] else 'not calibrated'},"
+                 f" {counts['model_resets']} restarts")  # fmt: skip
+    return line
 
 
 def _labels_for(
@@ -180,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
           f" ({counts['frames_skipped']} skipped, {counts['frames_before_labels']} before the"
           f" labelled frame {counts['labelled_frame']}, labelled {how}, confidence"
           f" {counts['label_confidence']:.2f}) -> {args.out}")  # fmt: skip
+    print(f"track: {summary(counts)}")
     return 0
 
 
