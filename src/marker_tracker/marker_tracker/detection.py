@@ -81,18 +81,24 @@ def detect_blobs(
     gray, mask, x0, y0 = area_mask(color_bgr, depth, depth_scale_m, area)
     if mask.size == 0:
         return Blobs.empty()
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    centers, areas = [], []
+    # labels without statistics and one contour pass: on these small areas OpenCV's
+    # statistics cost 5x the labelling itself (measured: benchmarks/bench_tracker.py)
+    count, labels = cv2.connectedComponents(mask, connectivity=8)
+    if count <= 1:
+        return Blobs.empty()
+    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    centers, areas, kept = [], [], []
     min_area, max_area = f.blob_area_px
-    for label in range(1, count):
-        left, top, width, height, pixels = stats[label]
+    shapes = f.circularity > 0 or f.convexity > 0
+    for contour, (_, _, _, parent) in zip(contours, hierarchy[0], strict=True):
+        if parent >= 0:
+            continue  # a hole's boundary; every component has one outer boundary
+        left, top, width, height = cv2.boundingRect(contour)
+        label = labels[contour[0, 0, 1], contour[0, 0, 0]]
+        pixels = np.count_nonzero(labels[top : top + height, left : left + width] == label)
         if not (min_area <= pixels <= max_area):
             continue
-        window = labels[top : top + height, left : left + width] == label
-        if f.circularity > 0 or f.convexity > 0:
-            contours, _ = cv2.findContours(window.view(np.uint8), cv2.RETR_EXTERNAL,
-                                           cv2.CHAIN_APPROX_NONE)  # fmt: skip
-            contour = contours[0] if len(contours) == 1 else max(contours, key=cv2.contourArea)
+        if shapes:
             perimeter = cv2.arcLength(contour, True)
             contour_area = max(cv2.contourArea(contour), float(pixels))
             circularity = 4 * np.pi * contour_area / max(perimeter * perimeter, 1e-9)
@@ -102,9 +108,12 @@ def detect_blobs(
                 continue
         centers.append(_subpixel_center(gray, labels, label, left, top, width, height))
         areas.append(float(pixels))
+        kept.append(label)
     if not centers:
         return Blobs.empty()
-    return Blobs(np.array(centers, dtype=np.float64) + np.array([x0, y0]), np.array(areas))
+    order = np.argsort(kept)  # label order: raster order of each blob's first pixel
+    centers = np.array(centers, dtype=np.float64)[order] + np.array([x0, y0])
+    return Blobs(centers, np.array(areas)[order])
 
 
 def _subpixel_center(
