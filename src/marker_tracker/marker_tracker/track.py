@@ -142,13 +142,7 @@ def track_bag(
     if "labelled_frame" not in counts:
         raise TrackingError(f"no frame was labelled ({counts['frames_in']} read): {refusal}")
     counts |= {f"markers_{name}": int(n) for name, n in zip(STATUS_NAMES, statuses, strict=True)}
-    calibrated = tracker.model is not None and tracker.model.calibrated
-    counts |= {
-        "rigidity_refusals": tracker.rigidity_refusals,
-        "reacquired": tracker.reacquired,
-        "model_resets": tracker.model_resets,
-        "model_calibrated": int(calibrated),
-    }
+    counts |= tracker.counters()
     return counts
 
 

@@ -296,6 +296,16 @@ class MarkerTracker:
         return {n: (float(u), float(v)) for n, (u, v) in zip(self.names, self._pixels,
                 strict=True) if np.isfinite(u) and np.isfinite(v)}  # fmt: skip
 
+    def counters(self) -> dict[str, int]:
+        """What the checks did so far: detections refused by the rigid groups, markers found
+        again among the free blobs, 3D-model restarts, whether the model calibrated (0/1)."""
+        return {
+            "rigidity_refusals": self.rigidity_refusals,
+            "reacquired": self.reacquired,
+            "model_resets": self.model_resets,
+            "model_calibrated": int(self._model is not None and self._model.calibrated),
+        }
+
     @property
     def model(self) -> TrackingModel | None:
         """The 3D tracking model once built (None before, or without one configured)."""

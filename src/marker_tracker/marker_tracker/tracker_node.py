@@ -344,7 +344,9 @@ class TrackerNode(Node):
             self._stop = True
             self._wake.notify()
         self._worker.join(timeout=2.0)
-        log_final(self, f"tracker counts: {self.counts}, problems: {self.problems.counts}")
+        checks = self.tracker.counters() if self.tracker is not None else {}
+        log_final(self, f"tracker counts: {self.counts}, checks: {checks},"
+                        f" problems: {self.problems.counts}")  # fmt: skip
         super().destroy_node()
 
 
