@@ -444,8 +444,8 @@ class TrackingModel:
         returned markers are those of `estimate_q`: the EKF state refined by
         `refine_iterations` damped Gauss-Newton steps on this frame's measured
         markers, held segments at their held angles (the EKF's constant-acceleration
-        model lags fast motion: on an 8 s session, hidden markers 24 mm RMS off with
-        the EKF alone, 13 mm refined); refine=False skips the refinement (a caller
+        model lags fast motion: on an 8 s session, hidden markers 24.5 mm RMS off with
+        the EKF alone, 14.8 mm refined); refine=False skips the refinement (a caller
         that needs no estimate this frame).
         """
         measured_m = np.asarray(measured_m, dtype=np.float64)
