@@ -31,6 +31,7 @@
       error_factor: 1.0e-5
       min_markers: 4                               # fewest detected markers for an update
       calibration_frames: 90                       # updates to find the joint centres (0: off)
+      refine_iterations: 2                         # Gauss-Newton steps after each EKF update
     tracking:                                      # per-frame settings (optional, defaults:
       lost_after: 30                               # `TrackingSettings`), e.g. the paper's
       model_reject_px: 12.0                        # model gatings and seeding, off by default:
