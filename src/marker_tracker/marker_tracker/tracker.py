@@ -172,8 +172,8 @@ class MarkerTracker:
     ) -> None:
         self.config = config
         self.intrinsics = intrinsics
-        self._flow_rect = flow_window(config, intrinsics, settings or config.tracking)
         self.settings = settings or config.tracking
+        self._flow_rect = flow_window(config, intrinsics, self.settings)
         self.names = config.marker_names
         self._area_of = [i for i, a in enumerate(config.areas) for _ in a.markers]
         self._members_of_area = [np.flatnonzero(np.array(self._area_of) == k)
