@@ -1,8 +1,11 @@
-"""The per-marker constant-velocity Kalman filters, against the textbook update."""
+"""Parts of the tracker: the pixel Kalman filters against the textbook update, the
+optical-flow window."""
 
 import numpy as np
 
-from marker_tracker.tracker import _PixelKalman
+from marker_tracker.config import Area, TrackerConfig, TrackingSettings
+from marker_tracker.tracker import _PixelKalman, flow_window
+from rgbd_camera.synthetic import d455_color_intrinsics
 
 
 def textbook_update(x, p, r, z):
@@ -31,3 +34,15 @@ def test_batched_update_matches_the_textbook_filter():
         np.testing.assert_array_equal(kalman.x[i], before_x[i])
         np.testing.assert_array_equal(kalman.p[i], before_p[i])
     kalman.update(np.array([], dtype=int), np.zeros((0, 2)))  # nothing detected: no error
+
+
+def test_flow_window_holds_every_area_and_the_pyramid_reach_within_the_image():
+    intrinsics = d455_color_intrinsics()
+    areas = (Area("a", (300, 100, 400, 200), ("m1",)), Area("b", (350, 150, 500, 300), ("m2",)))
+    config = TrackerConfig(areas, gating_radius_px=10.0)
+    settings = TrackingSettings(flow_window_px=15, flow_levels=2)
+    margin = 15 * 4 + 10  # the LK window at the coarsest level, in full-size pixels, + gate
+    assert flow_window(config, intrinsics, settings) == (300 - margin, 100 - margin,
+                                                         501 + margin, 301 + margin)  # fmt: skip
+    edge = TrackerConfig((Area("c", (0, 0, 847, 479), ("m3",)),))
+    assert flow_window(edge, intrinsics, settings) == (0, 0, 848, 480)  # clipped to the image
