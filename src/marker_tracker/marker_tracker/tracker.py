@@ -62,7 +62,7 @@ import numpy as np
 from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids
 from marker_tracker.rigidity import RigidGroups
-from marker_tracker.tracking_model import TrackingModel
+from marker_tracker.tracking_model import DETERMINED_MARKERS, TrackingModel
 from rgbd_camera.camera_model import deproject_pixels, project_points
 from rgbd_camera.frames import (
     MARKER_DETECTED,
@@ -197,6 +197,9 @@ class MarkerTracker:
             if spec
             else []
         )
+        self._in_model = np.zeros(n, dtype=bool)  # markers of the tracking model
+        if spec:
+            self._in_model[self._model_order] = True
         self.model_resets = 0
         groups = [np.array([self.names.index(m) for m in g]) for g in config.rigid_groups]
         self._rigid = RigidGroups(groups, config.rigid_tolerance_m) if groups else None
@@ -399,10 +402,7 @@ class MarkerTracker:
         t4 = time.perf_counter()
         pixels = self._pixels.copy()
         if self._model_order is not None:
-            gating = s.model_reject_px is not None or s.model_gate_px is not None
-            claimed = self._claimed_blobs(status) if gating else set()
-            positions = self._correct_3d(frame, blobs, global_id, claimed, status, positions,
-                                         pixels)  # fmt: skip
+            positions = self._correct_3d(frame, blobs, global_id, status, positions, pixels)
         t5 = time.perf_counter()
         seeding = (MARKER_DETECTED, MARKER_MODEL_CORRECTED if s.model_seeds_filters else -1)
         corrected = np.flatnonzero(np.isin(status, seeding))  # these pixels correct the Kalman
@@ -472,7 +472,6 @@ class MarkerTracker:
         frame: RgbdFrame,
         blobs: list[Blobs],
         global_id: list[np.ndarray],
-        claimed: set[int],
         status: np.ndarray,
         positions: np.ndarray,
         pixels: np.ndarray,
@@ -487,8 +486,8 @@ class MarkerTracker:
             if np.isfinite(measured[order]).all():
                 self._model = TrackingModel(self.config.tracking_model, measured[order])
             return positions
-        in_model = np.zeros(len(self.names), dtype=bool)
-        in_model[order] = True
+        gating = s.model_reject_px is not None or s.model_gate_px is not None
+        claimed = self._claimed_blobs(status) if gating else set()
         # innovation gate: a detection far from the model's prediction, while another
         # detected marker of its segment agrees with the model, is probably another
         # marker's blob; it neither feeds the model nor counts as detected. When no
@@ -513,9 +512,9 @@ class MarkerTracker:
         valid = np.isfinite(measured).all(axis=1)
         placed = np.zeros(len(self.names), dtype=bool)
         for members in self._segment_members:
-            if valid[members].sum() >= 2:
+            if valid[members].sum() >= DETERMINED_MARKERS:
                 placed[members] = True
-        no_depth = in_model & (status == MARKER_DETECTED) & np.isnan(positions).any(axis=1)
+        no_depth = self._in_model & (status == MARKER_DETECTED) & np.isnan(positions).any(axis=1)
         wanted = bool((placed & (status != MARKER_DETECTED)).any() or no_depth.any())
         fk_model, updated = self._model.step(measured[order], refine=wanted)
         if not updated:
@@ -523,7 +522,8 @@ class MarkerTracker:
         fk = np.full((len(self.names), 3), np.nan)
         fk[order] = fk_model
         distance = np.linalg.norm(fk - measured, axis=1)
-        determined = [m[valid[m]] for m in self._segment_members if valid[m].sum() >= 2]
+        determined = [m[valid[m]] for m in self._segment_members
+                      if valid[m].sum() >= DETERMINED_MARKERS]  # fmt: skip
         worst = max((statistics.median(distance[m].tolist()) for m in determined), default=0.0)
         if worst > s.model_reset_distance_m:  # the model lost a determined segment
             self._model.restart(measured[order])

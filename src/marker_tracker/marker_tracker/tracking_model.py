@@ -29,6 +29,10 @@ import numpy as np
 
 from rgbd_camera.rigid import rigid_fit
 
+# measured markers that, with its joint, determine a segment's pose; a segment with fewer
+# is held (TrackingModel.step) and its hidden markers get no estimate (the tracker)
+DETERMINED_MARKERS = 2
+
 
 class TrackingModelError(ValueError):
     """A tracking-model definition that cannot be built."""
@@ -325,7 +329,11 @@ class TrackingModel:
         self._q = biorbd.GeneralizedCoordinates(zeros)
         self._qdot = biorbd.GeneralizedVelocity(zeros)
         self._qddot = biorbd.GeneralizedAcceleration(zeros)
-        self._start_kalman(zeros, zeros, zeros)
+        self._kalman = biorbd.KalmanReconsMarkers(
+            self.biorbd,
+            biorbd.KalmanParam(settings.rate_hz, settings.noise_factor, settings.error_factor),
+        )
+        self._kalman.setInitState(zeros, zeros, zeros)
         self.estimate_q = zeros.copy()
         self._damping = settings.refine_damping * np.eye(self.nq)
         self._held: dict[int, np.ndarray] = {}  # hidden segment -> its held joint angles
@@ -359,21 +367,6 @@ class TrackingModel:
         self._marker_segment = np.array([segments.index(n.parent().to_string()) for n in nodes])
         self._marker_local = np.array([n.to_array() for n in nodes])
         return model
-
-    def _start_kalman(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> None:
-        import biorbd
-
-        s = self.settings
-        self._kalman = biorbd.KalmanReconsMarkers(
-            self.biorbd, biorbd.KalmanParam(s.rate_hz, s.noise_factor, s.error_factor)
-        )
-        self._kalman.setInitState(q, qdot, qddot)
-
-    @property
-    def q(self) -> np.ndarray:
-        """The EKF's generalized coordinates (m, rad); `estimate_q`: the refined ones of
-        the last `step`."""
-        return self._q.to_array().copy()
 
     def _predicted_q(self) -> np.ndarray:
         """The EKF's constant-acceleration prediction of q for the next frame."""
@@ -441,7 +434,7 @@ class TrackingModel:
         does not carry a hidden segment away.
         During calibration the measured markers also feed the joint centres;
         the model is rebuilt on them after `calibration_frames` updates. The
-        returned markers are those of `estimate_q`: the EKF state refined by
+        returned markers are those of `estimate_q` (m, rad): the EKF state refined by
         `refine_iterations` damped Gauss-Newton steps on this frame's measured
         markers, held segments at their held angles (the EKF's constant-acceleration
         model lags fast motion: on an 8 s session, hidden markers 24.5 mm RMS off with
@@ -452,7 +445,8 @@ class TrackingModel:
         valid = ~np.isnan(measured_m).any(axis=1)
         updated = int(valid.sum()) >= self.settings.min_markers
         values = measured_m if updated else np.full_like(measured_m, np.nan)
-        hidden = [k for k, members in enumerate(self._members) if valid[members].sum() < 2]
+        hidden = [k for k, members in enumerate(self._members)
+                  if valid[members].sum() < DETERMINED_MARKERS]  # fmt: skip
         for k in [k for k in self._held if k not in hidden]:
             del self._held[k]  # seen again
         if updated and hidden:
