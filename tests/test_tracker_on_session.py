@@ -16,7 +16,7 @@ from rosbags.highlevel import AnyReader
 
 from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
 from marker_tracker.config import TrackerConfig, TrackingSettings
-from marker_tracker.tracker import MarkerTracker, TrackingError
+from marker_tracker.tracker import DEPTH_EDGE_M, MarkerTracker, TrackingError
 from marker_tracker.tracking_model import TrackingModelSettings
 from rgbd_camera.frames import MARKER_DETECTED, RgbdFrame
 from rgbd_camera.typestore import rgbd_typestore
@@ -333,3 +333,28 @@ def test_markers_are_found_again_within_frames_of_reappearing(easy_session):
     assert recovery["episodes"] >= 10  # the forearm and hand hide markers every cycle
     assert recovery["unrecovered"] == 0
     assert recovery["median"] <= 1 and recovery["max"] <= 10, recovery
+
+
+def test_an_8_s_session_has_no_label_swap_and_no_detection_far_off(tmp_path):
+    """Every cycle the lateral epicondyle's blob and the forearm marker's, 11 cm nearer the
+    camera, touch and merge: the merged centroid is neither marker's and its depth a mix of
+    both (measured before merged blobs were left to nobody and depth windows kept the
+    marker's own surface: 4 swaps and detections 67 mm off on this session). Now no
+    marker, visible and DETECTED, sits nearer another visible marker, and none is farther
+    from its true position than DEPTH_EDGE_M + 5 mm (a partly covered marker's depth
+    window keeps the depths within DEPTH_EDGE_M of its own; measured: 7.6 mm at most; 30 mm
+    on other seeds)."""
+    write_session(tmp_path, SessionSettings(duration_s=8.0, preset="easy", seed=4,
+                                            camera_topics=False), progress=False)  # fmt: skip
+    frames, truth = read_tracking_inputs(tmp_path)
+    tracker, results = track(tmp_path, frames, truth, TrackerConfig.load(tmp_path / "tracker.yaml"))
+    assert tracker.counters()["merged_blobs"] > 0  # the case this test is about happened
+    swaps, errors = 0, []
+    for markers, true in results:
+        order = [true.names.index(n) for n in markers.names]
+        shown = (markers.status == MARKER_DETECTED) & (true.status[order] == MARKER_DETECTED)
+        for i in np.flatnonzero(shown):
+            swaps += int(nearest_visible(true, order, markers.pixels[i]) != i)
+            errors.append(np.linalg.norm(markers.positions_m[i] - true.positions_m[order[i]]))
+    assert swaps == 0
+    assert np.nanmax(errors) <= DEPTH_EDGE_M + 0.005, np.nanmax(errors)

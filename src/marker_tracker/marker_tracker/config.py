@@ -129,7 +129,9 @@ class TrackingSettings:
     (the paper's choice; off by default, module docstring); confirm_after_unseen:
     with rigid groups, a marker unseen for this many frames that snaps onto a blob again
     is believed only when another measured marker of its group agrees (else it stays
-    PREDICTED: a lone marker coming back may have snapped onto a neighbour's blob)."""
+    PREDICTED: a lone marker coming back may have snapped onto a neighbour's blob);
+    merged_blob_ratio: a blob two markers claim whose area (px) is at least this times
+    the larger of their usual blob areas is their two blobs merged, and neither's."""
 
     lost_after: int = 30
     flow_window_px: int = 15
@@ -143,6 +145,7 @@ class TrackingSettings:
     model_reset_distance_m: float = 0.03
     model_seeds_filters: bool = False
     confirm_after_unseen: int = 3
+    merged_blob_ratio: float = 1.6
 
     def __post_init__(self) -> None:
         counts = ("lost_after", "flow_window_px", "depth_window_px", "confirm_after_unseen")
@@ -151,6 +154,8 @@ class TrackingSettings:
                 if not getattr(self, k) > 0]  # fmt: skip
         bad += [k for k in ("model_gate_px", "model_reject_px")
                 if getattr(self, k) is not None and not getattr(self, k) > 0]  # fmt: skip
+        if not self.merged_blob_ratio > 1:
+            bad.append("merged_blob_ratio")
         if self.flow_levels < 0 or self.max_rejected_depths < 0:
             bad.append("flow_levels / max_rejected_depths")
         if bad:

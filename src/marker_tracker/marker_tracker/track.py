@@ -153,7 +153,8 @@ def summary(counts: dict[str, int | float]) -> str:
     shares = ", ".join(f"{100 * int(counts[f'markers_{n}']) / total:.1f} % {n.replace('_', '-')}"
                        for n in ("detected", "model_corrected", "predicted", "lost"))  # fmt: skip
     line = (f"markers: {shares}; {counts['rigidity_refusals']} refused by the rigid groups,"
-            f" {counts['reacquired']} found again")  # fmt: skip
+            f" {counts['reacquired']} found again,"
+            f" {counts['merged_blobs']} merged blobs left")  # fmt: skip
     if counts["model_calibrated"] or counts["model_resets"]:
         line += (f"; 3D model {'calibrated' if counts['model_calibrated'] else 'not calibrated'},"
                  f" {counts['model_resets']} restarts")  # fmt: skip

@@ -10,8 +10,12 @@
   estimates that found a blob are averaged (status DETECTED), otherwise the
   Kalman prediction is kept (PREDICTED) until it has been unseen for
   `lost_after` frames (LOST, NaN). Two markers claiming one blob: the one
-  closer to it keeps it, the other keeps its prediction. Depth is the median
-  of the valid aligned-depth pixels around the marker, a jump larger than
+  closer to it keeps it, the other keeps its prediction — unless the blob is
+  their two blobs merged (its area `merged_blob_ratio` times their usual
+  ones): its centroid is neither marker's and its depth a mix of both
+  surfaces, so both keep their predictions. Depth is the median of the valid
+  aligned-depth pixels around the marker, those of the marker's own surface
+  when the window straddles a depth edge (`depth_at`); a jump larger than
   `max_depth_jump_m` from the marker's last depth is refused (the window
   grows from 3x3 until it holds valid pixels); 3D positions
   come from deprojection with the color intrinsics.
@@ -77,6 +81,10 @@ from rgbd_camera.frames import (
 # confidence reported per status (LOST, DETECTED, PREDICTED, MODEL_CORRECTED):
 # a blob this frame; a 2D prediction only; the articulated model's estimate
 CONFIDENCE = np.array([0.0, 1.0, 0.3, 0.6], dtype=np.float32)
+# depth spread (m) within a depth window above which the window straddles an edge
+DEPTH_EDGE_M = 0.03
+# weight of a new blob area in a marker's running mean of its own blob's area
+BLOB_AREA_SMOOTHING = 0.2
 # largest number of marker-to-blob assignments tried per rigid group and frame
 MAX_ASSIGNMENTS = 256
 
@@ -85,9 +93,17 @@ class TrackingError(ValueError):
     """Labelling or frames that the tracker cannot use."""
 
 
-def depth_at(frame: RgbdFrame, u: float, v: float, window_px: int) -> float:
+def depth_at(
+    frame: RgbdFrame, u: float, v: float, window_px: int, expected_m: float = float("nan")
+) -> float:
     """Median of the valid depth pixels (m) around (u, v), the window growing from 3x3
-    up to (2 window_px + 1)^2; NaN outside the image or without valid pixels."""
+    up to (2 window_px + 1)^2; NaN outside the image or without valid pixels.
+
+    With an expected depth (m, e.g. the marker's last one): a window straddling a depth
+    edge (valid depths spread over more than DEPTH_EDGE_M — an occluder's rim, a
+    neighbour marker in front) keeps only the pixels within DEPTH_EDGE_M of it, when
+    there are any, so the median is the marker's surface and not a mix of two.
+    """
     h, w = frame.depth.shape
     cu, cv = int(np.rint(u)), int(np.rint(v))
     if not (0 <= cu < w and 0 <= cv < h):
@@ -96,6 +112,10 @@ def depth_at(frame: RgbdFrame, u: float, v: float, window_px: int) -> float:
         window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
         valid = np.sort(window[window > 0])  # the median of a few values: sort beats np.median
         if valid.size:
+            edge = DEPTH_EDGE_M / frame.depth_scale_m
+            if float(valid[-1]) - float(valid[0]) > edge and np.isfinite(expected_m):
+                near = valid[np.abs(valid - expected_m / frame.depth_scale_m) <= edge]
+                valid = near if near.size else valid
             middle = (float(valid[(valid.size - 1) // 2]) + float(valid[valid.size // 2])) / 2
             return middle * frame.depth_scale_m
     return float("nan")
@@ -208,6 +228,9 @@ class MarkerTracker:
         self.reacquired = 0
         self._frame_number: int | None = None
         self._blob_id = np.full(n, -1)
+        self._blob_area = np.full(n, np.nan)  # px, running mean of each marker's own blob
+        self.merged_blobs = 0
+        self._merged_ids: set[int] = set()
 
     # ------------------------------------------------------------ helpers
 
@@ -267,6 +290,7 @@ class MarkerTracker:
             self._kalman.reset(i, pixel)
             self._unseen[i] = 0 if index >= 0 else 1
         self._depth[:] = np.nan
+        self._blob_area[:] = np.nan
         self._gray = self._gray_image(frame)
         self._model = None
         self._forget_rigidity()
@@ -301,9 +325,11 @@ class MarkerTracker:
 
     def counters(self) -> dict[str, int]:
         """What the checks did so far: detections refused by the rigid groups, markers found
-        again among the free blobs, 3D-model restarts, whether the model calibrated (0/1)."""
+        again among the free blobs, blobs left to nobody as two markers' merged blobs,
+        3D-model restarts, whether the model calibrated (0/1)."""
         return {
             "rigidity_refusals": self.rigidity_refusals,
+            "merged_blobs": self.merged_blobs,
             "reacquired": self.reacquired,
             "model_resets": self.model_resets,
             "model_calibrated": int(self._model is not None and self._model.calibrated),
@@ -350,6 +376,7 @@ class MarkerTracker:
         # on one global list, so a marker never takes a blob nearer another marker
         global_id = global_blob_ids(blobs)
         claims: dict[int, list[tuple[float, int]]] = {}
+        blob_area: dict[int, float] = {}
         estimate = np.full((n, 2), np.nan)
         for area, members in enumerate(self._members_of_area):
             centers = blobs[area].centers
@@ -366,15 +393,28 @@ class MarkerTracker:
                            if gap[g] <= self.config.gating_radius_px]  # fmt: skip
                 if options:
                     distance, index = min(options)
-                    claims.setdefault(global_id[area][index], []).append((float(distance), i))
+                    gid = int(global_id[area][index])
+                    claims.setdefault(gid, []).append((float(distance), i))
+                    blob_area[gid] = blobs[area].areas[index]
                     estimate[i] = centers[index]
         detected = np.zeros(n, dtype=bool)
         self._blob_id = np.full(n, -1)  # global id of each detected marker's blob
+        self._merged_ids = set()  # blobs of two markers merged: nobody's
         for gid, contenders in claims.items():
             contenders.sort()
-            detected[contenders[0][1]] = True
-            self._blob_id[contenders[0][1]] = gid
-            for _, loser in contenders[1:]:
+            winners = contenders[:1]
+            if len(contenders) > 1 and self._merged(blob_area[gid], contenders):
+                winners = []
+                self._merged_ids.add(gid)
+                self.merged_blobs += 1
+            for _, winner in winners:
+                detected[winner] = True
+                self._blob_id[winner] = gid
+                usual, area_px = self._blob_area[winner], blob_area[gid]
+                self._blob_area[winner] = (
+                    area_px if np.isnan(usual) else usual + BLOB_AREA_SMOOTHING * (area_px - usual)
+                )
+            for _, loser in contenders[len(winners) :]:
                 estimate[loser] = np.nan
         status = np.full(n, MARKER_LOST, dtype=np.uint8)
         unseen_before = self._unseen.copy()
@@ -424,6 +464,13 @@ class MarkerTracker:
             timings["model_3d"] = (t5 - t4) * 1e3
         return markers, timings
 
+    def _merged(self, area_px: float, contenders: list[tuple[float, int]]) -> bool:
+        """Whether a blob the two nearest contenders claim is both their blobs merged: its
+        area at least `merged_blob_ratio` times the larger of their usual areas."""
+        usual = self._blob_area[[contenders[0][1], contenders[1][1]]]
+        ratio = self.settings.merged_blob_ratio
+        return bool(np.isfinite(usual).all() and area_px >= ratio * usual.max())
+
     def _check_rigidity(
         self,
         frame: RgbdFrame,
@@ -464,8 +511,8 @@ class MarkerTracker:
         return positions
 
     def _claimed_blobs(self, status: np.ndarray) -> set[int]:
-        """Global ids of the blobs the detected markers sit on."""
-        return {int(g) for g in self._blob_id[status == MARKER_DETECTED]}
+        """Global ids of the blobs the detected markers sit on, and of the merged ones."""
+        return {int(g) for g in self._blob_id[status == MARKER_DETECTED]} | self._merged_ids
 
     def _correct_3d(
         self,
@@ -576,7 +623,7 @@ class MarkerTracker:
             u, v = self._pixels[i]
             if status[i] == MARKER_LOST or np.isnan(u):
                 continue
-            depth = depth_at(frame, u, v, self.settings.depth_window_px)
+            depth = depth_at(frame, u, v, self.settings.depth_window_px, self._depth[i])
             if np.isnan(depth):
                 continue
             last = self._depth[i]

@@ -1,11 +1,20 @@
 """Parts of the tracker: the pixel Kalman filters against the textbook update, the
-optical-flow window."""
+optical-flow window, depth at a depth edge, two markers whose blobs merge."""
 
 import numpy as np
 
-from marker_tracker.config import Area, TrackerConfig, TrackingSettings
-from marker_tracker.tracker import _PixelKalman, flow_window
-from rgbd_camera.synthetic import d455_color_intrinsics
+from marker_tracker.config import Area, AreaFilters, TrackerConfig, TrackingSettings
+from marker_tracker.detection import detect_blobs
+from marker_tracker.tracker import MarkerTracker, _PixelKalman, depth_at, flow_window
+from rgbd_camera.camera_model import project_points
+from rgbd_camera.frames import MARKER_DETECTED, MARKER_PREDICTED, RgbdFrame
+from rgbd_camera.synthetic import (
+    EFFECT_PRESETS,
+    Capsule,
+    MarkerPatch,
+    SyntheticCamera,
+    d455_color_intrinsics,
+)
 
 
 def textbook_update(x, p, r, z):
@@ -46,3 +55,56 @@ def test_flow_window_holds_every_area_and_the_pyramid_reach_within_the_image():
                                                          501 + margin, 301 + margin)  # fmt: skip
     edge = TrackerConfig((Area("c", (0, 0, 847, 479), ("m3",)),))
     assert flow_window(edge, intrinsics, settings) == (0, 0, 848, 480)  # clipped to the image
+
+
+def frame_of(color, depth, number=0):
+    return RgbdFrame(number * 16_666_667, number, color, depth, 0.001, d455_color_intrinsics())
+
+
+def test_depth_at_a_depth_edge_is_the_expected_surface():
+    depth = np.zeros((480, 848), np.uint16)
+    depth[:, :400] = 980  # a marker's surface, mm
+    depth[:, 400:] = 870  # an occluder in front of it, from column 400 on
+    frame = frame_of(np.zeros((480, 848, 3), np.uint8), depth)
+    # the 3x3 window around (400, 240) holds one column at 0.98 m and two at 0.87 m
+    assert depth_at(frame, 400, 240, 3) == 0.87  # no expectation: the median of both
+    assert depth_at(frame, 400, 240, 3, expected_m=0.975) == 0.98
+    assert depth_at(frame, 400, 240, 3, expected_m=0.865) == 0.87
+    # no edge: the window's median, even far from the expectation (the jump check's case)
+    assert depth_at(frame, 200, 240, 3, expected_m=0.5) == 0.98
+    # an edge but nothing near the expectation: the median of all
+    assert depth_at(frame, 400, 240, 3, expected_m=1.5) == 0.87
+
+
+def test_two_markers_whose_blobs_merge_are_neither_detected_on_the_merged_blob():
+    intrinsics = d455_color_intrinsics()
+    trunk = Capsule(np.array([0.0, -0.25, 1.0]), np.array([0.0, 0.25, 1.0]), 0.13)
+    facing = np.array([0.0, 0.0, -1.0])
+    filters = AreaFilters(threshold=(215, 255), blob_area_px=(3, 400), clahe_clip=0.0,
+                          blur_kernel_px=0)  # fmt: skip
+    config = TrackerConfig((Area("thorax", (300, 100, 550, 400), ("a", "b"), filters),))
+    camera = SyntheticCamera(intrinsics, EFFECT_PRESETS["ideal"], seed=1)
+    # two 2 cm square markers on the chest, 6 cm apart, touch (overlap) and part again
+    separations_m = [0.06, 0.05, 0.04, 0.03, 0.022, 0.016, 0.016, 0.022, 0.03, 0.04, 0.05]
+    frames = []
+    for k, separation in enumerate(separations_m):
+        centers = np.array([[-separation / 2, 0.0, 0.87], [separation / 2, 0.0, 0.87]])
+        patches = [MarkerPatch("a", centers[0], facing), MarkerPatch("b", centers[1], facing)]
+        color, depth = camera.render([([trunk], patches)], k / 60)
+        frames.append((frame_of(color, depth, k), project_points(centers, intrinsics)))
+    tracker = MarkerTracker(config, intrinsics)
+    first, truth = frames[0]
+    tracker.label(first, {"a": tuple(truth[0]), "b": tuple(truth[1])})
+    merged_frames = 0
+    for frame, truth in frames[1:]:
+        markers, _ = tracker.step(frame)
+        blobs = detect_blobs(frame.color, frame.depth, 0.001, config.areas[0])
+        if blobs.centers.shape[0] == 1:  # merged: the centroid is halfway between them
+            merged_frames += 1
+            assert (markers.status == MARKER_PREDICTED).all()
+        else:  # apart (again): each on its own blob, none swapped
+            assert blobs.centers.shape[0] == 2
+            assert (markers.status == MARKER_DETECTED).all()
+            np.testing.assert_allclose(markers.pixels, truth, atol=0.3)
+    assert merged_frames == 2
+    assert tracker.counters()["merged_blobs"] == 2
