@@ -86,6 +86,7 @@ def test_original_project_json(tmp_path):
         (lambda c: c.update(marker_layout_m={"xiph": [0, "a", 0]}), "invalid tracker config"),
         (lambda c: c.update(tracking={"lost_after": 0}), r"\['lost_after'\] out of range"),
         (lambda c: c.update(tracking={"model_gate_px": -1}), r"\['model_gate_px'\] out of"),
+        (lambda c: c.update(tracking={"merged_blob_ratio": 1.0}), r"\['merged_blob_ratio'\] out"),
         (lambda c: c.update(tracking={"lost_afterr": 3}), "unexpected keyword"),
     ],
 )
