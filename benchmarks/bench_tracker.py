@@ -2,9 +2,10 @@
 
 Synthesizes a session (easy or hard preset), labels the labelled frame from its
 labels file, tracks every frame several times, and prints per-stage median
-and p95 (ms). Also times the detection of the same areas with
-cv2.SimpleBlobDetector (same threshold / area / circularity / convexity
-criteria) against this tracker's connected-components detection.
+and p95 (ms). Also compares this tracker's detection of the areas with
+cv2.SimpleBlobDetector (same threshold / area / circularity / convexity criteria,
+on the same depth-masked grey areas): time per frame, and the distance of the
+blob centres to the true marker pixels (visible markers within 2 px).
 
 Usage (environment sourced): python benchmarks/bench_tracker.py [--preset easy] [--runs 5]
 """
@@ -24,9 +25,10 @@ from machine import describe
 
 from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
 from marker_tracker.config import Area, TrackerConfig
-from marker_tracker.detection import detect_blobs
+from marker_tracker.detection import area_mask, detect_blobs
 from marker_tracker.tracker import MarkerTracker
 from marker_tracker.tracking_model import TrackingModelSettings
+from rgbd_camera.frames import MARKER_DETECTED
 
 
 def simple_blob_detector(area: Area) -> cv2.SimpleBlobDetector:
@@ -57,7 +59,7 @@ def main() -> None:
         out = Path(folder)
         write_session(out, SessionSettings(duration_s=args.duration, preset=args.preset, seed=3,
                                            camera_topics=False), progress=False)  # fmt: skip
-        frames, _ = read_tracking_inputs(out)
+        frames, truth = read_tracking_inputs(out)
         config = TrackerConfig.load(out / "tracker.yaml")
         content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
     start = content["frame_number"]
@@ -84,19 +86,29 @@ def main() -> None:
                     for stage, ms in timings.items():
                         table.setdefault(stage, []).append(ms)
     detectors = [simple_blob_detector(a) for a in config.areas]
-    ours, opencv = [], []
+    times: dict[str, list[float]] = {"ours": [], "opencv": []}
+    errors: dict[str, list[float]] = {"ours": [], "opencv": []}
     for frame in frames[1:]:
-        t0 = time.perf_counter()
-        for area in config.areas:
-            detect_blobs(frame.color, frame.depth, frame.depth_scale_m, area)
-        t1 = time.perf_counter()
         gray = cv2.cvtColor(frame.color, cv2.COLOR_BGR2GRAY)
+        t0 = time.perf_counter()
+        ours = [detect_blobs(gray, frame.depth, frame.depth_scale_m, a).centers
+                for a in config.areas]  # fmt: skip
+        t1 = time.perf_counter()
+        opencv = []
         for area, detector in zip(config.areas, detectors, strict=True):
-            x0, y0, x1, y1 = area.rect_px
-            detector.detect(gray[y0 : y1 + 1, x0 : x1 + 1])
+            masked, _, x0, y0 = area_mask(gray, frame.depth, frame.depth_scale_m, area)
+            points = [k.pt for k in detector.detect(masked)]
+            opencv.append(np.array(points).reshape(-1, 2) + np.array([x0, y0]))
         t2 = time.perf_counter()
-        ours.append((t1 - t0) * 1e3)
-        opencv.append((t2 - t1) * 1e3)
+        times["ours"].append((t1 - t0) * 1e3)
+        times["opencv"].append((t2 - t1) * 1e3)
+        true = truth[frame.frame_number]
+        visible = true.pixels[true.status == MARKER_DETECTED]
+        for name, centers in (("ours", ours), ("opencv", opencv)):
+            for center in np.concatenate(centers):
+                error = np.linalg.norm(visible - center, axis=1).min()
+                if error < 2.0:  # a marker's blob, not a partial one or a stray blob
+                    errors[name].append(error)
     print(describe())
     print(f"preset {args.preset}, {len(frames) - 1} frames x {args.runs} runs, 848x480, "
           f"{len(config.marker_names)} markers in {len(config.areas)} areas")  # fmt: skip
@@ -104,9 +116,12 @@ def main() -> None:
         print(f"\n3D correction {name}\n{'stage':12s} {'median ms':>10s} {'p95 ms':>8s}")
         for stage, values in table.items():
             print(f"{stage:12s} {np.median(values):10.3f} {np.percentile(values, 95):8.3f}")
-    print("\ndetection of all areas, one frame:")
-    print(f"  connected components (ours)  median {np.median(ours):.3f} ms")
-    print(f"  cv2.SimpleBlobDetector       median {np.median(opencv):.3f} ms")
+    print("\ndetection of all areas, one frame: median / p95 ms; centre error median / p95 px")
+    for name, label in (("ours", "connected components (ours)"),
+                        ("opencv", "cv2.SimpleBlobDetector")):  # fmt: skip
+        t, e = times[name], errors[name]
+        print(f"  {label:28s} {np.median(t):.3f} / {np.percentile(t, 95):.3f} ms;"
+              f" {np.median(e):.3f} / {np.percentile(e, 95):.3f} px")  # fmt: skip
 
 
 if __name__ == "__main__":

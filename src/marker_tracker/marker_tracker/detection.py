@@ -6,9 +6,11 @@ background (pixels without depth are kept); the grey image is blurred, contrast-
 circularity (4 pi A / P^2) and convexity (A / hull area) pass the area's
 limits. Centroids are sub-pixel: over the blob grown by one pixel, weighted
 by brightness above the local background, so partly covered edge pixels count
-in proportion to their coverage. Connected components
-replace `cv2.SimpleBlobDetector`, which re-thresholds the image many times
-(measured: benchmarks/bench_tracker.py).
+in proportion to their coverage. `cv2.SimpleBlobDetector` with the same
+criteria on the same masked areas takes about half the time but gives
+binary-moment centroids, 2.5x farther from the true marker pixels at the
+median (0.20 instead of 0.08 px) and without the pixel counts that tell two
+markers' merged blobs (measured: benchmarks/bench_tracker.py).
 
 Pixels are (u, v) in the full color image (OpenCV convention).
 """
@@ -23,6 +25,7 @@ import numpy as np
 from marker_tracker.config import Area
 
 _GROW = np.ones((3, 3), np.uint8)  # one-pixel growth of a blob (8-connected)
+_GROW_TWICE = np.ones((5, 5), np.uint8)  # two pixels: the background ring's outer edge
 
 
 @dataclass(frozen=True)
@@ -38,64 +41,84 @@ class Blobs:
         return Blobs(np.zeros((0, 2)), np.zeros(0))
 
 
-def _crop(image: np.ndarray, rect: tuple[int, int, int, int]) -> tuple[np.ndarray, int, int]:
-    x0, y0, x1, y1 = rect
-    h, w = image.shape[:2]
-    x0, y0 = max(x0, 0), max(y0, 0)
-    x1, y1 = min(x1, w - 1), min(y1, h - 1)
-    return image[y0 : y1 + 1, x0 : x1 + 1], x0, y0
+def _window(
+    shape: tuple[int, ...], origin_px: tuple[int, int], depth_shape: tuple[int, ...], area: Area
+) -> tuple[int, int, int, int]:
+    """The area's rectangle (x0, y0, x1, y1), end exclusive, full-image pixels, clipped to
+    an image of `shape` whose pixel [0, 0] is full-image pixel origin_px and to the depth."""
+    ox, oy = origin_px
+    x0, y0, x1, y1 = area.rect_px
+    x0, y0 = max(x0, ox, 0), max(y0, oy, 0)
+    x1 = min(x1 + 1, ox + shape[1], depth_shape[1])
+    y1 = min(y1 + 1, oy + shape[0], depth_shape[0])
+    return x0, y0, max(x1, x0), max(y1, y0)
 
 
 def area_mask(
-    color_bgr: np.ndarray, depth: np.ndarray, depth_scale_m: float, area: Area
+    image: np.ndarray,
+    depth: np.ndarray,
+    depth_scale_m: float,
+    area: Area,
+    origin_px: tuple[int, int] = (0, 0),
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """The area's filtered grey image and binary mask (crop of the area) and the crop's
-    top-left pixel (x0, y0): what blob detection sees (and the set-up page previews)."""
+    """The area's filtered grey image and binary mask (0/255; crop of the area) and the
+    crop's top-left pixel (x0, y0): what blob detection sees (and the set-up page previews).
+
+    image: bgr8 color (h, w, 3) or its grey image (h, w), whose pixel [0, 0] is full-image
+    pixel origin_px (a window of the frame); depth: the whole aligned depth image.
+    """
     f = area.filters
-    color, x0, y0 = _crop(color_bgr, area.rect_px)
-    if color.size == 0:
+    x0, y0, x1, y1 = _window(image.shape, origin_px, depth.shape, area)
+    if x1 <= x0 or y1 <= y0:
         empty = np.zeros((0, 0), np.uint8)
         return empty, empty, x0, y0
-    depth_crop, _, _ = _crop(depth, area.rect_px)
-    gray = cv2.cvtColor(color, cv2.COLOR_BGR2GRAY)
+    crop = image[y0 - origin_px[1] : y1 - origin_px[1], x0 - origin_px[0] : x1 - origin_px[0]]
+    gray = crop if crop.ndim == 2 else cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
+    depth_crop = depth[y0:y1, x0:x1]
     near, far = (int(d / depth_scale_m) for d in f.depth_range_m)
     # pixels without depth (0) are unknown, not background: a marker keeps its dropouts
-    background = (depth_crop > 0) & ((depth_crop < near) | (depth_crop > far))
-    gray = gray.copy()
-    gray[background] = 0
+    kept = cv2.inRange(depth_crop, near, far) | cv2.inRange(depth_crop, 0, 0)
+    gray = cv2.bitwise_and(gray, kept)
     if f.blur_kernel_px:
         gray = cv2.GaussianBlur(gray, (f.blur_kernel_px, f.blur_kernel_px), 0)
     if f.clahe_clip:
         clahe = cv2.createCLAHE(clipLimit=f.clahe_clip, tileGridSize=(f.clahe_tile, f.clahe_tile))
         gray = clahe.apply(gray)
     low, high = f.threshold
-    mask = ((gray >= low) & (gray <= high)).astype(np.uint8)
+    if high >= 255:  # a plain threshold: 3x faster than a range
+        mask = cv2.threshold(gray, low - 1, 255, cv2.THRESH_BINARY)[1]
+    else:
+        mask = cv2.inRange(gray, low, high)
     return gray, mask, x0, y0
 
 
 def detect_blobs(
-    color_bgr: np.ndarray, depth: np.ndarray, depth_scale_m: float, area: Area
+    image: np.ndarray,
+    depth: np.ndarray,
+    depth_scale_m: float,
+    area: Area,
+    origin_px: tuple[int, int] = (0, 0),
 ) -> Blobs:
-    """Blobs of one area (see the module docstring)."""
+    """Blobs of one area (see the module docstring); image and origin_px as `area_mask`."""
     f = area.filters
-    gray, mask, x0, y0 = area_mask(color_bgr, depth, depth_scale_m, area)
+    gray, mask, x0, y0 = area_mask(image, depth, depth_scale_m, area, origin_px)
     if mask.size == 0:
         return Blobs.empty()
     # labels without statistics and one contour pass: on these small areas OpenCV's
     # statistics cost 5x the labelling itself (measured: benchmarks/bench_tracker.py)
-    count, labels = cv2.connectedComponents(mask, connectivity=8)
+    count, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_16U)
     if count <= 1:
         return Blobs.empty()
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
-    centers, areas, kept = [], [], []
+    sizes = np.bincount(labels.reshape(-1), minlength=count)  # pixels per label
     min_area, max_area = f.blob_area_px
     shapes = f.circularity > 0 or f.convexity > 0
+    kept = []
     for contour, (_, _, _, parent) in zip(contours, hierarchy[0], strict=True):
         if parent >= 0:
             continue  # a hole's boundary; every component has one outer boundary
-        left, top, width, height = cv2.boundingRect(contour)
-        label = labels[contour[0, 0, 1], contour[0, 0, 0]]
-        pixels = np.count_nonzero(labels[top : top + height, left : left + width] == label)
+        label = int(labels[contour[0, 0, 1], contour[0, 0, 0]])
+        pixels = int(sizes[label])
         if not (min_area <= pixels <= max_area):
             continue
         if shapes:
@@ -106,38 +129,38 @@ def detect_blobs(
             convexity = contour_area / hull if hull > 0 else 1.0
             if circularity < f.circularity or convexity < f.convexity:
                 continue
-        centers.append(_subpixel_center(gray, labels, label, left, top, width, height))
-        areas.append(float(pixels))
         kept.append(label)
-    if not centers:
+    if not kept:
         return Blobs.empty()
-    order = np.argsort(kept)  # label order: raster order of each blob's first pixel
-    centers = np.array(centers, dtype=np.float64)[order] + np.array([x0, y0])
-    return Blobs(centers, np.array(areas)[order])
+    kept.sort()  # label order: raster order of each blob's first pixel
+    centers = _subpixel_centers(gray, labels, count)[kept] + np.array([x0, y0])
+    return Blobs(centers, sizes[kept].astype(np.float64))
 
 
-def _subpixel_center(
-    gray: np.ndarray, labels: np.ndarray, label: int, left: int, top: int, width: int, height: int
-) -> tuple[float, float]:
-    """Centroid of a blob weighted by brightness above the local background.
+def _subpixel_centers(gray: np.ndarray, labels: np.ndarray, count: int) -> np.ndarray:
+    """Centroid (count, 2) [u, v] px in the crop of every label, weighted by brightness
+    above the label's local background (the mean of the ring two pixels out).
 
-    The blob grows by one pixel so that partly covered edge pixels, darker
-    than the threshold, count in proportion to their coverage.
+    Each blob grows by one pixel so that partly covered edge pixels, darker than the
+    threshold, count in proportion to their coverage. All labels at once: one dilation
+    per ring and weighted counts, instead of a patch per blob.
     """
-    h, w = gray.shape
-    r0, r1 = max(top - 2, 0), min(top + height + 2, h)
-    c0, c1 = max(left - 2, 0), min(left + width + 2, w)
-    patch = gray[r0:r1, c0:c1].astype(np.float64)
-    grown = cv2.dilate((labels[r0:r1, c0:c1] == label).view(np.uint8), _GROW).view(bool)
-    outside = ~grown
-    ring_size = np.count_nonzero(outside)
-    background = patch[outside].sum() / ring_size if ring_size else patch.min()
-    weights = patch - background
-    weights[outside | (weights < 0.0)] = 0.0
-    total = weights.sum()
-    u = weights.sum(axis=0) @ np.arange(c0, c1, dtype=np.float64)
-    v = weights.sum(axis=1) @ np.arange(r0, r1, dtype=np.float64)
-    return float(u / total), float(v / total)
+    outer = cv2.dilate(labels, _GROW_TWICE)
+    points = cv2.findNonZero(outer)  # only the blobs and their rings: a few % of the area
+    u, v = points[:, 0, 0], points[:, 0, 1]
+    grown = cv2.dilate(labels, _GROW)[v, u]
+    values = gray[v, u].astype(np.float64)
+    ring = grown == 0
+    ring_labels = outer[v, u][ring]
+    ring_sizes = np.maximum(np.bincount(ring_labels, minlength=count), 1)
+    background = np.bincount(ring_labels, weights=values[ring], minlength=count) / ring_sizes
+    weights = np.maximum(values - background[grown], 0.0)
+    weights[ring] = 0.0
+    total = np.bincount(grown, weights=weights, minlength=count)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        center_u = np.bincount(grown, weights=weights * u, minlength=count) / total
+        center_v = np.bincount(grown, weights=weights * v, minlength=count) / total
+    return np.column_stack([center_u, center_v])
 
 
 def global_blob_ids(blobs: list[Blobs], tolerance_px: float = 1.0) -> list[np.ndarray]:

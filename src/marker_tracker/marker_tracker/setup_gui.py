@@ -149,7 +149,7 @@ def preview(frame: object, area: dict) -> dict:
         raise SetupError(f"area {area.get('name', '?')}: {err}") from err
     blobs = detect_blobs(frame.color_bgr, frame.depth, frame.depth_scale_m, spec)
     _, mask, _, _ = area_mask(frame.color_bgr, frame.depth, frame.depth_scale_m, spec)
-    ok, png = cv2.imencode(".png", mask * 255) if mask.size else (False, b"")
+    ok, png = cv2.imencode(".png", mask) if mask.size else (False, b"")
     found = [[float(u), float(v), float(a)]
              for (u, v), a in zip(blobs.centers, blobs.areas, strict=True)]  # fmt: skip
     return {"blobs": found, "mask_png": base64.b64encode(png.tobytes()).decode() if ok else ""}

@@ -234,8 +234,10 @@ class MarkerTracker:
 
     # ------------------------------------------------------------ helpers
 
-    def _blobs(self, frame: RgbdFrame) -> list[Blobs]:
-        return [detect_blobs(frame.color_bgr, frame.depth, frame.depth_scale_m, a)
+    def _blobs(self, frame: RgbdFrame, gray: np.ndarray) -> list[Blobs]:
+        """Every area's blobs, from the grey image of the flow window (`_gray_image`)."""
+        origin = self._flow_rect[:2]
+        return [detect_blobs(gray, frame.depth, frame.depth_scale_m, a, origin)
                 for a in self.config.areas]  # fmt: skip
 
     def _snap(
@@ -281,7 +283,8 @@ class MarkerTracker:
         missing = [n for n in self.names if n not in positions]
         if missing:
             raise TrackingError(f"labels miss markers {missing}; every configured marker needs one")
-        blobs = self._blobs(frame)
+        gray = self._gray_image(frame)
+        blobs = self._blobs(frame, gray)
         for i, name in enumerate(self.names):
             given = np.asarray(positions[name], dtype=np.float64)
             index, _ = self._snap(given, blobs[self._area_of[i]])
@@ -291,7 +294,7 @@ class MarkerTracker:
             self._unseen[i] = 0 if index >= 0 else 1
         self._depth[:] = np.nan
         self._blob_area[:] = np.nan
-        self._gray = self._gray_image(frame)
+        self._gray = gray
         self._model = None
         self._forget_rigidity()
         self._frame_number = frame.frame_number
@@ -349,9 +352,9 @@ class MarkerTracker:
         self._check(frame)
         s = self.settings
         t0 = time.perf_counter()
-        blobs = self._blobs(frame)
-        t1 = time.perf_counter()
         gray = self._gray_image(frame)
+        blobs = self._blobs(frame, gray)
+        t1 = time.perf_counter()
         # dropped frames (a jump in frame numbers): the filters advance as many frames
         gap = frame.frame_number - self._frame_number if self._frame_number is not None else 1
         kalman = self._kalman.predict(min(max(gap, 1), self.settings.lost_after))

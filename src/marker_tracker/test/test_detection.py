@@ -62,3 +62,19 @@ def test_empty_and_black_frames():
     assert detect_blobs(black, no_depth, 0.001, AREA).centers.shape == (0, 2)
     outside = Area("outside", (900, 500, 950, 600), ("x",), FILTERS)
     assert detect_blobs(black, no_depth, 0.001, outside).centers.shape == (0, 2)
+
+
+def test_a_grey_window_of_the_frame_gives_the_same_blobs():
+    import cv2
+
+    color, depth = render([MarkerPatch(str(i), c, FACING) for i, c in enumerate(CENTERS)], "easy")
+    from_color = detect_blobs(color, depth, 0.001, AREA)
+    gray = cv2.cvtColor(color, cv2.COLOR_BGR2GRAY)
+    window = gray[80:420, 290:560]  # holds the area (300..550, 100..400); origin (290, 80)
+    from_window = detect_blobs(window, depth, 0.001, AREA, origin_px=(290, 80))
+    np.testing.assert_array_equal(from_window.centers, from_color.centers)
+    np.testing.assert_array_equal(from_window.areas, from_color.areas)
+    # a window that holds only part of the area (up to column 411, between the markers
+    # at u 396 and 425): only the blobs inside it
+    left = detect_blobs(gray[:, :412], depth, 0.001, AREA)
+    np.testing.assert_array_equal(left.centers, from_color.centers[from_color.centers[:, 0] < 411])
