@@ -30,6 +30,11 @@ from scipy.optimize import least_squares
 
 from biomech_pipeline.model import BiomechModel
 
+# the local fit of DoFs whose markers are back after a hold (`MarkerIK._refit_returning`):
+# Gauss-Newton iterations at most, and the damping (m^2 / rad^2) of its normal equations
+REFIT_ITERATIONS = 10
+REFIT_DAMPING = 1e-6
+
 
 class KinematicsError(ValueError):
     """Unusable settings or marker input (shape, units)."""
@@ -98,6 +103,7 @@ class MarkerIK:
         self.outliers = 0
         self.restarts = 0
         self.held_frames = 0
+        self.refits = 0
 
     @property
     def initialized(self) -> bool:
@@ -145,6 +151,7 @@ class MarkerIK:
         measured = markers_m
         self._innovation_rms = None
         if self._kalman is not None and self._last_frame is not None:
+            self._refit_returning(markers_m)
             markers_m = self._without_outliers(markers_m)
         self._kalman.reconstructFrame(
             self.model.biorbd, markers_m.reshape(-1), self._q, self._qdot, self._qddot
@@ -170,6 +177,48 @@ class MarkerIK:
             self.held_frames += int(hold.sum())
         return JointState(frame_number=frame_number, q=q, qdot=qdot, qddot=qddot,
                           markers_used=valid)  # fmt: skip
+
+    def _refit_returning(self, markers_m: np.ndarray) -> None:
+        """Held DoFs whose markers are back restart from a local fit.
+
+        While held, the filter's own state for those DoFs went where its
+        constant-acceleration prediction carried it, far from the returning markers,
+        which the outlier check would then refuse and an update from there can flip a
+        joint into another solution (measured on the demo session: elbow and humeral
+        rotation 150-250 deg off for a second after a 10-frame forearm occlusion). So
+        every held DoF goes back to its held value with zero velocity and acceleration,
+        and those observed again are fitted to this frame's markers by damped
+        Gauss-Newton over them only (counted: `refits`).
+        """
+        held = self._unobserved >= self.settings.hold_after_frames
+        if not held.any():
+            return
+        seen = ~np.isnan(markers_m[:, 0])
+        back = np.flatnonzero(held & (self._observers @ seen > 0))
+        if back.size == 0:
+            return
+        model = self.model
+        q = self._q.to_array().copy()
+        q[held] = self._held[held]
+        target = markers_m[seen]
+        damping = REFIT_DAMPING * np.eye(back.size)
+        for _ in range(REFIT_ITERATIONS):
+            residual = (model.technical_markers(q)[seen] - target).reshape(-1)
+            jacobian = model.technical_markers_jacobian(q)[seen][:, :, back].reshape(-1, back.size)
+            step = np.linalg.solve(jacobian.T @ jacobian + damping, -jacobian.T @ residual)
+            q[back] += step
+            if np.abs(step).max() < 1e-6:
+                break
+        qdot, qddot = self._qdot.to_array().copy(), self._qddot.to_array().copy()
+        qdot[held], qddot[held] = 0.0, 0.0
+        self._kalman.setInitState(q, qdot, qddot)
+        biorbd = self._biorbd
+        self._q = biorbd.GeneralizedCoordinates(q)
+        self._qdot = biorbd.GeneralizedVelocity(qdot)
+        self._qddot = biorbd.GeneralizedAcceleration(qddot)
+        self._held[held] = q[held]
+        self._unobserved[back] = 0
+        self.refits += 1
 
     def _without_outliers(self, markers_m: np.ndarray) -> np.ndarray:
         """The markers with those far from the EKF's predicted positions set to NaN."""

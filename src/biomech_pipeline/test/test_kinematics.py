@@ -107,6 +107,31 @@ def test_forearm_hidden_for_half_a_cycle_is_recovered(right_model):
     assert rmse.max() < 8.0, dict(zip(DOF_NAMES_ARM, rmse.round(1), strict=True))
 
 
+def test_markers_back_after_a_hold_restart_their_dofs_at_a_fit(right_model):
+    """After the forearm markers were hidden for 0.5 s, elbow and pronation held, the
+    filter's own state for them had drifted (55 and 26 deg off): returning markers were
+    refused as outliers and the update then flipped pronation (measured without the
+    refit: 12 refusals, a restart, elbow 121 and pronation 385 deg off within 0.5 s).
+    Now the held DoFs restart at a fit to the returning markers: on the frame they are
+    back every angle is within the noise bounds (a fit to one frame's 2 mm markers), and
+    stays within 10 deg for the next 0.5 s (measured: 0.8 elbow, 8.1 pronation at most)."""
+    q_true, _ = motion(240)
+    rng = np.random.default_rng(5)
+    ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ))
+    errors = {}
+    for i, q in enumerate(q_true):
+        markers = right_model.technical_markers(q) + rng.normal(0, NOISE_M, (13, 3))
+        if 60 <= i < 90:
+            markers[list(FOREARM)] = np.nan
+        errors[i] = np.abs(np.degrees(ik.step(markers, i).q - q))
+    elbow = DOF_NAMES_ARM.index("ulna_RotZ")
+    assert errors[89][elbow] > 20  # held while hidden: the motion went on without it
+    assert (ik.refits, ik.restarts, ik.outliers) == (1, 0, 0)
+    bounds = np.array([RMSE_BOUND_DEG[d] for d in DOF_NAMES_ARM])
+    assert (errors[90] < bounds).all(), errors[90].round(1)
+    assert max(errors[i].max() for i in range(90, 120)) < 10.0
+
+
 def test_a_mislabelled_marker_is_left_out(right_model):
     """A wrist marker put on the elbow for 3 frames is refused (counted) and does not
     throw the angles off."""
