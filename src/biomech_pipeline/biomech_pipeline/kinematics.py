@@ -30,11 +30,6 @@ from scipy.optimize import least_squares
 
 from biomech_pipeline.model import BiomechModel
 
-# the local fit of DoFs whose markers are back after a hold (`MarkerIK._refit_returning`):
-# Gauss-Newton iterations at most, and the damping (m^2 / rad^2) of its normal equations
-REFIT_ITERATIONS = 10
-REFIT_DAMPING = 1e-6
-
 
 class KinematicsError(ValueError):
     """Unusable settings or marker input (shape, units)."""
@@ -179,36 +174,27 @@ class MarkerIK:
                           markers_used=valid)  # fmt: skip
 
     def _refit_returning(self, markers_m: np.ndarray) -> None:
-        """Held DoFs whose markers are back restart from a local fit.
+        """Markers back on held DoFs: the pose restarts from a least-squares fit.
 
-        While held, the filter's own state for those DoFs went where its
-        constant-acceleration prediction carried it, far from the returning markers,
-        which the outlier check would then refuse and an update from there can flip a
+        While DoFs were held, the filter's own state for them went where its
+        constant-acceleration prediction carried it, and the DoFs that carry them
+        (humeral rotation while the forearm was hidden) drifted, weakly observed: an
+        update from there refuses the returning markers as outliers and can flip a
         joint into another solution (measured on the demo session: elbow and humeral
         rotation 150-250 deg off for a second after a 10-frame forearm occlusion). So
-        every held DoF goes back to its held value with zero velocity and acceleration,
-        and those observed again are fitted to this frame's markers by damped
-        Gauss-Newton over them only (counted: `refits`).
+        the pose is fitted to this frame's markers (`fit_least_squares`), the held DoFs
+        starting from their held values, and the filter goes on from it, those DoFs
+        with zero velocity and acceleration (counted: `refits`).
         """
         held = self._unobserved >= self.settings.hold_after_frames
         if not held.any():
             return
         seen = ~np.isnan(markers_m[:, 0])
-        back = np.flatnonzero(held & (self._observers @ seen > 0))
-        if back.size == 0:
+        if not (held & (self._observers @ seen > 0)).any():
             return
-        model = self.model
-        q = self._q.to_array().copy()
-        q[held] = self._held[held]
-        target = markers_m[seen]
-        damping = REFIT_DAMPING * np.eye(back.size)
-        for _ in range(REFIT_ITERATIONS):
-            residual = (model.technical_markers(q)[seen] - target).reshape(-1)
-            jacobian = model.technical_markers_jacobian(q)[seen][:, :, back].reshape(-1, back.size)
-            step = np.linalg.solve(jacobian.T @ jacobian + damping, -jacobian.T @ residual)
-            q[back] += step
-            if np.abs(step).max() < 1e-6:
-                break
+        start = self._q.to_array().copy()
+        start[held] = self._held[held]
+        q = self.fit_least_squares(markers_m, start)
         qdot, qddot = self._qdot.to_array().copy(), self._qddot.to_array().copy()
         qdot[held], qddot[held] = 0.0, 0.0
         self._kalman.setInitState(q, qdot, qddot)
@@ -216,8 +202,8 @@ class MarkerIK:
         self._q = biorbd.GeneralizedCoordinates(q)
         self._qdot = biorbd.GeneralizedVelocity(qdot)
         self._qddot = biorbd.GeneralizedAcceleration(qddot)
-        self._held[held] = q[held]
-        self._unobserved[back] = 0
+        self._held = q.copy()
+        self._unobserved[:] = 0
         self.refits += 1
 
     def _without_outliers(self, markers_m: np.ndarray) -> np.ndarray:

@@ -107,14 +107,15 @@ def test_forearm_hidden_for_half_a_cycle_is_recovered(right_model):
     assert rmse.max() < 8.0, dict(zip(DOF_NAMES_ARM, rmse.round(1), strict=True))
 
 
-def test_markers_back_after_a_hold_restart_their_dofs_at_a_fit(right_model):
-    """After the forearm markers were hidden for 0.5 s, elbow and pronation held, the
-    filter's own state for them had drifted (55 and 26 deg off): returning markers were
-    refused as outliers and the update then flipped pronation (measured without the
-    refit: 12 refusals, a restart, elbow 121 and pronation 385 deg off within 0.5 s).
-    Now the held DoFs restart at a fit to the returning markers: on the frame they are
-    back every angle is within the noise bounds (a fit to one frame's 2 mm markers), and
-    stays within 10 deg for the next 0.5 s (measured: 0.8 elbow, 8.1 pronation at most)."""
+def test_markers_back_after_a_hold_restart_the_pose_at_a_fit(right_model):
+    """The forearm markers hidden for 0.5 s: elbow and pronation are held (56 and 26 deg
+    from the truth by then) while the filter's own state for them drifts. Without the
+    refit the returning markers were refused as outliers and the update then flipped
+    pronation (measured: 12 refusals, a restart, elbow 121 and pronation 385 deg off
+    within 0.5 s). Now the pose restarts from a least-squares fit to the returning
+    markers: on the frame they are back every angle is within the noise bounds (a fit to
+    one frame's 2 mm markers), and stays within 10 deg for the next 0.5 s (measured: 0.8
+    elbow, 8.1 pronation at most)."""
     q_true, _ = motion(240)
     rng = np.random.default_rng(5)
     ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ))
