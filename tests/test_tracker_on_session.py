@@ -224,7 +224,7 @@ def track(out, frames, truth, config):
 def test_rigid_groups_recover_the_forearm_markers_with_fewer_swaps(easy_session):
     """The rigid-group check, confirmation and re-acquisition against the same tracker
     without them: forearm availability must at least double, with no swap at all (measured:
-    0.26/0.21/0.19/0.09 and 21 swaps without, 0.93/1.0/0.93/1.0 and 0 with)."""
+    0.26/0.20/0.19/0.09 and 61 swaps without, 0.92/0.96/0.92/0.98 and 0 with)."""
     out, (frames, truth) = easy_session
     config = TrackerConfig.load(out / "tracker.yaml")
     assert config.rigid_groups  # the session's configuration has the four segments
@@ -342,7 +342,7 @@ def test_an_8_s_session_has_no_label_swap_and_no_detection_far_off(tmp_path):
     marker's own surface: 4 swaps and detections 67 mm off on this session). Now no
     marker, visible and DETECTED, sits nearer another visible marker, and none is farther
     from its true position than DEPTH_EDGE_M + 5 mm (a partly covered marker's depth
-    window keeps the depths within DEPTH_EDGE_M of its own; measured: 7.6 mm at most; 30 mm
+    window keeps the depths within DEPTH_EDGE_M of its own; measured: 7.1 mm at most; 30 mm
     on other seeds)."""
     write_session(tmp_path, SessionSettings(duration_s=8.0, preset="easy", seed=4,
                                             camera_topics=False), progress=False)  # fmt: skip

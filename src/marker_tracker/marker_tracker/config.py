@@ -120,7 +120,8 @@ class KalmanSettings:
 class TrackingSettings:
     """lost_after: frames without a blob before a marker is LOST; LK window (px),
     pyramid levels and largest accepted LK error; depth window half-size (px) and
-    largest accepted depth jump (m), accepted anyway after max_rejected_depths frames;
+    largest accepted depth jump (m) per frame since the marker's last detected depth,
+    accepted anyway after max_rejected_depths frames;
     3D correction: gate (px) of the second gating around model reprojections and
     largest distance (px) of a detected marker from the model's prediction (None: no
     such gating, the default, module docstring), the model-to-detection median

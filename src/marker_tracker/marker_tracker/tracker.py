@@ -16,7 +16,8 @@
   surfaces, so both keep their predictions. Depth is the median of the valid
   aligned-depth pixels around the marker, those of the marker's own surface
   when the window straddles a depth edge (`depth_at`); a jump larger than
-  `max_depth_jump_m` from the marker's last depth is refused (the window
+  `max_depth_jump_m` per frame since the marker's last detected depth is refused
+  (only detections renew that depth: a predicted pixel may sit on an occluder; the window
   grows from 3x3 until it holds valid pixels); 3D positions
   come from deprojection with the color intrinsics.
 
@@ -83,6 +84,11 @@ from rgbd_camera.frames import (
 CONFIDENCE = np.array([0.0, 1.0, 0.3, 0.6], dtype=np.float32)
 # depth spread (m) within a depth window above which the window straddles an edge
 DEPTH_EDGE_M = 0.03
+# frames after which a marker's last detected depth no longer tells its surface at an
+# edge (a 60 rpm arm moves up to ~1.5 cm in depth per frame; measured on 12 synthetic
+# sessions: 2 leaves markers back from a merged blob, 3 frames unseen, 6 cm off, 4 and 8
+# give the same detections)
+DEPTH_EXPECTATION_FRAMES = 4
 # weight of a new blob area in a marker's running mean of its own blob's area
 BLOB_AREA_SMOOTHING = 0.2
 # largest number of marker-to-blob assignments tried per rigid group and frame
@@ -202,7 +208,10 @@ class MarkerTracker:
         self._kalman = _PixelKalman(n, config.kalman.process_noise,
                                     config.kalman.measurement_noise)  # fmt: skip
         self._pixels = np.full((n, 2), np.nan)
-        self._depth = np.full(n, np.nan)
+        self._depth = np.full(n, np.nan)  # m, each marker's last detected depth
+        self._depth_age = np.zeros(n, dtype=int)  # frames since it was measured
+        self._depth_before = self._depth.copy()  # both as they were before this frame
+        self._age_before = self._depth_age.copy()
         self._unseen = np.zeros(n, dtype=int)
         self._rejected = np.zeros(n, dtype=int)
         self._gray: np.ndarray | None = None
@@ -293,6 +302,7 @@ class MarkerTracker:
             self._kalman.reset(i, pixel)
             self._unseen[i] = 0 if index >= 0 else 1
         self._depth[:] = np.nan
+        self._depth_age[:] = 0
         self._blob_area[:] = np.nan
         self._gray = gray
         self._model = None
@@ -436,6 +446,8 @@ class MarkerTracker:
             status[i] = MARKER_PREDICTED
         self._gray = gray
         t3 = time.perf_counter()
+        self._depth_age += 1
+        self._depth_before, self._age_before = self._depth.copy(), self._depth_age.copy()
         depth_m = self._lookup_depth(frame, status)
         positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
         if self._rigid is not None:
@@ -507,6 +519,9 @@ class MarkerTracker:
             self.rigidity_refusals += 1
         if refused or unconfirmed:
             which = np.array(refused + unconfirmed)
+            # a refused detection's depth is no reference: back to the previous one
+            self._depth[which] = self._depth_before[which]
+            self._depth_age[which] = self._age_before[which]
             depth = self._lookup_depth(frame, status, which)
             positions[which] = deproject_pixels(self._pixels[which], depth[which],
                                                 self.intrinsics)  # fmt: skip
@@ -618,25 +633,32 @@ class MarkerTracker:
     def _lookup_depth(
         self, frame: RgbdFrame, status: np.ndarray, which: np.ndarray | None = None
     ) -> np.ndarray:
-        """Median valid depth (m) around markers (`which`, default all); NaN without
-        one or after a jump."""
+        """Depth (m) around markers (`which`, default all; `depth_at`, expecting the
+        marker's last detected depth while it is at most DEPTH_EXPECTATION_FRAMES old);
+        NaN without one or after a jump of more than `max_depth_jump_m` per frame since
+        that depth. Only DETECTED markers renew their reference depth: a predicted pixel
+        may sit on an occluder or the background."""
         s = self.settings
         out = np.full(len(self.names), np.nan)
         for i in range(len(self.names)) if which is None else which:
             u, v = self._pixels[i]
             if status[i] == MARKER_LOST or np.isnan(u):
                 continue
-            depth = depth_at(frame, u, v, self.settings.depth_window_px, self._depth[i])
+            last, age = self._depth[i], max(int(self._depth_age[i]), 1)
+            expected = last if age <= DEPTH_EXPECTATION_FRAMES else float("nan")
+            depth = depth_at(frame, u, v, s.depth_window_px, expected)
             if np.isnan(depth):
                 continue
-            last = self._depth[i]
-            jump = not np.isnan(last) and abs(depth - last) > s.max_depth_jump_m
+            detected = status[i] == MARKER_DETECTED
+            jump = not np.isnan(last) and abs(depth - last) > s.max_depth_jump_m * age
             if jump and self._rejected[i] < s.max_rejected_depths:
-                self._rejected[i] += 1  # a jump: probably the background or an occluder
+                if detected:  # a jump: probably the background or an occluder
+                    self._rejected[i] += 1
                 continue
-            self._rejected[i] = 0
             out[i] = depth
-            self._depth[i] = depth
+            if detected:
+                self._rejected[i] = 0
+                self._depth[i], self._depth_age[i] = depth, 0
         return out
 
     def _reacquire(
@@ -677,7 +699,7 @@ class MarkerTracker:
                 self._pixels[i] = center
                 self._kalman.reset(i, center)
                 self._unseen[i] = 0
-                self._depth[i] = depth
+                self._depth[i], self._depth_age[i] = depth, 0
                 self._rejected[i] = 0
                 positions[i] = point
                 self._last_positions[i] = point

@@ -438,7 +438,7 @@ class TrackingModel:
         `refine_iterations` damped Gauss-Newton steps on this frame's measured
         markers, held segments at their held angles (the EKF's constant-acceleration
         model lags fast motion: on an 8 s session, hidden markers 24.5 mm RMS off with
-        the EKF alone, 14.8 mm refined); refine=False skips the refinement (a caller
+        the EKF alone, 15.4 mm refined); refine=False skips the refinement (a caller
         that needs no estimate this frame).
         """
         measured_m = np.asarray(measured_m, dtype=np.float64)

@@ -108,3 +108,44 @@ def test_two_markers_whose_blobs_merge_are_neither_detected_on_the_merged_blob()
             np.testing.assert_allclose(markers.pixels, truth, atol=0.3)
     assert merged_frames == 2
     assert tracker.counters()["merged_blobs"] == 2
+
+
+def test_only_detections_renew_a_markers_reference_depth():
+    """A marker hidden behind an arm 6 cm in front of it for two frames, while the body
+    moves 3 cm away from the camera: its predicted pixel sits on the arm, whose depth must
+    not become the marker's reference, or the marker's true depth when it is back (9 cm
+    from the arm's) would be refused as a jump. Back, it is DETECTED with its true depth
+    (the allowed jump grows with the frames since its last detected depth)."""
+    intrinsics = d455_color_intrinsics()
+    facing = np.array([0.0, 0.0, -1.0])
+    filters = AreaFilters(threshold=(215, 255), blob_area_px=(3, 400), clahe_clip=0.0,
+                          blur_kernel_px=0)  # fmt: skip
+    config = TrackerConfig((Area("thorax", (300, 100, 550, 400), ("a", "b"), filters),))
+    camera = SyntheticCamera(intrinsics, EFFECT_PRESETS["ideal"], seed=1)
+    offsets_m = [0.0, 0.0, 0.0, 0.015, 0.03, 0.03]  # the body's distance change
+    hidden = (3, 4)
+    frames, truth = [], []
+    for k, dz in enumerate(offsets_m):
+        trunk = Capsule(np.array([0.0, -0.25, 1.0 + dz]), np.array([0.0, 0.25, 1.0 + dz]), 0.13)
+        centers = np.array([[-0.05, 0.0, 0.87 + dz], [0.05, 0.0, 0.87 + dz]])
+        patches = [MarkerPatch("b", centers[1], facing)]
+        capsules = [trunk]
+        if k in hidden:  # an arm across marker a, 6 cm in front of the body
+            arm = Capsule(np.array([-0.05, -0.2, 0.84]), np.array([-0.05, 0.2, 0.84]), 0.03)
+            capsules.append(arm)
+        else:
+            patches.append(MarkerPatch("a", centers[0], facing))
+        color, depth = camera.render([(capsules, patches)], k / 60)
+        frames.append(frame_of(color, depth, k))
+        truth.append(centers)
+    tracker = MarkerTracker(config, intrinsics)
+    pixels = project_points(truth[0], intrinsics)
+    tracker.label(frames[0], {"a": tuple(pixels[0]), "b": tuple(pixels[1])})
+    for k, frame in enumerate(frames[1:], start=1):
+        markers, _ = tracker.step(frame)
+        a = markers.names.index("a")
+        if k in hidden:
+            assert markers.status[a] == MARKER_PREDICTED
+        else:
+            assert markers.status[a] == MARKER_DETECTED
+            np.testing.assert_allclose(markers.positions_m[a], truth[k][0], atol=0.003)
