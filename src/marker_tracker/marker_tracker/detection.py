@@ -106,7 +106,10 @@ def detect_blobs(
         return Blobs.empty()
     # labels without statistics and one contour pass: on these small areas OpenCV's
     # statistics cost 5x the labelling itself (measured: benchmarks/bench_tracker.py)
-    count, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_16U)
+    try:  # 16-bit labels: OpenCV dilates them (the centroids' rings)
+        count, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_16U)
+    except cv2.error:  # more than 65535 components (a noisy area): 32-bit labels
+        count, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
     if count <= 1:
         return Blobs.empty()
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
@@ -145,19 +148,23 @@ def _subpixel_centers(gray: np.ndarray, labels: np.ndarray, count: int) -> np.nd
     threshold, count in proportion to their coverage. All labels at once: one dilation
     per ring and weighted counts, instead of a patch per blob.
     """
-    outer = cv2.dilate(labels, _GROW_TWICE)
+    dilatable = labels if labels.dtype == np.uint16 else labels.astype(np.float32)
+    outer = cv2.dilate(dilatable, _GROW_TWICE)
     points = cv2.findNonZero(outer)  # only the blobs and their rings: a few % of the area
     u, v = points[:, 0, 0], points[:, 0, 1]
-    grown = cv2.dilate(labels, _GROW)[v, u]
+    grown = cv2.dilate(dilatable, _GROW)[v, u].astype(np.intp)
     values = gray[v, u].astype(np.float64)
     ring = grown == 0
-    ring_labels = outer[v, u][ring]
+    ring_labels = outer[v, u][ring].astype(np.intp)
     ring_sizes = np.maximum(np.bincount(ring_labels, minlength=count), 1)
     background = np.bincount(ring_labels, weights=values[ring], minlength=count) / ring_sizes
     weights = np.maximum(values - background[grown], 0.0)
     weights[ring] = 0.0
     total = np.bincount(grown, weights=weights, minlength=count)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    flat = total <= 0.0  # no pixel brighter than the ring: the plain centroid
+    weights[flat[grown] & ~ring] = 1.0
+    total = np.bincount(grown, weights=weights, minlength=count)
+    with np.errstate(invalid="ignore", divide="ignore"):  # label 0: the background
         center_u = np.bincount(grown, weights=weights * u, minlength=count) / total
         center_v = np.bincount(grown, weights=weights * v, minlength=count) / total
     return np.column_stack([center_u, center_v])

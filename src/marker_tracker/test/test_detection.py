@@ -78,3 +78,17 @@ def test_a_grey_window_of_the_frame_gives_the_same_blobs():
     # at u 396 and 425): only the blobs inside it
     left = detect_blobs(gray[:, :412], depth, 0.001, AREA)
     np.testing.assert_array_equal(left.centers, from_color.centers[from_color.centers[:, 0] < 411])
+
+
+def test_an_area_of_noise_with_more_components_than_16_bit_labels():
+    """A checkerboard of single white pixels: ~90000 components, more than 16-bit labels
+    hold; all below the blob size limit, so no blob and no error."""
+    color = np.zeros((480, 848, 3), np.uint8)
+    color[::2, ::2] = 255
+    depth = np.full((480, 848), 900, np.uint16)
+    area = Area("all", (0, 0, 847, 479), ("x",), FILTERS)
+    assert detect_blobs(color, depth, 0.001, area).centers.shape == (0, 2)
+    color[96:114, 96:114] = 0
+    color[100:110, 100:110] = 255  # one marker-sized square among the noise
+    blobs = detect_blobs(color, depth, 0.001, area)
+    np.testing.assert_allclose(blobs.centers, [[104.5, 104.5]], atol=0.05)
