@@ -37,13 +37,13 @@ kinematics gives all markers. A hidden marker whose segment has at least two
 detected markers (a determined pose, with the joint) and whose model position
 keeps its rigid-group distances to the detected markers within twice the
 tolerance is MODEL_CORRECTED: the model's 3D position and its reprojection.
-Those estimates are outputs only: the Kalman filters and the optical flow go
-on from blobs and 2D predictions, as a model estimate a few centimetres off
-would otherwise pull a marker onto a neighbour's blob (measured: 13 label
-swaps in 8 s instead of 1; the paper's seeding stays available as
-`model_seeds_filters`). The paper's two model gatings are options, off by
-default because with the rigid groups they cost availability (measured,
-README): `model_reject_px` refuses a detection farther than that from the
+Those estimates are outputs only by default: the Kalman filters and the optical
+flow go on from blobs and 2D predictions, as a model estimate a centimetre or two
+off can pull a marker onto a neighbour's blob (measured in an earlier version: 13
+label swaps in 8 s instead of 1; with merged blobs left to nobody, seeding alone
+changes neither swaps nor availability on the 8 s sessions of the README, and stays
+an option, `model_seeds_filters`). The paper's two model gatings are options, off by
+default because with the rigid groups they cost availability (measured, README): `model_reject_px` refuses a detection farther than that from the
 model's prediction while another detected marker of its segment agrees with
 the model; `model_gate_px` snaps the reprojection of a hidden marker to a
 free blob within that radius (DETECTED again). Detected markers without a
