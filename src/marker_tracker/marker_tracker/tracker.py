@@ -43,10 +43,11 @@ off can pull a marker onto a neighbour's blob (measured in an earlier version: 1
 label swaps in 8 s instead of 1; with merged blobs left to nobody, seeding alone
 changes neither swaps nor availability on the 8 s sessions of the README, and stays
 an option, `model_seeds_filters`). The paper's two model gatings are options, off by
-default because with the rigid groups they cost availability (measured, README): `model_reject_px` refuses a detection farther than that from the
-model's prediction while another detected marker of its segment agrees with
-the model; `model_gate_px` snaps the reprojection of a hidden marker to a
-free blob within that radius (DETECTED again). Detected markers without a
+default because with the rigid groups they cost availability (measured, README):
+`model_reject_px` refuses a detection farther than that from the model's
+prediction while another detected marker of its segment agrees with the model;
+`model_gate_px` snaps the reprojection of a hidden marker to a free blob within that
+radius (DETECTED again). Detected markers without a
 valid depth take the model's depth along their ray. If the model drifts from
 a segment's detected markers (median distance above `model_reset_distance_m`)
 its EKF restarts from a least-squares fit.

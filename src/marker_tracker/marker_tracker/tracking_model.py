@@ -437,8 +437,8 @@ class TrackingModel:
         returned markers are those of `estimate_q` (m, rad): the EKF state refined by
         `refine_iterations` damped Gauss-Newton steps on this frame's measured
         markers, held segments at their held angles (the EKF's constant-acceleration
-        model lags fast motion: on an 8 s session, hidden markers 24.5 mm RMS off with
-        the EKF alone, 15.4 mm refined); refine=False skips the refinement (a caller
+        model lags fast motion: on an 8 s session, hidden markers 25.2 mm RMS off with
+        the EKF alone, 15.9 mm refined); refine=False skips the refinement (a caller
         that needs no estimate this frame).
         """
         measured_m = np.asarray(measured_m, dtype=np.float64)
