@@ -15,10 +15,10 @@
   ones): its centroid is neither marker's and its depth a mix of both
   surfaces, so both keep their predictions. Depth is the median of the valid
   aligned-depth pixels around the marker, those of the marker's own surface
-  when the window straddles a depth edge (`depth_at`); a jump larger than
-  `max_depth_jump_m` per frame since the marker's last detected depth is refused
-  (only detections renew that depth: a predicted pixel may sit on an occluder; the window
-  grows from 3x3 until it holds valid pixels); 3D positions
+  when the window straddles a depth edge (`depth_at`; the window grows from
+  3x3 until it holds valid pixels); a depth more than `max_depth_jump_m` per
+  frame away from the marker's last detected depth is refused (only detections
+  renew that depth: a predicted pixel may sit on an occluder); 3D positions
   come from deprojection with the color intrinsics.
 
 With rigid groups (`marker_tracker.rigidity`): a detection that breaks its
