@@ -84,7 +84,12 @@ def test_realsense_file_through_pyrealsense2(tmp_path, collector, start_executab
     spin_until(collector.executor, lambda: False, 0.5)
     assert camera.stop() == 0, camera.output[-2000:]
     frames = [conv.rgbd_from_msg(m, copy=True) for m in collector.messages["/camera/rgbd"]]
-    assert len(frames) == N_FRAMES, camera.output[-2000:]
+    # pyrealsense2's pipeline can drop a file's first frameset on a busy machine (measured
+    # with both cores loaded: 1 of 15-20 playbacks, even with the playback device set to
+    # non-real-time before the pipeline starts); every later frame must arrive, in order
+    numbers = [f.frame_number for f in frames]
+    complete = list(range(N_FRAMES))
+    assert numbers in (complete, complete[1:]), (numbers, camera.output[-2000:])
     by_number = {f.frame_number: f for f in originals}
     for frame in frames:
         original = by_number[frame.frame_number]
@@ -102,7 +107,7 @@ def test_realsense_file_through_pyrealsense2(tmp_path, collector, start_executab
     assert color and depth and collector.messages["/camera/camera/color/camera_info"]
     assert color[0].encoding == "bgr8" and depth[0].encoding == "16UC1"
     assert color[0].header.frame_id == "camera_color_optical_frame"
-    assert "'published': 20" in camera.output
+    assert f"'published': {len(frames)}" in camera.output
 
 
 def test_synthetic_source_streams_at_its_rate(collector, start_executable):
