@@ -57,8 +57,16 @@ def test_flow_window_holds_every_area_and_the_pyramid_reach_within_the_image():
     assert flow_window(edge, intrinsics, settings) == (0, 0, 848, 480)  # clipped to the image
 
 
+INTRINSICS = d455_color_intrinsics()
+FACING = np.array([0.0, 0.0, -1.0])  # markers facing the camera
+# two markers a, b on a chest seen straight on (the rendered scenes below)
+TWO_MARKERS = TrackerConfig((Area("thorax", (300, 100, 550, 400), ("a", "b"),
+                                  AreaFilters(threshold=(215, 255), blob_area_px=(3, 400),
+                                              clahe_clip=0.0, blur_kernel_px=0)),))  # fmt: skip
+
+
 def frame_of(color, depth, number=0):
-    return RgbdFrame(number * 16_666_667, number, color, depth, 0.001, d455_color_intrinsics())
+    return RgbdFrame(number * 16_666_667, number, color, depth, 0.001, INTRINSICS)
 
 
 def test_depth_at_a_depth_edge_is_the_expected_surface():
@@ -77,12 +85,9 @@ def test_depth_at_a_depth_edge_is_the_expected_surface():
 
 
 def test_two_markers_whose_blobs_merge_are_neither_detected_on_the_merged_blob():
-    intrinsics = d455_color_intrinsics()
+    intrinsics, config = INTRINSICS, TWO_MARKERS
     trunk = Capsule(np.array([0.0, -0.25, 1.0]), np.array([0.0, 0.25, 1.0]), 0.13)
-    facing = np.array([0.0, 0.0, -1.0])
-    filters = AreaFilters(threshold=(215, 255), blob_area_px=(3, 400), clahe_clip=0.0,
-                          blur_kernel_px=0)  # fmt: skip
-    config = TrackerConfig((Area("thorax", (300, 100, 550, 400), ("a", "b"), filters),))
+    facing = FACING
     camera = SyntheticCamera(intrinsics, EFFECT_PRESETS["ideal"], seed=1)
     # two 2 cm square markers on the chest, 6 cm apart, touch (overlap) and part again
     separations_m = [0.06, 0.05, 0.04, 0.03, 0.022, 0.016, 0.016, 0.022, 0.03, 0.04, 0.05]
@@ -116,11 +121,7 @@ def test_only_detections_renew_a_markers_reference_depth():
     not become the marker's reference, or the marker's true depth when it is back (9 cm
     from the arm's) would be refused as a jump. Back, it is DETECTED with its true depth
     (the allowed jump grows with the frames since its last detected depth)."""
-    intrinsics = d455_color_intrinsics()
-    facing = np.array([0.0, 0.0, -1.0])
-    filters = AreaFilters(threshold=(215, 255), blob_area_px=(3, 400), clahe_clip=0.0,
-                          blur_kernel_px=0)  # fmt: skip
-    config = TrackerConfig((Area("thorax", (300, 100, 550, 400), ("a", "b"), filters),))
+    intrinsics, config, facing = INTRINSICS, TWO_MARKERS, FACING
     camera = SyntheticCamera(intrinsics, EFFECT_PRESETS["ideal"], seed=1)
     offsets_m = [0.0, 0.0, 0.0, 0.015, 0.03, 0.03]  # the body's distance change
     hidden = (3, 4)
