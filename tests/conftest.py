@@ -10,9 +10,11 @@ from __future__ import annotations
 import itertools
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -150,3 +152,61 @@ def start_executable(ros_env: dict[str, str]) -> Iterator[Callable[..., NodeProc
         if node.process.poll() is None:
             node.process.kill()
             node.process.communicate()
+
+
+def ros_processes(domain: int) -> list[str]:
+    """Command lines of running ROS node processes on `domain` (none must outlive a test)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            environ = (proc / "environ").read_bytes().split(b"\0")
+            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if f"ROS_DOMAIN_ID={domain}".encode() in environ and "--ros-args" in cmdline:
+            found.append(cmdline)
+    return found
+
+
+class Server:
+    """A long-running command: its output read on a thread, stopped with SIGINT."""
+
+    def __init__(self, script: str, cwd: Path, env: dict[str, str]) -> None:
+        self.process = subprocess.Popen(["bash", "-c", script], cwd=cwd, env=env, text=True,
+                                        encoding="utf-8", errors="replace",
+                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                        start_new_session=True)  # fmt: skip
+        self.output = ""
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.process.stdout is not None
+        for line in self.process.stdout:
+            self.output += line
+
+    def wait_for(self, pattern: str, timeout_s: float) -> re.Match:
+        """The first match of `pattern` in the output; fails if the process ends first."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            found = re.search(pattern, self.output)
+            if found:
+                return found
+            assert self.process.poll() is None, f"exited {self.process.returncode}:\n{self.output}"
+            time.sleep(0.1)
+        raise AssertionError(f"no {pattern!r} within {timeout_s} s:\n{self.output[-3000:]}")
+
+    def interrupt(self, timeout_s: float = 60.0) -> int:
+        """Ctrl-C; the exit code (killed, and the test failed, after the timeout)."""
+        self.process.send_signal(signal.SIGINT)
+        try:
+            self.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired as err:
+            os.killpg(self.process.pid, signal.SIGKILL)
+            raise AssertionError(
+                f"still running {timeout_s} s after Ctrl-C:\n{self.output}"
+            ) from err
+        self._reader.join(timeout=5.0)
+        return self.process.returncode

@@ -18,11 +18,16 @@ is started after the previous one reported it is ready; the player waits for
 the tracker's and EMG node's subscriptions, so no frame is lost. With a
 session, when the player reaches the end of the bag every node is stopped
 with SIGINT (as Ctrl-C), in order, the recorder last, and waited for (killed
-after a timeout): no orphan process. Ctrl-C stops everything the same way.
+after a timeout): no orphan process. Ctrl-C (SIGINT), SIGTERM and SIGHUP stop
+everything the same way. With --live the camera node is the source and runs
+until stopped; `--camera-source synthetic --camera-path SESSION_BAG` makes it a
+camera test double looping a recorded session's frames at the camera rate.
+Arguments are checked before any node starts (exit code 2 with a message).
 The exit code is 0 when every node exited cleanly.
 
-The Fast DDS profile (shared memory with a 32 MB segment, for 2 MB
-frames) is `config/fastdds_shm.xml` of the workspace unless told otherwise.
+The Fast DDS profile is --fastdds-profile, else the one FASTRTPS_DEFAULT_PROFILES_FILE
+already names, else `config/fastdds_shm.xml` of the workspace (shared memory with a
+32 MB segment, for 2 MB frames).
 The ROS environment (ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE) is
 passed on unchanged.
 """
@@ -45,6 +50,12 @@ OUTPUT_TOPICS = (
     "/biomech/kinematics", "/biomech/joint_torques", "/biomech/muscle_forces", "/biomech/timing",
 )  # fmt: skip
 SESSION_INPUTS = ("/camera/rgbd", "/pedal/wrench", "/emg/raw")
+# Ctrl-C, a supervisor's or `kill`'s SIGTERM, a closed terminal's SIGHUP: each stops the graph.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+# The live camera waits this long (s) for the tracker's subscription before its first frame, so
+# the first frames (the one a labels file was made for) are not lost to DDS discovery.
+CAMERA_WAITS_FOR_TRACKER_S = 15.0
+PROFILE_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
 
 
 class BringupError(RuntimeError):
@@ -82,15 +93,20 @@ class NodeSpec:
         if params_file.exists():
             command += ["--params-file", str(params_file)]
         for name, value in self.parameters.items():
-            command += ["-p", f"{name}:={_ros_value(value)}"]
+            if value is not None:  # unset: the node's parameter file or default holds
+                command += ["-p", f"{name}:={ros_value(value)}"]
         return command
 
 
-def _ros_value(value: object) -> str:
+def ros_value(value: object) -> str:
+    """A parameter value as rcl's `-p name:=VALUE` parses it (YAML): strings quoted, so an
+    empty string, `true` or `1` stay strings."""
     if isinstance(value, (list, tuple)):
-        return "[" + ",".join(_ros_value(v) for v in value) + "]"
+        return "[" + ",".join(ros_value(v) for v in value) + "]"
     if isinstance(value, bool):
         return "true" if value else "false"
+    if isinstance(value, str):
+        return "'" + value.replace("'", "''") + "'"
     return str(value)
 
 
@@ -149,6 +165,35 @@ class NodeProcess:
         return self.process.returncode
 
 
+def processing_specs(
+    tracker_config: Path, labels: Path | None, mapping: Path | None
+) -> list[NodeSpec]:
+    """The nodes between the source and the recorder: biomech, emg, tracker (in start order)."""
+    model = {"mapping_file": None if mapping is None else str(mapping)}
+    tracker = {"config_file": str(tracker_config),
+               "labels_file": None if labels is None else str(labels)}  # fmt: skip
+    return [
+        NodeSpec("biomech_pipeline", "biomech", model, r"\[biomech\]: model "),
+        NodeSpec("biomech_pipeline", "emg", model, r"\[emg\]: processing "),
+        NodeSpec("marker_tracker", "tracker", tracker, r"\[tracker\]: tracking "),
+    ]
+
+
+def recorder_spec(record: Path) -> NodeSpec:
+    """The recorder of every output topic into the bag `record` (ready once it has them all)."""
+    parameters = {"output": str(record), "topics": list(OUTPUT_TOPICS)}
+    return NodeSpec("rgbd_camera", "recorder", parameters, r"\[recorder\]: recording /",
+                    len(OUTPUT_TOPICS))  # fmt: skip
+
+
+def _require_files(files: dict[str, Path | None]) -> None:
+    """BringupError naming every given file (by its option) that does not exist."""
+    missing = [f"{option} {path}" for option, path in files.items()
+               if path is not None and not Path(path).exists()]  # fmt: skip
+    if missing:
+        raise BringupError("not found: " + ", ".join(missing))
+
+
 def session_specs(
     session: Path,
     record: Path | None,
@@ -164,17 +209,11 @@ def session_specs(
     missing = [str(p) for p in needed.values() if not p.exists()]
     if missing:
         raise BringupError(f"the session folder lacks {missing}")
-    mapping = str(needed["mapping.yaml"])
-    specs = [
-        NodeSpec("biomech_pipeline", "biomech", {"mapping_file": mapping}, r"\[biomech\]: model "),
-        NodeSpec("biomech_pipeline", "emg", {"mapping_file": mapping}, r"\[emg\]: processing "),
-        NodeSpec("marker_tracker", "tracker", {"config_file": str(needed["tracker.yaml"]),
-                 "labels_file": str(needed["labels.yaml"])}, r"\[tracker\]: tracking "),
-    ]  # fmt: skip
+    if not rate > 0:
+        raise BringupError(f"--rate {rate}; expected > 0")
+    specs = processing_specs(needed["tracker.yaml"], needed["labels.yaml"], needed["mapping.yaml"])
     if record is not None:
-        specs.append(NodeSpec("rgbd_camera", "recorder",
-                              {"output": str(record), "topics": list(OUTPUT_TOPICS)},
-                              r"\[recorder\]: recording /", len(OUTPUT_TOPICS)))  # fmt: skip
+        specs.append(recorder_spec(record))
     from rosbags.rosbag2 import Reader
 
     with Reader(needed["session"]) as reader:
@@ -184,6 +223,37 @@ def session_specs(
     specs.append(NodeSpec("rgbd_camera", "player", {
         "bag": str(needed["session"]), "rate": float(rate), "topics": inputs, "restamp": restamp,
         "wait_for_topics": ["/camera/rgbd", "/emg/raw"]}, r"\[player\]: playing "))  # fmt: skip
+    return specs
+
+
+def live_specs(
+    tracker_config: Path | None,
+    labels: Path | None,
+    mapping: Path | None,
+    record: Path | None,
+    camera_source: str,
+    camera_path: Path | None = None,
+) -> list[NodeSpec]:
+    """Nodes of the live system: the processing nodes, the recorder, the camera node last.
+
+    Checked before anything starts: the files exist, the camera source is known and has the
+    path it needs (`rgbd_camera.camera_sources.CameraSettings`)."""
+    from rgbd_camera.camera_sources import CameraSettings, SourceError
+
+    if tracker_config is None:
+        raise BringupError("--live needs --tracker-config (and usually --labels)")
+    _require_files({"--tracker-config": tracker_config, "--labels": labels, "--mapping": mapping,
+                    "--camera-path": camera_path})  # fmt: skip
+    try:
+        CameraSettings(source=camera_source, path="" if camera_path is None else str(camera_path))
+    except SourceError as err:
+        raise BringupError(f"camera: {err}") from err
+    specs = processing_specs(tracker_config, labels, mapping)
+    if record is not None:
+        specs.append(recorder_spec(record))
+    camera = {"source": camera_source, "path": None if camera_path is None else str(camera_path),
+              "wait_for_subscriber_s": CAMERA_WAITS_FOR_TRACKER_S}  # fmt: skip
+    specs.append(NodeSpec("rgbd_camera", "camera", camera, r"\[camera\]: camera source "))
     return specs
 
 
@@ -198,7 +268,7 @@ def run(
     """Start `specs` in order; when the last (the source) exits, stop the others; exit code."""
     started: list[NodeProcess] = []
     interrupted = threading.Event()
-    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in STOP_SIGNALS}
     code = 0
     try:
         for spec in specs:
@@ -232,7 +302,8 @@ def run(
             if exit_code not in (0, -signal.SIGINT) and code == 0:
                 code = 1
                 print(f"bringup: {node.name} exited with {exit_code}", file=sys.stderr)
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return code
 
 
@@ -261,8 +332,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tracker-config", type=Path, help="tracker YAML (--live)")
     parser.add_argument("--labels", type=Path, help="labels YAML (--live)")
     parser.add_argument("--mapping", type=Path, help="mapping YAML (--session: default its own)")
-    parser.add_argument("--camera-source", default="realsense", help="camera node source (--live)")
-    parser.add_argument("--camera-path", default="", help="folder or .bag of the camera source")
+    parser.add_argument(
+        "--camera-source",
+        default="realsense",
+        help="camera node source (--live): realsense, realsense_file, folder or synthetic",
+    )
+    parser.add_argument(
+        "--camera-path",
+        type=Path,
+        help="realsense_file: SDK .bag; folder: PNG folder; synthetic: a session bag to loop",
+    )
     profile = parser.add_mutually_exclusive_group()
     profile.add_argument("--fastdds-profile", type=Path, help="Fast DDS XML profile")
     profile.add_argument("--no-fastdds-profile", action="store_true", help="DDS defaults")
@@ -270,30 +349,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     env = dict(os.environ)
     if not args.no_fastdds_profile:
-        xml = args.fastdds_profile or workspace_profile()
-        if xml is not None:
-            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(xml).resolve())
+        xml = args.fastdds_profile or env.get(PROFILE_VARIABLE) or workspace_profile()
+        if xml:
+            env[PROFILE_VARIABLE] = str(Path(xml).resolve())
     try:
         if args.session:
             specs = session_specs(args.session, args.record, args.rate, args.restamp, args.mapping)
         else:
-            if not args.tracker_config:
-                raise BringupError("--live needs --tracker-config (and usually --labels)")
-            mapping = {"mapping_file": str(args.mapping)} if args.mapping else {}
-            tracker = {"config_file": str(args.tracker_config)}
-            if args.labels:
-                tracker["labels_file"] = str(args.labels)
-            specs = [
-                NodeSpec("biomech_pipeline", "biomech", mapping, r"\[biomech\]: model "),
-                NodeSpec("biomech_pipeline", "emg", mapping, r"\[emg\]: processing "),
-                NodeSpec("marker_tracker", "tracker", tracker, r"\[tracker\]: tracking "),
-            ]
-            if args.record:
-                recorder = {"output": str(args.record), "topics": list(OUTPUT_TOPICS)}
-                ready = r"\[recorder\]: recording \["
-                specs.append(NodeSpec("rgbd_camera", "recorder", recorder, ready))
-            specs.append(NodeSpec("rgbd_camera", "camera", {"source": args.camera_source,
-                                  "path": args.camera_path}, r"\[camera\]: "))  # fmt: skip
+            specs = live_specs(args.tracker_config, args.labels, args.mapping, args.record,
+                               args.camera_source, args.camera_path)  # fmt: skip
     except BringupError as err:
         print(f"bringup: {err}", file=sys.stderr)
         return 2

@@ -3,9 +3,15 @@
 - `realsense`: a live RealSense (pyrealsense2; device by serial or the first one);
 - `realsense_file`: a RealSense SDK `.bag` played through pyrealsense2;
 - `folder`: the original tool's PNG folder (`rgbd_camera.folder_recording`);
-- `synthetic`: a test double for a camera — a rendered arm-like capsule with
-  white markers swinging in front of the lens (`rgbd_camera.synthetic`),
-  rendered once for one cycle and then repeated, so it keeps up with 60 Hz.
+- `synthetic`: a test double for a camera. With `path`, the `/camera/rgbd`
+  frames of a recorded session (e.g. from `biomech_pipeline.simulate`: a
+  whole subject with its 13 markers), read from the bag as they are due and
+  replayed as a live camera at the camera rate, looping; frame numbers keep
+  counting across loops (loop k adds k x (last number + 1)), so the first
+  pass keeps the session's numbers and a labels file made for it applies.
+  Without `path`, a built-in scene: an arm-like capsule with three white
+  markers swinging in front of the lens (`rgbd_camera.synthetic`), one 2 s
+  cycle rendered before the first frame (about 7 s here) and then repeated.
 
 `open_source(settings)` builds one; `read()` returns an `RgbdFrame` or None
 at the end of a finite source. Live-like sources (realsense, synthetic, and
@@ -17,6 +23,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -36,7 +43,9 @@ class CameraSettings:
     """Which source, and how it streams."""
 
     source: str = setting("realsense", "realsense, realsense_file, folder or synthetic")
-    path: str = setting("", "the .bag (realsense_file) or PNG folder (folder)")
+    path: str = setting(
+        "", "the .bag (realsense_file), PNG folder (folder) or session bag to loop (synthetic)"
+    )
     serial_no: str = setting("", "RealSense serial number (empty: the first device)")
     loop: bool = setting(False, "files: start again at the end")
     rate_hz: float = setting(0.0, "folder/synthetic/files: frames per second (0: the recorded)")
@@ -54,6 +63,9 @@ class CameraSettings:
             raise SourceError(f"source {self.source!r}; expected one of {', '.join(SOURCES)}")
         if self.source in ("realsense_file", "folder") and not self.path:
             raise SourceError(f"source {self.source} needs 'path'")
+        if self.path and self.source == "realsense":
+            raise SourceError("source realsense reads a device and takes no 'path';"
+                              " realsense_file plays an SDK .bag")  # fmt: skip
         if self.rate_hz < 0:
             raise SourceError(f"rate_hz = {self.rate_hz}; expected >= 0")
 
@@ -143,6 +155,53 @@ class RealSenseFileOrDevice:
         self.source.close()
 
 
+class SessionLoopSource:
+    """A camera test double: a recorded session's RGBD frames, looped (see module doc)."""
+
+    TOPIC = "/camera/rgbd"
+
+    def __init__(self, settings: CameraSettings, profile: StreamProfile) -> None:
+        from rgbd_camera.playback import BagPlayback, PlaybackError, PlaybackSettings
+        from rgbd_camera.typestore import rgbd_typestore
+
+        if not Path(settings.path).exists():
+            raise SourceError(f"session bag {settings.path} does not exist")
+        try:
+            self._playback = BagPlayback(PlaybackSettings(bag=settings.path, topics=(self.TOPIC,)))
+        except PlaybackError as err:
+            raise SourceError(str(err)) from err
+        self._msgtype = self._playback.topics[0].msgtype
+        self._typestore = rgbd_typestore()
+        self.rate_hz = settings.rate_hz or float(profile.fps)
+        self._messages = self._playback.messages()
+        self._loop = 0
+        self._numbers_per_loop = 0
+
+    def read(self) -> RgbdFrame:
+        """The session's next frame (the first again after the last)."""
+        from rgbd_camera import conversions as conv
+
+        raw = next(self._messages, None)
+        if raw is None:
+            self._loop += 1
+            self._messages = self._playback.messages()
+            raw = next(self._messages, None)
+            if raw is None:
+                raise SourceError(f"{self.TOPIC} of the session bag holds no frame")
+        try:
+            frame = conv.rgbd_from_msg(self._typestore.deserialize_cdr(raw[1], self._msgtype))
+        except conv.ConversionError as err:
+            raise SourceError(f"frame of the session bag not usable: {err}") from err
+        if self._loop == 0:
+            self._numbers_per_loop = max(self._numbers_per_loop, frame.frame_number + 1)
+        number = frame.frame_number + self._loop * self._numbers_per_loop
+        return replace(frame, frame_number=number)
+
+    def close(self) -> None:
+        """Close the bag."""
+        self._playback.close()
+
+
 class SyntheticSource:
     """A camera test double: a swinging capsule with markers, one cycle pre-rendered."""
 
@@ -191,6 +250,8 @@ def open_source(
     if settings.source == "folder":
         return FolderSource(settings)
     if settings.source == "synthetic":
+        if settings.path:
+            return SessionLoopSource(settings, profile)
         return SyntheticSource(settings, profile)
     return RealSenseFileOrDevice(settings, profile, align)
 

@@ -1,4 +1,5 @@
-"""The original tool's folder format reads back exactly, to frames and to a bag."""
+"""The original tool's folder format reads back exactly, to frames and to a bag; the camera
+test double loops such a bag."""
 
 import json
 
@@ -8,6 +9,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from rgbd_camera import conversions as conv
+from rgbd_camera.camera_sources import CameraSettings, SourceError, StreamProfile, open_source
 from rgbd_camera.folder_recording import (
     FolderRecording,
     RecordingError,
@@ -99,3 +101,35 @@ def test_bad_folders(folder, tmp_path_factory):
     (empty / "camera.json").write_text("{}", encoding="utf-8")
     with pytest.raises(RecordingError, match="cannot read camera JSON"):
         FolderRecording(empty)
+
+
+def test_the_camera_test_double_loops_a_session_bag(folder, tmp_path_factory):
+    """`synthetic` with a path: the bag's frames in order, again and again, numbers counting on
+    (loop k adds k x (last number + 1)), so a recorded gap stays a gap."""
+    path, frames = folder
+    bag = tmp_path_factory.mktemp("loop") / "recording"
+    assert main([str(path), "--out", str(bag), "--quiet"]) == 0
+    settings = CameraSettings(source="synthetic", path=str(bag))
+    source = open_source(settings, StreamProfile(848, 480, 30))
+    try:
+        assert source.rate_hz == 30.0
+        read = [source.read() for _ in range(3 * len(NUMBERS))]
+    finally:
+        source.close()
+    period = NUMBERS[-1] + 1
+    expected = [n + k * period for k in range(3) for n in NUMBERS]
+    assert [f.frame_number for f in read] == expected
+    for frame in read:
+        color, depth = frames[frame.frame_number % period]
+        np.testing.assert_array_equal(frame.color, color)
+        np.testing.assert_array_equal(frame.depth, depth)
+
+
+def test_the_camera_test_double_refuses_what_it_cannot_loop(folder, tmp_path):
+    with pytest.raises(SourceError, match="does not exist"):
+        open_source(CameraSettings(source="synthetic", path=str(tmp_path / "nothing")),
+                    StreamProfile())  # fmt: skip
+    with pytest.raises(SourceError, match="cannot open bag"):
+        open_source(CameraSettings(source="synthetic", path=str(folder[0])), StreamProfile())
+    with pytest.raises(SourceError, match="takes no 'path'"):
+        CameraSettings(source="realsense", path="x.bag")
