@@ -13,6 +13,7 @@
 # 5. validate the recorded run against the reference, the other runs and the ground
 #    truth (out/demo/report: report.md, figures, metrics.json, CSV); print the summary.
 # All ROS traffic stays on loopback (LOCALHOST discovery, a random domain).
+# Environment: DEMO_DURATION_S (default 8), DEMO_OUT (default out/demo; emptied first).
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
@@ -21,7 +22,7 @@ source scripts/ros_env.sh
 ros_env_workspace
 ros_env_isolate
 
-OUT=out/demo
+OUT=${DEMO_OUT:-out/demo}
 DURATION=${DEMO_DURATION_S:-8}
 rm -rf "$OUT"
 mkdir -p "$OUT/results"

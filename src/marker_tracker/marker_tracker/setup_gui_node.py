@@ -16,6 +16,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 
 from rgbd_camera import conversions as conv
 from rgbd_camera.ros_node import message_class
@@ -26,7 +27,9 @@ class LiveFrames:
 
     def __init__(self, topic: str = "/camera/rgbd", keep: int = 30) -> None:
         self._context = rclpy.Context()
-        rclpy.init(context=self._context)
+        # the page's server handles Ctrl-C itself (KeyboardInterrupt, then close()); rclpy's
+        # own signal handling thread, left running at exit, aborted the process
+        rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)
         self._node = rclpy.create_node("setup_gui", context=self._context)
         self._class = message_class("rgbd_msgs/msg/RGBD")
         self._raw: OrderedDict[int, bytes] = OrderedDict()
@@ -63,5 +66,6 @@ class LiveFrames:
     def close(self) -> None:
         """Stop the subscription and the ROS context."""
         self._executor.shutdown()
+        self._thread.join(timeout=5.0)
         self._node.destroy_node()
         rclpy.try_shutdown(context=self._context)
