@@ -137,6 +137,11 @@ def test_biomech_and_emg_outputs_follow(live_run):
         assert len(outputs[topic]) == biomech["processed"], topic
     assert biomech["processed"] >= len(outputs["/markers"]) - 3  # the IK starts at once
     assert len(outputs["/emg/activation"]) == emg["published"] > 0
+    # the IK's state every 10 s, and over the run at shutdown
+    periods = re.findall(r"\[biomech\]: IK over (\d+) frames: marker residual ([\d.]+) mm", output)
+    assert len(periods) >= 4 and all(float(mm) < 20.0 for _, mm in periods), periods
+    assert sum(int(n) for n, _ in periods) <= biomech["processed"]
+    assert re.search(r"IK over the run: marker residual [\d.]+ mm median", output)
     for msg in outputs["/biomech/muscle_forces"]:
         assert all(0.0 <= a <= 1.0 for a in msg.activation)
 

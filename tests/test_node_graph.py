@@ -597,5 +597,9 @@ def test_three_methods_scaling_and_comparison(session, graph_run, tmp_path):
     assert pairs["minimal vs redundant"]["q"]["rmsd"] == pytest.approx(recount, rel=1e-6)
     report = (out / "report.md").read_text(encoding="utf-8")
     assert "Scaling factors (paper Table 1)" in report and "Runs compared (paper Table 2)" in report
+    for name in ("minimal", "redundant"):  # the offline runs' IK, as their timing.json says
+        timing = json.loads((tmp_path / name / "timing.json").read_text(encoding="utf-8"))
+        assert metrics["ik_of_runs"][name] == timing["ik"]
+        assert f"| {name} | {timing['ik']['residual_median_mm']:.2f} / " in report
     with (out / "method_comparison.csv").open(encoding="utf-8") as handle:
         assert len(list(csv.DictReader(handle))) == 9  # 3 pairs x (angles, torques, forces)

@@ -12,8 +12,12 @@ per-frame pipeline as the live node, in time order and causally. Writes
 DIR/biomech (a rosbag2 of `/biomech/joint_states`, `/biomech/kinematics`,
 `/biomech/joint_torques`, `/biomech/muscle_forces`), one CSV per quantity
 (q, qdot, qddot, tau, activation, muscle_force, residual: columns frame,
-stamp_ns, time_s from the first frame, then one per DoF or muscle) and timing.json
-(frames in / processed / skipped, per-stage median and p95 ms).
+stamp_ns, time_s from the first frame, then one per DoF or muscle), ik.csv (per
+frame: the IK's marker residual in m, markers measured, outliers left out, DoFs
+held, restart and refit as 0/1; `kinematics.IkDiagnostics`) and timing.json
+(frames in / processed / skipped, per-stage median and p95 ms, `ik+id+so` per
+frame among them, and `ik`: the
+IK's counters over the run and its residual's median and p95 in mm).
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import numpy as np
 
 from biomech_pipeline.dynamics import WrenchResampler
 from biomech_pipeline.emg import EmgProcessor, EnvelopeSettings, mvc_from_trials
+from biomech_pipeline.kinematics import ik_summary, ik_summary_text
 from biomech_pipeline.mapping import MappingError, SessionMapping
 from biomech_pipeline.pipeline import (
     OUTPUT_TOPICS,
@@ -241,7 +246,8 @@ class OutputWriter:
         self.mapping = mapping
         self.origin_ns: int | None = None  # time_s counts from the first written frame
         self.rows: dict[str, list[list[float]]] = {
-            k: [] for k in ("q", "qdot", "qddot", "tau", "activation", "muscle_force", "residual")
+            k: []
+            for k in ("q", "qdot", "qddot", "tau", "activation", "muscle_force", "residual", "ik")
         }
 
     def write(self, result: FrameResult) -> None:
@@ -266,12 +272,15 @@ class OutputWriter:
             ("residual", m.residual),
         ):
             self.rows[key].append([frame, stamp, time_s, *values.tolist()])
+        d = k.diagnostics
+        self.rows["ik"].append([frame, stamp, time_s, d.residual_m, k.markers_used, d.outliers,
+                                d.held_dofs, int(d.restarted), int(d.refitted)])  # fmt: skip
 
     def close(self, timing: dict) -> None:
         """Finish the bag and write the CSV and timing files."""
         self.writer.close()
         names = self.mapping.model.names
-        headers = {"activation": names.muscles, "muscle_force": names.muscles}
+        headers = {"activation": names.muscles, "muscle_force": names.muscles, "ik": IK_COLUMNS}
         for key, rows in self.rows.items():
             with (self.out_dir / f"{key}.csv").open("w", newline="", encoding="utf-8") as handle:
                 table = csv.writer(handle)
@@ -283,6 +292,8 @@ class OutputWriter:
 
 
 # ---------------------------------------------------------------- analysis
+
+IK_COLUMNS = ("residual_m", "markers_used", "outliers", "held_dofs", "restarted", "refitted")
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -348,12 +359,15 @@ def analyze(
             counts["frames_processed"] += 1
             for stage, ms in result.timings_ms.items():
                 stages.setdefault(stage, []).append(ms)
+            ms = result.timings_ms
+            stages.setdefault("ik+id+so", []).append(ms["ik"] + ms["id"] + ms["so"])
             writer.write(result)
     finally:
         timing = {
             **counts,
             "emg_informed": bool(informed),
             "stages": {stage: _stats(values) for stage, values in stages.items()},
+            "ik": ik_summary(pipeline.ik.counters(), [row[3] for row in writer.rows["ik"]]),
             "skipped_examples": errors,
         }
         writer.close(timing)
@@ -438,7 +452,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(
         f"analyze: {timing['frames_processed']} of {timing['frames_in']} frames processed"
-        f" ({timing['frames_skipped']} skipped), outputs in {args.out}"
+        f" ({timing['frames_skipped']} skipped), outputs in {args.out}\n"
+        f"  IK: {ik_summary_text(timing['ik'])}"
     )
     return 0
 

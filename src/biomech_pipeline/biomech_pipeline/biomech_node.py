@@ -16,7 +16,10 @@ The model, marker/EMG names, force sensor and camera-to-lab transform come
 from `mapping_file` (biomech_pipeline.mapping); `camera_to_lab` (16 values,
 row-major 4x4, points camera -> lab) overrides the mapping's transform.
 Frames before the IK starts are counted; unusable frames are logged
-(throttled), counted and skipped.
+(throttled), counted and skipped. Every `ik_log_period_s` the IK's state is
+logged: its marker residual (median / p95 mm over the period's frames) and
+the restarts, refits, outliers left out and held DoF-frames of the period;
+the final log has the same over the whole run.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 from rclpy.node import Node
 
 from biomech_pipeline.dynamics import WrenchResampler
+from biomech_pipeline.kinematics import ik_summary, ik_summary_text
 from biomech_pipeline.mapping import MappingError, SessionMapping
 from biomech_pipeline.model import ModelError
 from biomech_pipeline.pipeline import (
@@ -77,6 +81,7 @@ class BiomechNodeSettings:
         ("thorax", "humerus", "radius"), "segments whose lab-frame pose is published"
     )
     lab_frame: str = setting(LAB_FRAME, "frame id of the lab frame")
+    ik_log_period_s: float = setting(10.0, "period of the IK summary log (s); 0: at shutdown only")
 
 
 class BiomechNode(Node):
@@ -114,6 +119,10 @@ class BiomechNode(Node):
         self.resampler = WrenchResampler()
         self.activation: np.ndarray | None = None
         self.counts = {"frames_in": 0, "processed": 0, "waiting_ik": 0, "skipped": 0}
+        self.residuals_m: list[float] = []  # per processed frame, for the IK logs
+        self._logged = (0, self.pipeline.ik.counters())  # frames and counters at the last log
+        if s.ik_log_period_s > 0:
+            self.create_timer(s.ik_log_period_s, self._log_ik)
         reliable = qos_profile(QosSpec.named("DEFAULT"))
         sensor = qos_profile(QosSpec.named("SENSOR_DATA"))
         topics = {**OUTPUT_TOPICS, "/biomech/timing": "rgbd_msgs/msg/StageTimings"}
@@ -183,6 +192,20 @@ class BiomechNode(Node):
             return
         self._publish(result, markers.frame_id, (time.perf_counter() - start) * 1e3)
         self.counts["processed"] += 1
+        self.residuals_m.append(result.kinematics.diagnostics.residual_m)
+
+    def _log_ik(self) -> None:
+        """The IK's residual and counters since the previous log."""
+        first, before = self._logged
+        counters = self.pipeline.ik.counters()
+        if len(self.residuals_m) == first:
+            return
+        period = ik_summary({k: v - before[k] for k, v in counters.items()},
+                            self.residuals_m[first:])  # fmt: skip
+        self.get_logger().info(
+            f"IK over {len(self.residuals_m) - first} frames: {ik_summary_text(period)}"
+        )
+        self._logged = (len(self.residuals_m), counters)
 
     # ----------------------------------------------------------- outputs
 
@@ -213,7 +236,9 @@ class BiomechNode(Node):
 
     def destroy_node(self) -> None:
         """Log the counts, then stop."""
-        log_final(self, f"biomech counts: {self.counts}, problems: {self.problems.counts}")
+        run = ik_summary(self.pipeline.ik.counters(), self.residuals_m)
+        log_final(self, f"biomech counts: {self.counts}, problems: {self.problems.counts};"
+                  f" IK over the run: {ik_summary_text(run)}")  # fmt: skip
         super().destroy_node()
 
 

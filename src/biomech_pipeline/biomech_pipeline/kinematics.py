@@ -9,10 +9,24 @@ velocities and accelerations stay in physical units.
 
 Robustness: before each update, a marker farther than `outlier_m` from where
 the EKF's prediction puts it is left out of that update (a mislabelled
-marker must not drag the model away); when the markers are `restart_m` (RMS,
-outliers included) away from that prediction for `restart_frames` frames in
-a row, the filter restarts from a least-squares fit. Both are
-counted (`outliers`, `restarts`).
+marker must not drag the model away). The filter restarts from a
+least-squares fit only when it has lost the markers: when the prediction
+error (RMS over the measured markers, outliers included) exceeds, by
+`restart_m`, the residual the model itself reaches on these markers (a
+running mean of the post-update residual), for `restart_frames` frames in a
+row. A subject who does not match the model (an unscaled model, a real
+body) leaves every frame centimetres from the best fit; an absolute limit
+restarted such a filter every few frames. Both are counted (`outliers`,
+`restarts`).
+
+Continuity: every least-squares fit (restart, refit after a hold) starts from
+the current state and its rotations are unwrapped against it, so the output
+never jumps by a turn (a fit lands on any of the equivalent angles); its
+number of evaluations is bounded (`fit_max_evaluations`).
+
+Per frame, `JointState.diagnostics` says what happened (`IkDiagnostics`:
+residual, outliers, held DoFs, restart, refit);
+`MarkerIK.counters()` sums it.
 
 A DoF that no measured marker observes (none on its segment or the segments
 it carries, e.g. pronation while the radial styloid is hidden) is held at
@@ -41,7 +55,10 @@ class IkSettings:
     factor); error_factor = initial state variance; min_markers to initialize;
     outlier_m: largest distance (m) of a marker from its predicted position, for at
     most outlier_frames frames in a row;
-    restart_m / restart_frames: prediction error RMS (m) and run length that restart the EKF;
+    restart_m / restart_frames: excess (m) of the prediction error RMS over the residual
+    baseline, and the run length of such frames, that restart the EKF;
+    baseline_frames: frames of the running mean of the post-update residual (the baseline);
+    fit_max_evaluations: residual evaluations of a restart's or refit's least squares;
     hold_after_frames: frames without an observing marker before a DoF is held.
 
     noise_factor 1e-8 gave the lowest angle error on 60 RPM motion with 2 mm
@@ -57,11 +74,26 @@ class IkSettings:
     outlier_frames: int = 3
     restart_m: float = 0.02
     restart_frames: int = 5
+    baseline_frames: int = 30
+    fit_max_evaluations: int = 60
     hold_after_frames: int = 3
 
     def __post_init__(self) -> None:
         if self.rate_hz <= 0 or self.noise_factor <= 0 or self.error_factor <= 0:
             raise KinematicsError(f"{self}: rate and factors must be positive")
+
+
+@dataclass(frozen=True)
+class IkDiagnostics:
+    """What the IK did on one frame: residual_m, the RMS distance (m) between the model's
+    markers at the output pose and the measured markers the update used (NaN: none);
+    outliers left out; DoFs held; whether the filter restarted or refitted."""
+
+    residual_m: float = float("nan")
+    outliers: int = 0
+    held_dofs: int = 0
+    restarted: bool = False
+    refitted: bool = False
 
 
 @dataclass(frozen=True)
@@ -73,6 +105,7 @@ class JointState:
     qdot: np.ndarray
     qddot: np.ndarray
     markers_used: int
+    diagnostics: IkDiagnostics = IkDiagnostics()
 
 
 class MarkerIK:
@@ -91,6 +124,9 @@ class MarkerIK:
         self._last_frame: int | None = None
         self._diverging = 0
         self._innovation_rms: float | None = None
+        self._baseline_m: float | None = None
+        self._trusted_q: np.ndarray | None = None  # the pose of the last frame not diverging
+        self._events = {"outliers": 0, "restarted": False, "refitted": False}
         self._refused = np.zeros(len(model.names.technical_markers), dtype=int)
         self._observers = _dof_observers(model)
         self._unobserved = np.zeros(model.nq, dtype=int)
@@ -99,6 +135,13 @@ class MarkerIK:
         self.restarts = 0
         self.held_frames = 0
         self.refits = 0
+        self.frames = 0
+        self._rotation = np.array(["_Rot" in name for name in model.names.dofs])
+
+    def counters(self) -> dict[str, int]:
+        """Frames solved and the robustness counters (held_frames: DoF-frames)."""
+        return {"frames": self.frames, "outliers": self.outliers, "restarts": self.restarts,
+                "refits": self.refits, "held_frames": self.held_frames}  # fmt: skip
 
     @property
     def initialized(self) -> bool:
@@ -110,8 +153,14 @@ class MarkerIK:
         self._kalman = None
         self._last_frame = None
 
-    def fit_least_squares(self, markers_m: np.ndarray, q0: np.ndarray | None = None) -> np.ndarray:
-        """q minimizing the distance between model and measured markers (NaN ignored)."""
+    def fit_least_squares(
+        self,
+        markers_m: np.ndarray,
+        q0: np.ndarray | None = None,
+        max_evaluations: int | None = None,
+    ) -> np.ndarray:
+        """q minimizing the distance between model and measured markers (NaN ignored),
+        starting at `q0`; rotations within half a turn of `q0` (in (-pi, pi] without it)."""
         valid = ~np.isnan(markers_m).any(axis=1)
         target = markers_m[valid].reshape(-1)
         model = self.model
@@ -122,12 +171,18 @@ class MarkerIK:
         def jacobian(q: np.ndarray) -> np.ndarray:
             return model.technical_markers_jacobian(q)[valid].reshape(-1, model.nq)
 
-        start = np.zeros(model.nq) if q0 is None else q0
-        fitted = least_squares(residual, start, jac=jacobian, method="lm").x
-        # the same pose, with every rotation in (-pi, pi]
-        rotation = np.array(["_Rot" in name for name in model.names.dofs])
-        wrapped = np.pi - np.mod(np.pi - fitted, 2 * np.pi)
-        return np.where(rotation, wrapped, fitted)
+        start = np.zeros(model.nq) if q0 is None else np.asarray(q0, dtype=float)
+        options = {} if max_evaluations is None else {"max_nfev": max_evaluations}
+        fitted = least_squares(residual, start, jac=jacobian, method="lm", **options).x
+        if q0 is None:  # no state yet: rotations in (-pi, pi]
+            turns = np.ceil((fitted - np.pi) / (2 * np.pi))
+            return np.where(self._rotation, fitted - 2 * np.pi * turns, fitted)
+        return self._nearest_turn(fitted, start)
+
+    def _nearest_turn(self, q: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """The same pose, every rotation the equivalent angle nearest `reference`'s."""
+        turns = np.round((q - reference) / (2 * np.pi))
+        return np.where(self._rotation, q - 2 * np.pi * turns, q)
 
     def step(self, markers_m: np.ndarray, frame_number: int) -> JointState | None:
         """One camera frame; None until a frame has `min_markers` markers."""
@@ -136,7 +191,7 @@ class MarkerIK:
         if self._kalman is None:
             if valid < self.settings.min_markers:
                 return None
-            self._start(markers_m)
+            self._start_at(self.fit_least_squares(markers_m))
         elif self._last_frame is not None and frame_number > self._last_frame + 1:
             missing = np.full_like(markers_m, np.nan).reshape(-1)
             for _ in range(min(frame_number - self._last_frame - 1, 60)):
@@ -145,6 +200,7 @@ class MarkerIK:
                 )
         measured = markers_m
         self._innovation_rms = None
+        self._events = {"outliers": 0, "restarted": False, "refitted": False}
         if self._kalman is not None and self._last_frame is not None:
             self._refit_returning(markers_m)
             markers_m = self._without_outliers(markers_m)
@@ -152,7 +208,14 @@ class MarkerIK:
             self.model.biorbd, markers_m.reshape(-1), self._q, self._qdot, self._qddot
         )
         self._last_frame = frame_number
-        self._check_divergence(measured)
+        residual = self._residual(markers_m)
+        if self._check_divergence(measured):
+            residual = self._residual(measured)
+        elif not self._diverging:
+            self._trusted_q = self._q.to_array().copy()
+            if np.isfinite(residual):
+                self._update_baseline(residual)
+        self.frames += 1
         q = self._q.to_array().copy()
         qdot = self._qdot.to_array().copy()
         qddot = self._qddot.to_array().copy()
@@ -164,14 +227,41 @@ class MarkerIK:
             observed = self._observers @ seen  # markers seen per DoF
             self._unobserved = np.where(observed, 0, self._unobserved + 1)
             hold = self._unobserved >= self.settings.hold_after_frames
+        held = 0
         if hold is None or not hold.any():
             self._held = q.copy()
         else:
             self._held[~hold] = q[~hold]
             q[hold], qdot[hold], qddot[hold] = self._held[hold], 0.0, 0.0
-            self.held_frames += int(hold.sum())
+            held = int(hold.sum())
+            self.held_frames += held
+        diagnostics = IkDiagnostics(residual, held_dofs=held, **self._events)
         return JointState(frame_number=frame_number, q=q, qdot=qdot, qddot=qddot,
-                          markers_used=valid)  # fmt: skip
+                          markers_used=valid, diagnostics=diagnostics)  # fmt: skip
+
+    def _set_state(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> None:
+        """The filter goes on from this state."""
+        self._kalman.setInitState(q, qdot, qddot)
+        biorbd = self._biorbd
+        self._q = biorbd.GeneralizedCoordinates(q)
+        self._qdot = biorbd.GeneralizedVelocity(qdot)
+        self._qddot = biorbd.GeneralizedAcceleration(qddot)
+
+    def _residual(self, markers_m: np.ndarray, q: np.ndarray | None = None) -> float:
+        """RMS distance (m) of the measured markers from the model's at pose q (default:
+        the filter's)."""
+        q = self._q.to_array() if q is None else q
+        difference = markers_m - self.model.technical_markers(q)
+        squared = np.einsum("ij,ij->i", difference, difference)
+        squared = squared[~np.isnan(squared)]
+        return float(np.sqrt(squared.mean())) if squared.size else float("nan")
+
+    def _update_baseline(self, residual_m: float) -> None:
+        """Running mean of the residual the model reaches (the restart rule's reference)."""
+        if self._baseline_m is None:
+            self._baseline_m = residual_m
+        else:
+            self._baseline_m += (residual_m - self._baseline_m) / self.settings.baseline_frames
 
     def _refit_returning(self, markers_m: np.ndarray) -> None:
         """Markers back on held DoFs: the pose restarts from a least-squares fit.
@@ -194,17 +284,14 @@ class MarkerIK:
             return
         start = self._q.to_array().copy()
         start[held] = self._held[held]
-        q = self.fit_least_squares(markers_m, start)
+        q = self.fit_least_squares(markers_m, start, self.settings.fit_max_evaluations)
         qdot, qddot = self._qdot.to_array().copy(), self._qddot.to_array().copy()
         qdot[held], qddot[held] = 0.0, 0.0
-        self._kalman.setInitState(q, qdot, qddot)
-        biorbd = self._biorbd
-        self._q = biorbd.GeneralizedCoordinates(q)
-        self._qdot = biorbd.GeneralizedVelocity(qdot)
-        self._qddot = biorbd.GeneralizedAcceleration(qddot)
+        self._set_state(q, qdot, qddot)
         self._held = q.copy()
         self._unobserved[:] = 0
         self.refits += 1
+        self._events["refitted"] = True
 
     def _without_outliers(self, markers_m: np.ndarray) -> np.ndarray:
         """The markers with those far from the EKF's predicted positions set to NaN."""
@@ -226,34 +313,68 @@ class MarkerIK:
             markers_m = markers_m.copy()
             markers_m[far] = np.nan
             self.outliers += int(far.sum())
+            self._events["outliers"] = int(far.sum())
         return markers_m
 
-    def _check_divergence(self, markers_m: np.ndarray) -> None:
+    def _check_divergence(self, markers_m: np.ndarray) -> bool:
         """Restart from a least-squares fit after `restart_frames` frames in a row whose
-        markers (all of them, outliers included) were far from the EKF's prediction."""
+        markers (all of them, outliers included) were `restart_m` farther from the EKF's
+        prediction than the residual baseline; True if it did. The fit starts from the
+        current pose and from the last trusted one (before the run of diverging frames:
+        the filter may have wandered far meanwhile); the trusted one's fit wins unless the
+        other's residual is more than 10 % lower (equivalent poses, e.g. a thorax turned by
+        (180, 180, yaw - 180) deg, fit equally well), its rotations the equivalent angles
+        nearest the current pose."""
         if self._innovation_rms is None:
-            return
-        self._diverging = (
-            self._diverging + 1 if self._innovation_rms > self.settings.restart_m else 0
-        )
-        if self._diverging >= self.settings.restart_frames:
-            self._start(markers_m, self._q.to_array().copy())
-            self._kalman.reconstructFrame(
-                self.model.biorbd, markers_m.reshape(-1), self._q, self._qdot, self._qddot
-            )
-            self._diverging = 0
-            self.restarts += 1
+            return False
+        limit = self.settings.restart_m + (self._baseline_m or 0.0)
+        self._diverging = self._diverging + 1 if self._innovation_rms > limit else 0
+        if self._diverging < self.settings.restart_frames:
+            return False
+        current = self._q.to_array().copy()
+        starts = [current] if self._trusted_q is None else [current, self._trusted_q]
+        fits = [self.fit_least_squares(markers_m, q, self.settings.fit_max_evaluations)
+                for q in starts]  # fmt: skip
+        residuals = [self._residual(markers_m, q) for q in fits]
+        best = fits[-1] if residuals[-1] <= 1.1 * residuals[0] else fits[0]
+        # the fit is this frame's pose: no EKF update on top (a new filter's first update
+        # on markers it cannot fit threw the pose several turns)
+        self._start_at(self._nearest_turn(best, current))
+        self._diverging = 0
+        self.restarts += 1
+        self._events["restarted"] = True
+        return True
 
-    def _start(self, markers_m: np.ndarray, q_guess: np.ndarray | None = None) -> None:
+    def _start_at(self, q0: np.ndarray) -> None:
+        """A new filter at pose q0, at rest."""
         self._unobserved[:] = 0
         biorbd = self._biorbd
         s = self.settings
-        q0 = self.fit_least_squares(markers_m, q_guess)
         self._kalman = biorbd.KalmanReconsMarkers(
             self.model.biorbd, biorbd.KalmanParam(s.rate_hz, s.noise_factor, s.error_factor)
         )
         zeros = np.zeros(self.model.nq)
-        self._kalman.setInitState(q0, zeros, zeros)
+        self._set_state(q0, zeros, zeros)
+
+
+def ik_summary(counters: dict[str, int], residuals_m: list[float]) -> dict[str, float]:
+    """`MarkerIK.counters()` with the median and p95 (mm) of per-frame residuals (m)."""
+    finite = np.asarray(residuals_m, dtype=float)
+    finite = finite[np.isfinite(finite)]
+    nan = float("nan")
+    return {
+        **counters,
+        "residual_median_mm": float(np.median(finite)) * 1e3 if finite.size else nan,
+        "residual_p95_mm": float(np.percentile(finite, 95)) * 1e3 if finite.size else nan,
+    }
+
+
+def ik_summary_text(summary: dict[str, float]) -> str:
+    """One line of an `ik_summary`."""
+    return (f"marker residual {summary['residual_median_mm']:.1f} mm median,"
+            f" {summary['residual_p95_mm']:.1f} mm p95; {summary['restarts']} restarts,"
+            f" {summary['refits']} refits, {summary['outliers']} outliers left out,"
+            f" {summary['held_frames']} held DoF-frames")  # fmt: skip
 
 
 def _dof_observers(model: BiomechModel) -> np.ndarray:

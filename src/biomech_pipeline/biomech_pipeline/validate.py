@@ -655,6 +655,7 @@ def validate(
         "joints_vs_ground_truth": joints,
         "method_comparison": methods,
         "scaling_factors": scaling_table(scalings or {}, info),
+        "ik_of_runs": ik_of_runs(runs or {}),
         "timing_ms": {k: stage.get(v, _stats([])) for k, v in pick.items()},
         "stage_timing_ms": stage,
         "latency_ms": latency if live else None,
@@ -792,11 +793,38 @@ def _report(m: dict, figures: list[str]) -> str:
                 for k, v in m["latency_ms"].items()
             ),
         ]
-    lines += _scaling_lines(m["scaling_factors"]) + _comparison_lines(m["method_comparison"])
+    lines += _scaling_lines(m["scaling_factors"]) + _ik_lines(m["ik_of_runs"])
+    lines += _comparison_lines(m["method_comparison"])
     for figure in figures:
         lines += ["", f"![{figure}]({figure})"]
     lines.append("")
     return "\n".join(lines)
+
+
+def ik_of_runs(runs: dict[str, Path]) -> dict[str, dict]:
+    """The IK summary (`ik` of timing.json) of each `analyze` run folder that has one."""
+    out = {}
+    for name, folder in runs.items():
+        path = Path(folder) / "timing.json"
+        if path.exists():
+            ik = json.loads(path.read_text(encoding="utf-8")).get("ik")
+            if ik:
+                out[name] = ik
+    return out
+
+
+def _ik_lines(table: dict[str, dict]) -> list[str]:
+    """What the IK did in each offline run (the node graph's IK: the biomech node's log)."""
+    if not table:
+        return []
+    lines = ["", "## IK of the offline runs", "",
+             "| run | marker residual median / p95 mm | restarts | refits | outliers left out |"
+             " held DoF-frames |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for name, ik in table.items():
+        lines.append(f"| {name} | {_fmt(ik['residual_median_mm'])} / {_fmt(ik['residual_p95_mm'])}"
+                     f" | {ik['restarts']} | {ik['refits']} | {ik['outliers']} |"
+                     f" {ik['held_frames']} |")  # fmt: skip
+    return lines
 
 
 def _scaling_lines(table: dict) -> list[str]:

@@ -174,3 +174,131 @@ def test_a_dof_without_observing_markers_is_held(right_model):
     assert ik.held_frames == len(held)
     after = np.degrees([states[i].q[pronation] - q_true[i][pronation] for i in range(140, 200)])
     assert np.sqrt(np.mean(np.square(after))) < RMSE_BOUND_DEG["radius_RotY"]
+
+
+@pytest.fixture(scope="module")
+def free_model():
+    from biomech_pipeline.model import BiomechModel
+    from biomech_pipeline.model_builder import ModelOptions
+
+    return BiomechModel.default(ModelOptions(side="right", thorax="free"))
+
+
+# every marker under another's label: no pose fits
+SHUFFLED = np.array([7, 11, 0, 12, 9, 2, 4, 10, 1, 5, 3, 8, 6])
+
+
+def free_motion(n, yaw):
+    """The arm motion of `motion` on a free thorax turned by `yaw` (rad) about the vertical:
+    (n, 16) with translations 0 and thorax rotations (0, 0, yaw)."""
+    q_arm, _ = motion(n)
+    thorax = np.zeros((n, 6))
+    thorax[:, 5] = yaw
+    return np.hstack([thorax, q_arm])
+
+
+def rotation_steps_deg(states, model):
+    """Largest change of each rotational DoF between consecutive output frames (deg)."""
+    rotation = np.array(["_Rot" in n for n in model.names.dofs])
+    q = np.array([s.q for s in states])
+    return np.degrees(np.abs(np.diff(q[:, rotation], axis=0))).max(axis=0)
+
+
+def test_a_fit_lands_on_the_turn_of_its_start(free_model):
+    """A least-squares fit (restart, refit) may land on any of the equivalent angles; it
+    must be the one within half a turn of where it started (before: wrapped into
+    (-180, 180], so a subject facing the other way, thorax yaw 197 deg, got a 360 deg step
+    at every restart)."""
+    q = free_motion(1, np.radians(197.0))[0]
+    ik = MarkerIK(free_model)
+    markers = free_model.technical_markers(q)
+    yaw = free_model.names.dofs.index("thorax_RotZ")
+    for turns in (0, 1, -2):
+        start = q + 0.05
+        start[yaw] += 2 * np.pi * turns
+        fitted = ik.fit_least_squares(markers, start, max_evaluations=60)
+        assert np.degrees(fitted[yaw]) == pytest.approx(197.0 + 360.0 * turns, abs=1e-3)
+    first = ik.fit_least_squares(markers)  # no state yet: rotations within (-180, 180]
+    rotation = np.array(["_Rot" in n for n in free_model.names.dofs])
+    assert (np.abs(first[rotation]) <= np.pi).all()
+
+
+def test_lost_markers_restart_the_filter_and_it_finds_them_again(free_model):
+    """The labels of the markers shuffled for 8 frames (no pose fits them; a marker set
+    shifted as a whole is followed by the free thorax within frames): the filter restarts,
+    says it is lost (residuals far above the model's), and once the markers are right again
+    it restarts on them and goes on continuously at the model's residual."""
+    q_true = free_motion(180, np.radians(197.0))
+    rng = np.random.default_rng(11)
+    ik = MarkerIK(free_model, IkSettings(rate_hz=RATE_HZ))
+    states = []
+    for i, q in enumerate(q_true):
+        markers = free_model.technical_markers(q) + rng.normal(0, NOISE_M, (13, 3))
+        if 90 <= i < 98:
+            markers = markers[SHUFFLED]
+        states.append(ik.step(markers, i))
+    assert ik.restarts >= 2  # lost, then found again
+    assert all(s.diagnostics.residual_m > 0.05 for s in states[93:98])
+    assert rotation_steps_deg(states[:90], free_model).max() < 10.0
+    assert rotation_steps_deg(states[105:], free_model).max() < 10.0
+    before = np.median([s.diagnostics.residual_m for s in states[:90]])
+    after = np.median([s.diagnostics.residual_m for s in states[105:]])
+    assert after < 1.5 * before < 0.015
+
+
+def test_a_subject_unlike_the_model_does_not_restart_the_filter(free_model):
+    """Every marker 3 cm from where the model puts it (a subject the model does not fit):
+    the filter's own residual is 3 cm on every frame, which the former absolute 2 cm rule
+    took for a lost filter (a restart every 5 frames). Restarts are judged against the
+    residual the model reaches: none here, and the angles stay continuous; markers really
+    lost (their labels shuffled for 10 frames) still restart it."""
+    q_true = free_motion(420, np.radians(20.0))
+    rng = np.random.default_rng(12)
+    offsets = rng.normal(size=(13, 3))
+    offsets *= 0.03 / np.linalg.norm(offsets, axis=1, keepdims=True)
+    ik = MarkerIK(free_model, IkSettings(rate_hz=RATE_HZ))
+    states = []
+    for i, q in enumerate(q_true[:300]):
+        markers = free_model.technical_markers(q) + offsets + rng.normal(0, NOISE_M, (13, 3))
+        states.append(ik.step(markers, i))
+    residual = np.median([s.diagnostics.residual_m for s in states])
+    assert 0.015 < residual < 0.035  # what the model can reach on these markers
+    assert ik.restarts == 0
+    assert rotation_steps_deg(states, free_model).max() < 10.0
+    for i, q in enumerate(q_true[300:], 300):
+        markers = free_model.technical_markers(q) + offsets + rng.normal(0, NOISE_M, (13, 3))
+        if 330 <= i < 340:
+            markers = markers[SHUFFLED]
+        ik.step(markers, i)
+    assert ik.restarts >= 1
+
+
+def test_diagnostics_say_what_the_ik_did(right_model):
+    """residual_m is the RMS distance of the measured markers from the model's at the output
+    pose (computed here by forward kinematics); outliers, holds and refits are flagged on the
+    frames they happen and add up to the counters."""
+    q_true, _ = motion(200)
+    rng = np.random.default_rng(13)
+    ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ))
+    styl_r = right_model.names.technical_markers.index("styl_r")
+    states = []
+    for i, q in enumerate(q_true):
+        markers = right_model.technical_markers(q) + rng.normal(0, NOISE_M, (13, 3))
+        if i == 50:
+            markers[12] = markers[9] + 0.01  # a one-frame label swap: an outlier
+        if 100 <= i < 110:
+            markers[styl_r] = np.nan  # pronation held, then refitted on return
+        state = ik.step(markers, i)
+        states.append(state)
+        if i in (20, 120):
+            seen = ~np.isnan(markers[:, 0])
+            distance = right_model.technical_markers(state.q)[seen] - markers[seen]
+            expected = np.sqrt(np.mean(np.sum(distance**2, axis=1)))
+            assert state.diagnostics.residual_m == pytest.approx(expected, rel=1e-9)
+    d = [s.diagnostics for s in states]
+    assert d[50].outliers >= 1 and sum(x.outliers for x in d) == ik.outliers
+    assert [i for i, x in enumerate(d) if x.held_dofs] == list(range(102, 110))
+    assert [i for i, x in enumerate(d) if x.refitted] == [110]
+    assert sum(x.held_dofs for x in d) == ik.held_frames
+    assert ik.counters() == {"frames": 200, "outliers": ik.outliers, "restarts": 0,
+                             "refits": 1, "held_frames": ik.held_frames}  # fmt: skip
