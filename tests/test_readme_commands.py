@@ -182,7 +182,7 @@ def readme_files(world: dict[str, Path]) -> dict[str, Path]:
         "sprint1.c3d": s / "mvc_1.c3d", "sprint2.c3d": s / "mvc_2.c3d",
         "mvc1.c3d": s / "mvc_1.c3d", "mvc2.c3d": s / "mvc_2.c3d",
         "tracked_static_bag": root / "tracked_static", "recorded_bag": root / "tracked_session",
-        "recording_folder": root / "recording_folder",
+        "recording_folder": root / "recording_folder", "tests/data": WORKSPACE / "tests" / "data",
     }  # fmt: skip
 
 

@@ -1,0 +1,99 @@
+"""A real subject: `analyze` on a real optoelectronic trial with the default model.
+
+tests/data/markers_analogs.c3d (see tests/data/NOTICE.md): 100 Hz, 580 frames,
+real marker noise, gaps and soft-tissue motion, real EMG of the paper's 8
+muscles; a subject the generic model does not fit (the mapping's M1-M3 on the
+acromion tip and two scapula landmarks, unscaled). What is asserted is what
+holds for any real trial whose markers move smoothly: every frame solved, the
+angles continuous, the filter never restarted by the model mismatch, the
+mismatch itself reported, the optimization solved with activations in [0, 1],
+EMG-informed with MVCs from the trial itself. Expected values come from the
+C3D and the model, not from the code under test.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import TESTS_DIR
+from rosbags.highlevel import AnyReader
+
+from rgbd_camera.typestore import rgbd_typestore
+
+TRIAL = TESTS_DIR / "data" / "markers_analogs.c3d"
+MAPPING = TESTS_DIR / "data" / "markers_analogs_default_mapping.yaml"
+FRAMES = 580
+STATUS_SOLVED = 0  # rgbd_msgs/MuscleForces
+
+
+def table(path):
+    """(header, rows as float array) of an analyze CSV."""
+    with path.open(encoding="utf-8") as handle:
+        rows = list(csv.reader(handle))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+@pytest.fixture(scope="module")
+def unscaled(tmp_path_factory):
+    out = tmp_path_factory.mktemp("real_trial") / "unscaled"
+    result = subprocess.run([sys.executable, "-m", "biomech_pipeline.analyze", str(TRIAL),
+                             "--mapping", str(MAPPING), "--mvc-c3d", str(TRIAL), "--out",
+                             str(out), "--quiet"], capture_output=True, text=True,
+                            timeout=300)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    return out, result.stdout
+
+
+def test_every_frame_is_solved_emg_informed(unscaled):
+    out, _ = unscaled
+    timing = json.loads((out / "timing.json").read_text(encoding="utf-8"))
+    assert timing["frames_in"] == FRAMES and timing["frames_processed"] == FRAMES
+    assert timing["emg_informed"]
+
+
+def test_the_angles_are_continuous(unscaled):
+    """No step of a turn (before: 360 deg steps at restarts) and no restart at all: the
+    markers move smoothly. Frames with a step above 10 deg remain where pronation is seen
+    by the radial styloid alone (the ulnar styloid missing for 20 frames: pronation drifts
+    to 180 deg, then moves back when the ulnar styloid blinks in): at most 5, target 0."""
+    out, _ = unscaled
+    header, q = table(out / "q.csv")
+    rotation = [i for i, name in enumerate(header) if "_Rot" in name]
+    steps = np.degrees(np.abs(np.diff(q[:, rotation], axis=0))).max(axis=1)
+    assert steps.max() < 90.0, steps.max()
+    assert (steps > 10.0).sum() <= 5, np.flatnonzero(steps > 10.0)
+    timing = json.loads((out / "timing.json").read_text(encoding="utf-8"))
+    assert timing["ik"]["restarts"] == 0
+
+
+def test_the_model_mismatch_is_reported(unscaled):
+    """The IK's per-frame residual equals, at the output pose, the RMS distance the model's
+    markers keep from the measured ones — centimetres for this unscaled subject — and the
+    summary says so (ik.csv, timing.json, the command's output)."""
+    out, stdout = unscaled
+    header, ik = table(out / "ik.csv")
+    residual = ik[:, header.index("residual_m")]
+    assert len(residual) == FRAMES and np.isfinite(residual).all()
+    assert 0.02 < np.median(residual) < 0.08
+    timing = json.loads((out / "timing.json").read_text(encoding="utf-8"))
+    assert timing["ik"]["residual_median_mm"] == pytest.approx(np.median(residual) * 1e3)
+    assert f"{timing['ik']['residual_median_mm']:.1f} mm median" in stdout
+    assert ik[:, header.index("markers_used")].max() == 13
+
+
+def test_the_optimization_is_solved_with_activations_in_range(unscaled):
+    out, _ = unscaled
+    _, activation = table(out / "activation.csv")
+    values = activation[:, 3:]
+    assert np.isfinite(values).all() and values.min() >= 0.0 and values.max() <= 1.0
+    statuses = []
+    with AnyReader([out / "biomech"], default_typestore=rgbd_typestore()) as reader:
+        connections = [c for c in reader.connections if c.topic == "/biomech/muscle_forces"]
+        for connection, _, raw in reader.messages(connections=connections):
+            statuses.append(int(reader.deserialize(raw, connection.msgtype).status))
+    assert len(statuses) == FRAMES and set(statuses) == {STATUS_SOLVED}
