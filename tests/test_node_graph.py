@@ -303,10 +303,11 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     # biomech: empty and NaN marker arrays, a NaN wrench, then good frames
     model = BiomechModel.default()
     names = model.names.technical_markers
-    empty = LabelledMarkers(1, 1, (), np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0, np.uint8),
-                            np.zeros(0, np.float32))  # fmt: skip
+    first = 10_000  # after the tracker's frames, which reach the biomech node too
+    empty = LabelledMarkers(1, first - 2, (), np.zeros((0, 2)), np.zeros((0, 3)),
+                            np.zeros(0, np.uint8), np.zeros(0, np.float32))  # fmt: skip
     pubs["/markers"].publish(conv.markers_to_msg(empty, backend))
-    nan = LabelledMarkers(2, 2, names, np.zeros((13, 2)), np.full((13, 3), np.nan),
+    nan = LabelledMarkers(2, first - 1, names, np.zeros((13, 2)), np.full((13, 3), np.nan),
                           np.ones(13, np.uint8), np.ones(13, np.float32))  # fmt: skip
     pubs["/markers"].publish(conv.markers_to_msg(nan, backend))
     wrench = backend.message_class("geometry_msgs/msg/WrenchStamped")()
@@ -315,11 +316,22 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     q = np.array(REFERENCE_POSE_ARM)
     for k in range(10):
         position = model.technical_markers(q + 0.01 * k)  # default mapping: camera = lab
-        markers = LabelledMarkers(10 + k * 16_666_667, 10 + k, names, np.zeros((13, 2)), position,
-                                  np.ones(13, np.uint8), np.ones(13, np.float32))  # fmt: skip
+        markers = LabelledMarkers(10 + k * 16_666_667, first + k, names, np.zeros((13, 2)),
+                                  position, np.ones(13, np.uint8),
+                                  np.ones(13, np.float32))  # fmt: skip
         pubs["/markers"].publish(conv.markers_to_msg(markers, backend))
         spin_until(executor, lambda: False, 0.05)
     assert spin_until(executor, lambda: outputs["/biomech/muscle_forces"] >= 8, 30.0), outputs
+    # an older frame and a duplicate of the newest: skipped, no output
+    spin_until(executor, lambda: False, 1.0)
+    before = outputs["/biomech/muscle_forces"]
+    for k in (5, 9):  # the numbers and stamps sent before
+        stale = LabelledMarkers(10 + k * 16_666_667, first + k, names, np.zeros((13, 2)),
+                                model.technical_markers(q), np.ones(13, np.uint8),
+                                np.ones(13, np.float32))  # fmt: skip
+        pubs["/markers"].publish(conv.markers_to_msg(stale, backend))
+    spin_until(executor, lambda: outputs["/biomech/muscle_forces"] > before, 2.0)
+    assert outputs["/biomech/muscle_forces"] == before
     executor.shutdown()
     node.destroy_node()
     assert tracker.process.poll() is None and biomech.process.poll() is None  # still running
@@ -328,6 +340,79 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     assert "'out_of_order': 1" in tracker.output, tracker.output[-2000:]
     assert "'bad_markers': 2" in biomech.output, biomech.output[-2000:]
     assert "'bad_wrench': 1" in biomech.output, biomech.output[-2000:]
+    assert "'out_of_order': 2" in biomech.output, biomech.output[-2000:]
+
+
+def test_emg_blocks_are_mapped_by_channel_name_or_skipped(tmp_path, ros_context, start_executable):
+    """EMG blocks whose channel list changes: reordered or with an extra channel, they are
+    mapped by name (the activations equal those of the same samples in mapping order, filtered
+    here by the core on its own); lacking a mapped channel, with NaN samples, older or
+    duplicated, they are skipped and counted; the node keeps running (before: the index of the
+    first block was kept, so a reordered block went to the wrong muscles and a shorter one
+    raised IndexError in the callback)."""
+    from biomech_pipeline.emg import EmgProcessor, EnvelopeSettings
+    from biomech_pipeline.model_data import RECORDED_MUSCLES
+    from rgbd_camera.frames import EmgBlock
+
+    channels = list(RECORDED_MUSCLES)
+    mvc = {c: 0.5 + 0.1 * i for i, c in enumerate(channels)}
+    mapping = tmp_path / "mapping.yaml"
+    from biomech_pipeline.model_data import RGBD_MARKERS
+
+    content = {"model": "default", "markers": {m.name: m.name for m in RGBD_MARKERS},
+               "emg": dict(RECORDED_MUSCLES), "mvc_v": mvc}  # fmt: skip
+    mapping.write_text(yaml.safe_dump(content), encoding="utf-8")
+    emg = start_executable("biomech_pipeline", "emg", "--ros-args", "-p",
+                           f"mapping_file:={mapping}")  # fmt: skip
+    backend = conv.RclpyBackend()
+    node = Node("emg_probe", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    pub = node.create_publisher(backend.message_class("rgbd_msgs/msg/EmgSamples"), "/emg/raw", 10)
+    received = []
+    node.create_subscription(backend.message_class("rgbd_msgs/msg/MuscleActivation"),
+                             "/emg/activation", received.append, 10)  # fmt: skip
+    assert spin_until(executor, lambda: pub.get_subscription_count() > 0
+                      and node.count_publishers("/emg/activation") > 0, 60.0)  # fmt: skip
+    rate, n = 2000.0, 200
+    rng = np.random.default_rng(3)
+    data = [rng.normal(0, 0.2, (8, n)) for _ in range(3)]  # in mapping order
+
+    def block(k, order, samples, stamp_k=None):
+        stamp = round((k if stamp_k is None else stamp_k) * n * 1e9 / rate)
+        names = [channels[i] if i < 8 else "spare" for i in order]
+        values = np.array([samples[i] if i < 8 else np.zeros(n) for i in order])
+        return conv.emg_to_msg(EmgBlock(stamp, rate, tuple(names), values), backend)
+
+    nan_samples = data[0].copy()
+    nan_samples[2, 5] = np.nan
+    sent = [
+        block(0, list(range(8)), data[0]),                  # mapping order
+        block(1, list(range(8))[::-1], data[1]),            # reversed: mapped by name
+        block(2, [0, 1, 2, 3, 4], data[0]),                 # a mapped channel missing: skipped
+        block(1, list(range(8)), data[1]),                  # duplicate stamp: skipped
+        block(3, list(range(8)), nan_samples),              # NaN: skipped
+        block(4, [8, 3, 1, 0, 7, 2, 6, 5, 4], data[2]),     # an extra channel, shuffled
+    ]  # fmt: skip
+    for msg in sent:
+        pub.publish(msg)
+        spin_until(executor, lambda: False, 0.1)
+    assert spin_until(executor, lambda: len(received) >= 3, 20.0), len(received)
+    spin_until(executor, lambda: len(received) > 3, 1.0)
+    executor.shutdown()
+    node.destroy_node()
+    assert emg.process.poll() is None  # still running
+    assert emg.stop() == 0
+    processor = EmgProcessor(np.array([mvc[c] for c in channels]), EnvelopeSettings(rate_hz=rate))
+    expected = [processor.process(samples)[:, -1] for samples in data]
+    assert len(received) == 3
+    muscle_of = dict(RECORDED_MUSCLES)
+    for msg, activation in zip(received, expected, strict=True):
+        by_muscle = dict(zip(msg.name, msg.activation, strict=True))
+        assert set(by_muscle) == set(muscle_of.values())
+        np.testing.assert_allclose([by_muscle[muscle_of[c]] for c in channels], activation,
+                                   rtol=1e-5, atol=1e-7)  # fmt: skip
+    assert "'bad_emg': 2" in emg.output and "'out_of_order': 1" in emg.output, emg.output[-2000:]
 
 
 def call(executor, client, request, timeout_s=20.0):

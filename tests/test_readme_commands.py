@@ -231,13 +231,15 @@ def check_live_test_double(server: Server, sandbox: Path) -> None:
 
 def check_page(server: Server, sandbox: Path) -> None:
     """The page and its session (frames of a bag or of the running camera) are served."""
-    url = server.wait_for(r"open (http://\S+?)/? ", 60.0).group(1)
-    with urllib.request.urlopen(url + "/", timeout=10) as response:
+    found = server.wait_for(r"open (http://[^/\s]+)/\?token=(\S+) ", 60.0)
+    url, token = found.group(1), found.group(2)
+    with urllib.request.urlopen(f"{url}/?token={token}", timeout=10) as response:
         assert response.status == 200 and b"<html" in response.read().lower()
     deadline = time.monotonic() + 30.0
+    request = urllib.request.Request(url + "/api/session", headers={"X-Setup-Token": token})
     while True:
         try:
-            with urllib.request.urlopen(url + "/api/session", timeout=10) as response:
+            with urllib.request.urlopen(request, timeout=10) as response:
                 session = json.loads(response.read())
             break
         except urllib.error.HTTPError:  # a live page before the first frame

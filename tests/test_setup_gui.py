@@ -49,7 +49,7 @@ def serve(session):
         server = make_server(app, "127.0.0.1", 0)
         threading.Thread(target=server.serve_forever, daemon=True).start()
         servers.append((server, app))
-        return f"http://127.0.0.1:{server.server_address[1]}/"
+        return server.url
 
     yield start
     for server, app in servers:
@@ -244,7 +244,7 @@ def test_live_frames_from_a_running_camera(session, browser, ros_context, ros_do
                 break
         held = app.frames.numbers
         assert held[-1] == labels["frame_number"] and set(held) <= set(first)
-        page = open_page(browser, f"http://127.0.0.1:{server.server_address[1]}/")
+        page = open_page(browser, server.url)
         assert page.input_value("#frame") == str(labels["frame_number"])  # the newest
         assert page.is_visible("#newest")
         newer = [n for n in sorted(raws) if n > labels["frame_number"]][:2]
@@ -293,4 +293,78 @@ def test_resize_areas_and_drag_rename_delete_markers(browser, serve, tmp_path):
     page.click("#delete")
     assert page.evaluate("Object.keys(state.labels.markers)") == []
     assert page.evaluate("state.config.areas[0].markers") == []
+    page.close()
+
+
+def http(url, method="GET", body=None, headers=None):
+    """(status, JSON or bytes) of one request, errors included."""
+    import json
+    import urllib.error
+    import urllib.request
+
+    request = urllib.request.Request(url, data=body, method=method, headers=headers or {})
+    try:
+        with urllib.request.urlopen(request, timeout=10) as response:
+            status, payload = response.status, response.read()
+    except urllib.error.HTTPError as err:
+        status, payload = err.code, err.read()
+    try:
+        return status, json.loads(payload)
+    except ValueError:
+        return status, payload
+
+
+def test_only_the_pages_own_requests_are_served(session, serve, tmp_path):
+    """A missing or wrong token, a foreign Host (DNS rebinding), a foreign Origin, a
+    cross-origin `text/plain` POST (no CORS preflight) and an oversize body are refused with
+    the reason; nothing is written. The page's own request with the token is served."""
+    import json
+    from urllib.parse import urlsplit
+
+    out = tmp_path / "target"
+    url = serve(out, config=session / "tracker.yaml", labels=session / "labels.yaml")
+    parts = urlsplit(url)
+    base, token = f"{parts.scheme}://{parts.netloc}", parts.query.split("=", 1)[1]
+    good = {"X-Setup-Token": token}
+    status, content = http(base + "/api/session", headers=good)
+    assert status == 200 and content["frames"]
+    config = yaml.safe_load((session / "tracker.yaml").read_text(encoding="utf-8"))
+    labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
+    save = json.dumps({"config": config, "labels": labels}).encode()
+    as_json = {"Content-Type": "application/json"}
+    refused = [
+        (base + "/api/session", "GET", None, {}, 403, "token"),
+        (base + "/api/session", "GET", None, {"X-Setup-Token": "guess"}, 403, "token"),
+        (base + "/api/session", "GET", None, {**good, "Host": f"evil.example:{parts.port}"},
+         403, "Host"),
+        (base + "/api/save", "POST", save, {**good, **as_json, "Origin": "http://evil.example"},
+         403, "evil.example"),
+        (base + "/api/save", "POST", save, {**good, "Content-Type": "text/plain"}, 415, "json"),
+        (base + "/api/save", "POST", b"{" + b" " * (2 << 20) + b"}", {**good, **as_json}, 413,
+         "bytes"),
+    ]  # fmt: skip
+    for address, method, body, headers, expected, reason in refused:
+        status, content = http(address, method, body, headers)
+        assert status == expected and reason in content["error"], (headers, status, content)
+        assert not out.exists()
+    status, _ = http(f"{base}/api/frame/{labels['frame_number']}.png?token={token}")
+    assert status == 200  # images carry the token in the query
+    status, content = http(base + "/api/save", "POST", save,
+                           {**good, **as_json, "Origin": base})  # fmt: skip
+    assert status == 200 and (out / "tracker.yaml").exists(), content
+
+
+def test_user_strings_are_shown_as_text(session, browser, serve, tmp_path):
+    """An area named with markup (a configuration file from anywhere) shows as that text and
+    runs nothing."""
+    config = yaml.safe_load((session / "tracker.yaml").read_text(encoding="utf-8"))
+    name = '<img src=x onerror="window.injected=1">'
+    config["areas"][0]["name"] = name
+    path = tmp_path / "tracker.yaml"
+    path.write_text(yaml.safe_dump(config), encoding="utf-8")
+    page = open_page(browser, serve(tmp_path / "out", config=path))
+    page.wait_for_timeout(300)
+    assert page.evaluate("window.injected") is None
+    assert page.locator("#area-list li").first.text_content().startswith(name + ":")
+    assert page.locator("#area-list li img").count() == 0
     page.close()

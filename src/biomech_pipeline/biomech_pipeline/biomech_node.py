@@ -16,9 +16,12 @@ The model, marker/EMG names, force sensor and camera-to-lab transform come
 from `mapping_file` (biomech_pipeline.mapping); `camera_to_lab` (16 values,
 row-major 4x4, points camera -> lab) overrides the mapping's transform.
 Frames before the IK starts are counted; unusable frames are logged
-(throttled), counted and skipped. Every `ik_log_period_s` the IK's state is
-logged: its marker residual (median / p95 mm over the period's frames) and
-the restarts, refits, outliers left out and held DoF-frames of the period;
+(throttled), counted and skipped, and so are frames not newer than the last
+one taken (an older or a duplicate frame number and stamp: `out_of_order`; a
+lower number with a newer stamp is a restarted source and goes on). Every
+`ik_log_period_s` the IK's state is logged: its marker residual (median /
+p95 mm over the period's frames) and the restarts, refits, outliers left
+out and held DoF-frames of the period;
 the final log has the same over the whole run.
 """
 
@@ -49,6 +52,7 @@ from rgbd_camera.frames import (
 )
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.ros_node import (
+    InputOrder,
     NodeConfigError,
     ProblemLog,
     dataclass_parameters,
@@ -119,6 +123,7 @@ class BiomechNode(Node):
         self.resampler = WrenchResampler()
         self.activation: np.ndarray | None = None
         self.counts = {"frames_in": 0, "processed": 0, "waiting_ik": 0, "skipped": 0}
+        self.order = InputOrder(self.problems, "marker frame")
         self.residuals_m: list[float] = []  # per processed frame, for the IK logs
         self._logged = (0, self.pipeline.ik.counters())  # frames and counters at the last log
         if s.ik_log_period_s > 0:
@@ -177,6 +182,9 @@ class BiomechNode(Node):
         start = time.perf_counter()
         try:
             markers = conv.markers_from_msg(msg)
+            if self.order.check(markers.frame_number, markers.stamp_ns) == "stale":
+                self.counts["skipped"] += 1
+                return
             measured = np.isin(markers.status, MEASURED_MARKER_STATUS)
             lab = self.mapping.lab_markers(markers.names, markers.positions_m, measured,
                                            self.camera_to_lab)  # fmt: skip
@@ -187,6 +195,7 @@ class BiomechNode(Node):
             self.counts["skipped"] += 1
             self.problems.report("bad_markers", f"marker frame skipped: {err}")
             return
+        self.order.take(markers.frame_number, markers.stamp_ns)
         if result is None:
             self.counts["waiting_ik"] += 1
             return

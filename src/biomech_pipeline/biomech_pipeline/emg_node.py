@@ -11,6 +11,13 @@ service `/emg/mvc_calibration` (rgbd_msgs/MvcCalibration: START collects
 raw EMG, STOP computes the MVC per channel as the mean of the highest
 envelope values over `mvc_window_s`, CANCEL discards). Without MVC values
 nothing is published (logged once).
+
+Channels are taken by name in every block: a block whose channels come in
+another order, or with channels more, is mapped by its own names (a changed
+channel list is logged); a block lacking a mapped channel, with NaN/inf
+samples, or not newer than the previous block (an older or a duplicate
+stamp) is skipped and counted (`bad_emg`, `out_of_order`), the filters'
+state untouched. A change of sample rate restarts the filters.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from rgbd_camera import conversions as conv
 from rgbd_camera.frames import ActivationSample
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.ros_node import (
+    InputOrder,
     NodeConfigError,
     ProblemLog,
     dataclass_parameters,
@@ -69,9 +77,11 @@ class EmgNode(Node):
         self.mvc_v = np.array([mvc[c] for c in self.channels]) if complete else None
         self.processor: EmgProcessor | None = None
         self._rows: np.ndarray | None = None
+        self._names: tuple[str, ...] | None = None  # channel names the rows were made for
         self._rate_hz: float | None = None
         self._collecting: list[np.ndarray] | None = None
         self.problems = ProblemLog(self)
+        self.order = InputOrder(self.problems, "EMG block stamp (ns)")
         self.counts = {"blocks": 0, "published": 0, "skipped": 0}
         self.backend = conv.RclpyBackend()
         reliable = qos_profile(QosSpec.named("DEFAULT"))
@@ -89,11 +99,22 @@ class EmgNode(Node):
         self.counts["blocks"] += 1
         try:
             block = conv.emg_from_msg(msg)
-            if self._rows is None or self._rate_hz != block.sample_rate_hz:
-                self._rows = self.mapping.emg_index(block.channel_names)
+            if self.order.check(block.stamp_ns, block.stamp_ns) == "stale":
+                self.counts["skipped"] += 1
+                return
+            names = tuple(block.channel_names)
+            rows = self._rows if names == self._names else self.mapping.emg_index(names)
+            samples = block.samples_v[rows]
+            if not np.isfinite(samples).all():
+                raise EmgError("NaN or inf samples in the mapped channels")
+            if names != self._names and self._names is not None:
+                self.problems.report("channels_changed", f"EMG channels now {list(names)}"
+                                     f" (were {list(self._names)}): mapped by name")  # fmt: skip
+            self._rows, self._names = rows, names
+            if self._rate_hz != block.sample_rate_hz:
                 self._rate_hz = block.sample_rate_hz
                 self.processor = None
-            samples = block.samples_v[self._rows]
+            self.order.take(block.stamp_ns, block.stamp_ns)
             if self._collecting is not None:
                 self._collecting.append(samples)
             if self.mvc_v is None or samples.shape[1] == 0:

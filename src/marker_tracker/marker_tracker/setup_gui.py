@@ -24,14 +24,25 @@ HTTP API (JSON; the page uses it, tests too): GET /api/session, GET
 /api/frame/<number>.png, POST /api/preview {frame, area}, POST /api/check
 {config, labels}, POST /api/autolabel {frame, config}, POST /api/save
 {config, labels}.
+
+Only the user's own browser tab gets in: the printed URL carries a random
+token made at start-up, and every /api/ request must carry it (header
+`X-Setup-Token`, or `?token=` for images); the Host header must name this
+server (a DNS-rebinding page names its own domain) and an Origin header, if
+sent, this server's origin (any other web page open in the browser is
+another origin); POST bodies must be `application/json` (a cross-origin
+`text/plain` form needs no CORS preflight) and at most MAX_BODY_BYTES.
+Refusals are 403, 413 or 415 with the reason, and change nothing.
 """
 
 from __future__ import annotations
 
 import argparse
 import base64
+import hmac
 import json
 import os
+import secrets
 import sys
 import threading
 from dataclasses import asdict
@@ -40,6 +51,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from pathlib import Path
 from typing import Any
+from urllib.parse import parse_qs
 
 import cv2
 import yaml
@@ -49,6 +61,17 @@ from marker_tracker.config import Area, AreaFilters, ConfigError, TrackerConfig
 from marker_tracker.detection import area_mask, detect_blobs
 from marker_tracker.track import read_labels
 from marker_tracker.tracker import TrackingError
+
+MAX_BODY_BYTES = 1 << 20  # a configuration with its labels is a few kB
+TOKEN_HEADER = "X-Setup-Token"
+
+
+class RequestRefusedError(Exception):
+    """A request refused before it reaches the app: HTTP status and the reason."""
+
+    def __init__(self, status: int, reason: str) -> None:
+        super().__init__(reason)
+        self.status, self.reason = status, reason
 
 
 class SetupError(ValueError):
@@ -244,15 +267,47 @@ class SetupApp:
         return HTTPStatus.OK, "application/json", json.dumps(content).encode()
 
 
-def make_server(app: SetupApp, host: str = "127.0.0.1", port: int = 8765) -> ThreadingHTTPServer:
-    """An HTTP server of the app (port 0: any free port; `server.server_address`)."""
+def make_server(
+    app: SetupApp, host: str = "127.0.0.1", port: int = 8765, token: str | None = None
+) -> ThreadingHTTPServer:
+    """An HTTP server of the app (port 0: any free port). `server.token` is the API token
+    (random unless given), `server.url` the page's address with it."""
 
     class Handler(BaseHTTPRequestHandler):
+        def _refusal(self, method: str, path: str, query: str) -> tuple[int, str] | None:
+            """(status, reason) of a request that must not be served, else None."""
+            port = self.server.server_address[1]
+            names = {"127.0.0.1", "localhost", "[::1]", host if ":" not in host else f"[{host}]"}
+            hosts = {f"{name}:{port}" for name in names}
+            if self.headers.get("Host", "") not in hosts:
+                return HTTPStatus.FORBIDDEN, "the Host header does not name this server"
+            origin = self.headers.get("Origin")
+            if origin is not None and origin not in {f"http://{h}" for h in hosts}:
+                return HTTPStatus.FORBIDDEN, f"requests from {origin} are not served"
+            if path.startswith("/api/"):
+                given = self.headers.get(TOKEN_HEADER) or parse_qs(query).get("token", [""])[0]
+                if not hmac.compare_digest(given.encode(), server.token.encode()):
+                    return HTTPStatus.FORBIDDEN, "missing or wrong token: open the printed URL"
+            if method == "POST":
+                kind = (self.headers.get("Content-Type") or "").split(";")[0].strip().lower()
+                if kind != "application/json":
+                    return HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "POST bodies must be application/json"
+                if int(self.headers.get("Content-Length") or 0) > MAX_BODY_BYTES:
+                    return HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"body over {MAX_BODY_BYTES} bytes"
+            return None
+
         def _serve(self, method: str) -> None:
+            path, _, query = self.path.partition("?")
             try:
+                refusal = self._refusal(method, path, query)
+                if refusal is not None:
+                    raise RequestRefusedError(*refusal)
                 length = int(self.headers.get("Content-Length") or 0)
                 body = json.loads(self.rfile.read(length) or b"{}") if method == "POST" else {}
-                status, kind, payload = app.handle(method, self.path.split("?")[0], body)
+                status, kind, payload = app.handle(method, path, body)
+            except RequestRefusedError as refused:
+                status, kind = refused.status, "application/json"
+                payload = json.dumps({"error": refused.reason}).encode()
             except (SetupError, ConfigError, TrackingError, KeyError, TypeError,
                     ValueError) as err:  # fmt: skip
                 message = err.args[0] if isinstance(err, KeyError) else str(err)
@@ -274,7 +329,11 @@ def make_server(app: SetupApp, host: str = "127.0.0.1", port: int = 8765) -> Thr
         def log_message(self, *args: object) -> None:  # quiet: one line per request is noise
             pass
 
-    return ThreadingHTTPServer((host, port), Handler)
+    server = ThreadingHTTPServer((host, port), Handler)
+    server.token = token or secrets.token_urlsafe(16)
+    shown = host if ":" not in host else f"[{host}]"
+    server.url = f"http://{shown}:{server.server_address[1]}/?token={server.token}"
+    return server
 
 
 def load_app(
@@ -326,8 +385,7 @@ def main(argv: list[str] | None = None) -> int:
     except (SetupError, ConfigError, TrackingError, OSError) as err:
         print(f"setup_gui: {err}", file=sys.stderr)
         return 2
-    host, port = server.server_address[:2]
-    print(f"setup_gui: open http://{host}:{port}/ (Ctrl-C to stop); saves into {args.out}")
+    print(f"setup_gui: open {server.url} (Ctrl-C to stop); saves into {args.out}")
     try:
         server.serve_forever()
     except KeyboardInterrupt:

@@ -43,6 +43,7 @@ from rgbd_camera.frames import FrameError, RgbdFrame, StageTiming
 from rgbd_camera.pairing import StampPairer
 from rgbd_camera.qos import QosError, QosSpec
 from rgbd_camera.ros_node import (
+    InputOrder,
     NodeConfigError,
     ProblemLog,
     dataclass_parameters,
@@ -96,9 +97,8 @@ class TrackerNode(Node):
         self.tracker: MarkerTracker | None = None
         self.counts = {"received": 0, "tracked": 0, "dropped_behind": 0, "camera_gaps": 0,
                        "skipped": 0}  # fmt: skip
-        self._last_frame_number: int | None = None
+        self.order = InputOrder(self.problems, "frame")
         self._dropped_at_last = 0
-        self._last_stamp_ns = -1
         self._latest: RgbdFrame | None = None
         self._mailbox: object | None = None
         self._pending_labels: dict[str, tuple[float, float]] | None = None
@@ -205,24 +205,17 @@ class TrackerNode(Node):
             except Exception as err:  # rclpy raises bare errors for malformed CDR
                 raise conv.ConversionError(f"undecodable RGBD message: {err}") from err
             frame = conv.rgbd_from_msg(decoded)
-        last = self._last_frame_number
-        if last is not None and frame.frame_number <= last:
-            if frame.stamp_ns <= self._last_stamp_ns:
-                self.problems.report("out_of_order", f"frame {frame.frame_number} is not newer"
-                                     f" than {last}; skipped")  # fmt: skip
-                self.counts["skipped"] += 1
-                return
-            # newer stamp, lower number: the source restarted (e.g. a camera driver)
-            self.problems.report("source_restart", f"frame numbers restarted at"
-                                 f" {frame.frame_number} (last {last})")  # fmt: skip
-            last = None
+        order = self.order.check(frame.frame_number, frame.stamp_ns)
+        if order == "stale":
+            self.counts["skipped"] += 1
+            return
+        last = self.order.number if order == "new" else None
         if last is not None:  # jumps not explained by our own drops
             dropped = self.counts["dropped_behind"] - self._dropped_at_last
             jump = frame.frame_number - last - 1
             self.counts["camera_gaps"] += max(jump - dropped, 0)
         self._dropped_at_last = self.counts["dropped_behind"]
-        self._last_frame_number = frame.frame_number
-        self._last_stamp_ns = frame.stamp_ns
+        self.order.take(frame.frame_number, frame.stamp_ns)
         self._latest = frame
         if self.tracker is None:
             self.tracker = MarkerTracker(self.config, frame.intrinsics)

@@ -224,3 +224,36 @@ class ProblemLog:
         if now - self._last.get(kind, -1e9) >= self.period_s:
             self._last[kind] = now
             self.node.get_logger().warning(f"{message} ({kind}: {self.counts[kind]} so far)")
+
+
+class InputOrder:
+    """Which inputs of a stream are newer than the last one taken, by (number, stamp).
+
+    `check(number, stamp_ns)` says "new" (a higher number), "restart" (a lower or equal
+    number with a newer stamp: the source restarted, e.g. a camera driver; reported as
+    `source_restart`) or "stale" (neither newer: an older or duplicate input, reported as
+    `out_of_order`, to be skipped); `take(number, stamp_ns)` records the input taken.
+    Streams without numbers pass the stamp as both.
+    """
+
+    def __init__(self, problems: ProblemLog, what: str) -> None:
+        self.problems = problems
+        self.what = what
+        self.number: int | None = None
+        self.stamp_ns: int | None = None
+
+    def check(self, number: int, stamp_ns: int) -> str:
+        """ "new", "restart" or "stale" (the last two reported)."""
+        if self.number is None or number > self.number:
+            return "new"
+        if stamp_ns > self.stamp_ns:
+            self.problems.report("source_restart", f"{self.what} numbers restarted at {number}"
+                                 f" (last {self.number})")  # fmt: skip
+            return "restart"
+        self.problems.report("out_of_order", f"{self.what} {number} is not newer than"
+                             f" {self.number}; skipped")  # fmt: skip
+        return "stale"
+
+    def take(self, number: int, stamp_ns: int) -> None:
+        """The input (number, stamp) was taken."""
+        self.number, self.stamp_ns = number, stamp_ns

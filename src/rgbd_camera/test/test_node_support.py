@@ -164,3 +164,30 @@ def test_frames_are_kept_in_the_heap_not_mapped():
 
     assert mapped_blocks("off") == 1
     assert mapped_blocks("on") == 0
+
+
+def test_input_order_takes_newer_inputs_and_restarted_sources_only():
+    import rclpy
+    from rclpy.context import Context
+
+    from rgbd_camera.ros_node import InputOrder, ProblemLog
+
+    context = Context()
+    rclpy.init(context=context)  # the run's domain (make test sets it and LOCALHOST)
+    node = rclpy.create_node("order_probe", context=context)
+    try:
+        problems = ProblemLog(node)
+        order = InputOrder(problems, "frame")
+        seen = []
+        for number, stamp in ((5, 100), (6, 110), (6, 110), (4, 105), (8, 130), (2, 140), (3, 150)):
+            verdict = order.check(number, stamp)
+            seen.append(verdict)
+            if verdict != "stale":
+                order.take(number, stamp)
+        # a duplicate and an older frame refused; a lower number with a newer stamp: restart
+        assert seen == ["new", "new", "stale", "stale", "new", "restart", "new"]
+        assert problems.counts == {"out_of_order": 2, "source_restart": 1}
+        assert (order.number, order.stamp_ns) == (3, 150)
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
