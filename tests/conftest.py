@@ -154,9 +154,10 @@ def start_executable(ros_env: dict[str, str]) -> Iterator[Callable[..., NodeProc
             node.process.communicate()
 
 
-def ros_processes(domain: int) -> list[str]:
-    """Command lines of running ROS node processes on `domain` (none must outlive a test)."""
-    found = []
+def ros_processes(domain: int) -> dict[int, str]:
+    """{pid: command line} of the running ROS node processes on `domain` (none must outlive
+    a test)."""
+    found = {}
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit():
             continue
@@ -166,7 +167,7 @@ def ros_processes(domain: int) -> list[str]:
         except OSError:
             continue
         if f"ROS_DOMAIN_ID={domain}".encode() in environ and "--ros-args" in cmdline:
-            found.append(cmdline)
+            found[int(proc.name)] = cmdline
     return found
 
 

@@ -6,10 +6,10 @@ by `python -m biomech_pipeline.bringup`, as users do without `ros2 launch`.
 Expected values come from the input bag (frame numbers, stamps, counts).
 """
 
+import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -213,31 +213,67 @@ def test_outputs_reach_a_sensor_data_subscriber(session, ros_context, ros_env, s
     assert received["/camera/rgbd"] > 0 and received["/markers"] > 0, received
 
 
-def test_ctrl_c_stops_every_node(session, ros_env, tmp_path):
-    """SIGINT to the bring-up mid-session: every node exits, the recording is complete."""
-    record = tmp_path / "interrupted"
+def start_bringup_mid_session(session, record, ros_env):
+    """A session bring-up recording into `record`, returned once tracking has started."""
+    import shlex
+
+    from conftest import Server
+
     command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
                "--fastdds-profile", str(LOCAL_PROFILE), "--rate", "0.25", "--record",
                str(record)]  # fmt: skip
-    process = subprocess.Popen(command, env=ros_env, stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)  # fmt: skip
-    lines = []
-    reader = threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True)
-    reader.start()
-    deadline = time.monotonic() + 120
-    while not any("[player]: publishing" in line for line in list(lines)):
-        assert time.monotonic() < deadline and process.poll() is None, "".join(lines)[-3000:]
-        time.sleep(0.1)
+    server = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
+    server.wait_for(r"\[player\]: publishing", 120.0)
     time.sleep(4.0)  # mid-session: the replay takes 8 s at this rate, tracking starts at ~3 s
-    process.send_signal(signal.SIGINT)
-    process.wait(timeout=90)
-    reader.join(timeout=5)
-    output = "".join(lines)
-    assert process.returncode == 0, output[-3000:]
+    return server
+
+
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP],
+                         ids=["Ctrl-C", "SIGTERM", "SIGHUP"])  # fmt: skip
+def test_a_stop_signal_stops_every_node(session, ros_env, ros_domain_id, tmp_path, stop):
+    """Ctrl-C, a supervisor's or `kill`'s SIGTERM, a closed terminal's SIGHUP to the bring-up
+    mid-session: every node exits (no ROS process of the run is left), the recording is
+    closed and readable (before: SIGTERM and SIGHUP left the five nodes running and the bag
+    without metadata)."""
+    from conftest import ros_processes
+
+    record = tmp_path / "interrupted"
+    server = start_bringup_mid_session(session, record, ros_env)
+    server.process.send_signal(stop)
+    try:
+        code = server.process.wait(timeout=90)
+    finally:
+        if server.process.poll() is None:
+            server.interrupt()
+    output = server.output
+    assert code == 0, output[-3000:]
     assert "end of bag" not in output  # it really was interrupted
-    children = subprocess.run(["pgrep", "-f", f"output:={record}"], capture_output=True, text=True)
-    assert children.stdout.strip() == "", "a node outlived the bring-up"
+    assert not ros_processes(ros_domain_id), "a node outlived the bring-up"
     with Reader(record) as reader:  # closed properly: metadata and messages readable
+        assert sum(c.msgcount for c in reader.connections) > 0
+
+
+def test_a_node_killed_mid_session_is_named_and_the_rest_stop(session, ros_env, ros_domain_id,
+                                                               tmp_path):  # fmt: skip
+    """SIGKILL of the biomech node mid-session: the bring-up says which node died and how,
+    stops the others cleanly (the recording closed and readable) and exits with 1."""
+    from conftest import ros_processes
+
+    record = tmp_path / "killed"
+    server = start_bringup_mid_session(session, record, ros_env)
+    biomech = [pid for pid, command in ros_processes(ros_domain_id).items()
+               if "lib/biomech_pipeline/biomech " in command]  # fmt: skip
+    assert len(biomech) == 1
+    os.kill(biomech[0], signal.SIGKILL)
+    try:
+        code = server.process.wait(timeout=90)
+    finally:
+        if server.process.poll() is None:
+            server.interrupt()
+    assert code == 1, server.output[-3000:]
+    assert "bringup: biomech_pipeline/biomech exited with -9" in server.output
+    assert not ros_processes(ros_domain_id)
+    with Reader(record) as reader:
         assert sum(c.msgcount for c in reader.connections) > 0
 
 
@@ -688,3 +724,31 @@ def test_three_methods_scaling_and_comparison(session, graph_run, tmp_path):
         assert f"| {name} | {timing['ik']['residual_median_mm']:.2f} / " in report
     with (out / "method_comparison.csv").open(encoding="utf-8") as handle:
         assert len(list(csv.DictReader(handle))) == 9  # 3 pairs x (angles, torques, forces)
+
+
+def test_a_bag_that_breaks_mid_playback_stops_the_player_with_the_reason(session, tmp_path,
+                                                                         ros_env):  # fmt: skip
+    """The bag is cut short while the player reads it (a disk gone, a file overwritten): the
+    playback thread's error is logged with its traceback and the player exits with 1 (before:
+    the thread died silently and the player spun on, so a session bring-up never ended)."""
+    import shlex
+    import shutil
+
+    from conftest import Server, installed_executable
+
+    bag = tmp_path / "bag"
+    shutil.copytree(session / "session", bag)
+    player = installed_executable("rgbd_camera", "player")
+    server = Server("exec " + shlex.join([str(player), "--ros-args", "-p", f"bag:={bag}",
+                                          "-p", "rate:=0.25"]), tmp_path, ros_env)  # fmt: skip
+    try:
+        server.wait_for(r"\[player\]: publishing", 60.0)
+        (data,) = bag.glob("*.mcap")
+        with data.open("r+b") as handle:
+            handle.truncate(data.stat().st_size // 3)
+        assert server.process.wait(timeout=60) == 1, server.output[-3000:]
+    finally:
+        if server.process.poll() is None:
+            server.interrupt()
+    assert "playback thread failed, stopping" in server.output
+    assert "Traceback" in server.output

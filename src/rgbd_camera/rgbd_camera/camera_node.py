@@ -33,6 +33,7 @@ from rgbd_camera.camera_sources import (
 from rgbd_camera.qos import QosError, QosSpec
 from rgbd_camera.realsense import CameraError
 from rgbd_camera.ros_node import (
+    GuardedThread,
     NodeConfigError,
     ProblemLog,
     dataclass_parameters,
@@ -103,7 +104,8 @@ class CameraNode(Node):
         self.problems = ProblemLog(self)
         self.counts = {"published": 0, "source_gaps": 0, "connection_attempts": 0}
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
+        self._thread = GuardedThread(self, self._run, "camera")
+        self.workers = (self._thread,)
         self._thread.start()
         self.get_logger().info(f"camera source {self.settings.source} {self.settings.path}".strip())
 

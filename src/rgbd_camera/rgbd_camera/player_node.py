@@ -21,6 +21,7 @@ from rgbd_camera.playback import (
     set_header_stamp,
 )
 from rgbd_camera.ros_node import (
+    GuardedThread,
     NodeConfigError,
     dataclass_parameters,
     declare_parameters,
@@ -52,7 +53,8 @@ class PlayerNode(Node):
             self._clock_class = Clock
         self.published = dict.fromkeys(self.publishers_by_topic, 0)
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._play, name="playback", daemon=True)
+        self._thread = GuardedThread(self, self._play, "playback")
+        self.workers = (self._thread,)
         self._thread.start()
         listed = ", ".join(f"{t.name} ({t.count})" for t in self.playback.topics)
         self.get_logger().info(f"playing {self.settings.bag}: {listed}")

@@ -28,6 +28,7 @@ import signal
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -120,6 +121,8 @@ def run_node(
     finally:
         if node is not None:
             node.destroy_node()
+            if any(t.error is not None for t in getattr(node, "workers", ())):
+                code = 1
         rclpy.try_shutdown()
         for number, handler in previous.items():
             signal.signal(number, handler)
@@ -257,3 +260,26 @@ class InputOrder:
     def take(self, number: int, stamp_ns: int) -> None:
         """The input (number, stamp) was taken."""
         self.number, self.stamp_ns = number, stamp_ns
+
+
+class GuardedThread(threading.Thread):
+    """A node's worker thread (daemon). An exception in `work` is logged with its traceback
+    and stops the node (its context shut down, `error` set, and `run_node` exits with 1),
+    instead of a thread that dies silently while the node spins on (a player that never
+    ends, a bring-up waiting for it). Nodes list their workers in `self.workers`."""
+
+    def __init__(self, node: Node, work: Callable[[], None], name: str) -> None:
+        super().__init__(name=name, daemon=True)
+        self.node = node
+        self.work = work
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        """`work`, guarded."""
+        try:
+            self.work()
+        except Exception as err:  # any failure of the worker stops the node, said loudly
+            self.error = err
+            trace = "".join(traceback.format_exception(err)).rstrip()
+            self.node.get_logger().error(f"{self.name} thread failed, stopping: {trace}")
+            self.node.context.try_shutdown()
