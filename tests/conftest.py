@@ -7,6 +7,7 @@ the node processes it starts.
 
 from __future__ import annotations
 
+import fcntl
 import itertools
 import os
 import random
@@ -14,9 +15,11 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -37,16 +40,45 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 LOCAL_FASTDDS_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
 os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LOCAL_FASTDDS_PROFILE)
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
-# Domains 1..100 are safe with Fast DDS's default port mapping; each test gets
-# the run's domain plus an offset.
+# Domains 1..100 are safe with Fast DDS's default port mapping. Each test claims one
+# that no other test holds, of this run or of another run on this machine (a lock file
+# per domain), trying from the run's domain plus an offset.
 _BASE_DOMAIN = int(os.environ["ROS_DOMAIN_ID"])
 _domains = itertools.count()
+DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "rgbd-ros-domains"
+
+
+def claim_domain(start: int) -> tuple[int, int]:
+    """(domain, lock fd): the first domain from `start` on (over 1..100) whose lock file no
+    one holds, locked (flock, released when the fd is closed or the process ends)."""
+    DOMAIN_LOCKS.mkdir(exist_ok=True)
+    for k in range(100):
+        domain = 1 + (start + k) % 100
+        fd = os.open(DOMAIN_LOCKS / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            continue
+        return domain, fd
+    raise RuntimeError("all 100 ROS domains are held by running tests")
+
+
+@contextmanager
+def claimed_domain() -> Iterator[int]:
+    """A ROS domain held for the `with` block."""
+    domain, fd = claim_domain(_BASE_DOMAIN + next(_domains))
+    try:
+        yield domain
+    finally:
+        os.close(fd)
 
 
 @pytest.fixture
-def ros_domain_id() -> int:
+def ros_domain_id() -> Iterator[int]:
     """A ROS domain for this test alone."""
-    return 1 + (_BASE_DOMAIN + next(_domains)) % 100
+    with claimed_domain() as domain:
+        yield domain
 
 
 @pytest.fixture

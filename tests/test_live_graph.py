@@ -17,7 +17,7 @@ import sys
 import time
 
 import pytest
-from conftest import WORKSPACE, Server, ros_processes
+from conftest import WORKSPACE, Server, claimed_domain, installed_executable, ros_processes
 from rosbags.highlevel import AnyReader
 
 from biomech_pipeline.bringup import OUTPUT_TOPICS
@@ -51,13 +51,16 @@ def final_counts(output: str, node: str) -> dict[str, int]:
 
 @pytest.fixture(scope="module")
 def live_run(session, tmp_path_factory):
-    """One minute of the live graph; (bring-up output, recording, labelled frame number)."""
+    """One minute of the live graph: (exit code, bring-up output, recording, labelled frame
+    number, ROS domain)."""
+    with claimed_domain() as domain:
+        return one_minute(session, tmp_path_factory, domain)
+
+
+def one_minute(session, tmp_path_factory, domain):
+    """The live run of `live_run` on `domain`."""
     import os
-    import random
 
-    from conftest import installed_executable
-
-    domain = random.randint(1, 100)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_PYTHON_CHECK_FIELDS="1", PYTHONUNBUFFERED="1",
                FASTRTPS_DEFAULT_PROFILES_FILE=str(LOCAL_PROFILE))  # fmt: skip

@@ -76,12 +76,14 @@ def bringup(session, ros_env, *extra, timeout_s=240):
 def graph_run(session, tmp_path_factory):
     """One bring-up over the session, recording every output topic."""
     import os
-    import random
 
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_PYTHON_CHECK_FIELDS="1")  # fmt: skip
+    from conftest import claimed_domain
+
     record = tmp_path_factory.mktemp("graph_out") / "results"
-    result = bringup(session, env, "--record", str(record))
+    with claimed_domain() as domain:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                   ROS_PYTHON_CHECK_FIELDS="1")  # fmt: skip
+        result = bringup(session, env, "--record", str(record))
     return result, record
 
 

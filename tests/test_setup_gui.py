@@ -340,13 +340,23 @@ def test_only_the_pages_own_requests_are_served(session, serve, tmp_path):
         (base + "/api/save", "POST", save, {**good, **as_json, "Origin": "http://evil.example"},
          403, "evil.example"),
         (base + "/api/save", "POST", save, {**good, "Content-Type": "text/plain"}, 415, "json"),
-        (base + "/api/save", "POST", b"{" + b" " * (2 << 20) + b"}", {**good, **as_json}, 413,
-         "bytes"),
     ]  # fmt: skip
     for address, method, body, headers, expected, reason in refused:
         status, content = http(address, method, body, headers)
         assert status == expected and reason in content["error"], (headers, status, content)
         assert not out.exists()
+    # a body announced over the limit is refused before it is read
+    from http.client import HTTPConnection
+
+    connection = HTTPConnection(parts.hostname, parts.port, timeout=10)
+    connection.putrequest("POST", "/api/save")
+    for name, value in {**good, **as_json, "Content-Length": str(2 << 20)}.items():
+        connection.putheader(name, value)
+    connection.endheaders()
+    response = connection.getresponse()
+    assert response.status == 413 and "bytes" in json.loads(response.read())["error"]
+    connection.close()
+    assert not out.exists()
     status, _ = http(f"{base}/api/frame/{labels['frame_number']}.png?token={token}")
     assert status == 200  # images carry the token in the query
     status, content = http(base + "/api/save", "POST", save,
@@ -368,3 +378,49 @@ def test_user_strings_are_shown_as_text(session, browser, serve, tmp_path):
     assert page.locator("#area-list li").first.text_content().startswith(name + ":")
     assert page.locator("#area-list li img").count() == 0
     page.close()
+
+
+def test_live_frames_skip_what_is_no_frame(session, ros_context, ros_domain_id, monkeypatch):
+    """Bytes on the live topic that cannot be a frame are counted and skipped, and the frames
+    after them still arrive (before: a one-byte message raised in the subscription's thread,
+    which died, and the page showed its old frames from then on)."""
+    from conftest import spin_until
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import qos_profile_sensor_data
+    from rosbags.highlevel import AnyReader
+
+    from marker_tracker.setup_gui_node import LiveFrames
+    from rgbd_camera import conversions as conv
+    from rgbd_camera.typestore import rgbd_typestore
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain_id))
+    with AnyReader([session / "session"], default_typestore=rgbd_typestore()) as reader:
+        connections = [c for c in reader.connections if c.topic == "/camera/rgbd"]
+        raws = [bytes(raw) for _, _, raw in reader.messages(connections=connections)][:2]
+    node = Node("camera_double", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    kind = conv.RclpyBackend().message_class("rgbd_msgs/msg/RGBD")
+    publisher = node.create_publisher(kind, "/camera/rgbd", qos_profile_sensor_data)
+    live = LiveFrames("/camera/rgbd")
+    try:
+        assert spin_until(executor, lambda: publisher.get_subscription_count() > 0, 30.0)
+        numbers = [conv.rgbd_frame_number(raw) for raw in raws]
+
+        def round_trip(raw, held):  # best effort: again until it is there (DDS matching)
+            for _ in range(20):
+                publisher.publish(raw)
+                if spin_until(executor, lambda: live.numbers == held, 0.5):
+                    return True
+            return False
+
+        assert round_trip(raws[0], numbers[:1]), live.numbers
+        for garbage in (b"\x00", raws[0][:20]):
+            publisher.publish(garbage)
+        assert round_trip(raws[1], numbers), live.numbers
+        assert live.skipped == 2 and live.error is None
+    finally:
+        live.close()
+        executor.shutdown()
+        node.destroy_node()

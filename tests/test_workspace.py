@@ -208,6 +208,31 @@ def test_ros_traffic_stays_on_loopback_in_this_run():
     assert 0 < int(os.environ["ROS_DOMAIN_ID"]) <= 101
 
 
+def test_a_claimed_ros_domain_is_nobody_elses():
+    """A domain held by one test (or another run: the lock is per file, across processes)
+    is not handed out again until released."""
+    import subprocess
+    import sys
+
+    from conftest import TESTS_DIR, claim_domain
+
+    first, fd = claim_domain(42)
+    try:
+        second, other = claim_domain(first - 1)  # starts at `first`: must skip it
+        os.close(other)
+        assert second != first and 1 <= second <= 100
+        probe = ("import sys; sys.path.insert(0, sys.argv[1]); from conftest import claim_domain;"
+                 " print(claim_domain(int(sys.argv[2]))[0])")  # fmt: skip
+        another_run = subprocess.run([sys.executable, "-c", probe, str(TESTS_DIR), str(first - 1)],
+                                     capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert int(another_run.stdout) != first, another_run.stderr
+    finally:
+        os.close(fd)
+    again, fd = claim_domain(first - 1)
+    os.close(fd)
+    assert again == first
+
+
 LAUNCH_FILES = sorted(SRC.glob("*/launch/*.launch.py"))
 
 

@@ -4,7 +4,10 @@
 decoded only when the page asks for it), keeps the newest `keep` frames
 (their frame numbers read from the bytes), and
 offers the page the same interface as a bag (`numbers`, `frame(n)`,
-`close()`); `python -m marker_tracker.setup_gui --live` uses it.
+`close()`); `python -m marker_tracker.setup_gui --live` uses it. A message
+too short to hold a frame number is skipped and counted (`skipped`); if the
+subscription's thread fails all the same, the page is told why (`numbers`
+raises) instead of showing old frames as if the camera had stopped.
 """
 
 from __future__ import annotations
@@ -39,11 +42,25 @@ class LiveFrames:
                                        qos_profile_sensor_data, raw=True)  # fmt: skip
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self._node)
-        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
+        self.skipped = 0
+        self.error: BaseException | None = None
+        self._closing = False
+        self._thread = threading.Thread(target=self._spin, name="live-frames", daemon=True)
         self._thread.start()
 
+    def _spin(self) -> None:
+        try:
+            self._executor.spin()
+        except Exception as err:  # the page says it; nothing else would
+            if not self._closing:
+                self.error = err
+
     def _on_frame(self, raw: bytes) -> None:
-        number = conv.rgbd_frame_number(raw)
+        try:
+            number = conv.rgbd_frame_number(raw)
+        except conv.ConversionError:
+            self.skipped += 1
+            return
         with self._lock:
             self._raw[number] = raw
             while len(self._raw) > self._keep:
@@ -52,6 +69,10 @@ class LiveFrames:
     @property
     def numbers(self) -> list[int]:
         """Frame numbers held, oldest first (empty until the first frame arrives)."""
+        if self.error is not None:
+            from marker_tracker.setup_gui import SetupError
+
+            raise SetupError(f"live frames stopped: {self.error!r}")
         with self._lock:
             return list(self._raw)
 
@@ -65,6 +86,7 @@ class LiveFrames:
 
     def close(self) -> None:
         """Stop the subscription and the ROS context."""
+        self._closing = True
         self._executor.shutdown()
         self._thread.join(timeout=5.0)
         self._node.destroy_node()

@@ -333,9 +333,13 @@ def rgbd_frame_number(cdr: bytes) -> int:
     frame_id: uint32 length + bytes), then the uint64 frame number aligned to 8
     from the start of the data.
     """
+    if len(cdr) < 16:
+        raise ConversionError(f"{len(cdr)} bytes cannot be an rgbd_msgs/RGBD message")
     order = "little" if cdr[1] == 1 else "big"
     length = int.from_bytes(cdr[12:16], order)
     offset = -(-(12 + length) // 8) * 8  # data offset of the frame number
+    if len(cdr) < 12 + offset:
+        raise ConversionError(f"{len(cdr)} bytes end before the frame number (at {4 + offset})")
     return int.from_bytes(cdr[4 + offset : 12 + offset], order)
 
 

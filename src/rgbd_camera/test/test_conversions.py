@@ -267,6 +267,11 @@ def test_rgbd_frame_number_is_read_from_the_bytes(typestore, frame_id):
     frame = make_frame(np.random.default_rng(5), small, frame_id=frame_id)
     raw = bytes(typestore.serialize_cdr(conv.rgbd_to_msg(frame, backend), "rgbd_msgs/msg/RGBD"))
     assert conv.rgbd_frame_number(raw) == frame.frame_number == 2**40 + 3
+    # bytes that end before the frame number are no frame (before: a number made up of
+    # whatever was there, or an IndexError)
+    for short in (raw[:1], raw[:15], raw[: 8 + len(frame_id) + 16]):
+        with pytest.raises(conv.ConversionError, match="bytes"):
+            conv.rgbd_frame_number(short)
 
 
 def test_color_bgr_reorders_rgb_frames_only():
