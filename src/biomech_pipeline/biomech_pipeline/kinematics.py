@@ -149,9 +149,13 @@ class MarkerIK:
         return self._kalman is not None
 
     def reset(self) -> None:
-        """Start again from a least-squares fit on the next frame."""
+        """Start again from a least-squares fit on the next frame (the residual baseline and
+        the trusted pose forgotten too; the counters kept)."""
         self._kalman = None
         self._last_frame = None
+        self._diverging = 0
+        self._baseline_m = None
+        self._trusted_q = None
 
     def fit_least_squares(
         self,
