@@ -198,8 +198,9 @@ def make_sandbox(world: dict[str, Path], folder: Path) -> Path:
 
 def prepared(text: str, world: dict[str, Path]) -> str:
     """The command as run (see the module docstring for the only changes)."""
-    text = re.sub(r"^source env\.sh\b", f"source {WORKSPACE}/env.sh", text)
+    # the README's /tmp outputs first: the workspace itself may live under /tmp (a CI clone)
     text = re.sub(r"(?<=[\s=])/tmp/", "tmp/", text)
+    text = re.sub(r"^source env\.sh\b", f"source {WORKSPACE}/env.sh", text)
     start_ns = json.loads((world["session"] / "session.json").read_text())["start_ns"]
     text = text.replace("START_NS", str(start_ns))
     if text.startswith("python -m biomech_pipeline.simulate"):
