@@ -4,11 +4,13 @@
 on the real 100 Hz trial with the default model through
 tests/data/markers_analogs_default_mapping.yaml, EMG-informed with MVCs from
 the trial itself: unscaled and scaled (`biomech_pipeline.scale` on the same
-trial), with 34 muscles and the 31-muscle variant. Prints, per variant, the
-ranges over the runs of the per-stage median and p95 (ms), of the offline
-throughput (frames / s of the whole analysis, reading and writing included;
-model loading excluded) and the IK's counters: marker residual, restarts,
-frames with a joint-angle step above 10 deg and the largest step.
+trial with tests/data/markers_analogs_scaling.yaml: factors and marker
+placement on the first 30 frames), with 34 muscles and the 31-muscle
+variant. Prints, per variant, the ranges over the runs of the per-stage
+median and p95 (ms), of the offline throughput (frames / s of the whole
+analysis, reading and writing included; model loading excluded) and the
+IK's counters: marker residual, restarts, frames with a joint-angle step
+above 10 deg and the largest step.
 
 Usage (environment sourced): python benchmarks/bench_real_trial.py [--runs 5]
 """
@@ -36,6 +38,8 @@ from biomech_pipeline.scale import scale_mapping
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
 TRIAL = DATA / "markers_analogs.c3d"
 MAPPING = DATA / "markers_analogs_default_mapping.yaml"
+SCALING = DATA / "markers_analogs_scaling.yaml"
+STATIC_FRAMES = "0:30"
 STAGES = ("smoothing", "ik", "id", "so", "ik+id+so")
 
 
@@ -101,8 +105,8 @@ def main() -> None:
                                     "excluded_muscles": list(EXCLUDED_FOR_31_MUSCLES)}  # fmt: skip
         mapping_31 = work / "mapping_31.yaml"
         mapping_31.write_text(yaml.safe_dump(content), encoding="utf-8")
-        scale_mapping(TRIAL, MAPPING, work / "scaled", None, "/markers")
-        scale_mapping(TRIAL, mapping_31, work / "scaled_31", None, "/markers")
+        for mapping, folder in ((MAPPING, "scaled"), (mapping_31, "scaled_31")):
+            scale_mapping(TRIAL, mapping, work / folder, SCALING, static_frames=STATIC_FRAMES)
         variants = {
             "unscaled, 34 muscles": MAPPING,
             "unscaled, 31 muscles": mapping_31,

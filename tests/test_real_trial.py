@@ -27,6 +27,7 @@ from rgbd_camera.typestore import rgbd_typestore
 
 TRIAL = TESTS_DIR / "data" / "markers_analogs.c3d"
 MAPPING = TESTS_DIR / "data" / "markers_analogs_default_mapping.yaml"
+SCALING = TESTS_DIR / "data" / "markers_analogs_scaling.yaml"
 FRAMES = 580
 STATUS_SOLVED = 0  # rgbd_msgs/MuscleForces
 
@@ -38,15 +39,41 @@ def table(path):
     return rows[0], np.array(rows[1:], dtype=float)
 
 
-@pytest.fixture(scope="module")
-def unscaled(tmp_path_factory):
-    out = tmp_path_factory.mktemp("real_trial") / "unscaled"
-    result = subprocess.run([sys.executable, "-m", "biomech_pipeline.analyze", str(TRIAL),
-                             "--mapping", str(MAPPING), "--mvc-c3d", str(TRIAL), "--out",
-                             str(out), "--quiet"], capture_output=True, text=True,
+def run(module: str, *args) -> subprocess.CompletedProcess:
+    """`python -m biomech_pipeline.MODULE ARGS`, which must succeed."""
+    result = subprocess.run([sys.executable, "-m", f"biomech_pipeline.{module}",
+                             *map(str, args)], capture_output=True, text=True,
                             timeout=300)  # fmt: skip
     assert result.returncode == 0, result.stderr
+    return result
+
+
+def analyzed(out, mapping):
+    result = run("analyze", TRIAL, "--mapping", mapping, "--mvc-c3d", TRIAL, "--out", out,
+                 "--quiet")  # fmt: skip
     return out, result.stdout
+
+
+@pytest.fixture(scope="module")
+def unscaled(tmp_path_factory):
+    return analyzed(tmp_path_factory.mktemp("real_trial") / "unscaled", MAPPING)
+
+
+@pytest.fixture(scope="module")
+def scaled(tmp_path_factory):
+    """Scaled on the trial itself: factors from every frame, markers placed on the first 30
+    (the subject nearly still: every marker within 2 cm of its mean)."""
+    folder = tmp_path_factory.mktemp("real_trial_scaled")
+    run("scale", TRIAL, "--mapping", MAPPING, "--scaling", SCALING, "--static-frames", "0:30",
+        "--out", folder / "scale")  # fmt: skip
+    return analyzed(folder / "analysis", folder / "scale" / "mapping.yaml")
+
+
+def steps_deg(out):
+    """Largest rotational step between consecutive frames, per frame (deg)."""
+    header, q = table(out / "q.csv")
+    rotation = [i for i, name in enumerate(header) if "_Rot" in name]
+    return np.degrees(np.abs(np.diff(q[:, rotation], axis=0))).max(axis=1)
 
 
 def test_every_frame_is_solved_emg_informed(unscaled):
@@ -62,9 +89,7 @@ def test_the_angles_are_continuous(unscaled):
     by the radial styloid alone (the ulnar styloid missing for 20 frames: pronation drifts
     to 180 deg, then moves back when the ulnar styloid blinks in): at most 5, target 0."""
     out, _ = unscaled
-    header, q = table(out / "q.csv")
-    rotation = [i for i, name in enumerate(header) if "_Rot" in name]
-    steps = np.degrees(np.abs(np.diff(q[:, rotation], axis=0))).max(axis=1)
+    steps = steps_deg(out)
     assert steps.max() < 90.0, steps.max()
     assert (steps > 10.0).sum() <= 5, np.flatnonzero(steps > 10.0)
     timing = json.loads((out / "timing.json").read_text(encoding="utf-8"))
@@ -86,8 +111,23 @@ def test_the_model_mismatch_is_reported(unscaled):
     assert ik[:, header.index("markers_used")].max() == 13
 
 
-def test_the_optimization_is_solved_with_activations_in_range(unscaled):
-    out, _ = unscaled
+def test_the_scaled_model_fits_the_subject_better(unscaled, scaled):
+    """Scaling and marker placement on the trial: the residual the IK reaches at least 30 %
+    below the unscaled model's (issue target); angles as continuous; no restart."""
+    residuals = []
+    for out, _ in (unscaled, scaled):
+        header, ik = table(out / "ik.csv")
+        residuals.append(np.median(ik[:, header.index("residual_m")]))
+    assert residuals[1] < 0.7 * residuals[0], residuals
+    steps = steps_deg(scaled[0])
+    assert steps.max() < 90.0 and (steps > 10.0).sum() <= 5, np.flatnonzero(steps > 10.0)
+    timing = json.loads((scaled[0] / "timing.json").read_text(encoding="utf-8"))
+    assert timing["ik"]["restarts"] == 0 and timing["frames_processed"] == FRAMES
+
+
+@pytest.mark.parametrize("run_name", ["unscaled", "scaled"])
+def test_the_optimization_is_solved_with_activations_in_range(run_name, request):
+    out, _ = request.getfixturevalue(run_name)
     _, activation = table(out / "activation.csv")
     values = activation[:, 3:]
     assert np.isfinite(values).all() and values.min() >= 0.0 and values.max() <= 1.0

@@ -1,6 +1,7 @@
-"""Scale the default model to a subject from a static trial; write a scaled mapping.
+"""Scale a mapping's model (the default or any bioMod / .osim) from a static trial.
 
     python -m biomech_pipeline.scale TRIAL --mapping YAML --out DIR
+        [--scaling CONFIG.yaml] [--static-frames START:STOP] [--distance A-B=M ...]
         [--c7-manubrium M] [--markers-topic /markers] [--quiet]
 
 TRIAL: a C3D (optoelectronic markers) or a rosbag2 folder with `/markers`
@@ -8,13 +9,18 @@ TRIAL: a C3D (optoelectronic markers) or a rosbag2 folder with `/markers`
 trial; only DETECTED markers count). The mapping's `markers` section says
 which of the trial's markers are used, so the same trial scales a minimal
 (the 13 RGBD markers) or a redundant model (every reference marker, with
-`technical_reference_markers: true`). --c7-manubrium: the caliper's
-C7 - manubrium distance (m) when the trial has no C7 marker.
+`technical_reference_markers: true`). --scaling: the scaling configuration
+(which marker pairs measure which factor, which segment axes it scales, the
+mass rule, marker placement; see `biomech_pipeline.scaling`); default: the
+default model's own, required for any other model. --static-frames: the
+frames where the subject holds still, for marker placement (default: all).
+--distance: a caliper distance (m) for a pair the trial lacks;
+--c7-manubrium M is `--distance C7-ster=M`.
 
-Writes DIR/mapping.yaml (the input mapping with `model_options.scales`, to
-run the biomech node or `analyze` with), DIR/model.bioMod (the scaled
-model, for other tools) and DIR/scaling.json (factors, which segments were
-measured, every pair ratio). See `biomech_pipeline.scaling` for the method.
+Writes DIR/model.bioMod (the scaled model), DIR/mapping.yaml (the input
+mapping on that model, for the biomech node or `analyze`) and
+DIR/scaling.json (factors, measured or not, every pair's distances, the
+per-axis segment scales, the placement).
 """
 
 from __future__ import annotations
@@ -22,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +35,19 @@ import yaml
 
 from biomech_pipeline.analyze import SessionError, open_session
 from biomech_pipeline.mapping import MappingError, SessionMapping
+from biomech_pipeline.model import BiomechModel, ModelError
 from biomech_pipeline.model_builder import ModelBuildError
-from biomech_pipeline.scaling import ScalingError, ScalingResult, scale_default_model
+from biomech_pipeline.scaling import (
+    FactorResult,
+    Placement,
+    ScalingConfig,
+    ScalingError,
+    place_markers,
+    read_model,
+    scale_model,
+    solve_factors,
+    write_model,
+)
 
 
 def trial_markers(path: Path, mapping: SessionMapping, topic: str = "/markers") -> np.ndarray:
@@ -43,56 +59,108 @@ def trial_markers(path: Path, mapping: SessionMapping, topic: str = "/markers") 
     return markers
 
 
+def frame_range(text: str | None, n_frames: int) -> slice:
+    """START:STOP (either may be empty) as a slice of the trial's frames."""
+    if not text:
+        return slice(None)
+    try:
+        start, stop = (int(v) if v else None for v in text.split(":"))
+    except ValueError as err:
+        raise ScalingError(f"--static-frames {text!r}; expected START:STOP") from err
+    chosen = range(n_frames)[slice(start, stop)]
+    if len(chosen) == 0:
+        raise ScalingError(f"--static-frames {text} selects no frame of {n_frames}")
+    return slice(start, stop)
+
+
 def scale_mapping(
     trial: Path,
     mapping_path: Path,
     out: Path,
-    c7_manubrium_m: float | None = None,
+    scaling_path: Path | None = None,
+    distances_m: dict[tuple[str, str], float] | None = None,
+    static_frames: str | None = None,
     topic: str = "/markers",
-) -> ScalingResult:
-    """Scale the default model of a mapping from a trial and write DIR's three files."""
+) -> tuple[FactorResult, Placement | None]:
+    """Scale the model of a mapping from a trial and write DIR's three files."""
     mapping = SessionMapping.load(mapping_path)
     content = yaml.safe_load(mapping_path.read_text(encoding="utf-8"))
-    if content.get("model", "default") != "default":
-        raise MappingError(
-            f"{mapping_path} uses the model {content['model']!r}: only the default model is"
-            " scaled here (scale a user bioMod with its own tools, e.g. biobuddy)"
+    if scaling_path is None and content.get("model", "default") != "default":
+        raise ScalingError(
+            f"{mapping_path} uses the model {content['model']!r}: give its scaling configuration"
+            " with --scaling (biomech_pipeline/default_scaling.yaml is an example)"
         )
+    config = ScalingConfig.load(scaling_path)
+    for pair, distance in (distances_m or {}).items():
+        config = config.with_distance(pair, distance)
     markers = trial_markers(trial, mapping, topic)
     names = list(mapping.model.names.technical_markers)
-    result = scale_default_model(markers, names, mapping.model_options, c7_manubrium_m)
+    generic = read_model(mapping.model.path)
+    factors = solve_factors(config, generic, markers, names)
+    scaled = scale_model(generic, config, factors)
     out.mkdir(parents=True, exist_ok=True)
-    content["model_options"] = {**(content.get("model_options") or {}),
-                                "scales": asdict(result.scales)}  # fmt: skip
-    (out / "mapping.yaml").write_text(yaml.safe_dump(content, sort_keys=False), encoding="utf-8")
-    (out / "model.bioMod").write_text(
-        result.build().path.read_text(encoding="utf-8"), encoding="utf-8"
-    )
+    model_path = out / "model.bioMod"
+    write_model(scaled, model_path)
+    placement = None
+    if config.place_markers:
+        static = markers[frame_range(static_frames, len(markers))]
+        placement = place_markers(scaled, BiomechModel.load(model_path), static, names,
+                                  config.static_pose_rad)  # fmt: skip
+        write_model(scaled, model_path)
+    BiomechModel.load(model_path).require_affine_muscles()
+    options = dict(content.get("model_options") or {})
+    options.pop("scales", None)
+    content = {**content, "model": model_path.name, "model_options": options}
+    if not options:
+        content.pop("model_options")
+    header = f"# {mapping_path.name} on the model scaled by biomech_pipeline.scale ({trial.name})\n"
+    (out / "mapping.yaml").write_text(header + yaml.safe_dump(content, sort_keys=False),
+                                      encoding="utf-8")  # fmt: skip
     record = {
         "trial": str(trial),
         "mapping": str(mapping_path),
+        "configuration": str(config.source),
         "frames": int(markers.shape[0]),
         "markers": names,
-        "caliper_c7_manubrium_m": c7_manubrium_m,
-        "scales": asdict(result.scales),
-        "measured": result.measured,
-        "pair_ratios": {
-            segment: {f"{a}-{b}": r for (a, b), r in pairs.items()}
-            for segment, pairs in result.pair_ratios.items()
+        "scales": factors.factors,
+        "measured": factors.measured,
+        "pairs": factors.pairs,
+        "segment_scales": factors.segment_scales,
+        "mass_kg": float(BiomechModel.load(model_path).biorbd.mass()),
+        "placement": None if placement is None else {
+            "static_frames": static_frames or ":",
+            "q": dict(zip(mapping.model.names.dofs, placement.q.tolist(), strict=True)),
+            "residual_before_mm": placement.residual_m * 1e3,
+            "moved_mm": {k: v * 1e3 for k, v in placement.moved_m.items()},
+            "static_motion_mm": placement.static_motion_m * 1e3,
         },
-    }
+    }  # fmt: skip
     (out / "scaling.json").write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
-    return result
+    return factors, placement
 
 
-def table(result: ScalingResult) -> str:
-    """Factors per segment, and the pairs behind each (or the segment it took it from)."""
-    lines = [f"  {'segment':13s} {'factor':>7s}  from"]
-    for segment, value in asdict(result.scales).items():
-        pairs = result.pair_ratios.get(segment, {})
-        source = ", ".join(f"{a}-{b}" for a, b in pairs) if pairs else "not measured"
-        lines.append(f"  {segment:13s} {value:7.3f}  {source}")
+def table(result: FactorResult, placement: Placement | None = None) -> str:
+    """Factors, the pairs behind each (or that it was not measured), and the placement."""
+    lines = [f"  {'factor':13s} {'value':>7s}  from"]
+    for name, value in result.factors.items():
+        pairs = result.pairs.get(name, {})
+        source = ", ".join(pairs) if result.measured[name] else "not measured"
+        lines.append(f"  {name:13s} {value:7.3f}  {source}")
+    if placement is not None:
+        worst = max(placement.moved_m.items(), key=lambda item: item[1])
+        lines.append(f"  markers placed on the static pose: {len(placement.moved_m)} moved,"
+                     f" {placement.residual_m * 1e3:.1f} mm RMS before, largest {worst[0]}"
+                     f" {worst[1] * 1e3:.1f} mm")  # fmt: skip
     return "\n".join(lines)
+
+
+def _distance(text: str) -> tuple[tuple[str, str], float]:
+    try:
+        pair, value = text.split("=")
+        a, b = pair.split("-")
+        return (a, b), float(value)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected A-B=METRES") from err
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,19 +169,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("trial", type=Path, help="static trial: C3D file or rosbag2 folder")
     parser.add_argument("--mapping", type=Path, required=True, help="mapping YAML to scale")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--scaling", type=Path, default=None, help="scaling configuration YAML")
+    parser.add_argument("--static-frames", default=None, help="START:STOP frames for placement")
+    parser.add_argument("--distance", type=_distance, action="append", default=[],
+                        help="caliper distance of a marker pair, A-B=METRES")  # fmt: skip
     parser.add_argument("--c7-manubrium", type=float, default=None, help="caliper distance (m)")
     parser.add_argument("--markers-topic", default="/markers")
     parser.add_argument("--quiet", action="store_true", help="no factor table")
     args = parser.parse_args(argv)
+    distances = dict(args.distance)
+    if args.c7_manubrium is not None:
+        distances[("C7", "ster")] = args.c7_manubrium
     try:
-        result = scale_mapping(
-            args.trial, args.mapping, args.out, args.c7_manubrium, args.markers_topic
-        )
-    except (ScalingError, SessionError, MappingError, ModelBuildError, OSError) as err:
+        result, placement = scale_mapping(args.trial, args.mapping, args.out, args.scaling,
+                                          distances, args.static_frames,
+                                          args.markers_topic)  # fmt: skip
+    except (ScalingError, SessionError, MappingError, ModelError, ModelBuildError,
+            OSError) as err:  # fmt: skip
         print(f"scale: {err}", file=sys.stderr)
         return 2
     if not args.quiet:
-        print(table(result))
+        print(table(result, placement))
     print(f"scale: scaled mapping in {args.out / 'mapping.yaml'}")
     return 0
 

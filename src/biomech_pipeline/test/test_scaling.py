@@ -1,4 +1,7 @@
-"""Segment-wise scaling recovers known factors from a synthetic static trial."""
+"""The default model's scaling configuration recovers known factors from a synthetic static
+trial, and scales the model exactly as the model generator does with those factors."""
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -6,7 +9,14 @@ import pytest
 from biomech_pipeline import model_data as data
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.model_builder import ModelBuildError, ModelOptions, SegmentScales
-from biomech_pipeline.scaling import ScalingError, scale_default_model
+from biomech_pipeline.scaling import (
+    ScalingConfig,
+    ScalingError,
+    read_model,
+    scale_model,
+    solve_factors,
+    write_model,
+)
 from biomech_pipeline.simulate import write_points_c3d
 
 TRUE = SegmentScales(
@@ -14,6 +24,24 @@ TRUE = SegmentScales(
 )  # fmt: skip (paper Table 1 magnitudes)
 SUBJECT = ModelOptions(height_m=1.72, mass_kg=65.0, muscles=False)
 REFERENCE_ONLY = {m.name for m in data.REFERENCE_MARKERS} | {"hand_grip"}
+
+
+def scale_default_model(markers, names, options, caliper=None):
+    """Factors of the default model (default configuration) for a trial."""
+    config = ScalingConfig.load()
+    if caliper is not None:
+        config = config.with_distance(("C7", "ster"), caliper)
+    generic = BiomechModel.default(replace(options, reference_markers=True))
+    return solve_factors(config, read_model(generic.path), markers, names)
+
+
+def scaled_default_model(markers, names, options, tmp_path):
+    """The default model scaled for a trial, written and loaded."""
+    config = ScalingConfig.load()
+    generic = read_model(BiomechModel.default(options).path)
+    scaled = scale_model(generic, config, solve_factors(config, generic, markers, names))
+    write_model(scaled, tmp_path / "scaled.bioMod")
+    return BiomechModel.load(tmp_path / "scaled.bioMod")
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +59,7 @@ def test_all_factors_are_recovered_with_reference_markers(static_trial):
     _, markers, names = static_trial
     result = scale_default_model(markers, names, SUBJECT)
     for field, value in TRUE.__dict__.items():
-        assert getattr(result.scales, field) == pytest.approx(value, rel=0.01), field
+        assert result.factors[field] == pytest.approx(value, rel=0.01), field
 
 
 def test_rgbd_marker_set_with_caliper(static_trial):
@@ -42,11 +70,12 @@ def test_rgbd_marker_set_with_caliper(static_trial):
     positions = dict(zip(names, subject.markers(q), strict=True))
     caliper = float(np.linalg.norm(positions["C7"] - positions["ster"]))
     result = scale_default_model(markers[:, keep], [names[i] for i in keep], SUBJECT, caliper)
-    assert result.scales.thorax_depth == pytest.approx(TRUE.thorax_depth, rel=0.01)
-    assert result.scales.humerus == pytest.approx(TRUE.humerus, rel=0.01)
+    assert result.factors["thorax_depth"] == pytest.approx(TRUE.thorax_depth, rel=0.01)
+    assert result.factors["humerus"] == pytest.approx(TRUE.humerus, rel=0.01)
     # no scapula landmark pair in the RGBD set: the clavicle's factor, flagged
     assert not result.measured["scapula"] and result.measured["clavicle"]
-    assert result.scales.scapula == result.scales.clavicle == pytest.approx(TRUE.clavicle, rel=0.01)
+    assert result.factors["scapula"] == result.factors["clavicle"]
+    assert result.factors["clavicle"] == pytest.approx(TRUE.clavicle, rel=0.01)
 
 
 def test_a_moving_trial_in_another_frame_gives_the_same_factors():
@@ -64,19 +93,17 @@ def test_a_moving_trial_in_another_frame_gives_the_same_factors():
     moving = np.array([subject.markers(q) @ rotation.T + [0.4, -1.2, 0.9] for q in poses])
     moving[::7, names.index("epic_l")] = np.nan  # occasional gaps
     result = scale_default_model(moving, names, SUBJECT)
-    for field, value in TRUE.__dict__.items():
-        # the clavicle pair starts at clavsc, a thorax marker: its ratio mixes in the thorax
-        # factor by < 0.1 %; the other pairs lie within one segment
-        tolerance = 1e-3 if field == "clavicle" else 1e-5  # bioMod: 6 significant digits
-        assert getattr(result.scales, field) == pytest.approx(value, rel=tolerance), field
+    for field, value in TRUE.__dict__.items():  # every pair solved with the chain it spans
+        assert result.factors[field] == pytest.approx(value, rel=1e-5), field
 
 
-def test_scaled_model_fits_the_trial_and_keeps_segment_masses(static_trial):
+def test_scaled_model_fits_the_trial_and_keeps_segment_masses(static_trial, tmp_path):
     subject, markers, names = static_trial
-    scaled = scale_default_model(markers, names, SUBJECT).build()
+    scaled = scaled_default_model(markers, names, SUBJECT, tmp_path)
     q = np.zeros(10)
     q[8] = 0.3
-    fit = np.linalg.norm(scaled.markers(q) - subject.markers(q), axis=1).max()
+    ours = dict(zip(scaled.names.markers, scaled.markers(q), strict=True))  # biobuddy's order
+    fit = max(np.linalg.norm(ours[n] - p) for n, p in zip(names, subject.markers(q), strict=True))
     generic = np.linalg.norm(BiomechModel.default(SUBJECT).markers(q) - subject.markers(q),
                              axis=1).max()  # fmt: skip
     assert fit < 0.004 < generic
@@ -87,18 +114,62 @@ def test_scaled_model_fits_the_trial_and_keeps_segment_masses(static_trial):
     assert scaled.biorbd.mass() < 0.3 * 65.0
 
 
+def test_the_default_configuration_scales_as_the_generator_does(tmp_path):
+    """The generic scaling of the generated default model with given factors is the model
+    the generator builds with them: every marker and every musculotendon length at any
+    pose (the generator writes muscle points to 0.1 mm); the fibre and tendon slack lengths
+    follow the musculotendon length at q = 0 (written to 0.1 mm by biobuddy)."""
+    options = ModelOptions(height_m=1.72, mass_kg=65.0, thorax="free")
+    regenerated = BiomechModel.default(replace(options, scales=TRUE))
+    generic_model = BiomechModel.default(options)
+    config = ScalingConfig.load()
+    generic = read_model(generic_model.path)
+    subject_markers = regenerated.markers(np.zeros(16))[None]
+    factors = solve_factors(config, generic, subject_markers, list(regenerated.names.markers))
+    write_model(scale_model(generic, config, factors), tmp_path / "scaled.bioMod")
+    scaled = BiomechModel.load(tmp_path / "scaled.bioMod")
+    b, r, g = scaled.biorbd, regenerated.biorbd, generic_model.biorbd
+    rng = np.random.default_rng(2)
+    for q in [np.zeros(16), *rng.uniform(-0.5, 0.5, (3, 16))]:
+        ours = dict(zip(scaled.names.markers, scaled.markers(q), strict=True))
+        for name, position in zip(regenerated.names.markers, regenerated.markers(q), strict=True):
+            np.testing.assert_allclose(ours[name], position, atol=1e-5, err_msg=name)  # 6 digits
+        for model in (b, r):
+            model.updateMuscles(q, True)
+        assert scaled.names.muscles == regenerated.names.muscles
+        for i in range(b.nbMuscles()):
+            assert b.muscle(i).musculoTendonLength(b, q, False) == pytest.approx(
+                r.muscle(i).musculoTendonLength(r, q, False), abs=3e-4)  # fmt: skip
+    zero = np.zeros(16)
+    g.updateMuscles(zero, True)
+    b.updateMuscles(zero, True)
+    for i in range(b.nbMuscles()):
+        ratio = b.muscle(i).musculoTendonLength(b, zero, False) / g.muscle(i).musculoTendonLength(
+            g, zero, False)  # fmt: skip
+        generic_fibre = g.muscle(i).characteristics().optimalLength()
+        assert b.muscle(i).characteristics().optimalLength() == pytest.approx(
+            generic_fibre * ratio, abs=1e-4)  # fmt: skip
+
+
 def test_errors():
     with pytest.raises(ScalingError, match=r"expected \(n_frames, 2, 3\)"):
         scale_default_model(np.zeros((5, 3, 3)), ["a", "b"], SUBJECT)
     with pytest.raises(ScalingError, match="no marker pair"):
         scale_default_model(np.zeros((5, 2, 3)), ["a", "b"], SUBJECT)
+    with pytest.raises(ScalingError, match=r"mass\.total_kg needs mass\.rule volume"):
+        config = ScalingConfig.from_dict({"factors": {"t": {"pairs": [["xiph", "ster"]],
+                                                            "scales": {"thorax": "xyz"}}},
+                                          "mass": {"total_kg": 30.0}})  # fmt: skip
+        generic = read_model(BiomechModel.default(SUBJECT).path)
+        trial = np.array([[[0, 0, 0], [0, 0, 0.2]]] * 2)
+        scale_model(generic, config, solve_factors(config, generic, trial, ["xiph", "ster"]))
     with pytest.raises(ModelBuildError, match="scale factor humerus = 3"):
         SegmentScales(humerus=3)
 
 
 def test_scale_tool_writes_a_mapping_the_pipeline_loads(static_trial, tmp_path, capsys):
     """`python -m biomech_pipeline.scale` on a C3D with the redundant marker set: the written
-    mapping builds the scaled model, model.bioMod loads, scaling.json records the factors."""
+    mapping runs on the written model.bioMod, scaling.json records the factors."""
     import json
 
     import yaml
@@ -121,21 +192,25 @@ def test_scale_tool_writes_a_mapping_the_pipeline_loads(static_trial, tmp_path, 
     assert code == 0
     assert "scapula" in capsys.readouterr().out
     scaled = SessionMapping.load(out / "mapping.yaml")
-    for field, value in TRUE.__dict__.items():
-        assert getattr(scaled.model_options.scales, field) == pytest.approx(value, rel=0.01)
+    assert scaled.model.path == out / "model.bioMod"
     record = json.loads((out / "scaling.json").read_text(encoding="utf-8"))
+    for field, value in TRUE.__dict__.items():
+        assert record["scales"][field] == pytest.approx(value, rel=0.01)
     assert record["frames"] == markers.shape[0] and all(record["measured"].values())
-    from_file = BiomechModel.load(out / "model.bioMod")
+    truth = BiomechModel.default(replace(SUBJECT, scales=TRUE, technical_reference_markers=True))
     q = np.zeros(10)
-    np.testing.assert_allclose(from_file.markers(q), scaled.model.markers(q), atol=1e-9)
+    ours = dict(zip(scaled.model.names.markers, scaled.model.markers(q), strict=True))
+    for name, position in zip(truth.names.markers, truth.markers(q), strict=True):
+        np.testing.assert_allclose(ours[name], position, atol=0.002)
+    from_file = scaled.model
 
-    mapping["model"] = "other.bioMod"  # a user model is not scaled by this tool
+    mapping["model"] = "other.bioMod"  # a user model needs its scaling configuration
     (tmp_path / "user.yaml").write_text(yaml.safe_dump(mapping), encoding="utf-8")
     (tmp_path / "other.bioMod").write_text(from_file.path.read_text(encoding="utf-8"),
                                            encoding="utf-8")  # fmt: skip
     assert scale.main([str(tmp_path / "static.c3d"), "--mapping", str(tmp_path / "user.yaml"),
                        "--out", str(tmp_path / "x")]) == 2  # fmt: skip
-    assert "only the default model" in capsys.readouterr().err
+    assert "give its scaling configuration with --scaling" in capsys.readouterr().err
     missing = [str(tmp_path / "missing.c3d"), "--mapping", str(tmp_path / "mapping.yaml")]
     assert scale.main([*missing, "--out", str(tmp_path / "y")]) == 2
     assert "does not exist" in capsys.readouterr().err
