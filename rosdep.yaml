@@ -16,6 +16,13 @@ python3-biorbd-pip:
   ubuntu:
     pip:
       packages: [biorbd]
+python3-biobuddy-pip:
+  debian:
+    pip:
+      packages: [biobuddy]
+  ubuntu:
+    pip:
+      packages: [biobuddy]
 python3-daqp-pip:
   debian:
     pip:

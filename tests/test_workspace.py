@@ -51,6 +51,7 @@ MODULE_KEYS = {
     "tqdm": "python3-tqdm",
     "rosbags": "python3-rosbags-pip",
     "biorbd": "python3-biorbd-pip",
+    "biobuddy": "python3-biobuddy-pip",
     "daqp": "python3-daqp-pip",
     "osqp": "python3-osqp-pip",
     "ezc3d": "python3-ezc3d-pip",

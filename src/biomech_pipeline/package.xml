@@ -24,6 +24,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-biorbd-pip</exec_depend>
+  <exec_depend>python3-biobuddy-pip</exec_depend>
   <exec_depend>python3-daqp-pip</exec_depend>
   <exec_depend>python3-osqp-pip</exec_depend>
 
