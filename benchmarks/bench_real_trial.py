@@ -10,7 +10,7 @@ variant. Prints, per variant, the ranges over the runs of the per-stage
 median and p95 (ms), of the offline throughput (frames / s of the whole
 analysis, reading and writing included; model loading excluded) and the
 IK's counters: marker residual, restarts, frames with a joint-angle step
-above 10 deg and the largest step.
+above 10 deg, the largest step and the DoF-frames outside the joint ranges.
 
 Usage (environment sourced): python benchmarks/bench_real_trial.py [--runs 5]
 """
@@ -82,7 +82,8 @@ def run(mapping_path: Path, work: Path, label: str, runs: int) -> None:
         steps = steps_deg(out)
         values.update(residual_mm=timing["ik"]["residual_median_mm"],
                       restarts=timing["ik"]["restarts"], steps_over_10deg=(steps > 10).sum(),
-                      largest_step_deg=steps.max())  # fmt: skip
+                      largest_step_deg=steps.max(),
+                      outside_ranges=timing["ik"]["outside_range_frames"])  # fmt: skip
         for key, value in values.items():
             per_run.setdefault(key, []).append(float(value))
     print(f"{label}: {mapping.model.nq} DoF, {mapping.model.n_muscles} muscles,"

@@ -85,13 +85,14 @@ def test_every_frame_is_solved_emg_informed(unscaled):
 
 def test_the_angles_are_continuous(unscaled):
     """No step of a turn (before: 360 deg steps at restarts) and no restart at all: the
-    markers move smoothly. Frames with a step above 10 deg remain where pronation is seen
-    by the radial styloid alone (the ulnar styloid missing for 20 frames: pronation drifts
-    to 180 deg, then moves back when the ulnar styloid blinks in): at most 5, target 0."""
+    markers move smoothly. Where the forearm's two ulna markers are missing (frames
+    137-168) the radial styloid alone cannot tell pronation from elbow flexion: pronation
+    is held (before: it drifted to 180 deg and stepped back by 70 deg); its refit when
+    they return steps by ~11 deg: at most 1 such frame, none above 30 deg (target 0)."""
     out, _ = unscaled
     steps = steps_deg(out)
-    assert steps.max() < 90.0, steps.max()
-    assert (steps > 10.0).sum() <= 5, np.flatnonzero(steps > 10.0)
+    assert steps.max() < 30.0, steps.max()
+    assert (steps > 10.0).sum() <= 1, np.flatnonzero(steps > 10.0)
     timing = json.loads((out / "timing.json").read_text(encoding="utf-8"))
     assert timing["ik"]["restarts"] == 0
 
@@ -113,16 +114,41 @@ def test_the_model_mismatch_is_reported(unscaled):
 
 def test_the_scaled_model_fits_the_subject_better(unscaled, scaled):
     """Scaling and marker placement on the trial: the residual the IK reaches at least 30 %
-    below the unscaled model's (issue target); angles as continuous; no restart."""
+    below the unscaled model's (issue target; measured 43 -> 11 mm); angles continuous (at
+    most 3 steps above 10 deg, at the ulna markers' return); no restart."""
     residuals = []
     for out, _ in (unscaled, scaled):
         header, ik = table(out / "ik.csv")
         residuals.append(np.median(ik[:, header.index("residual_m")]))
     assert residuals[1] < 0.7 * residuals[0], residuals
     steps = steps_deg(scaled[0])
-    assert steps.max() < 90.0 and (steps > 10.0).sum() <= 5, np.flatnonzero(steps > 10.0)
+    assert steps.max() < 30.0 and (steps > 10.0).sum() <= 3, np.flatnonzero(steps > 10.0)
     timing = json.loads((scaled[0] / "timing.json").read_text(encoding="utf-8"))
     assert timing["ik"]["restarts"] == 0 and timing["frames_processed"] == FRAMES
+
+
+def test_the_static_pose_of_the_placement_is_within_the_joint_ranges(scaled):
+    """The scaled model's markers were placed at a static pose inside the model's joint
+    ranges (unbounded, that fit turned the clavicle half a turn: markers placed there make
+    a model whose neutral pose is absurd)."""
+    from biomech_pipeline.model import BiomechModel
+
+    folder = scaled[0].parent / "scale"
+    record = json.loads((folder / "scaling.json").read_text(encoding="utf-8"))
+    model = BiomechModel.load(folder / "model.bioMod")
+    q = np.array([record["placement"]["q"][name] for name in model.names.dofs])
+    assert (q >= model.q_lower - 1e-9).all() and (q <= model.q_upper + 1e-9).all()
+    assert record["placement"]["static_motion_mm"] < 20.0
+
+
+def test_poses_outside_the_joint_ranges_are_counted(unscaled):
+    """The IK does not enforce the ranges yet: what it outputs outside them is counted, per
+    frame in ik.csv and over the run in timing.json (equal sums)."""
+    out, _ = unscaled
+    header, ik = table(out / "ik.csv")
+    timing = json.loads((out / "timing.json").read_text(encoding="utf-8"))
+    per_frame = ik[:, header.index("outside_range_dofs")]
+    assert timing["ik"]["outside_range_frames"] == per_frame.sum() > 0
 
 
 @pytest.mark.parametrize("run_name", ["unscaled", "scaled"])

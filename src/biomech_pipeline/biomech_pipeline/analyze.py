@@ -14,7 +14,8 @@ DIR/biomech (a rosbag2 of `/biomech/joint_states`, `/biomech/kinematics`,
 (q, qdot, qddot, tau, activation, muscle_force, residual: columns frame,
 stamp_ns, time_s from the first frame, then one per DoF or muscle), ik.csv (per
 frame: the IK's marker residual in m, markers measured, outliers left out, DoFs
-held, restart and refit as 0/1; `kinematics.IkDiagnostics`) and timing.json
+held, restart and refit as 0/1, DoFs outside the model's joint ranges;
+`kinematics.IkDiagnostics`) and timing.json
 (frames in / processed / skipped, per-stage median and p95 ms, `ik+id+so` per
 frame among them, and `ik`: the
 IK's counters over the run and its residual's median and p95 in mm).
@@ -274,7 +275,8 @@ class OutputWriter:
             self.rows[key].append([frame, stamp, time_s, *values.tolist()])
         d = k.diagnostics
         self.rows["ik"].append([frame, stamp, time_s, d.residual_m, k.markers_used, d.outliers,
-                                d.held_dofs, int(d.restarted), int(d.refitted)])  # fmt: skip
+                                d.held_dofs, int(d.restarted), int(d.refitted),
+                                d.outside_range_dofs])  # fmt: skip
 
     def close(self, timing: dict) -> None:
         """Finish the bag and write the CSV and timing files."""
@@ -293,7 +295,8 @@ class OutputWriter:
 
 # ---------------------------------------------------------------- analysis
 
-IK_COLUMNS = ("residual_m", "markers_used", "outliers", "held_dofs", "restarted", "refitted")
+IK_COLUMNS = ("residual_m", "markers_used", "outliers", "held_dofs", "restarted", "refitted",
+              "outside_range_dofs")  # fmt: skip
 
 
 def _stats(values: list[float]) -> dict[str, float]:

@@ -28,11 +28,23 @@ Per frame, `JointState.diagnostics` says what happened (`IkDiagnostics`:
 residual, outliers, held DoFs, restart, refit);
 `MarkerIK.counters()` sums it.
 
-A DoF that no measured marker observes (none on its segment or the segments
-it carries, e.g. pronation while the radial styloid is hidden) is held at
-its last observed value with zero velocity and acceleration once that lasts
-`hold_after_frames` frames: the EKF alone would extrapolate the last velocity
-through the whole occlusion (counted: `held_frames`, DoF-frames).
+A DoF that the measured markers do not observe is held at its last observed
+value with zero velocity and acceleration once that lasts `hold_after_frames`
+frames: no marker on its segment or the segments it carries (pronation while
+the radial styloid is hidden), or markers that cannot tell it apart from the
+other DoFs (its identifiability below `observable_m_per_rad`: the radial
+styloid alone, both ulna markers hidden, cannot say how much pronation and how
+much elbow flexion it sees; on the real trial the EKF let pronation drift by
+60 deg there). The EKF alone would extrapolate or drift through the whole
+occlusion (counted: `held_frames`, DoF-frames).
+
+Joint ranges: `fit_pose` keeps a pose within the model's ranges (the scale
+tool's static pose); the IK does not yet, neither in its fits (the first one
+tries every quarter turn of the root) nor in the EKF's updates (clipping its
+state, or refitting it within the ranges, made the real trial jump, because
+its thorax markers cannot tell thorax yaw from clavicle protraction), so every
+DoF outside its range is counted per frame (`outside_range_dofs`) and over the
+run (`outside_range_frames`).
 """
 
 from __future__ import annotations
@@ -49,6 +61,80 @@ class KinematicsError(ValueError):
     """Unusable settings or marker input (shape, units)."""
 
 
+def fit_pose(
+    model: BiomechModel,
+    markers_m: np.ndarray,
+    start: np.ndarray | None = None,
+    max_evaluations: int | None = None,
+    prior_rad: dict[str, float] | None = None,
+    prior_weight_m_per_rad: float = 0.0,
+    robust_m: float | None = None,
+    within_ranges: bool = True,
+) -> np.ndarray:
+    """q minimizing the distance between the model's technical markers and `markers_m`
+    (n_technical, 3; NaN ignored), within the model's joint ranges (bounded least squares)
+    unless `within_ranges` is False.
+
+    start: where the solver starts (clipped into the ranges); None: every quarter turn of
+    the root's rotations is tried (the subject may face any lab direction) and the best
+    fit refined. prior_rad: DoF name -> value the pose is pulled towards,
+    prior_weight_m_per_rad metres of marker residual per radian; robust_m: scale (m) of a
+    Cauchy loss, so that a marker far off does not pull the pose (None: plain squares).
+    """
+    valid = ~np.isnan(markers_m).any(axis=1)
+    target = markers_m[valid].reshape(-1)
+    prior_rad = prior_rad or {}
+    dofs = list(model.names.dofs)
+    unknown = sorted(set(prior_rad) - set(dofs))
+    if unknown:
+        raise KinematicsError(f"prior pose names {unknown}, not DoFs of the model: {dofs}")
+    index = np.array([dofs.index(n) for n in prior_rad], dtype=int)
+    prior = np.array(list(prior_rad.values()), dtype=float)
+    weight = prior_weight_m_per_rad
+    regular = np.zeros((index.size, model.nq))
+    regular[np.arange(index.size), index] = weight
+
+    def residual(q: np.ndarray) -> np.ndarray:
+        fit = model.technical_markers(q)[valid].reshape(-1) - target
+        return np.concatenate([fit, weight * (q[index] - prior)]) if index.size else fit
+
+    def jacobian(q: np.ndarray) -> np.ndarray:
+        rows = model.technical_markers_jacobian(q)[valid].reshape(-1, model.nq)
+        return np.vstack([rows, regular]) if index.size else rows
+
+    lower, upper = model.q_lower, model.q_upper
+    if not within_ranges:
+        lower, upper = np.full(model.nq, -np.inf), np.full(model.nq, np.inf)
+    bounded = bool(np.isfinite(lower).any() or np.isfinite(upper).any())
+    options: dict = {"jac": jacobian}
+    if robust_m is not None:
+        options.update(loss="cauchy", f_scale=robust_m)
+    if bounded or robust_m is not None:
+        options.update(method="trf", bounds=(lower, upper))
+    else:
+        options.update(method="lm")
+    span = np.where(np.isfinite(upper - lower), upper - lower, 0.0)
+
+    def inside(q: np.ndarray) -> np.ndarray:
+        return np.clip(q, lower + 1e-9 * span, upper - 1e-9 * span)
+
+    if start is not None:
+        limit = {} if max_evaluations is None else {"max_nfev": max_evaluations}
+        return least_squares(residual, inside(np.asarray(start, float)), **options, **limit).x
+    base = np.zeros(model.nq)
+    base[index] = prior
+    root = list(model.root_rotation_dofs())
+    starts = []
+    for turns in np.ndindex(*(4,) * len(root)):
+        q0 = base.copy()
+        q0[root] = np.array(turns) * (np.pi / 2)
+        starts.append(inside(np.where(q0 > np.pi, q0 - 2 * np.pi, q0)))
+    if len(starts) == 1:
+        return least_squares(residual, starts[0], **options).x
+    coarse = [least_squares(residual, q0, max_nfev=30, **options) for q0 in starts]
+    return least_squares(residual, min(coarse, key=lambda fit: fit.cost).x, **options).x
+
+
 @dataclass(frozen=True)
 class IkSettings:
     """EKF settings: rate_hz of the camera; noise_factor (biorbd's measurement noise
@@ -59,7 +145,8 @@ class IkSettings:
     baseline, and the run length of such frames, that restart the EKF;
     baseline_frames: frames of the running mean of the post-update residual (the baseline);
     fit_max_evaluations: residual evaluations of a restart's or refit's least squares;
-    hold_after_frames: frames without an observing marker before a DoF is held.
+    hold_after_frames: frames without an observing marker before a DoF is held;
+    observable_m_per_rad: least identifiability (m/rad, or m/m) of an observed DoF.
 
     noise_factor 1e-8 gave the lowest angle error on 60 RPM motion with 2 mm
     marker noise (mean RMSE 1.2 deg vs 1.4 at 1e-10, 2.0 at 1e-7, 4.7 at 1e-6):
@@ -77,6 +164,7 @@ class IkSettings:
     baseline_frames: int = 30
     fit_max_evaluations: int = 60
     hold_after_frames: int = 3
+    observable_m_per_rad: float = 0.01
 
     def __post_init__(self) -> None:
         if self.rate_hz <= 0 or self.noise_factor <= 0 or self.error_factor <= 0:
@@ -87,13 +175,15 @@ class IkSettings:
 class IkDiagnostics:
     """What the IK did on one frame: residual_m, the RMS distance (m) between the model's
     markers at the output pose and the measured markers the update used (NaN: none);
-    outliers left out; DoFs held; whether the filter restarted or refitted."""
+    outliers left out; DoFs held; whether the filter restarted or refitted; DoFs outside
+    the model's joint ranges (counted, not prevented: the EKF does not enforce them)."""
 
     residual_m: float = float("nan")
     outliers: int = 0
     held_dofs: int = 0
     restarted: bool = False
     refitted: bool = False
+    outside_range_dofs: int = 0
 
 
 @dataclass(frozen=True)
@@ -136,12 +226,15 @@ class MarkerIK:
         self.held_frames = 0
         self.refits = 0
         self.frames = 0
-        self._rotation = np.array(["_Rot" in name for name in model.names.dofs])
+        self._rotation = np.array(["_Rot" in name for name in model.names.dofs], dtype=bool)
+        self.outside_range_frames = 0
 
     def counters(self) -> dict[str, int]:
-        """Frames solved and the robustness counters (held_frames: DoF-frames)."""
+        """Frames solved and the robustness counters (held_frames, outside_range_frames:
+        DoF-frames)."""
         return {"frames": self.frames, "outliers": self.outliers, "restarts": self.restarts,
-                "refits": self.refits, "held_frames": self.held_frames}  # fmt: skip
+                "refits": self.refits, "held_frames": self.held_frames,
+                "outside_range_frames": self.outside_range_frames}  # fmt: skip
 
     @property
     def initialized(self) -> bool:
@@ -163,25 +256,14 @@ class MarkerIK:
         q0: np.ndarray | None = None,
         max_evaluations: int | None = None,
     ) -> np.ndarray:
-        """q minimizing the distance between model and measured markers (NaN ignored),
-        starting at `q0`; rotations within half a turn of `q0` (in (-pi, pi] without it)."""
-        valid = ~np.isnan(markers_m).any(axis=1)
-        target = markers_m[valid].reshape(-1)
-        model = self.model
-
-        def residual(q: np.ndarray) -> np.ndarray:
-            return model.technical_markers(q)[valid].reshape(-1) - target
-
-        def jacobian(q: np.ndarray) -> np.ndarray:
-            return model.technical_markers_jacobian(q)[valid].reshape(-1, model.nq)
-
-        start = np.zeros(model.nq) if q0 is None else np.asarray(q0, dtype=float)
-        options = {} if max_evaluations is None else {"max_nfev": max_evaluations}
-        fitted = least_squares(residual, start, jac=jacobian, method="lm", **options).x
+        """`fit_pose` of this frame's markers from `q0` (None: from every quarter turn of
+        the root), not held to the joint ranges; rotations within half a turn of `q0` (in
+        (-pi, pi] without)."""
+        fitted = fit_pose(self.model, markers_m, q0, max_evaluations, within_ranges=False)
         if q0 is None:  # no state yet: rotations in (-pi, pi]
             turns = np.ceil((fitted - np.pi) / (2 * np.pi))
             return np.where(self._rotation, fitted - 2 * np.pi * turns, fitted)
-        return self._nearest_turn(fitted, start)
+        return self._nearest_turn(fitted, np.asarray(q0, dtype=float))
 
     def _nearest_turn(self, q: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """The same pose, every rotation the equivalent angle nearest `reference`'s."""
@@ -228,9 +310,11 @@ class MarkerIK:
         if seen.all():  # the usual frame: every DoF observed
             self._unobserved.fill(0)
         else:
-            observed = self._observers @ seen  # markers seen per DoF
+            observed = self._observed(seen, q)
             self._unobserved = np.where(observed, 0, self._unobserved + 1)
             hold = self._unobserved >= self.settings.hold_after_frames
+        outside = int(((q < self.model.q_lower) | (q > self.model.q_upper)).sum())
+        self.outside_range_frames += outside
         held = 0
         if hold is None or not hold.any():
             self._held = q.copy()
@@ -239,9 +323,25 @@ class MarkerIK:
             q[hold], qdot[hold], qddot[hold] = self._held[hold], 0.0, 0.0
             held = int(hold.sum())
             self.held_frames += held
-        diagnostics = IkDiagnostics(residual, held_dofs=held, **self._events)
+        diagnostics = IkDiagnostics(residual, held_dofs=held, outside_range_dofs=outside,
+                                    **self._events)  # fmt: skip
         return JointState(frame_number=frame_number, q=q, qdot=qdot, qddot=qddot,
                           markers_used=valid, diagnostics=diagnostics)  # fmt: skip
+
+    def _observed(self, seen: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Per DoF, whether the seen technical markers observe it: one is on its segment
+        or on a segment it carries, and they tell it apart from the other DoFs, its
+        identifiability 1 / sqrt([(J^T J + e I)^-1]_jj) (J: the seen markers' Jacobian at
+        q; e = (1 mm/rad)^2) at least `observable_m_per_rad`. A marker alone on a chain of
+        several DoFs (the radial styloid while the forearm's other markers are hidden)
+        cannot say how much pronation and how much elbow or humeral rotation it sees."""
+        carried = self._observers @ seen > 0
+        if seen.all():
+            return carried
+        jacobian = self.model.technical_markers_jacobian(q)[seen].reshape(-1, self.model.nq)
+        normal = jacobian.T @ jacobian + 1e-6 * np.eye(self.model.nq)
+        identifiability = 1.0 / np.sqrt(np.diag(np.linalg.inv(normal)))
+        return carried & (identifiability >= self.settings.observable_m_per_rad)
 
     def _set_state(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> None:
         """The filter goes on from this state."""
@@ -284,7 +384,7 @@ class MarkerIK:
         if not held.any():
             return
         seen = ~np.isnan(markers_m[:, 0])
-        if not (held & (self._observers @ seen > 0)).any():
+        if not (held & self._observed(seen, self._q.to_array())).any():
             return
         start = self._q.to_array().copy()
         start[held] = self._held[held]
@@ -378,7 +478,8 @@ def ik_summary_text(summary: dict[str, float]) -> str:
     return (f"marker residual {summary['residual_median_mm']:.1f} mm median,"
             f" {summary['residual_p95_mm']:.1f} mm p95; {summary['restarts']} restarts,"
             f" {summary['refits']} refits, {summary['outliers']} outliers left out,"
-            f" {summary['held_frames']} held DoF-frames")  # fmt: skip
+            f" {summary['held_frames']} held DoF-frames,"
+            f" {summary['outside_range_frames']} DoF-frames outside the joint ranges")  # fmt: skip
 
 
 def _dof_observers(model: BiomechModel) -> np.ndarray:

@@ -56,6 +56,7 @@ class BiomechModel:
         )
         self.nq = m.nbQ()
         self.n_muscles = m.nbMuscles()
+        self.q_lower, self.q_upper = self._joint_ranges()
         import biorbd
 
         # muscle states at activation 0 and 1, built once: static optimization
@@ -84,6 +85,30 @@ class BiomechModel:
         path = folder / "default.bioMod"
         path.write_text(build_biomod(options), encoding="utf-8")
         return cls.load(path)
+
+    def _joint_ranges(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) per DoF (rad or m) from the bioMod's ranges. Unbounded (+-inf): a
+        rotation whose range spans a whole turn or more, and a DoF with biorbd's default
+        range (+-pi, what a bioMod without `ranges` gets)."""
+        b = self.biorbd
+        lower = np.array([r.min() for i in range(b.nbSegment()) for r in b.segment(i).QRanges()])
+        upper = np.array([r.max() for i in range(b.nbSegment()) for r in b.segment(i).QRanges()])
+        if lower.size != self.nq:
+            raise ModelError(f"{self.path}: {lower.size} ranges for {self.nq} DoFs")
+        rotation = np.array(["_Rot" in name for name in self.names.dofs], dtype=bool)
+        default = (np.abs(lower + np.pi) < 1e-9) & (np.abs(upper - np.pi) < 1e-9)
+        free = default | (rotation & (upper - lower >= 2 * np.pi - 1e-3))
+        return np.where(free, -np.inf, lower), np.where(free, np.inf, upper)
+
+    def root_rotation_dofs(self) -> tuple[int, ...]:
+        """Indices of the rotations of the first segment with DoFs (the root)."""
+        first = 0
+        for i in range(self.biorbd.nbSegment()):
+            n = self.biorbd.segment(i).nbDof()
+            if n:
+                return tuple(k for k in range(first, first + n) if "_Rot" in self.names.dofs[k])
+            first += n
+        return ()
 
     def muscle_types(self) -> tuple[str, ...]:
         """biorbd muscle type names, in muscle order."""

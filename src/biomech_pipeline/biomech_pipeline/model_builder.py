@@ -38,12 +38,23 @@ HAND_GRIP_MARKER = "hand_grip"
 # Mid-cycle hand-cycling pose where fibres are set to their optimal length
 # (rad, in DOF_NAMES_ARM order): shoulder flexed 45 deg, elbow flexed 70 deg.
 REFERENCE_POSE_ARM = (0.0, 0.0, 0.0, 0.0, 0.0, 0.785, 0.26, 0.0, 1.22, 0.7)
-_RANGES = {
-    "clavicle": ((-0.6, 0.4), (-0.3, 0.6)),
-    "scapula": ((-0.6, 0.6), (-0.6, 0.9), (-0.6, 0.6)),
-    "humerus": ((-1.2, 3.1), (-0.5, 2.5), (-1.6, 1.6)),
-    "ulna": ((0.0, 2.6),),
-    "radius": ((-1.6, 1.6),),
+# Joint ranges (deg, right side; the IK keeps every pose inside them). Signs, as measured
+# on this model: clavicle_RotY + protraction, clavicle_RotX + depression; scapula_RotY +
+# internal rotation, _RotX + downward rotation, _RotZ + anterior tilt; humerus_RotZ +
+# flexion, _RotX + adduction, _RotY + internal rotation; ulna_RotZ + flexion; radius_RotY +
+# pronation from the anatomical (supinated) position. Sources: sternoclavicular and
+# acromioclavicular motion, Neumann, Kinesiology of the Musculoskeletal System, 2nd ed.
+# 2010, ch. 5 (SC elevation ~45 deg, depression ~10, protraction / retraction 15-30;
+# AC rotations of 10-30 deg), widened by 5-15 deg since the model's zero is not the
+# subject's neutral; shoulder, elbow and forearm: Boone & Azen 1979, J Bone Joint Surg Am
+# 61:756-759 (flexion 167, extension 62, abduction 184, medial rotation 69, lateral
+# rotation 104, elbow flexion 143, pronation 76 and supination 82 from neutral).
+RANGES_DEG = {
+    "clavicle": ((-35.0, 35.0), (-50.0, 15.0)),
+    "scapula": ((-40.0, 40.0), (-45.0, 30.0), (-40.0, 30.0)),
+    "humerus": ((-65.0, 170.0), (-185.0, 45.0), (-105.0, 70.0)),
+    "ulna": ((-5.0, 145.0),),
+    "radius": ((-10.0, 165.0),),
 }
 
 
@@ -200,42 +211,59 @@ def _limb_inertia(segment: str, body_mass: float, length: float) -> tuple[float,
     return mass, inertia
 
 
+def _ranges(segment: str, rotations: str, side: str) -> tuple[tuple[float, float], ...]:
+    """RANGES_DEG of a segment in rad; on the left side a rotation about X or Y changes
+    sign (see the module docstring), so its range is mirrored."""
+    out = []
+    for axis, (lo, hi) in zip(rotations, RANGES_DEG[segment], strict=True):
+        if side == "left" and axis in "xy":
+            lo, hi = -hi, -lo
+        out.append((round(math.radians(lo), 6), round(math.radians(hi), 6)))
+    return tuple(out)
+
+
 def _skeleton(options: ModelOptions, geo: _Geometry) -> str:
     blocks = []
     rt_lab = f"{math.pi / 2:.12g} 0 0 xyz {_fmt(options.thorax_origin_m)}"
     thorax_mass = data.THORAX_MASS_FRACTION * options.mass_kg
     free = options.thorax == "free"
-    blocks.append(_segment_block(
-        "thorax", None, rt_lab, thorax_mass, geo.point("thorax", (-0.06, -0.15, 0.0)),
-        np.diag([thorax_mass * 0.12**2] * 3),
-        translations="xyz" if free else "", rotations="xyz" if free else "",
-        ranges=((-3, 3),) * 3 + ((-math.pi, math.pi),) * 3 if free else (),
-    ))  # fmt: skip
+    blocks.append(
+        _segment_block(
+            "thorax",
+            None,
+            rt_lab,
+            thorax_mass,
+            geo.point("thorax", (-0.06, -0.15, 0.0)),
+            np.diag([thorax_mass * 0.12**2] * 3),
+            translations="xyz" if free else "",
+            rotations="xyz" if free else "",
+        )
+    )  # fmt: skip (no ranges: the thorax goes anywhere in the lab)
     blocks.append(_segment_block(
         "clavicle", "thorax", f"0 0 0 xyz {_fmt(geo.point('thorax', data.SC_JOINT_IN_THORAX))}",
         data.CLAVICLE_MASS_KG, geo.point("clavicle", (-0.012, 0.012, 0.075)),
         np.diag([data.CLAVICLE_MASS_KG * 0.045**2] * 3), rotations="yx",
-        ranges=_RANGES["clavicle"],
+        ranges=_ranges("clavicle", "yx", options.side),
     ))  # fmt: skip
     blocks.append(_segment_block(
         "scapula", "clavicle",
         f"0 0 0 xyz {_fmt(geo.point('clavicle', data.AC_JOINT_IN_CLAVICLE))}",
         data.SCAPULA_MASS_KG, geo.point("scapula", (-0.05, -0.06, -0.05)),
         np.diag([data.SCAPULA_MASS_KG * 0.06**2] * 3), rotations="yxz",
-        ranges=_RANGES["scapula"],
+        ranges=_ranges("scapula", "yxz", options.side),
     ))  # fmt: skip
     mass, inertia = _limb_inertia("humerus", options.mass_kg, geo.upper_arm_m)
     com_ratio = data.SEGMENT_INERTIA["humerus"][1]
     blocks.append(_segment_block(
         "humerus", "scapula", f"0 0 0 xyz {_fmt(geo.point('scapula', data.GH_JOINT_IN_SCAPULA))}",
         mass, np.array([0.0, -com_ratio * geo.upper_arm_m, 0.0]), inertia, rotations="zxy",
-        ranges=_RANGES["humerus"],
+        ranges=_ranges("humerus", "zxy", options.side),
     ))  # fmt: skip
     forearm_mass, forearm_inertia = _limb_inertia("forearm", options.mass_kg, geo.forearm_m)
     forearm_com = np.array([0.0, -data.SEGMENT_INERTIA["forearm"][1] * geo.forearm_m, 0.0])
     blocks.append(_segment_block(
         "ulna", "humerus", f"0 0 0 xyz 0 {-geo.upper_arm_m:.6g} 0", forearm_mass / 2,
-        forearm_com, forearm_inertia / 2, rotations="z", ranges=_RANGES["ulna"],
+        forearm_com, forearm_inertia / 2, rotations="z", ranges=_ranges("ulna", "z", options.side),
     ))  # fmt: skip
     # radius carries half the forearm and the hand (parallel-axis combination)
     hand_mass, hand_inertia = _limb_inertia("hand", options.mass_kg, geo.hand_m)
@@ -249,7 +277,7 @@ def _skeleton(options: ModelOptions, geo: _Geometry) -> str:
         inertia = inertia + part_mass * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
     blocks.append(_segment_block(
         "radius", "ulna", "0 0 0 xyz 0 0 0", total, com, inertia, rotations="y",
-        ranges=_RANGES["radius"],
+        ranges=_ranges("radius", "y", options.side),
     ))  # fmt: skip
     return "\n".join(blocks)
 

@@ -49,11 +49,11 @@ technical marker then moved, in its segment's frame, onto its mean. This
 removes what a factor cannot: markers placed elsewhere on the subject than on
 the model (soft tissue, a cluster mapped onto landmarks).
 
-biobuddy (`BiomechanicalModelReal`) reads the bioMod (or an OpenSim .osim it
-converts) and writes the scaled one. Its own `ScaleTool` is not used: it
-needs every model marker in the static trial, averages frames instead of
-distances (a moving trial then gives wrong factors), takes square roots of
-off-diagonal inertia terms, and its static pose has no joint ranges.
+biobuddy (`BiomechanicalModelReal`) reads the bioMod and writes the scaled
+one. Its own `ScaleTool` is not used: it needs every model marker in the
+static trial, averages frames instead of distances (a moving trial then gives
+wrong factors), takes square roots of off-diagonal inertia terms, and its
+static pose has no joint ranges.
 
 Markers of a trial: `(n_frames, n_markers, 3)` metres with their names
 (model marker names); NaN marks missing samples.
@@ -70,6 +70,7 @@ import numpy as np
 import yaml
 from scipy.optimize import least_squares
 
+from biomech_pipeline.kinematics import KinematicsError, fit_pose
 from biomech_pipeline.model import BiomechModel
 
 DEFAULT_CONFIG = Path(__file__).with_name("default_scaling.yaml")
@@ -232,15 +233,13 @@ def pair_distances(
 
 
 def read_model(path: Path | str) -> Any:
-    """A bioMod or OpenSim .osim file as a biobuddy `BiomechanicalModelReal`."""
+    """A bioMod file as a biobuddy `BiomechanicalModelReal`."""
     from biobuddy import BiomechanicalModelReal
 
     path = Path(path)
     if not path.is_file():
         raise ScalingError(f"model file {path} does not exist")
     try:
-        if path.suffix.lower() == ".osim":
-            return BiomechanicalModelReal().from_osim(str(path))
         return BiomechanicalModelReal().from_biomod(str(path))
     except Exception as err:  # biobuddy raises plain exceptions of several kinds
         raise ScalingError(f"biobuddy cannot read {path}: {err}") from err
@@ -440,78 +439,6 @@ class Placement:
     static_motion_m: float
 
 
-def static_pose(
-    model: BiomechModel, targets_m: np.ndarray, prior_rad: dict[str, float]
-) -> np.ndarray:
-    """The pose fitting technical markers `targets_m` (n_technical, 3; NaN: absent) within
-    the model's joint ranges, pulled towards `prior_rad` (DoF name -> value), with a
-    robust loss. The root's rotations start from every quarter turn (the subject may face
-    any lab direction)."""
-    valid = ~np.isnan(targets_m).any(axis=1)
-    target = targets_m[valid].reshape(-1)
-    dofs = list(model.names.dofs)
-    unknown = sorted(set(prior_rad) - set(dofs))
-    if unknown:
-        raise ScalingError(f"static_pose_deg names {unknown}, not DoFs of the model: {dofs}")
-    prior_index = np.array([dofs.index(n) for n in prior_rad], dtype=int)
-    prior = np.array(list(prior_rad.values()))
-    lower, upper = joint_ranges(model)
-    weight = STATIC_POSE_WEIGHT_M_PER_RAD
-
-    def residual(q: np.ndarray) -> np.ndarray:
-        fit = model.technical_markers(q)[valid].reshape(-1) - target
-        return np.concatenate([fit, weight * (q[prior_index] - prior)])
-
-    def jacobian(q: np.ndarray) -> np.ndarray:
-        regular = np.zeros((prior_index.size, model.nq))
-        regular[np.arange(prior_index.size), prior_index] = weight
-        return np.vstack([model.technical_markers_jacobian(q)[valid].reshape(-1, model.nq),
-                          regular])  # fmt: skip
-
-    base = np.clip(np.zeros(model.nq), lower, upper)
-    base[prior_index] = np.clip(prior, lower[prior_index], upper[prior_index])
-    root = root_rotations(model)
-    starts = []
-    for turns in np.ndindex(*(4,) * len(root)):
-        start = base.copy()
-        start[root] = np.array(turns) * np.pi / 2
-        start[root] = np.where(start[root] > np.pi, start[root] - 2 * np.pi, start[root])
-        starts.append(np.clip(start, lower, upper))
-    robust = {"loss": "cauchy", "f_scale": STATIC_FIT_SCALE_M, "jac": jacobian, "method": "trf"}
-    coarse = [least_squares(residual, q0, max_nfev=40, **robust) for q0 in starts]
-    best = min(coarse, key=lambda fit: fit.cost).x
-    margin = np.where(np.isfinite(upper - lower), 1e-9 * (upper - lower), 0.0)
-    inside = np.clip(best, lower + margin, upper - margin)
-    return least_squares(residual, inside, bounds=(lower, upper), **robust).x
-
-
-def joint_ranges(model: BiomechModel) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) per DoF from the model's ranges; a rotation range of a whole turn or
-    more (biorbd's default when a bioMod gives none) is unbounded."""
-    lower, upper = [], []
-    b = model.biorbd
-    for i in range(b.nbSegment()):
-        for r in b.segment(i).QRanges():
-            lower.append(r.min())
-            upper.append(r.max())
-    lower, upper = np.array(lower, dtype=float), np.array(upper, dtype=float)
-    rotation = np.array(["_Rot" in n for n in model.names.dofs]) if lower.size == model.nq else 0
-    whole = (upper - lower >= 2 * np.pi - 1e-3) & rotation
-    return np.where(whole, -np.inf, lower), np.where(whole, np.inf, upper)
-
-
-def root_rotations(model: BiomechModel) -> list[int]:
-    """Indices of the rotational DoFs of the root segment (the first with DoFs)."""
-    b = model.biorbd
-    first = 0
-    for i in range(b.nbSegment()):
-        n = b.segment(i).nbDof()
-        if n:
-            return [first + k for k in range(n) if "_Rot" in model.names.dofs[first + k]]
-        first += n
-    return []
-
-
 def place_markers(
     real_model: Any,
     model: BiomechModel,
@@ -537,7 +464,12 @@ def place_markers(
     for name, position in zip(marker_names, mean, strict=True):
         if name in technical and np.isfinite(position).all():
             targets[technical.index(name)] = position
-    q = static_pose(model, targets, prior_rad)
+    try:
+        q = fit_pose(model, targets, prior_rad=prior_rad,
+                     prior_weight_m_per_rad=STATIC_POSE_WEIGHT_M_PER_RAD,
+                     robust_m=STATIC_FIT_SCALE_M)  # fmt: skip
+    except KinematicsError as err:
+        raise ScalingError(f"static_pose_deg: {err}") from err
     before = model.technical_markers(q)
     valid = np.isfinite(targets).all(axis=1)
     zero = _ZeroPose(real_model)

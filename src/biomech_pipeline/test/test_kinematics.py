@@ -301,4 +301,65 @@ def test_diagnostics_say_what_the_ik_did(right_model):
     assert [i for i, x in enumerate(d) if x.refitted] == [110]
     assert sum(x.held_dofs for x in d) == ik.held_frames
     assert ik.counters() == {"frames": 200, "outliers": ik.outliers, "restarts": 0,
-                             "refits": 1, "held_frames": ik.held_frames}  # fmt: skip
+                             "refits": 1, "held_frames": ik.held_frames,
+                             "outside_range_frames": 0}  # fmt: skip
+
+
+def test_a_dof_the_seen_markers_cannot_tell_apart_is_held(right_model):
+    """Both ulna markers hidden for 20 frames: the radial styloid alone cannot say how much
+    pronation and how much elbow flexion it sees (pronation's identifiability 0 m/rad),
+    so pronation is held while the elbow, seen through the styloid, keeps following; the
+    angles stay continuous. Compared with the same frames where pronation is observed."""
+    q_true, _ = motion(200)
+    q_true[:, DOF_NAMES_ARM.index("radius_RotY")] = 0.7  # constant: holding it is right
+    rng = np.random.default_rng(9)
+    ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ))
+    pronation, elbow = DOF_NAMES_ARM.index("radius_RotY"), DOF_NAMES_ARM.index("ulna_RotZ")
+    names = right_model.names.technical_markers
+    hidden = [names.index("larm_l"), names.index("styl_u")]
+    states = []
+    for i, q in enumerate(q_true):
+        markers = right_model.technical_markers(q) + rng.normal(0, NOISE_M, (13, 3))
+        if 80 <= i < 100:
+            markers[hidden] = np.nan
+        states.append(ik.step(markers, i))
+    held = [s for s in states[83:100] if s.diagnostics.held_dofs]
+    assert len(held) == 17
+    assert all(s.q[pronation] == states[82].q[pronation] for s in held)
+    errors = np.degrees([abs(states[i].q[elbow] - q_true[i, elbow]) for i in range(83, 100)])
+    assert errors.max() < 5.0
+    assert rotation_steps_deg(states[60:], right_model).max() < 5.0
+    assert all(not s.diagnostics.held_dofs for s in states[60:80])  # all markers: none held
+
+
+def test_fit_pose_stays_within_the_joint_ranges(right_model):
+    """Markers of a pose with the elbow hyperextended 40 deg (outside [-5, 145] deg): the
+    bounded fit puts the elbow on its bound and fits the rest; unbounded, it follows."""
+    from biomech_pipeline.kinematics import fit_pose
+
+    elbow = DOF_NAMES_ARM.index("ulna_RotZ")
+    q = np.array(REFERENCE_POSE_ARM)
+    q[elbow] = np.radians(-40.0)
+    markers = right_model.technical_markers(q)
+    start = np.array(REFERENCE_POSE_ARM)
+    start[elbow] = 0.0  # the elbow extended, between the two poses
+    bounded = fit_pose(right_model, markers, start)
+    assert np.degrees(bounded[elbow]) == pytest.approx(-5.0, abs=0.01)
+    assert (bounded >= right_model.q_lower).all() and (bounded <= right_model.q_upper).all()
+    free = fit_pose(right_model, markers, start, within_ranges=False)
+    assert np.degrees(free[elbow]) == pytest.approx(-40.0, abs=0.1)
+
+
+def test_the_ik_counts_poses_outside_the_ranges(right_model):
+    """The EKF follows the markers out of the ranges (it does not enforce them) and says so,
+    per frame and in its counters."""
+    elbow = DOF_NAMES_ARM.index("ulna_RotZ")
+    ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ))
+    q = np.array(REFERENCE_POSE_ARM)
+    states = []
+    for i, flexion in enumerate(np.radians(np.linspace(20.0, -30.0, 60))):
+        q[elbow] = flexion
+        states.append(ik.step(right_model.technical_markers(q), i))
+    outside = [s.diagnostics.outside_range_dofs for s in states]
+    assert outside[0] == 0 and outside[-1] == 1
+    assert ik.counters()["outside_range_frames"] == sum(outside) > 0

@@ -161,3 +161,29 @@ def test_non_affine_muscles_are_refused(tmp_path):
 def test_missing_model_file(tmp_path):
     with pytest.raises(ModelError, match="does not exist"):
         BiomechModel.load(tmp_path / "nope.bioMod")
+
+
+def test_joint_ranges_of_the_default_model_and_of_a_biomod_without_them(tmp_path):
+    """The default model's anatomical ranges (model_builder.RANGES_DEG), mirrored for the left
+    side on rotations about X and Y; a free thorax and a bioMod without ranges unbounded."""
+    import math
+
+    from biomech_pipeline.model_builder import RANGES_DEG
+
+    right = BiomechModel.default(ModelOptions(side="right", thorax="free"))
+    left = BiomechModel.default(ModelOptions(side="left"))
+    assert np.isinf(right.q_lower[:6]).all() and np.isinf(right.q_upper[:6]).all()
+    flat = [r for segment in RANGES_DEG.values() for r in segment]
+    np.testing.assert_allclose(np.degrees(right.q_lower[6:]), [lo for lo, _ in flat], atol=1e-3)
+    np.testing.assert_allclose(np.degrees(right.q_upper[6:]), [hi for _, hi in flat], atol=1e-3)
+    for k, name in enumerate(left.names.dofs):
+        lo, hi = flat[k]
+        if name[-1] in "XY":
+            lo, hi = -hi, -lo
+        assert math.degrees(left.q_lower[k]) == pytest.approx(lo, abs=1e-3), name
+        assert math.degrees(left.q_upper[k]) == pytest.approx(hi, abs=1e-3), name
+    path = tmp_path / "bare.bioMod"
+    path.write_text("version 4\nsegment body\n    rotations xy\n    mass 1\nendsegment\n",
+                    encoding="utf-8")  # fmt: skip
+    bare = BiomechModel.load(path)
+    assert np.isinf(bare.q_lower).all() and np.isinf(bare.q_upper).all()
