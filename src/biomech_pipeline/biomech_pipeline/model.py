@@ -101,13 +101,16 @@ class BiomechModel:
         return np.where(free, -np.inf, lower), np.where(free, np.inf, upper)
 
     def root_rotation_dofs(self) -> tuple[int, ...]:
-        """Indices of the rotations of the first segment with DoFs (the root)."""
+        """Indices of the rotations of the root: the first segment with DoFs when its parent
+        is the lab (a free thorax), none when it hangs on a fixed segment (a clavicle)."""
         first = 0
         for i in range(self.biorbd.nbSegment()):
-            n = self.biorbd.segment(i).nbDof()
-            if n:
-                return tuple(k for k in range(first, first + n) if "_Rot" in self.names.dofs[k])
-            first += n
+            segment = self.biorbd.segment(i)
+            if segment.nbDof():
+                if segment.parent().to_string() in self.names.segments:
+                    return ()
+                dofs = range(first, first + segment.nbDof())
+                return tuple(k for k in dofs if "_Rot" in self.names.dofs[k])
         return ()
 
     def muscle_types(self) -> tuple[str, ...]:
