@@ -56,7 +56,16 @@ NOT_RUN: tuple[tuple[str, str], ...] = (
     (r"rosdep ", FULL_JAZZY + " (rosdep resolves apt keys)"),
     (r"colcon build", FULL_JAZZY + "; make setup runs the same build here, before every test"),
     (r"colcon test", FULL_JAZZY + "; make test runs colcon test here, after pytest"),
-    (r"ros2 ", FULL_JAZZY + " (PyPI carries no ros2 CLI)"),
+    (
+        r"ros2 topic (hz|echo) ",
+        "needs a running session graph (another terminal);"
+        " tests/test_ros2_cli.py runs both against one",
+    ),
+    (
+        r"ros2 run rgbd_camera camera --ros-args --params-file install/",
+        FULL_JAZZY + " (the share path of a colcon install); the camera node alone runs in"
+        " tests/test_camera_node.py, in the live bring-up above",
+    ),
 )
 
 
@@ -289,15 +298,17 @@ class RunWay:
 
 
 RUN_WAYS: tuple[RunWay, ...] = (
-    RunWay(r"python -m biomech_pipeline\.bringup --live .*--camera-source realsense", True,
-           check_live_without_camera, after_live_without_camera),
     RunWay(r"python -m biomech_pipeline\.bringup --live .*--camera-source synthetic", True,
            check_live_test_double, after_live_test_double),
     RunWay(r"python -m marker_tracker\.setup_gui --live", True, check_page, needs_camera=True),
     RunWay(r"python -m marker_tracker\.setup_gui ", True, check_page),
     RunWay(r"make (setup|demo)$", in_workspace=True),
     RunWay(r"source env\.sh$"),
-    RunWay(r"(python -m|ros2run) [a-z_]+"),
+    RunWay(r"ros2 launch biomech_pipeline live\.launch\.py .*camera_source:=synthetic", True,
+           check_live_test_double),
+    RunWay(r"ros2 launch biomech_pipeline live\.launch\.py", True,  # realsense, the default
+           check_live_without_camera, after_live_without_camera),
+    RunWay(r"(python -m [a-z_]+|ros2 (run|launch|bag) )"),
 )  # fmt: skip
 
 
@@ -319,7 +330,7 @@ def run_command(command: Command, world: dict, sandbox: Path, env: dict[str, str
     # a server is exec'd, so that Ctrl-C reaches it as it reaches a command typed in a terminal
     script = f"source {WORKSPACE}/env.sh >/dev/null && {'exec ' if way.server else ''}{text}"
     if text.startswith("source "):
-        script = f"{text} && ros2run rgbd_camera bag_info --help >/dev/null"
+        script = f"{text} && ros2 run rgbd_camera bag_info --help >/dev/null"
     cwd = WORKSPACE if way.in_workspace else sandbox
     run_env = dict(env, DEMO_OUT=str(sandbox / "demo"), DEMO_DURATION_S="3")
     if not way.server:
@@ -360,8 +371,9 @@ def test_the_readme_shows_commands_and_they_are_read():
     texts = [c.text for block in BLOCKS for c in block]
     assert "make demo" in texts and "make test" in texts
     assert any(t.startswith("python -m biomech_pipeline.bringup --live") for t in texts)
+    assert any(t.startswith("ros2 launch biomech_pipeline live.launch.py") for t in texts)
     # continuation lines are joined into one command
-    assert any("--camera-source realsense" in t and "--tracker-config" in t for t in texts)
+    assert any("camera_source:=realsense" in t and "tracker_config:=" in t for t in texts)
 
 
 def test_every_readme_command_is_run_or_excused():

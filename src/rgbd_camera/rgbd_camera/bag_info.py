@@ -72,6 +72,45 @@ def summarize(path: Path, *, decode: bool = False) -> BagSummary:
     return BagSummary(Path(path), start, end, tuple(topics))
 
 
+def format_ros2cli(summary: BagSummary) -> str:
+    """A `BagSummary` in the layout of `ros2 bag info` (files, size and storage from the
+    bag folder's metadata.yaml when there is one)."""
+    import time
+
+    import yaml
+
+    path = Path(summary.path)
+    files, storage = [path], path.suffix.lstrip(".").replace("db3", "sqlite3")
+    if path.is_dir():
+        meta = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
+        info = meta["rosbag2_bagfile_information"]
+        files = [path / name for name in info.get("relative_file_paths", [])]
+        storage = info.get("storage_identifier", "")
+    size = sum(f.stat().st_size for f in files if f.exists())
+    units = ((2**30, "GiB"), (2**20, "MiB"), (2**10, "KiB"), (1, "B"))
+    scale, unit = next((s, u) for s, u in units if size >= s or s == 1)
+
+    def stamp(ns: int) -> str:
+        clock = time.strftime("%b %e %Y %H:%M:%S", time.localtime(ns / 1e9))
+        return f"{clock}.{ns % 10**9:09d} ({ns // 10**9}.{ns % 10**9:09d})"
+
+    pad = " " * 19
+    lines = [
+        f"Files:             {(chr(10) + pad).join(f.name for f in files)}",
+        f"Bag size:          {size / scale:.1f} {unit}",
+        f"Storage id:        {storage}",
+        f"Duration:          {summary.duration_s:.9f}s",
+        f"Start:             {stamp(summary.start_ns)}",
+        f"End:               {stamp(summary.end_ns)}",
+        f"Messages:          {sum(t.count for t in summary.topics)}",
+    ]
+    for k, t in enumerate(summary.topics):
+        lead = "Topic information: " if k == 0 else pad
+        lines.append(f"{lead}Topic: {t.topic} | Type: {t.msgtype} | Count: {t.count} |"
+                     " Serialization Format: cdr")  # fmt: skip
+    return "\n" + "\n".join(lines)
+
+
 def format_summary(summary: BagSummary) -> str:
     """Human-readable table of a `BagSummary`."""
     lines = [

@@ -38,6 +38,7 @@ class PlaybackSettings:
     topics: tuple[str, ...] = setting((), "topics to replay (empty: all)")
     exclude_topics: tuple[str, ...] = setting((), "topics never replayed")
     publish_clock: bool = setting(False, "publish /clock with the bag time")
+    delay_s: float = setting(0.0, "wait this long before playing (s)")
     wait_for_topics: tuple[str, ...] = setting(
         (), "topics that need a subscriber before playback starts"
     )
@@ -52,6 +53,8 @@ class PlaybackSettings:
             raise PlaybackError(f"rate = {self.rate}; expected > 0")
         if self.start_offset_s < 0:
             raise PlaybackError(f"start_offset_s = {self.start_offset_s}; expected >= 0")
+        if self.delay_s < 0:
+            raise PlaybackError(f"delay_s = {self.delay_s}; expected >= 0")
 
 
 @dataclass(frozen=True)

@@ -72,6 +72,7 @@ class PlayerNode(Node):
             self.get_logger().warning(f"no subscriber on {waiting} after the wait; playing anyway")
 
     def _play(self) -> None:
+        self._stop.wait(self.settings.delay_s)
         self._wait_for_subscribers()
         self.get_logger().info("publishing")
         while not self._stop.is_set():

@@ -28,6 +28,9 @@ from rgbd_camera.ros_node import (
 )
 from rgbd_camera.settings import setting
 
+# topics of every node, not of the session: left out of `all_topics`
+GRAPH_TOPICS = ("/rosout", "/parameter_events")
+
 
 @dataclass(frozen=True)
 class RecorderSettings:
@@ -35,6 +38,9 @@ class RecorderSettings:
 
     output: str = setting("", "rosbag2 folder to create")
     topics: tuple[str, ...] = setting((), "topics to record")
+    all_topics: bool = setting(
+        False, "record every topic that appears (but /rosout and /parameter_events)"
+    )
     storage: str = setting("mcap", "bag storage: mcap or sqlite3")
     discovery_period_s: float = setting(0.5, "how often to look for new publishers (s)")
     depth: int = setting(100, "subscription queue depth (messages)")
@@ -46,8 +52,10 @@ class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__("recorder")
         self.settings: RecorderSettings = declare_parameters(self, RecorderSettings())
-        if not self.settings.output or not self.settings.topics:
-            raise NodeConfigError("set 'output' (a new bag folder) and 'topics' (a list)")
+        if not self.settings.output or not (self.settings.topics or self.settings.all_topics):
+            raise NodeConfigError(
+                "set 'output' (a new bag folder) and 'topics' (a list) or 'all_topics'"
+            )
         try:
             self.recorder = BagRecorder(self.settings.output, self.settings.storage)
         except RecordingError as err:
@@ -55,13 +63,15 @@ class RecorderNode(Node):
         self._recorded: dict[str, object] = {}
         self._discover()
         self.create_timer(self.settings.discovery_period_s, self._discover)
-        self.get_logger().info(
-            f"recording {list(self.settings.topics)} into {self.settings.output}"
-        )
+        wanted = "every topic" if self.settings.all_topics else list(self.settings.topics)
+        self.get_logger().info(f"recording {wanted} into {self.settings.output}")
 
     def _discover(self) -> None:
         types = dict(self.get_topic_names_and_types())
-        for topic in self.settings.topics:
+        wanted = self.settings.topics
+        if self.settings.all_topics:
+            wanted = tuple(t for t in types if t not in GRAPH_TOPICS)
+        for topic in wanted:
             if topic in self._recorded or topic not in types:
                 continue
             publishers = self.get_publishers_info_by_topic(topic)
