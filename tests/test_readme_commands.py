@@ -298,14 +298,12 @@ class RunWay:
 
 
 RUN_WAYS: tuple[RunWay, ...] = (
-    RunWay(r"python -m biomech_pipeline\.bringup --live .*--camera-source synthetic", True,
-           check_live_test_double, after_live_test_double),
     RunWay(r"python -m marker_tracker\.setup_gui --live", True, check_page, needs_camera=True),
     RunWay(r"python -m marker_tracker\.setup_gui ", True, check_page),
     RunWay(r"make (setup|demo)$", in_workspace=True),
     RunWay(r"source env\.sh$"),
     RunWay(r"ros2 launch biomech_pipeline live\.launch\.py .*camera_source:=synthetic", True,
-           check_live_test_double),
+           check_live_test_double, after_live_test_double),
     RunWay(r"ros2 launch biomech_pipeline live\.launch\.py", True,  # realsense, the default
            check_live_without_camera, after_live_without_camera),
     RunWay(r"(python -m [a-z_]+|ros2 (run|launch|bag) )"),
@@ -370,7 +368,6 @@ BLOCKS = documented_blocks()
 def test_the_readme_shows_commands_and_they_are_read():
     texts = [c.text for block in BLOCKS for c in block]
     assert "make demo" in texts and "make test" in texts
-    assert any(t.startswith("python -m biomech_pipeline.bringup --live") for t in texts)
     assert any(t.startswith("ros2 launch biomech_pipeline live.launch.py") for t in texts)
     # continuation lines are joined into one command
     assert any("camera_source:=realsense" in t and "tracker_config:=" in t for t in texts)

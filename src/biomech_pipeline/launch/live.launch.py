@@ -1,7 +1,7 @@
 """The live system on a full Jazzy install: camera, tracker, biomech and EMG nodes.
 
     ros2 launch biomech_pipeline live.launch.py tracker_config:=tracker.yaml labels:=labels.yaml
-        [mapping:=mapping.yaml] [camera_source:=realsense] [camera_path:=...]
+        [mapping:=mapping.yaml] [camera_source:=realsense] [camera_path:=...] [record:=OUT]
 
 The same nodes and parameters as `python -m biomech_pipeline.bringup --live`.
 A force-sensor driver publishing /pedal/wrench and an EMG driver publishing
@@ -14,6 +14,8 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from biomech_pipeline.bringup import OUTPUT_TOPICS
+
 
 def params(package: str, executable: str) -> object:
     """The package's shipped parameter file of `executable`."""
@@ -24,13 +26,13 @@ def nodes(context: object) -> list:
     """The live graph."""
     value = {
         k: LaunchConfiguration(k).perform(context)
-        for k in ("tracker_config", "labels", "mapping", "camera_source", "camera_path")
+        for k in ("tracker_config", "labels", "mapping", "camera_source", "camera_path", "record")
     }
     mapping = {"mapping_file": value["mapping"]} if value["mapping"] else {}
     tracker = {"config_file": value["tracker_config"]}
     if value["labels"]:
         tracker["labels_file"] = value["labels"]
-    return [
+    graph = [
         Node(package="biomech_pipeline", executable="biomech", name="biomech", output="screen",
              parameters=[params("biomech_pipeline", "biomech"), mapping]),
         Node(package="biomech_pipeline", executable="emg", name="emg", output="screen",
@@ -41,15 +43,29 @@ def nodes(context: object) -> list:
              parameters=[params("rgbd_camera", "camera"),
                          {"source": value["camera_source"], "path": value["camera_path"]}]),
     ]  # fmt: skip
+    if value["record"]:
+        recording = {"output": value["record"], "topics": list(OUTPUT_TOPICS)}
+        graph.insert(
+            0,
+            Node(
+                package="rgbd_camera",
+                executable="recorder",
+                name="recorder",
+                output="screen",
+                parameters=[params("rgbd_camera", "recorder"), recording],
+            ),
+        )
+    return graph
 
 
 def generate_launch_description() -> LaunchDescription:
-    """Arguments: tracker_config, labels, mapping, camera_source, camera_path."""
+    """Arguments: tracker_config, labels, mapping, camera_source, camera_path, record."""
     return LaunchDescription([
         DeclareLaunchArgument("tracker_config", description="tracker YAML"),
         DeclareLaunchArgument("labels", default_value="", description="labels YAML"),
         DeclareLaunchArgument("mapping", default_value="", description="mapping YAML"),
         DeclareLaunchArgument("camera_source", default_value="realsense"),
         DeclareLaunchArgument("camera_path", default_value=""),
+        DeclareLaunchArgument("record", default_value="", description="bag of the outputs"),
         OpaqueFunction(function=nodes),
     ])  # fmt: skip

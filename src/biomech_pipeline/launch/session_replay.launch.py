@@ -12,10 +12,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-OUTPUT_TOPICS = [
-    "/markers", "/tracker/timing", "/emg/activation", "/biomech/joint_states",
-    "/biomech/kinematics", "/biomech/joint_torques", "/biomech/muscle_forces", "/biomech/timing",
-]  # fmt: skip
+from biomech_pipeline.bringup import OUTPUT_TOPICS
 
 
 def params(package: str, executable: str) -> object:
@@ -47,8 +44,8 @@ def nodes(context: object) -> list:
     if record:
         graph.append(Node(package="rgbd_camera", executable="recorder", name="recorder",
                           output="screen", parameters=[params("rgbd_camera", "recorder"),
-                                                       {"output": record,
-                                                        "topics": OUTPUT_TOPICS}]))  # fmt: skip
+                                                       {"output": record, "topics":
+                                                        list(OUTPUT_TOPICS)}]))  # fmt: skip
     return graph
 
 

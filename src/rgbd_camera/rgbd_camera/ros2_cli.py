@@ -40,7 +40,7 @@ GRAPHS = {
     ("biomech_pipeline", "live.launch.py"): (
         ["--live"], {"tracker_config": "--tracker-config", "labels": "--labels",
                      "mapping": "--mapping", "camera_source": "--camera-source",
-                     "camera_path": "--camera-path"}),
+                     "camera_path": "--camera-path", "record": "--record"}),
 }  # fmt: skip
 NODES = {
     ("marker_tracker", "tracker.launch.py"): ("tracker", {"config": "config_file",
