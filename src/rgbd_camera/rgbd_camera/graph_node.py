@@ -34,13 +34,15 @@ class _Graph:
         return self
 
     def __exit__(self, kind: type | None, *_: object) -> bool:
-        """Shut down; True (the error swallowed) when Ctrl-C shut the context down under
-        whatever was running (rclpy's signal handler: spin or create then fail)."""
-        if self.rclpy.ok():
+        """Shut down; True (the error swallowed) for Ctrl-C, and when it shut the context
+        down under whatever was running (rclpy's signal handler: spin or create then fail)."""
+        stopped = not self.rclpy.ok()
+        try:
             self.node.destroy_node()
-            self.rclpy.shutdown()
-            return False
-        return kind is not None and kind is not CliError
+            self.rclpy.try_shutdown()
+        except Exception:  # the signal handler shut the context down meanwhile
+            stopped = True
+        return kind is KeyboardInterrupt or (stopped and kind is not None and kind is not CliError)
 
     def discover(
         self, seconds: float = DISCOVERY_S, until: str | None = None, nodes: bool = False
