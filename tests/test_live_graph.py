@@ -138,7 +138,13 @@ def test_biomech_and_emg_outputs_follow(live_run):
     for topic in ("/biomech/joint_states", "/biomech/kinematics", "/biomech/joint_torques",
                   "/biomech/muscle_forces", "/biomech/timing"):  # fmt: skip
         assert len(outputs[topic]) == biomech["processed"], topic
-    assert biomech["processed"] >= len(outputs["/markers"]) - 3  # the IK starts at once
+    # every marker frame reached the node, and each is accounted for: the IK starts at once,
+    # frames the pipeline fell too far behind to work on are dropped and counted
+    assert biomech["frames_in"] >= len(outputs["/markers"]) - 3
+    assert biomech["frames_in"] == sum(biomech[k] for k in ("processed", "waiting_ik", "skipped",
+                                       "dropped_behind", "left_at_stop"))  # fmt: skip
+    assert biomech["waiting_ik"] <= 3 and biomech["skipped"] == 0
+    assert biomech["dropped_behind"] <= 0.02 * biomech["frames_in"], biomech
     assert len(outputs["/emg/activation"]) == emg["published"] > 0
     # the IK's state every 10 s, and over the run at shutdown
     periods = re.findall(r"\[biomech\]: IK over (\d+) frames: marker residual ([\d.]+) mm", output)

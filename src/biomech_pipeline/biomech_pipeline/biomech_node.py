@@ -15,10 +15,16 @@ tf2_msgs is installed (a full Jazzy install; not on PyPI).
 The model, marker/EMG names, force sensor and camera-to-lab transform come
 from `mapping_file` (biomech_pipeline.mapping); `camera_to_lab` (16 values,
 row-major 4x4, points camera -> lab) overrides the mapping's transform.
-Frames before the IK starts are counted; unusable frames are logged
-(throttled), counted and skipped, and so are frames not newer than the last
-one taken (an older or a duplicate frame number and stamp: `out_of_order`; a
-lower number with a newer stamp is a restarted source and goes on). Every
+Marker frames are worked in order on a worker thread from an inbox of
+`max_backlog_frames` (`rgbd_camera.ros_node.Inbox`): the executor takes
+every frame off DDS at once, and when the pipeline falls further behind
+than the inbox holds, the oldest frame is dropped and counted
+(`dropped_behind`; the IK predicts over the gap), so nothing is lost
+uncounted and the delay stays bounded. Frames before the IK starts are
+counted; unusable frames are logged (throttled), counted and skipped, and so
+are frames not newer than the last one taken (an older or a duplicate frame
+number and stamp: `out_of_order`; a lower number with a newer stamp is a
+restarted source and goes on). Every
 `ik_log_period_s` the IK's state is logged: its marker residual (median /
 p95 mm over the period's frames) and the restarts, refits, outliers left
 out and held DoF-frames of the period;
@@ -27,6 +33,7 @@ the final log has the same over the whole run.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 
@@ -52,6 +59,7 @@ from rgbd_camera.frames import (
 )
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.ros_node import (
+    Inbox,
     InputOrder,
     NodeConfigError,
     ProblemLog,
@@ -86,6 +94,9 @@ class BiomechNodeSettings:
     )
     lab_frame: str = setting(LAB_FRAME, "frame id of the lab frame")
     ik_log_period_s: float = setting(10.0, "period of the IK summary log (s); 0: at shutdown only")
+    max_backlog_frames: int = setting(
+        30, "marker frames waiting for the pipeline at most; beyond, the oldest is dropped"
+    )
 
 
 class BiomechNode(Node):
@@ -122,7 +133,9 @@ class BiomechNode(Node):
         self.problems = ProblemLog(self)
         self.resampler = WrenchResampler()
         self.activation: np.ndarray | None = None
-        self.counts = {"frames_in": 0, "processed": 0, "waiting_ik": 0, "skipped": 0}
+        self.counts = {"frames_in": 0, "processed": 0, "waiting_ik": 0, "skipped": 0,
+                       "dropped_behind": 0, "left_at_stop": 0}  # fmt: skip
+        self._inputs_lock = threading.Lock()  # force and EMG: executor in, worker out
         self.order = InputOrder(self.problems, "marker frame")
         self.residuals_m: list[float] = []  # per processed frame, for the IK logs
         self._logged = (0, self.pipeline.ik.counters())  # frames and counters at the last log
@@ -144,8 +157,11 @@ class BiomechNode(Node):
             self._tf_class = TFMessage
         except ImportError:
             self.get_logger().info("tf2_msgs is not installed: segment poses on /biomech/pose only")
+        self.inbox = Inbox(self, self._work, s.max_backlog_frames, "pipeline")
+        self.workers = [self.inbox.thread]
+        deep = qos_profile(QosSpec.named("DEFAULT", depth=max(10, s.max_backlog_frames)))
         self.create_subscription(message_class("rgbd_msgs/msg/MarkerArray"), s.markers_topic,
-                                 self._on_markers, reliable)  # fmt: skip
+                                 self._on_markers, deep)  # fmt: skip
         self.create_subscription(message_class("geometry_msgs/msg/WrenchStamped"),
                                  s.wrench_topic, self._on_wrench, sensor)  # fmt: skip
         self.create_subscription(message_class("rgbd_msgs/msg/MuscleActivation"),
@@ -166,7 +182,9 @@ class BiomechNode(Node):
         if not np.isfinite(wrench.force_n).all():
             self.problems.report("bad_wrench", "wrench with NaN/inf skipped")
             return
-        self.resampler.add(wrench.stamp_ns, self.mapping.hand.force_in_lab(wrench.force_n))
+        force = self.mapping.hand.force_in_lab(wrench.force_n)
+        with self._inputs_lock:
+            self.resampler.add(wrench.stamp_ns, force)
 
     def _on_activation(self, msg: object) -> None:
         try:
@@ -179,6 +197,16 @@ class BiomechNode(Node):
 
     def _on_markers(self, msg: object) -> None:
         self.counts["frames_in"] += 1
+        if not self.inbox.put((msg, time.perf_counter())):
+            self.counts["dropped_behind"] += 1
+            behind = self.inbox.capacity
+            self.problems.report("dropped_behind", f"the pipeline fell {behind} frames behind:"
+                                 " the oldest was dropped")  # fmt: skip
+
+    def _work(self, item: tuple[object, float]) -> None:
+        """One marker frame through the pipeline (the worker thread); its timing message
+        says how long it waited in the inbox (`queued`) and how long it took (`total`)."""
+        msg, arrived = item
         start = time.perf_counter()
         try:
             markers = conv.markers_from_msg(msg)
@@ -188,8 +216,9 @@ class BiomechNode(Node):
             measured = np.isin(markers.status, MEASURED_MARKER_STATUS)
             lab = self.mapping.lab_markers(markers.names, markers.positions_m, measured,
                                            self.camera_to_lab)  # fmt: skip
-            result = self.pipeline.step(markers.frame_number, markers.stamp_ns, lab,
-                                        self.resampler.at(markers.stamp_ns),
+            with self._inputs_lock:
+                force = self.resampler.at(markers.stamp_ns)
+            result = self.pipeline.step(markers.frame_number, markers.stamp_ns, lab, force,
                                         self.activation)  # fmt: skip
         except (conv.ConversionError, PipelineInputError) as err:
             self.counts["skipped"] += 1
@@ -199,7 +228,8 @@ class BiomechNode(Node):
         if result is None:
             self.counts["waiting_ik"] += 1
             return
-        self._publish(result, markers.frame_id, (time.perf_counter() - start) * 1e3)
+        queued_ms = (start - arrived) * 1e3
+        self._publish(result, markers.frame_id, queued_ms, (time.perf_counter() - start) * 1e3)
         self.counts["processed"] += 1
         self.residuals_m.append(result.kinematics.diagnostics.residual_m)
 
@@ -218,15 +248,16 @@ class BiomechNode(Node):
 
     # ----------------------------------------------------------- outputs
 
-    def _publish(self, result: object, camera_frame: str, total_ms: float) -> None:
+    def _publish(self, result: object, camera_frame: str, queued_ms: float,
+                 total_ms: float) -> None:  # fmt: skip
         names, k, b = self.names, result.kinematics, self.backend
         stamp, frame, lab = result.stamp_ns, result.frame_number, self.settings.lab_frame
         messages = result_messages(result, names.dofs, names.muscles, lab, b)
         for topic, msg in messages.items():
             self.pubs[topic].publish(msg)
         self._publish_poses(k.q, stamp)
-        stages = (*result.timings_ms, "total")
-        durations = np.array([*result.timings_ms.values(), total_ms])
+        stages = (*result.timings_ms, "queued", "total")
+        durations = np.array([*result.timings_ms.values(), queued_ms, total_ms])
         self.pubs["/biomech/timing"].publish(conv.timing_to_msg(
             StageTiming(stamp, frame, stages, durations, camera_frame), b))  # fmt: skip
 
@@ -244,7 +275,9 @@ class BiomechNode(Node):
             self.tf_pub.publish(self._tf_class(transforms=transforms))
 
     def destroy_node(self) -> None:
-        """Log the counts, then stop."""
+        """Stop the worker, log the counts, then stop."""
+        self.inbox.close()
+        self.counts["left_at_stop"] = self.inbox.pending
         run = ik_summary(self.pipeline.ik.counters(), self.residuals_m)
         log_final(self, f"biomech counts: {self.counts}, problems: {self.problems.counts};"
                   f" IK over the run: {ik_summary_text(run)}")  # fmt: skip

@@ -16,10 +16,12 @@ frame until then); or through the service `/tracker/label_markers`
 `automatic`, which answers with the labels and their confidence or the
 reason of the refusal). `/tracker/reset`
 (rgbd_msgs/ResetTracker) restarts tracking, keeping the labels (from the
-last positions) or not. Frames are tracked on a worker thread from a
-one-frame mailbox: when tracking falls behind, the older frame is dropped
-and counted, so the node always works on the newest frame and never blocks
-the executor. Bad frames are logged (throttled), counted and skipped.
+last positions) or not, on the next frame (labels and resets are applied by
+the tracking thread, between two frames). Frames are tracked on a worker
+thread from a one-frame mailbox (`rgbd_camera.ros_node.Inbox`): when
+tracking falls behind, the older frame is dropped and counted, so the node
+always works on the newest frame and never blocks the executor. Bad frames
+are logged (throttled), counted and skipped.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from rgbd_camera.frames import FrameError, RgbdFrame, StageTiming
 from rgbd_camera.pairing import StampPairer
 from rgbd_camera.qos import QosError, QosSpec
 from rgbd_camera.ros_node import (
+    Inbox,
     InputOrder,
     NodeConfigError,
     ProblemLog,
@@ -100,11 +103,9 @@ class TrackerNode(Node):
         self.order = InputOrder(self.problems, "frame")
         self._dropped_at_last = 0
         self._latest: RgbdFrame | None = None
-        self._mailbox: object | None = None
         self._pending_labels: dict[str, tuple[float, float]] | None = None
+        self._pending_reset: bool | None = None  # a reset asked for: keep the labels?
         self._lock = threading.Lock()
-        self._wake = threading.Condition(self._lock)
-        self._stop = False
         reliable = QosSpec.named("DEFAULT")
         sensor = QosSpec.named("SENSOR_DATA")
         self.markers_pub = self.create_publisher(
@@ -136,8 +137,8 @@ class TrackerNode(Node):
                             "/tracker/label_markers", self._on_label)  # fmt: skip
         self.create_service(message_class("rgbd_msgs/srv/ResetTracker"), "/tracker/reset",
                             self._on_reset)  # fmt: skip
-        self._worker = threading.Thread(target=self._work, name="tracking", daemon=True)
-        self._worker.start()
+        self.inbox = Inbox(self, self._work, 1, "tracking")
+        self.workers = [self.inbox.thread]
         self.get_logger().info(
             f"tracking {len(self.config.marker_names)} markers from {s.rgbd_topic}"
             + (f", labels from {s.labels_file}" if self.labels else ", waiting for labels")
@@ -172,29 +173,19 @@ class TrackerNode(Node):
 
     def _on_frame(self, msg: object) -> None:
         """A frame (serialized RGBD bytes, or an RgbdFrame from the pairer) into the mailbox."""
-        with self._wake:
-            if self._mailbox is not None:
-                self.counts["dropped_behind"] += 1
-            self._mailbox = msg
-            self.counts["received"] += 1
-            self._wake.notify()
+        self.counts["received"] += 1
+        if not self.inbox.put(msg):
+            self.counts["dropped_behind"] += 1
 
-    def _work(self) -> None:
-        while True:
-            with self._wake:
-                while self._mailbox is None and not self._stop:
-                    self._wake.wait(0.2)
-                if self._stop:
-                    return
-                msg, self._mailbox = self._mailbox, None
-            try:
-                self._track(msg)
-            except (conv.ConversionError, TrackingError) as err:
-                self.counts["skipped"] += 1
-                self.problems.report("bad_frame", f"frame skipped: {err}")
-            except Exception as err:  # a bad frame must not stop the node
-                self.counts["skipped"] += 1
-                self.problems.report("tracking_error", f"tracking failed on a frame: {err!r}")
+    def _work(self, msg: object) -> None:
+        try:
+            self._track(msg)
+        except (conv.ConversionError, TrackingError) as err:
+            self.counts["skipped"] += 1
+            self.problems.report("bad_frame", f"frame skipped: {err}")
+        except Exception as err:  # a bad frame must not stop the node
+            self.counts["skipped"] += 1
+            self.problems.report("tracking_error", f"tracking failed on a frame: {err!r}")
 
     def _track(self, msg: object) -> None:
         if isinstance(msg, RgbdFrame):
@@ -221,6 +212,13 @@ class TrackerNode(Node):
             self.tracker = MarkerTracker(self.config, frame.intrinsics)
         with self._lock:
             pending, self._pending_labels = self._pending_labels, None
+            keep_labels, self._pending_reset = self._pending_reset, None
+        if keep_labels is not None:
+            restart = None
+            if keep_labels and self.labels is not None:
+                restart = {**self.labels.positions, **self.tracker.last_pixels()}
+            self.tracker.reset()
+            pending = restart if pending is None else pending
         if pending is not None:
             self.tracker.label(frame, pending)
             return
@@ -314,29 +312,26 @@ class TrackerNode(Node):
         return response
 
     def _on_reset(self, request: object, response: object) -> object:
-        tracker = self.tracker
-        if tracker is None:
+        """Ask the tracking thread for a reset before its next frame (no race with a step)."""
+        if self.tracker is None:
             response.success = True
             response.message = "nothing to reset: no frame yet"
             return response
-        restart = None
-        if request.keep_labels and self.labels is not None:
-            restart = {**self.labels.positions, **tracker.last_pixels()}
-        tracker.reset()
+        keep = bool(request.keep_labels) and self.labels is not None
         with self._lock:
-            self._pending_labels = restart
-        if not request.keep_labels:
+            self._pending_reset = keep
+            self._pending_labels = None
+        if not keep:
             self.labels = None
         response.success = True
-        response.message = "reset; " + ("labels kept" if restart else "waiting for new labels")
+        response.message = "reset on the next frame; " + (
+            "labels kept" if keep else "waiting for new labels"
+        )
         return response
 
     def destroy_node(self) -> None:
         """Stop the worker, log the counts."""
-        with self._wake:
-            self._stop = True
-            self._wake.notify()
-        self._worker.join(timeout=2.0)
+        self.inbox.close()
         checks = self.tracker.counters() if self.tracker is not None else {}
         log_final(self, f"tracker counts: {self.counts}, checks: {checks},"
                         f" problems: {self.problems.counts}")  # fmt: skip

@@ -14,6 +14,9 @@
 - `message_class("pkg/msg/Name")`: the generated class, imported by name.
 - `log_final(node, text)`: a last log line that survives the context shutdown.
 - `ProblemLog`: counts bad inputs per kind and logs them throttled.
+- `InputOrder`: which inputs of a stream are newer than the last one taken.
+- `GuardedThread`: a worker thread whose failure stops the node, said loudly.
+- `Inbox`: a bounded queue of inputs worked on a `GuardedThread`, drops counted.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import sys
 import threading
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -283,3 +287,63 @@ class GuardedThread(threading.Thread):
             trace = "".join(traceback.format_exception(err)).rstrip()
             self.node.get_logger().error(f"{self.name} thread failed, stopping: {trace}")
             self.node.context.try_shutdown()
+
+
+class Inbox:
+    """Inputs taken off DDS at once by the executor, worked in order on their own thread.
+
+    A callback that works on its input holds the executor: while it works, DDS keeps the
+    next inputs in the subscription's queue (KEEP_LAST depth) and silently overwrites the
+    oldest once it is full (measured: a biomech node 12 frames short of 3572 after short
+    stalls of a loaded machine, counted nowhere). `put` only queues, so the executor
+    drains DDS at once; `capacity` bounds the backlog, and so the delay: a full inbox drops
+    its oldest input, and `put` says so (the caller counts it). capacity 1 is a mailbox
+    that always holds the newest input. `handle(item)` runs on a `GuardedThread` (append
+    `thread` to the node's `workers`); an exception it lets out stops the node. `close`
+    stops the worker after the item in hand; what is left is `pending`.
+    """
+
+    def __init__(self, node: Node, handle: Callable[[Any], None], capacity: int, name: str) -> None:
+        if capacity < 1:
+            raise NodeConfigError(f"{name}: an inbox needs a capacity of at least 1")
+        self.handle = handle
+        self._items: deque[Any] = deque()
+        self.capacity = capacity
+        self._wake = threading.Condition()
+        self._stop = False
+        self.thread = GuardedThread(node, self._work, name)
+        self.thread.start()
+
+    def put(self, item: Any) -> bool:
+        """Queue `item`; False when the oldest queued input was dropped to make room."""
+        with self._wake:
+            kept = len(self._items) < self.capacity
+            if not kept:
+                self._items.popleft()
+            self._items.append(item)
+            self._wake.notify()
+        return kept
+
+    @property
+    def pending(self) -> int:
+        """Inputs queued and not yet worked on."""
+        with self._wake:
+            return len(self._items)
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop the worker once the item in hand is done (waits at most `timeout_s`)."""
+        with self._wake:
+            self._stop = True
+            self._wake.notify()
+        if self.thread.is_alive() and threading.current_thread() is not self.thread:
+            self.thread.join(timeout=timeout_s)
+
+    def _work(self) -> None:
+        while True:
+            with self._wake:
+                while not self._items and not self._stop:
+                    self._wake.wait(SPIN_PERIOD_S)
+                if self._stop:
+                    return
+                item = self._items.popleft()
+            self.handle(item)

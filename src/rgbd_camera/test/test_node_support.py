@@ -2,6 +2,7 @@
 
 import struct
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -188,6 +189,51 @@ def test_input_order_takes_newer_inputs_and_restarted_sources_only():
         assert seen == ["new", "new", "stale", "stale", "new", "restart", "new"]
         assert problems.counts == {"out_of_order": 2, "source_restart": 1}
         assert (order.number, order.stamp_ns) == (3, 150)
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
+def test_inbox_works_in_order_drops_the_oldest_and_a_failure_stops_the_node():
+    import threading
+
+    import rclpy
+    from rclpy.context import Context
+
+    from rgbd_camera.ros_node import Inbox, NodeConfigError
+
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("inbox_probe", context=context)
+    try:
+        with pytest.raises(NodeConfigError, match="capacity"):
+            Inbox(node, print, 0, "none")
+        release, worked = threading.Event(), []
+
+        def handle(item):
+            release.wait(5.0)  # the worker is busy until released
+            worked.append(item)
+            if item == "fail":
+                raise RuntimeError("broken input")
+
+        inbox = Inbox(node, handle, 3, "probe")
+        kept = [inbox.put(i) for i in range(6)]
+        # item 0 is in hand or queued; whatever the timing, at most 3 wait and the oldest went
+        assert kept[:3] == [True, True, True] and not kept[-1]
+        waiting = inbox.pending
+        assert waiting == 3
+        release.set()
+        deadline = time.monotonic() + 5.0
+        while inbox.pending and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.1)
+        assert worked[-3:] == [3, 4, 5] and worked == sorted(worked)
+        assert len(worked) == 6 - kept.count(False)
+        assert context.ok() and inbox.thread.error is None
+        inbox.put("fail")
+        inbox.thread.join(5.0)
+        assert isinstance(inbox.thread.error, RuntimeError) and not context.ok()
+        inbox.close()
     finally:
         node.destroy_node()
         context.try_shutdown()
