@@ -58,3 +58,10 @@ python3-pyrealsense2-pip:
   ubuntu:
     pip:
       packages: [pyrealsense2]
+python3-opensim-pip:
+  debian:
+    pip:
+      packages: [opensim]
+  ubuntu:
+    pip:
+      packages: [opensim]

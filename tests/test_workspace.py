@@ -56,6 +56,9 @@ MODULE_KEYS = {
     "osqp": "python3-osqp-pip",
     "ezc3d": "python3-ezc3d-pip",
 }
+# Imported by an offline tool only, never by a node, and so a test dependency (the
+# tool says how to install it): opensim checks .osim conversions (biomech_pipeline.osim).
+OPTIONAL_KEYS = {"opensim": "python3-opensim-pip"}
 # Keys of the public rosdep database this workspace uses; others must be in rosdep.yaml.
 PUBLIC_KEYS = {
     "python3-numpy", "python3-scipy", "python3-opencv", "python3-yaml",
@@ -116,15 +119,20 @@ def test_manifest_validates(package):
 
 @pytest.mark.parametrize("package", PYTHON_PACKAGES)
 def test_every_import_is_a_declared_dependency(package):
-    needed = set()
+    needed, optional = set(), set()
     for path in python_sources(package):
         for module in imported_modules(path):
             if module in sys.stdlib_module_names or module == package:
+                continue
+            if module in OPTIONAL_KEYS:
+                optional.add(OPTIONAL_KEYS[module])
                 continue
             assert module in MODULE_KEYS, f"{path}: import {module} has no rosdep key"
             needed.add(MODULE_KEYS[module])
     missing = needed - declared(package)
     assert not missing, f"{package}/package.xml lacks <exec_depend> for {sorted(missing)}"
+    missing = optional - declared(package, ("test_depends", "exec_depends"))
+    assert not missing, f"{package}/package.xml lacks <test_depend> for {sorted(missing)}"
 
 
 @pytest.mark.parametrize("package", PYTHON_PACKAGES)

@@ -30,6 +30,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-quadprog-pip</test_depend>
+  <test_depend>python3-opensim-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

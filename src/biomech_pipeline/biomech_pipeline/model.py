@@ -72,6 +72,12 @@ class BiomechModel:
         path = Path(path)
         if not path.is_file():
             raise ModelError(f"model file {path} does not exist")
+        if path.suffix.lower() == ".osim":
+            raise ModelError(
+                f"{path} is an OpenSim model: convert it once, checked against OpenSim, with"
+                f" `python -m biomech_pipeline.osim {path} --out {path.with_suffix('.bioMod')}`"
+                " and name the bioMod in the mapping (`scale` converts a .osim itself)"
+            )
         try:
             model = biorbd.Model(str(path))
         except Exception as err:  # biorbd raises plain RuntimeErrors from C++

@@ -20,7 +20,10 @@ frames where the subject holds still, for marker placement (default: all).
 Writes DIR/model.bioMod (the scaled model), DIR/mapping.yaml (the input
 mapping on that model, for the biomech node or `analyze`) and
 DIR/scaling.json (factors, measured or not, every pair's distances, the
-per-axis segment scales, the placement).
+per-axis segment scales, the placement). A mapping whose model is an
+OpenSim `.osim` gets it converted first (`biomech_pipeline.osim`: biobuddy,
+checked coordinate by coordinate against OpenSim, which must be installed):
+DIR/generic.bioMod and DIR/generic.conversion.json.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from biomech_pipeline.analyze import SessionError, open_session
 from biomech_pipeline.mapping import MappingError, SessionMapping
 from biomech_pipeline.model import BiomechModel, ModelError
 from biomech_pipeline.model_builder import ModelBuildError
+from biomech_pipeline.osim import OsimError, convert_osim
 from biomech_pipeline.scaling import (
     FactorResult,
     Placement,
@@ -83,8 +87,16 @@ def scale_mapping(
     topic: str = "/markers",
 ) -> tuple[FactorResult, Placement | None]:
     """Scale the model of a mapping from a trial and write DIR's three files."""
-    mapping = SessionMapping.load(mapping_path)
     content = yaml.safe_load(mapping_path.read_text(encoding="utf-8"))
+    conversion = None
+    if str(content.get("model", "")).lower().endswith(".osim"):
+        source = Path(content["model"])
+        source = source if source.is_absolute() else mapping_path.parent / source
+        conversion = convert_osim(source, out / "generic.bioMod")
+        generic_content = {**content, "model": str((out / "generic.bioMod").resolve())}
+        mapping = SessionMapping.from_dict(generic_content, mapping_path.parent, mapping_path)
+    else:
+        mapping = SessionMapping.load(mapping_path)
     if scaling_path is None and content.get("model", "default") != "default":
         raise ScalingError(
             f"{mapping_path} uses the model {content['model']!r}: give its scaling configuration"
@@ -127,6 +139,7 @@ def scale_mapping(
         "pairs": factors.pairs,
         "segment_scales": factors.segment_scales,
         "mass_kg": float(BiomechModel.load(model_path).biorbd.mass()),
+        "conversion": None if conversion is None else str(out / "generic.conversion.json"),
         "placement": None if placement is None else {
             "static_frames": static_frames or ":",
             "q": dict(zip(mapping.model.names.dofs, placement.q.tolist(), strict=True)),
@@ -184,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         result, placement = scale_mapping(args.trial, args.mapping, args.out, args.scaling,
                                           distances, args.static_frames,
                                           args.markers_topic)  # fmt: skip
-    except (ScalingError, SessionError, MappingError, ModelError, ModelBuildError,
+    except (ScalingError, SessionError, MappingError, ModelError, ModelBuildError, OsimError,
             OSError) as err:  # fmt: skip
         print(f"scale: {err}", file=sys.stderr)
         return 2

@@ -1,0 +1,306 @@
+"""OpenSim models in: a `.osim` converted to a bioMod by biobuddy, checked against OpenSim.
+
+    python -m biomech_pipeline.osim MODEL.osim --out MODEL.bioMod [--tolerance-mm 0.1]
+
+biobuddy reads the `.osim` and writes the bioMod; OpenSim itself (the `opensim`
+package from PyPI, needed for the check only, never by the nodes) then moves
+every coordinate alone through its range (all others at 0) and the converted
+model must put every marker where OpenSim puts it, within `tolerance_m`: a
+conversion that maps an axis, a sign or an offset differently is refused, with
+the coordinates it breaks. The musculotendon lengths are compared the same way;
+a muscle whose length differs (a wrapping surface biorbd does not have, say) is
+listed and warned about, since its force would not be OpenSim's.
+
+Known biobuddy (0.3.2) faults this check found, and what is done about them:
+- a CustomJoint with three orthogonal rotation axes in a left-handed order
+  (e.g. y, x, z: y x x = -z) gets its third rotation reversed (biobuddy takes the
+  rotation matrix closest to the axes, which flips one): such an axis is tilted
+  by 1e-6 rad before conversion, so biobuddy builds one segment per axis with the
+  exact axes (markers move by < 1 um); the joints are listed in the report;
+- for non-orthogonal axes biobuddy completes each axis with a random basis:
+  numpy's global generator is seeded during the conversion, so the same
+  `.osim` always gives the same bioMod.
+
+The report (`OsimConversion`, written as JSON beside the bioMod) maps each
+OpenSim coordinate to its bioMod DoF (biobuddy names DoFs after segments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import xml.etree.ElementTree as ElementTree
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TILT_RAD = 1e-6  # how far a left-handed third axis is tilted (see the module docstring)
+CHECK_FRACTIONS = (0.1, 0.5, 0.9)  # where in its range each coordinate is checked
+UNBOUNDED_CHECK = (-0.5, 0.5)  # values (rad or m) for a coordinate without a finite range
+
+
+class OsimError(ValueError):
+    """A `.osim` that cannot be converted, or whose conversion OpenSim contradicts."""
+
+
+@dataclass(frozen=True)
+class CoordinateCheck:
+    """One OpenSim coordinate: its bioMod DoF and the largest marker distance (m)
+    between OpenSim and the bioMod over the checked values."""
+
+    coordinate: str
+    dof: str
+    values: tuple[float, ...]
+    max_marker_error_m: float
+
+
+@dataclass(frozen=True)
+class OsimConversion:
+    """What `convert_osim` did and measured."""
+
+    osim: str
+    biomod: str
+    coordinates: tuple[CoordinateCheck, ...]
+    zero_pose_error_m: float
+    tilted_joints: tuple[str, ...]
+    muscle_length_errors_m: dict[str, float]  # muscles beyond the tolerance only
+    tolerance_m: float
+
+    def to_json(self) -> str:
+        """The report as JSON (lengths in m)."""
+        return json.dumps(asdict(self), indent=2) + "\n"
+
+
+def _opensim() -> Any:
+    try:
+        import opensim
+    except ImportError as err:
+        raise OsimError(
+            "checking a .osim conversion needs OpenSim's Python package: pip install opensim"
+            " (a conversion-check and benchmark dependency; the nodes never import it)"
+        ) from err
+    return opensim
+
+
+def _vector(text: str) -> np.ndarray:
+    return np.array([float(v) for v in text.split()], dtype=np.float64)
+
+
+def tilt_left_handed_axes(osim_text: str) -> tuple[str, tuple[str, ...]]:
+    """The `.osim` text with the third rotation axis of every CustomJoint whose three
+    coordinate axes are orthogonal and left-handed tilted by `TILT_RAD` toward its
+    first axis; and the names of those joints."""
+    root = ElementTree.fromstring(osim_text)
+    tilted = []
+    for joint in root.iter("CustomJoint"):
+        axes = []
+        for transform in joint.iter("TransformAxis"):
+            if not transform.get("name", "").startswith("rotation"):
+                continue
+            if (transform.findtext("coordinates") or "").strip():
+                axes.append(transform.find("axis"))
+        if len(axes) != 3:
+            continue
+        vectors = [_vector(a.text) for a in axes]
+        units = [v / np.linalg.norm(v) for v in vectors]
+        orthogonal = all(abs(units[i] @ units[j]) < 1e-8 for i, j in ((0, 1), (0, 2), (1, 2)))
+        if orthogonal and np.linalg.det(np.array(units)) < 0:
+            third = units[2] + TILT_RAD * units[0]
+            axes[2].text = " ".join(f"{v:.17g}" for v in third / np.linalg.norm(third))
+            tilted.append(joint.get("name", "?"))
+    if not tilted:
+        return osim_text, ()
+    return ElementTree.tostring(root, encoding="unicode"), tuple(tilted)
+
+
+def _biobuddy_convert(osim_path: Path, biomod_path: Path) -> tuple[str, ...]:
+    """biobuddy's conversion of `osim_path` (its known faults worked around) to
+    `biomod_path`; the tilted joints."""
+    from biobuddy import BiomechanicalModelReal
+
+    text, tilted = tilt_left_handed_axes(osim_path.read_text(encoding="utf-8"))
+    state = np.random.get_state()
+    np.random.seed(0)  # biobuddy's random bases for non-orthogonal axes
+    try:
+        with tempfile.TemporaryDirectory(prefix="osim_") as folder:
+            source = Path(folder) / osim_path.name
+            source.write_text(text, encoding="utf-8")
+            model = BiomechanicalModelReal().from_osim(str(source))
+            biomod_path.parent.mkdir(parents=True, exist_ok=True)
+            model.to_biomod(str(biomod_path), with_mesh=False)
+    except OsimError:
+        raise
+    except Exception as err:  # biobuddy raises plain exceptions of several kinds
+        raise OsimError(f"biobuddy cannot convert {osim_path}: {err}") from err
+    finally:
+        np.random.set_state(state)
+    return tilted
+
+
+class _OpenSimPoses:
+    """Marker positions and musculotendon lengths of a `.osim` at given coordinate values."""
+
+    def __init__(self, path: Path) -> None:
+        opensim = _opensim()
+        try:
+            self.model = opensim.Model(str(path))
+            self.state = self.model.initSystem()
+        except Exception as err:  # OpenSim raises RuntimeError with its own message
+            raise OsimError(f"OpenSim cannot load {path}: {err}") from err
+        coordinates = self.model.getCoordinateSet()
+        self.coordinates = [coordinates.get(i) for i in range(coordinates.getSize())]
+        markers = self.model.getMarkerSet()
+        self.markers = [markers.get(i) for i in range(markers.getSize())]
+        self.marker_names = [m.getName() for m in self.markers]
+        muscles = self.model.getMuscles()
+        self.muscles = [muscles.get(i) for i in range(muscles.getSize())]
+        self.muscle_names = [m.getName() for m in self.muscles]
+
+    def free_coordinates(self) -> list[int]:
+        """Indices of the coordinates that are not locked."""
+        return [i for i, c in enumerate(self.coordinates) if not c.get_locked()]
+
+    def at(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(markers (n, 3) m in ground, musculotendon lengths (m,) m) at `values` per
+        coordinate, with no constraint enforced."""
+        for coordinate, value in zip(self.coordinates, values, strict=True):
+            coordinate.setValue(self.state, float(value), False)
+        self.model.realizePosition(self.state)
+        markers = np.array([m.getLocationInGround(self.state).to_numpy() for m in self.markers])
+        lengths = np.array([m.getLength(self.state) for m in self.muscles])
+        return markers, lengths
+
+
+def _check_values(coordinate: object) -> tuple[float, ...]:
+    low, high = coordinate.getRangeMin(), coordinate.getRangeMax()
+    if not (np.isfinite(low) and np.isfinite(high)) or high - low > 4 * np.pi:
+        return UNBOUNDED_CHECK
+    return tuple(float(low + f * (high - low)) for f in CHECK_FRACTIONS)
+
+
+def check_conversion(
+    osim_path: Path, biomod_path: Path, tolerance_m: float = 1e-4, tilted: tuple[str, ...] = ()
+) -> OsimConversion:
+    """Compare the bioMod with OpenSim, every coordinate alone (see the module docstring).
+    Raises OsimError when markers are missing or any marker is off by more than
+    `tolerance_m`."""
+    import biorbd
+
+    poses = _OpenSimPoses(osim_path)
+    model = biorbd.Model(str(biomod_path))
+    dofs = [n.to_string() for n in model.nameDof()]
+    free = poses.free_coordinates()
+    names = [poses.coordinates[i].getName() for i in free]
+    if len(free) != model.nbQ():
+        raise OsimError(f"{osim_path.name} has {len(free)} free coordinates ({names}) but the"
+                        f" converted model {model.nbQ()} DoFs ({dofs})")  # fmt: skip
+    biomod_markers = [n.to_string() for n in model.markerNames()]
+    missing = sorted(set(poses.marker_names) - set(biomod_markers))
+    if missing:
+        raise OsimError(f"the conversion lost the markers {missing}")
+    order = [biomod_markers.index(n) for n in poses.marker_names]
+    muscle_names = [model.muscle(i).name().to_string() for i in range(model.nbMuscles())]
+    shared = [(i, muscle_names.index(n)) for i, n in enumerate(poses.muscle_names)
+              if n in muscle_names]  # fmt: skip
+
+    def errors(q: np.ndarray) -> tuple[float, np.ndarray]:
+        values = np.zeros(len(poses.coordinates))
+        values[free] = q
+        markers, lengths = poses.at(values)
+        ours = np.array([m.to_array() for m in model.markers(q)])[order]
+        marker_error = float(np.linalg.norm(ours - markers, axis=1).max()) if len(order) else 0.0
+        if not shared:
+            return marker_error, np.zeros(0)
+        model.updateMuscles(q, True)
+        lengths_ours = np.array([model.muscle(j).musculoTendonLength(model, q) for _, j in shared])
+        return marker_error, np.abs(lengths_ours - lengths[[i for i, _ in shared]])
+
+    zero_error, length_errors = errors(np.zeros(len(free)))
+    worst_length = length_errors.copy()
+    checks = []
+    for k, index in enumerate(free):
+        values = _check_values(poses.coordinates[index])
+        worst = 0.0
+        for value in values:
+            q = np.zeros(len(free))
+            q[k] = value
+            marker_error, length_error = errors(q)
+            worst = max(worst, marker_error)
+            worst_length = np.maximum(worst_length, length_error)
+        checks.append(CoordinateCheck(names[k], dofs[k], values, worst))
+    report = OsimConversion(
+        osim=str(osim_path),
+        biomod=str(biomod_path),
+        coordinates=tuple(checks),
+        zero_pose_error_m=zero_error,
+        tilted_joints=tilted,
+        muscle_length_errors_m={poses.muscle_names[i]: float(e) for (i, _), e
+                                in zip(shared, worst_length, strict=True) if e > tolerance_m},
+        tolerance_m=tolerance_m,
+    )  # fmt: skip
+    wrong = [c for c in checks if c.max_marker_error_m > tolerance_m]
+    if wrong or zero_error > tolerance_m:
+        table = ", ".join(f"{c.coordinate} -> {c.dof}: {c.max_marker_error_m * 1e3:.2f} mm"
+                          for c in wrong)  # fmt: skip
+        raise OsimError(
+            f"OpenSim and the converted {biomod_path.name} disagree (tolerance"
+            f" {tolerance_m * 1e3:.2f} mm): all coordinates 0: {zero_error * 1e3:.2f} mm"
+            + (f"; {table}" if table else "")
+        )
+    return report
+
+
+def convert_osim(osim_path: Path | str, biomod_path: Path | str,
+                 tolerance_m: float = 1e-4) -> OsimConversion:  # fmt: skip
+    """Convert `osim_path` to `biomod_path` with biobuddy and check it against OpenSim
+    (raises OsimError, and removes the bioMod, when OpenSim disagrees); writes the report
+    beside the bioMod (`<name>.conversion.json`)."""
+    osim_path, biomod_path = Path(osim_path), Path(biomod_path)
+    if not osim_path.is_file():
+        raise OsimError(f"model file {osim_path} does not exist")
+    _opensim()  # refuse before converting when the check cannot run
+    tilted = _biobuddy_convert(osim_path, biomod_path)
+    try:
+        report = check_conversion(osim_path, biomod_path, tolerance_m, tilted)
+    except OsimError:
+        biomod_path.unlink(missing_ok=True)
+        raise
+    report_path = biomod_path.with_suffix(".conversion.json")
+    report_path.write_text(report.to_json(), encoding="utf-8")
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line (see the module docstring)."""
+    parser = argparse.ArgumentParser(
+        prog="python -m biomech_pipeline.osim",
+        description="Convert an OpenSim .osim model to a bioMod (biobuddy), checked by OpenSim.",
+    )
+    parser.add_argument("osim", type=Path, help="the OpenSim model")
+    parser.add_argument("--out", type=Path, required=True, help="the bioMod to write")
+    parser.add_argument("--tolerance-mm", type=float, default=0.1,
+                        help="largest marker distance allowed between the two (mm)")  # fmt: skip
+    args = parser.parse_args(argv)
+    try:
+        report = convert_osim(args.osim, args.out, args.tolerance_mm * 1e-3)
+    except OsimError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    worst = max((c.max_marker_error_m for c in report.coordinates), default=0.0)
+    print(f"wrote {args.out}: {len(report.coordinates)} coordinates, markers within"
+          f" {worst * 1e3:.4f} mm of OpenSim's")  # fmt: skip
+    if report.tilted_joints:
+        print(f"  left-handed rotation axes worked around in {list(report.tilted_joints)}")
+    for name, error in report.muscle_length_errors_m.items():
+        print(f"  warning: muscle {name}: length up to {error * 1e3:.1f} mm from OpenSim's"
+              " (its forces are not OpenSim's)")  # fmt: skip
+    print(f"  report: {args.out.with_suffix('.conversion.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
