@@ -10,7 +10,8 @@ variant. Prints, per variant, the ranges over the runs of the per-stage
 median and p95 (ms), of the offline throughput (frames / s of the whole
 analysis, reading and writing included; model loading excluded) and the
 IK's counters: marker residual, restarts, frames with a joint-angle step
-above 10 deg, the largest step and the DoF-frames outside the joint ranges.
+above 10 deg, the largest step and the DoF-frames the IK put on a bound of the joint
+ranges.
 
 Usage (environment sourced): python benchmarks/bench_real_trial.py [--runs 5]
 """
@@ -83,7 +84,7 @@ def run(mapping_path: Path, work: Path, label: str, runs: int) -> None:
         values.update(residual_mm=timing["ik"]["residual_median_mm"],
                       restarts=timing["ik"]["restarts"], steps_over_10deg=(steps > 10).sum(),
                       largest_step_deg=steps.max(),
-                      outside_ranges=timing["ik"]["outside_range_frames"])  # fmt: skip
+                      at_bound=timing["ik"]["at_bound_frames"])  # fmt: skip
         for key, value in values.items():
             per_run.setdefault(key, []).append(float(value))
     print(f"{label}: {mapping.model.nq} DoF, {mapping.model.n_muscles} muscles,"

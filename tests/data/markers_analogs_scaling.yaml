@@ -1,7 +1,8 @@
 # Scaling the default model to the real trial (markers_analogs.c3d, see NOTICE.md): the default
 # model's factors (biomech_pipeline/default_scaling.yaml) and marker placement on the trial's
-# first 30 frames (`--static-frames 0:30`, markers within 2 cm of their mean): the mapping's
-# M1-M3 sit on the acromion tip and two scapula landmarks, not where the model's cluster is.
+# first 30 frames (`--static-frames 0:30`, markers within 2 cm of their mean): the subject
+# carries the markers elsewhere than the generic model (M1, the acromion tip, is no cluster
+# marker; C7 is fed by T1).
 factors:
   thorax: {pairs: [[xiph, ster], [xiph, clavsc]], scales: {thorax: xyz}}
   thorax_depth: {pairs: [[C7, ster]], scales: {thorax: x}}

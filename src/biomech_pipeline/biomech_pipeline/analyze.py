@@ -276,7 +276,7 @@ class OutputWriter:
         d = k.diagnostics
         self.rows["ik"].append([frame, stamp, time_s, d.residual_m, k.markers_used, d.outliers,
                                 d.held_dofs, int(d.restarted), int(d.refitted),
-                                d.outside_range_dofs])  # fmt: skip
+                                d.at_bound_dofs])  # fmt: skip
 
     def close(self, timing: dict) -> None:
         """Finish the bag and write the CSV and timing files."""
@@ -296,7 +296,7 @@ class OutputWriter:
 # ---------------------------------------------------------------- analysis
 
 IK_COLUMNS = ("residual_m", "markers_used", "outliers", "held_dofs", "restarted", "refitted",
-              "outside_range_dofs")  # fmt: skip
+              "at_bound_dofs")  # fmt: skip
 
 
 def _stats(values: list[float]) -> dict[str, float]:

@@ -39,12 +39,13 @@ much elbow flexion it sees; on the real trial the EKF let pronation drift by
 occlusion (counted: `held_frames`, DoF-frames).
 
 Joint ranges: `fit_pose` keeps a pose within the model's ranges (the scale
-tool's static pose); the IK does not yet, neither in its fits (the first one
-tries every quarter turn of the root) nor in the EKF's updates (clipping its
-state, or refitting it within the ranges, made the real trial jump, because
-its thorax markers cannot tell thorax yaw from clavicle protraction), so every
-DoF outside its range is counted per frame (`outside_range_dofs`) and over the
-run (`outside_range_frames`).
+tool's static pose, and every fit of the IK: its start, restarts and refits),
+and the IK's output is projected onto them: a DoF the EKF carried past a bound
+is put on it, its velocity and acceleration away from the box removed, while
+the filter's own state goes on unchanged (clipping the state itself feeds the
+bound back into the next prediction). Counted per frame (`at_bound_dofs`) and
+over the run (`at_bound_frames`, DoF-frames); the residual is then the output
+pose's.
 """
 
 from __future__ import annotations
@@ -77,9 +78,13 @@ def fit_pose(
 
     start: where the solver starts (clipped into the ranges); None: every quarter turn of
     the root's rotations is tried (the subject may face any lab direction) and the best
-    fit refined. prior_rad: DoF name -> value the pose is pulled towards,
-    prior_weight_m_per_rad metres of marker residual per radian; robust_m: scale (m) of a
-    Cauchy loss, so that a marker far off does not pull the pose (None: plain squares).
+    fit refined (the starts compared in plain squares, then the robust loss applied), its
+    rotations without a range returned in (-pi, pi]. prior_rad: DoF name -> value the
+    pose is pulled towards, prior_weight_m_per_rad metres of marker residual per radian;
+    robust_m: least scale (m)
+    of a Cauchy loss, so that a marker far off does not pull the pose (None: plain
+    squares); without `start`, the scale is at least the plain fit's median marker
+    distance.
     """
     valid = ~np.isnan(markers_m).any(axis=1)
     target = markers_m[valid].reshape(-1)
@@ -130,9 +135,38 @@ def fit_pose(
         q0[root] = np.array(turns) * (np.pi / 2)
         starts.append(inside(np.where(q0 > np.pi, q0 - 2 * np.pi, q0)))
     if len(starts) == 1:
-        return least_squares(residual, starts[0], **options).x
-    coarse = [least_squares(residual, q0, max_nfev=30, **options) for q0 in starts]
-    return least_squares(residual, min(coarse, key=lambda fit: fit.cost).x, **options).x
+        return _within_a_turn(model, least_squares(residual, starts[0], **options).x)
+    # the starts compete in plain squares, and the robust loss's scale is at least the
+    # median marker distance of the plain fit: a Cauchy loss of a scale below the model's
+    # typical misfit prefers fitting a few markers exactly to fitting all of them roughly
+    # (measured: on a real static trial, Cauchy 1 cm with every marker ~4 cm off chose a
+    # pose that fits the arm and leaves the thorax markers 30 cm off)
+    plain = {k: v for k, v in options.items() if k not in ("loss", "f_scale")}
+    coarse = [least_squares(residual, q0, max_nfev=30, **plain) for q0 in starts]
+    best = min(coarse, key=lambda fit: fit.cost).x
+    if robust_m is None:
+        return _within_a_turn(model, least_squares(residual, best, **options).x)
+    best = least_squares(residual, best, **plain).x
+    misfit = np.linalg.norm(model.technical_markers(best)[valid] - markers_m[valid], axis=1)
+    options["f_scale"] = max(robust_m, float(np.median(misfit)))
+    return _within_a_turn(model, least_squares(residual, best, **options).x)
+
+
+def _identifiability(jacobian: np.ndarray) -> np.ndarray:
+    """Per DoF, 1 / sqrt([(J^T J + e I)^-1]_jj) (m/rad or m/m) of markers whose Jacobian
+    is `jacobian` (n_markers, 3, nq); e = (1 mm/rad)^2."""
+    rows = jacobian.reshape(-1, jacobian.shape[-1])
+    normal = rows.T @ rows + 1e-6 * np.eye(rows.shape[1])
+    return 1.0 / np.sqrt(np.diag(np.linalg.inv(normal)))
+
+
+def _within_a_turn(model: BiomechModel, q: np.ndarray) -> np.ndarray:
+    """q with every rotation that has no range brought into (-pi, pi] (the same pose)."""
+    free = np.array(["_Rot" in n for n in model.names.dofs]) & ~(
+        np.isfinite(model.q_lower) | np.isfinite(model.q_upper)
+    )
+    turns = np.ceil((q - np.pi) / (2 * np.pi))
+    return np.where(free, q - 2 * np.pi * turns, q)
 
 
 @dataclass(frozen=True)
@@ -175,15 +209,15 @@ class IkSettings:
 class IkDiagnostics:
     """What the IK did on one frame: residual_m, the RMS distance (m) between the model's
     markers at the output pose and the measured markers the update used (NaN: none);
-    outliers left out; DoFs held; whether the filter restarted or refitted; DoFs outside
-    the model's joint ranges (counted, not prevented: the EKF does not enforce them)."""
+    outliers left out; DoFs held; whether the filter restarted or refitted; DoFs the
+    output put on a bound of the model's joint ranges (the filter's pose was past it)."""
 
     residual_m: float = float("nan")
     outliers: int = 0
     held_dofs: int = 0
     restarted: bool = False
     refitted: bool = False
-    outside_range_dofs: int = 0
+    at_bound_dofs: int = 0
 
 
 @dataclass(frozen=True)
@@ -220,21 +254,23 @@ class MarkerIK:
         self._refused = np.zeros(len(model.names.technical_markers), dtype=int)
         self._observers = _dof_observers(model)
         self._unobserved = np.zeros(model.nq, dtype=int)
+        self._ever_seen = np.zeros(len(model.names.technical_markers), dtype=bool)
         self._held = np.zeros(model.nq)
         self.outliers = 0
         self.restarts = 0
         self.held_frames = 0
         self.refits = 0
         self.frames = 0
-        self._rotation = np.array(["_Rot" in name for name in model.names.dofs], dtype=bool)
-        self.outside_range_frames = 0
+        rotation = np.array(["_Rot" in name for name in model.names.dofs], dtype=bool)
+        self._free_rotation = rotation & ~(np.isfinite(model.q_lower) | np.isfinite(model.q_upper))
+        self.at_bound_frames = 0
 
     def counters(self) -> dict[str, int]:
-        """Frames solved and the robustness counters (held_frames, outside_range_frames:
+        """Frames solved and the robustness counters (held_frames, at_bound_frames:
         DoF-frames)."""
         return {"frames": self.frames, "outliers": self.outliers, "restarts": self.restarts,
                 "refits": self.refits, "held_frames": self.held_frames,
-                "outside_range_frames": self.outside_range_frames}  # fmt: skip
+                "at_bound_frames": self.at_bound_frames}  # fmt: skip
 
     @property
     def initialized(self) -> bool:
@@ -256,19 +292,19 @@ class MarkerIK:
         q0: np.ndarray | None = None,
         max_evaluations: int | None = None,
     ) -> np.ndarray:
-        """`fit_pose` of this frame's markers from `q0` (None: from every quarter turn of
-        the root), not held to the joint ranges; rotations within half a turn of `q0` (in
-        (-pi, pi] without)."""
-        fitted = fit_pose(self.model, markers_m, q0, max_evaluations, within_ranges=False)
-        if q0 is None:  # no state yet: rotations in (-pi, pi]
-            turns = np.ceil((fitted - np.pi) / (2 * np.pi))
-            return np.where(self._rotation, fitted - 2 * np.pi * turns, fitted)
+        """`fit_pose` of this frame's markers within the joint ranges from `q0` (None: from
+        every quarter turn of the root); rotations without a range within half a turn of
+        `q0` (in (-pi, pi] without)."""
+        fitted = fit_pose(self.model, markers_m, q0, max_evaluations)
+        if q0 is None:
+            return fitted
         return self._nearest_turn(fitted, np.asarray(q0, dtype=float))
 
     def _nearest_turn(self, q: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """The same pose, every rotation the equivalent angle nearest `reference`'s."""
+        """The same pose, every rotation without a range the equivalent angle nearest
+        `reference`'s (a bounded one stays inside its range)."""
         turns = np.round((q - reference) / (2 * np.pi))
-        return np.where(self._rotation, q - 2 * np.pi * turns, q)
+        return np.where(self._free_rotation, q - 2 * np.pi * turns, q)
 
     def step(self, markers_m: np.ndarray, frame_number: int) -> JointState | None:
         """One camera frame; None until a frame has `min_markers` markers."""
@@ -307,14 +343,14 @@ class MarkerIK:
         qddot = self._qddot.to_array().copy()
         seen = ~np.isnan(markers_m[:, 0])
         hold = None
-        if seen.all():  # the usual frame: every DoF observed
+        self._ever_seen |= seen
+        if (seen == self._ever_seen).all():  # the usual frame: every marker there is
             self._unobserved.fill(0)
         else:
             observed = self._observed(seen, q)
             self._unobserved = np.where(observed, 0, self._unobserved + 1)
             hold = self._unobserved >= self.settings.hold_after_frames
-        outside = int(((q < self.model.q_lower) | (q > self.model.q_upper)).sum())
-        self.outside_range_frames += outside
+        at_bound = self._onto_ranges(q, qdot, qddot)
         held = 0
         if hold is None or not hold.any():
             self._held = q.copy()
@@ -323,10 +359,27 @@ class MarkerIK:
             q[hold], qdot[hold], qddot[hold] = self._held[hold], 0.0, 0.0
             held = int(hold.sum())
             self.held_frames += held
-        diagnostics = IkDiagnostics(residual, held_dofs=held, outside_range_dofs=outside,
+        if at_bound or held:  # the output is not the filter's pose: its own residual
+            residual = self._residual(markers_m, q)
+        diagnostics = IkDiagnostics(residual, held_dofs=held, at_bound_dofs=at_bound,
                                     **self._events)  # fmt: skip
         return JointState(frame_number=frame_number, q=q, qdot=qdot, qddot=qddot,
                           markers_used=valid, diagnostics=diagnostics)  # fmt: skip
+
+    def _onto_ranges(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> int:
+        """Project the output onto the model's joint ranges, in place: a DoF past a bound
+        is put on it, and its velocity and acceleration away from the box removed; the
+        filter's own state goes on unchanged. The number of DoFs put on a bound."""
+        below, above = q < self.model.q_lower, q > self.model.q_upper
+        outside = below | above
+        if not outside.any():
+            return 0
+        np.clip(q, self.model.q_lower, self.model.q_upper, out=q)
+        for rate in (qdot, qddot):
+            rate[(below & (rate < 0)) | (above & (rate > 0))] = 0.0
+        count = int(outside.sum())
+        self.at_bound_frames += count
+        return count
 
     def _observed(self, seen: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Per DoF, whether the seen technical markers observe it: one is on its segment
@@ -334,14 +387,19 @@ class MarkerIK:
         identifiability 1 / sqrt([(J^T J + e I)^-1]_jj) (J: the seen markers' Jacobian at
         q; e = (1 mm/rad)^2) at least `observable_m_per_rad`. A marker alone on a chain of
         several DoFs (the radial styloid while the forearm's other markers are hidden)
-        cannot say how much pronation and how much elbow or humeral rotation it sees."""
+        cannot say how much pronation and how much elbow or humeral rotation it sees.
+        Only the markers' absence makes a DoF unobserved: one the markers seen so far
+        cannot tell apart either (two rotation axes aligned in a gimbal lock, the humerus
+        near 90 deg of adduction) is not held, its EKF estimate is what there is."""
         carried = self._observers @ seen > 0
-        if seen.all():
+        if (seen == self._ever_seen).all():
             return carried
-        jacobian = self.model.technical_markers_jacobian(q)[seen].reshape(-1, self.model.nq)
-        normal = jacobian.T @ jacobian + 1e-6 * np.eye(self.model.nq)
-        identifiability = 1.0 / np.sqrt(np.diag(np.linalg.inv(normal)))
-        return carried & (identifiability >= self.settings.observable_m_per_rad)
+        jacobian = self.model.technical_markers_jacobian(q)
+        threshold = self.settings.observable_m_per_rad
+        lost = (_identifiability(jacobian[seen]) < threshold) & (
+            _identifiability(jacobian[self._ever_seen]) >= threshold
+        )
+        return carried & ~lost
 
     def _set_state(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> None:
         """The filter goes on from this state."""
@@ -479,7 +537,7 @@ def ik_summary_text(summary: dict[str, float]) -> str:
             f" {summary['residual_p95_mm']:.1f} mm p95; {summary['restarts']} restarts,"
             f" {summary['refits']} refits, {summary['outliers']} outliers left out,"
             f" {summary['held_frames']} held DoF-frames,"
-            f" {summary['outside_range_frames']} DoF-frames outside the joint ranges")  # fmt: skip
+            f" {summary['at_bound_frames']} DoF-frames put on a joint range's bound")  # fmt: skip
 
 
 def _dof_observers(model: BiomechModel) -> np.ndarray:

@@ -107,14 +107,20 @@ class BiomechModel:
         return np.where(free, -np.inf, lower), np.where(free, np.inf, upper)
 
     def root_rotation_dofs(self) -> tuple[int, ...]:
-        """Indices of the rotations of the root: the first segment with DoFs when its parent
-        is the lab (a free thorax), none when it hangs on a fixed segment (a clavicle)."""
+        """Indices of the rotations of the root: the first segment with DoFs when it hangs
+        on the lab, directly or through segments without DoFs (a free thorax, also below
+        the `root` segment biobuddy writes), none when a segment on its way to the lab
+        moves (a clavicle on a moving thorax)."""
+        segments = [self.biorbd.segment(i) for i in range(self.biorbd.nbSegment())]
+        by_name = {s.name().to_string(): s for s in segments}
         first = 0
-        for i in range(self.biorbd.nbSegment()):
-            segment = self.biorbd.segment(i)
+        for segment in segments:
             if segment.nbDof():
-                if segment.parent().to_string() in self.names.segments:
-                    return ()
+                parent = by_name.get(segment.parent().to_string())
+                while parent is not None:
+                    if parent.nbDof():
+                        return ()
+                    parent = by_name.get(parent.parent().to_string())
                 dofs = range(first, first + segment.nbDof())
                 return tuple(k for k in dofs if "_Rot" in self.names.dofs[k])
         return ()

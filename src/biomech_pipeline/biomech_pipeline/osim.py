@@ -23,6 +23,12 @@ Known biobuddy (0.3.2) faults this check found, and what is done about them:
 
 The report (`OsimConversion`, written as JSON beside the bioMod) maps each
 OpenSim coordinate to its bioMod DoF (biobuddy names DoFs after segments).
+
+The other way, `write_osim(model, path)` writes a bioMod's skeleton and
+markers as an `.osim` (bodies, one joint per segment with the DoFs as
+coordinates named like the bioMod's and its ranges as clamped coordinate
+ranges; no muscles), for OpenSim's tools on the same model (the IK benchmark);
+`check_conversion` holds it to the bioMod the same way.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ import numpy as np
 TILT_RAD = 1e-6  # how far a left-handed third axis is tilted (see the module docstring)
 CHECK_FRACTIONS = (0.1, 0.5, 0.9)  # where in its range each coordinate is checked
 UNBOUNDED_CHECK = (-0.5, 0.5)  # values (rad or m) for a coordinate without a finite range
+COMBINED_POSES = 5  # random poses with every coordinate set at once (order of the rotations)
 
 
 class OsimError(ValueError):
@@ -66,6 +73,7 @@ class OsimConversion:
     biomod: str
     coordinates: tuple[CoordinateCheck, ...]
     zero_pose_error_m: float
+    combined_pose_error_m: float  # the largest over COMBINED_POSES random poses
     tilted_joints: tuple[str, ...]
     muscle_length_errors_m: dict[str, float]  # muscles beyond the tolerance only
     tolerance_m: float
@@ -198,6 +206,8 @@ def check_conversion(
     if len(free) != model.nbQ():
         raise OsimError(f"{osim_path.name} has {len(free)} free coordinates ({names}) but the"
                         f" converted model {model.nbQ()} DoFs ({dofs})")  # fmt: skip
+    # coordinates named as DoFs (`write_osim`) pair by name, else in order (biobuddy's)
+    dof_of = [dofs.index(n) for n in names] if set(names) == set(dofs) else list(range(len(dofs)))
     biomod_markers = [n.to_string() for n in model.markerNames()]
     missing = sorted(set(poses.marker_names) - set(biomod_markers))
     if missing:
@@ -207,9 +217,12 @@ def check_conversion(
     shared = [(i, muscle_names.index(n)) for i, n in enumerate(poses.muscle_names)
               if n in muscle_names]  # fmt: skip
 
-    def errors(q: np.ndarray) -> tuple[float, np.ndarray]:
+    def errors(coordinates: np.ndarray) -> tuple[float, np.ndarray]:
+        """Marker and length errors with the free coordinates at `coordinates`."""
         values = np.zeros(len(poses.coordinates))
-        values[free] = q
+        values[free] = coordinates
+        q = np.zeros(len(dofs))
+        q[dof_of] = coordinates
         markers, lengths = poses.at(values)
         ours = np.array([m.to_array() for m in model.markers(q)])[order]
         marker_error = float(np.linalg.norm(ours - markers, axis=1).max()) if len(order) else 0.0
@@ -231,25 +244,32 @@ def check_conversion(
             marker_error, length_error = errors(q)
             worst = max(worst, marker_error)
             worst_length = np.maximum(worst_length, length_error)
-        checks.append(CoordinateCheck(names[k], dofs[k], values, worst))
+        checks.append(CoordinateCheck(names[k], dofs[dof_of[k]], values, worst))
+    rng = np.random.default_rng(0)
+    low, high = (
+        np.array([min(_check_values(poses.coordinates[i])) for i in free]),
+        np.array([max(_check_values(poses.coordinates[i])) for i in free]),
+    )
+    combined = max(errors(rng.uniform(low, high))[0] for _ in range(COMBINED_POSES))
     report = OsimConversion(
         osim=str(osim_path),
         biomod=str(biomod_path),
         coordinates=tuple(checks),
         zero_pose_error_m=zero_error,
+        combined_pose_error_m=combined,
         tilted_joints=tilted,
         muscle_length_errors_m={poses.muscle_names[i]: float(e) for (i, _), e
                                 in zip(shared, worst_length, strict=True) if e > tolerance_m},
         tolerance_m=tolerance_m,
     )  # fmt: skip
     wrong = [c for c in checks if c.max_marker_error_m > tolerance_m]
-    if wrong or zero_error > tolerance_m:
-        table = ", ".join(f"{c.coordinate} -> {c.dof}: {c.max_marker_error_m * 1e3:.2f} mm"
+    if wrong or max(zero_error, combined) > tolerance_m:
+        table = ", ".join(f"{c.coordinate} -> {c.dof}: {c.max_marker_error_m * 1e3:.3g} mm"
                           for c in wrong)  # fmt: skip
         raise OsimError(
-            f"OpenSim and the converted {biomod_path.name} disagree (tolerance"
-            f" {tolerance_m * 1e3:.2f} mm): all coordinates 0: {zero_error * 1e3:.2f} mm"
-            + (f"; {table}" if table else "")
+            f"OpenSim and {biomod_path.name} disagree (tolerance {tolerance_m * 1e3:.3g} mm):"
+            f" all coordinates 0: {zero_error * 1e3:.3g} mm, all at once: {combined * 1e3:.3g}"
+            " mm" + (f"; {table}" if table else "")
         )
     return report
 
@@ -272,6 +292,119 @@ def convert_osim(osim_path: Path | str, biomod_path: Path | str,
     report_path = biomod_path.with_suffix(".conversion.json")
     report_path.write_text(report.to_json(), encoding="utf-8")
     return report
+
+
+def _xml_vector(values: np.ndarray) -> str:
+    return " ".join(f"{float(v):.12g}" for v in values)
+
+
+def _offset_frame(name: str, parent: str, matrix: np.ndarray) -> str:
+    """A PhysicalOffsetFrame of `parent` at `matrix` (4x4; orientation as OpenSim's
+    body-fixed X-Y-Z angles)."""
+    from scipy.spatial.transform import Rotation
+
+    angles = Rotation.from_matrix(matrix[:3, :3]).as_euler("XYZ")
+    return (f'<PhysicalOffsetFrame name="{name}"><socket_parent>{parent}</socket_parent>'
+            f"<translation>{_xml_vector(matrix[:3, 3])}</translation>"
+            f"<orientation>{_xml_vector(angles)}</orientation></PhysicalOffsetFrame>")  # fmt: skip
+
+
+def _transform_axes(kind: str, sequence: str, names: list[str]) -> str:
+    """The three rotation or translation TransformAxes of a CustomJoint: the bioMod's
+    `sequence` of segment axes with their coordinates, completed by constant axes."""
+    unit = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1)}
+    axes = [*sequence, *(a for a in "xyz" if a not in sequence)]
+    out = []
+    for i, axis in enumerate(axes):
+        if i < len(sequence):
+            function = ('<LinearFunction name="function"><coefficients>1 0</coefficients>'
+                        "</LinearFunction>")  # fmt: skip
+            coordinate = names[i]
+        else:
+            function, coordinate = '<Constant name="function"><value>0</value></Constant>', ""
+        out.append(f'<TransformAxis name="{kind}{i + 1}"><coordinates>{coordinate}</coordinates>'
+                   f"<axis>{_xml_vector(unit[axis])}</axis>{function}</TransformAxis>")  # fmt: skip
+    return "".join(out)
+
+
+def write_osim(model: Any, path: Path | str) -> Path:
+    """Write the skeleton and markers of a `BiomechModel` as an OpenSim 4 `.osim`.
+
+    Each segment becomes a body (mass, centre of mass, inertia about it) and a joint
+    from its parent (the ground for the root): a WeldJoint without DoFs, else a
+    CustomJoint whose coordinates are the segment's DoFs, named as in the bioMod,
+    translations then rotations in the bioMod's order (OpenSim's rotation axes are body-fixed,
+    as biorbd's sequences), ranges from the bioMod's and clamped where the model has a
+    finite range (`BiomechModel.q_lower/q_upper`). Markers keep their segment and local
+    position. Muscles are not written."""
+    path = Path(path)
+    b = model.biorbd
+    dofs = list(model.names.dofs)
+    bodies, joints, first = [], [], 0
+    segments = {b.segment(i).name().to_string() for i in range(b.nbSegment())}
+    for i in range(b.nbSegment()):
+        segment = b.segment(i)
+        name, parent = segment.name().to_string(), segment.parent().to_string()
+        parent_path = f"/bodyset/{parent}" if parent in segments else "/ground"
+        inertia = segment.characteristics().inertia().to_array()
+        com = segment.characteristics().CoM().to_array()
+        products = (inertia[0, 1], inertia[0, 2], inertia[1, 2])
+        mass = segment.characteristics().mass()
+        moments = _xml_vector([*np.diag(inertia), *products])
+        bodies.append(f'<Body name="{name}"><mass>{mass:.12g}</mass><mass_center>'
+                      f"{_xml_vector(com)}</mass_center><inertia>{moments}</inertia>"
+                      "</Body>")  # fmt: skip
+        translations, rotations = segment.seqT().to_string(), segment.seqR().to_string()
+        n = len(translations) + len(rotations)
+        names = dofs[first : first + n]
+        frames = (_offset_frame(f"{name}_in_parent", parent_path, b.localJCS(i).to_array())
+                  + _offset_frame(f"{name}_own", f"/bodyset/{name}", np.eye(4)))  # fmt: skip
+        sockets = (f"<socket_parent_frame>{name}_in_parent</socket_parent_frame>"
+                   f"<socket_child_frame>{name}_own</socket_child_frame>")  # fmt: skip
+        if n == 0:
+            joints.append(f'<WeldJoint name="{name}_joint">{sockets}<frames>{frames}</frames>'
+                          "</WeldJoint>")  # fmt: skip
+            continue
+        coordinates = []
+        for k, dof in enumerate(names):
+            low, high = model.q_lower[first + k], model.q_upper[first + k]
+            bounded = bool(np.isfinite(low) and np.isfinite(high))
+            shown = (
+                (low, high)
+                if bounded
+                else (-np.pi, np.pi)
+                if k >= len(translations)
+                else (-10.0, 10.0)
+            )
+            coordinates.append(
+                f'<Coordinate name="{dof}"><default_value>0</default_value>'
+                f"<range>{_xml_vector(shown)}</range><clamped>{str(bounded).lower()}</clamped>"
+                "<locked>false</locked></Coordinate>")  # fmt: skip
+        transform = (_transform_axes("rotation", rotations, names[len(translations):])
+                     + _transform_axes("translation", translations, names))  # fmt: skip
+        joints.append(f'<CustomJoint name="{name}_joint">{sockets}<coordinates>'
+                      f"{''.join(coordinates)}</coordinates><frames>{frames}</frames>"
+                      f"<SpatialTransform>{transform}</SpatialTransform>"
+                      "</CustomJoint>")  # fmt: skip
+        first += n
+    markers = []
+    for k, marker_name in enumerate(b.markerNames()):
+        marker = b.marker(k)
+        parent = marker.parent().to_string()
+        markers.append(f'<Marker name="{marker_name.to_string()}"><socket_parent_frame>'
+                       f"/bodyset/{parent}</socket_parent_frame><location>"
+                       f"{_xml_vector(marker.to_array())}</location><fixed>false</fixed>"
+                       "</Marker>")  # fmt: skip
+    gravity = b.getGravity().to_array()
+    text = ('<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40000">'
+            f'<Model name="{path.stem}"><gravity>{_xml_vector(gravity)}</gravity>'
+            f'<BodySet name="bodyset"><objects>{"".join(bodies)}</objects></BodySet>'
+            f'<JointSet name="jointset"><objects>{"".join(joints)}</objects></JointSet>'
+            f'<MarkerSet name="markerset"><objects>{"".join(markers)}</objects></MarkerSet>'
+            "</Model></OpenSimDocument>\n")  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+    return path
 
 
 def main(argv: list[str] | None = None) -> int:

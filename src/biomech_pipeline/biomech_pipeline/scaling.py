@@ -446,13 +446,19 @@ def place_markers(
     marker_names: list[str],
     prior_rad: dict[str, float],
     max_motion_m: float = 0.02,
+    max_move_m: float = 0.15,
 ) -> Placement:
     """Move the technical markers of `real_model` (biobuddy, the same model as `model`)
-    onto their mean over a static trial, at the static pose (see the module docstring)."""
+    onto their mean over a static trial, at the static pose (see the module docstring).
+    A marker that would move more than `max_move_m` is refused: the static pose is wrong,
+    or the mapping feeds the marker from another landmark."""
     markers = np.asarray(static_markers_m, dtype=float)
-    mean = np.nanmean(markers, axis=0) if np.isfinite(markers).any() else markers[0]
-    motion = np.nanmax(np.linalg.norm(markers - mean, axis=2), axis=0)
-    worst = int(np.nanargmax(motion))
+    seen = np.isfinite(markers).all(axis=2).any(axis=0)  # markers the static frames have
+    mean = np.full(markers.shape[1:], np.nan)
+    mean[seen] = np.nanmean(markers[:, seen], axis=0)
+    motion = np.zeros(markers.shape[1])
+    motion[seen] = np.nanmax(np.linalg.norm(markers[:, seen] - mean[seen], axis=2), axis=0)
+    worst = int(np.argmax(motion))
     if motion[worst] > max_motion_m:
         raise ScalingError(
             f"marker {marker_names[worst]} moves {motion[worst] * 1e3:.0f} mm over the static"
@@ -483,5 +489,11 @@ def place_markers(
             if marker.name == name:
                 marker.position = np.append(local, 1.0).reshape(4, 1)
         moved[name] = float(np.linalg.norm(before[k] - targets[k]))
+        if moved[name] > max_move_m:
+            raise ScalingError(
+                f"marker placement would move {name} by {moved[name] * 1e3:.0f} mm (at most"
+                f" {max_move_m * 1e3:.0f}): the static pose fit is wrong, or the mapping feeds"
+                f" {name} from another landmark"
+            )
     rms = float(np.sqrt(np.mean(np.sum((before[valid] - targets[valid]) ** 2, axis=1))))
     return Placement(q, rms, moved, float(motion[worst]))

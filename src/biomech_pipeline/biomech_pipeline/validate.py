@@ -819,13 +819,13 @@ def _ik_lines(table: dict[str, dict]) -> list[str]:
         return []
     lines = ["", "## IK of the offline runs", "",
              "| run | marker residual median / p95 mm | restarts | refits | outliers left out |"
-             " held DoF-frames | DoF-frames outside the ranges |",
+             " held DoF-frames | DoF-frames put on a range's bound |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, ik in table.items():
         lines.append(f"| {name} | {_fmt(ik['residual_median_mm'])} / {_fmt(ik['residual_p95_mm'])}"
                      f" | {ik['restarts']} | {ik['refits']} | {ik['outliers']} |"
                      f" {ik['held_frames']} |"
-                     f" {ik.get('outside_range_frames', 'n/a')} |")  # fmt: skip
+                     f" {ik.get('at_bound_frames', 'n/a')} |")  # fmt: skip
     return lines
 
 

@@ -92,7 +92,7 @@ def test_c3d_session(tmp_path, mapping):
     assert timing["ik"]["frames"] == n and timing["ik"]["restarts"] == 0
     ik_header, ik = read_csv(out / "ik.csv")
     assert ik_header[3:] == ["residual_m", "markers_used", "outliers", "held_dofs", "restarted",
-                             "refitted", "outside_range_dofs"] and len(ik) == n  # fmt: skip
+                             "refitted", "at_bound_dofs"] and len(ik) == n  # fmt: skip
     assert np.median(ik[:, 3]) < 0.002  # noise-free markers: the model fits them
     header, table = read_csv(out / "q.csv")
     assert header[3:] == list(model.names.dofs)

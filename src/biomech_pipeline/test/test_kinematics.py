@@ -227,7 +227,7 @@ def test_lost_markers_restart_the_filter_and_it_finds_them_again(free_model):
     """The labels of the markers shuffled for 8 frames (no pose fits them; a marker set
     shifted as a whole is followed by the free thorax within frames): the filter restarts,
     says it is lost (residuals far above the model's), and once the markers are right again
-    it restarts on them and goes on continuously at the model's residual."""
+    it finds them (restarting if need be) and goes on continuously at the model's residual."""
     q_true = free_motion(180, np.radians(197.0))
     rng = np.random.default_rng(11)
     ik = MarkerIK(free_model, IkSettings(rate_hz=RATE_HZ))
@@ -237,7 +237,7 @@ def test_lost_markers_restart_the_filter_and_it_finds_them_again(free_model):
         if 90 <= i < 98:
             markers = markers[SHUFFLED]
         states.append(ik.step(markers, i))
-    assert ik.restarts >= 2  # lost, then found again
+    assert ik.restarts >= 1  # lost; found again by the filter itself or by another restart
     assert all(s.diagnostics.residual_m > 0.05 for s in states[93:98])
     assert rotation_steps_deg(states[:90], free_model).max() < 10.0
     assert rotation_steps_deg(states[105:], free_model).max() < 10.0
@@ -302,7 +302,7 @@ def test_diagnostics_say_what_the_ik_did(right_model):
     assert sum(x.held_dofs for x in d) == ik.held_frames
     assert ik.counters() == {"frames": 200, "outliers": ik.outliers, "restarts": 0,
                              "refits": 1, "held_frames": ik.held_frames,
-                             "outside_range_frames": 0}  # fmt: skip
+                             "at_bound_frames": 0}  # fmt: skip
 
 
 def test_a_dof_the_seen_markers_cannot_tell_apart_is_held(right_model):
@@ -350,16 +350,34 @@ def test_fit_pose_stays_within_the_joint_ranges(right_model):
     assert np.degrees(free[elbow]) == pytest.approx(-40.0, abs=0.1)
 
 
-def test_the_ik_counts_poses_outside_the_ranges(right_model):
-    """The EKF follows the markers out of the ranges (it does not enforce them) and says so,
-    per frame and in its counters."""
+def test_the_ik_output_stays_on_a_bound_and_the_rest_still_converges(right_model):
+    """Markers that carry the elbow from 20 deg of flexion to 30 deg of hyperextension
+    (range [-5, 145] deg) while the shoulder moves: the output's elbow stops on its bound
+    with no velocity away from the box, the other DoFs keep following the markers, the
+    residual is the output pose's own, and every DoF-frame on a bound is counted."""
     elbow = DOF_NAMES_ARM.index("ulna_RotZ")
+    flexion = DOF_NAMES_ARM.index("humerus_RotZ")
     ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ))
-    q = np.array(REFERENCE_POSE_ARM)
-    states = []
-    for i, flexion in enumerate(np.radians(np.linspace(20.0, -30.0, 60))):
-        q[elbow] = flexion
+    truth, states = [], []
+    for i, angle in enumerate(np.radians(np.linspace(20.0, -30.0, 90))):
+        q = np.array(REFERENCE_POSE_ARM)
+        q[elbow] = angle
+        q[flexion] += 0.3 * np.sin(i / 15)  # the shoulder keeps moving
+        truth.append(q)
         states.append(ik.step(right_model.technical_markers(q), i))
-    outside = [s.diagnostics.outside_range_dofs for s in states]
-    assert outside[0] == 0 and outside[-1] == 1
-    assert ik.counters()["outside_range_frames"] == sum(outside) > 0
+    lower = right_model.q_lower[elbow]
+    assert all((s.q >= right_model.q_lower).all() and (s.q <= right_model.q_upper).all()
+               for s in states)  # fmt: skip
+    past = [k for k, q in enumerate(truth) if q[elbow] < lower - np.radians(3.0)]
+    assert past and all(states[k].q[elbow] == lower for k in past)
+    assert all(states[k].qdot[elbow] >= 0.0 and states[k].qddot[elbow] >= 0.0 for k in past)
+    late = past[len(past) // 2 :]  # the filter has settled: the shoulder follows the markers
+    assert max(abs(states[k].q[flexion] - truth[k][flexion]) for k in late) < np.radians(1.0)
+    k = past[-1]
+    distance = right_model.technical_markers(states[k].q) - right_model.technical_markers(truth[k])
+    assert states[k].diagnostics.residual_m == pytest.approx(
+        np.sqrt(np.mean(np.sum(distance**2, axis=1))), rel=1e-9
+    )
+    counted = [s.diagnostics.at_bound_dofs for s in states]
+    assert counted[0] == 0 and all(counted[k] == 1 for k in past)
+    assert ik.counters()["at_bound_frames"] == sum(counted)

@@ -177,7 +177,7 @@ def test_biobuddy_alone_reverses_the_left_handed_axis_and_the_check_says_so(mode
 
     path = tmp_path / "plain.bioMod"
     BiomechanicalModelReal().from_osim(str(model_file)).to_biomod(str(path), with_mesh=False)
-    with pytest.raises(osim.OsimError, match=r"ac_z -> \w+: [1-9]\d*\.\d+ mm") as caught:
+    with pytest.raises(osim.OsimError, match=r"ac_z -> \w+: [1-9][\d.]* mm") as caught:
         osim.check_conversion(model_file, path)
     assert "sc_y" not in str(caught.value) and "plane" not in str(caught.value)
 
@@ -225,3 +225,33 @@ def test_a_mapping_names_the_biomod_and_scale_converts_the_osim(model_file, tmp_
     assert record["scales"]["arm"] == pytest.approx(1.0, abs=2e-3)  # the subject is the model
     scaled = BiomechModel.load(out / "model.bioMod")
     assert scaled.nq == 10 and set(names) <= set(scaled.names.markers)
+
+
+@pytest.mark.parametrize("which", ["default", "converted"])
+def test_a_biomod_written_as_osim_is_the_same_model_for_opensim(which, model_file, tmp_path):
+    """`write_osim` of the default model (free thorax: translations and rotations) and of
+    the converted test model (biobuddy's virtual segments, non-orthogonal axes): OpenSim
+    puts every marker where biorbd does, every coordinate alone and all at once, and the
+    coordinates are clamped to the bioMod's ranges."""
+    from biomech_pipeline.model_builder import ModelOptions
+
+    if which == "default":
+        model = BiomechModel.default(ModelOptions(thorax="free"))
+    else:
+        osim.convert_osim(model_file, tmp_path / "converted.bioMod")
+        model = BiomechModel.load(tmp_path / "converted.bioMod")
+    path = osim.write_osim(model, tmp_path / "written.osim")
+    # biobuddy's bioMod carries 6-decimal rotation matrices, which the .osim's angles
+    # orthonormalize: 10 um there; the generated default model has exact ones
+    tolerance = 1e-9 if which == "default" else 1e-5
+    report = osim.check_conversion(path, model.path, tolerance_m=tolerance)
+    assert len(report.coordinates) == model.nq and report.combined_pose_error_m < tolerance
+    opened = opensim.Model(str(path))
+    opened.initSystem()
+    for i, name in enumerate(model.names.dofs):
+        coordinate = opened.getCoordinateSet().get(name)
+        bounded = bool(np.isfinite(model.q_lower[i]))
+        assert coordinate.get_clamped() == bounded, name
+        if bounded:
+            assert coordinate.getRangeMin() == pytest.approx(model.q_lower[i], abs=1e-9)
+            assert coordinate.getRangeMax() == pytest.approx(model.q_upper[i], abs=1e-9)
