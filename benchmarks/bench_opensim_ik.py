@@ -15,7 +15,9 @@ benchmark stops). Solved by
 - this project's per-frame bounded least squares (`fit_pose` within the
   ranges, warm-started from the previous frame, the first frame from every
   quarter turn of the root).
-Every figure is computed the same way for all three from their joint angles,
+and, for time only, OpenSim's InverseKinematicsTool as users run it (a .trc
+file in, a .mot out: per frame, its wall time over the frames). Every figure
+is computed the same way for all three from their joint angles,
 with biorbd on the bioMod: the marker residual (RMS over the frame's measured
 markers), frames with a joint-angle step above 10 deg, DoF-frames and frames
 outside the joint ranges (the free thorax has none), time per frame (median /
@@ -88,6 +90,44 @@ def opensim_ik(osim_path: Path, names: list[str], markers: np.ndarray,
         seconds[k] = time.perf_counter() - start
         q[k] = [coordinates.get(i).getValue(state) for i in range(coordinates.getSize())]
     return q[:, [coordinates.getIndex(d) for d in dofs]], seconds
+
+
+def opensim_tool_seconds(osim_path: Path, names: list[str], markers: np.ndarray,
+                         work: Path) -> float:  # fmt: skip
+    """Wall time (s) of OpenSim's InverseKinematicsTool as users run it: the markers
+    written as a .trc file, the tool reading it and the model, solving every frame and
+    writing its .mot (the same settings as `opensim_ik`)."""
+    import opensim
+
+    table = opensim.TimeSeriesTableVec3()
+    table.setColumnLabels(names)
+    for k, frame in enumerate(markers):
+        row = opensim.RowVectorVec3(len(names))
+        for i, point in enumerate(frame):
+            row[i] = opensim.Vec3(*point) if np.isfinite(point).all() else opensim.Vec3(np.nan)
+        table.appendRow(k / RATE_HZ, row)
+    for key, value in (("DataRate", RATE_HZ), ("CameraRate", RATE_HZ), ("Units", "m")):
+        table.addTableMetaDataString(key, str(value))
+    trc = work / "trial.trc"
+    opensim.TRCFileAdapter.write(table, str(trc))
+    start = time.perf_counter()
+    tool = opensim.InverseKinematicsTool()
+    model = opensim.Model(str(osim_path))  # kept: the tool does not own it
+    tool.setModel(model)
+    tool.setMarkerDataFileName(str(trc))
+    tool.setStartTime(0.0)
+    tool.setEndTime((len(markers) - 1) / RATE_HZ)
+    tool.set_accuracy(ACCURACY)
+    tasks = tool.getIKTaskSet()
+    for name in names:
+        task = opensim.IKMarkerTask()
+        task.setName(name)
+        task.setWeight(1.0)
+        tasks.cloneAndAppend(task)
+    tool.setResultsDir(str(work))
+    tool.setOutputMotionFileName(str(work / "ik.mot"))
+    tool.run()
+    return time.perf_counter() - start
 
 
 def project_ik(model: BiomechModel, markers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -209,12 +249,17 @@ def main() -> None:
                 per_run.append(seconds)
             results[label] = q
             times[label] = per_run
+        tool = [opensim_tool_seconds(osim_path, names, markers[:, seen], work)
+                for _ in range(args.runs)]  # fmt: skip
     rows = {label: figures(model, markers, q) for label, q in results.items()}
     for label, per_run in times.items():
         ms = [s * 1e3 for s in per_run]
         rows[label]["time per frame median ms"] = [float(np.median(m)) for m in ms]
         rows[label]["time per frame p95 ms"] = [float(np.percentile(m, 95)) for m in ms]
         rows[label]["time per frame mean ms"] = [float(np.mean(m)) for m in ms]
+    for label in rows:
+        rows[label]["whole tool per frame ms"] = "—"
+    rows["OpenSim 4.6 IK"]["whole tool per frame ms"] = [t / len(markers) * 1e3 for t in tool]
     labels = list(rows)
     print("\n| | " + " | ".join(labels) + " |\n|---|" + "---|" * len(labels))
     for key in rows[labels[0]]:

@@ -129,11 +129,15 @@ def fit_pose(
     base = np.zeros(model.nq)
     base[index] = prior
     root = list(model.root_rotation_dofs())
-    starts = []
+    starts, seen_poses = [], set()
     for turns in np.ndindex(*(4,) * len(root)):
         q0 = base.copy()
         q0[root] = np.array(turns) * (np.pi / 2)
-        starts.append(inside(np.where(q0 > np.pi, q0 - 2 * np.pi, q0)))
+        q0 = inside(np.where(q0 > np.pi, q0 - 2 * np.pi, q0))
+        pose = tuple(np.round(model.technical_markers(q0), 4).ravel())  # 64 turns, 24 poses
+        if pose not in seen_poses:
+            seen_poses.add(pose)
+            starts.append(q0)
     if len(starts) == 1:
         return _within_a_turn(model, least_squares(residual, starts[0], **options).x)
     # the starts compete in plain squares, and the robust loss's scale is at least the
@@ -142,11 +146,14 @@ def fit_pose(
     # (measured: on a real static trial, Cauchy 1 cm with every marker ~4 cm off chose a
     # pose that fits the arm and leaves the thorax markers 30 cm off)
     plain = {k: v for k, v in options.items() if k not in ("loss", "f_scale")}
-    coarse = [least_squares(residual, q0, max_nfev=30, **plain) for q0 in starts]
-    best = min(coarse, key=lambda fit: fit.cost).x
+    # the coarse round unbounded (Levenberg-Marquardt, ~10x cheaper than the bounded
+    # trust region), its winner refined within the ranges
+    coarse = [least_squares(residual, q0, max_nfev=30, jac=jacobian, method="lm")
+              for q0 in starts]  # fmt: skip
+    best = inside(min(coarse, key=lambda fit: fit.cost).x)
     if robust_m is None:
         return _within_a_turn(model, least_squares(residual, best, **options).x)
-    best = least_squares(residual, best, **plain).x
+    best = inside(least_squares(residual, best, **plain).x)
     misfit = np.linalg.norm(model.technical_markers(best)[valid] - markers_m[valid], axis=1)
     options["f_scale"] = max(robust_m, float(np.median(misfit)))
     return _within_a_turn(model, least_squares(residual, best, **options).x)
