@@ -53,6 +53,22 @@ STEP_DEG = 10.0
 ACCURACY = 1e-5  # InverseKinematicsTool's default
 
 
+def marker_table(names: list[str], markers: np.ndarray) -> object:
+    """OpenSim's TimeSeriesTableVec3 of `markers` (frames, n, 3) m named `names`, at
+    RATE_HZ; a missing marker is NaN (OpenSim's IK leaves it out)."""
+    import opensim
+
+    table = opensim.TimeSeriesTableVec3()
+    table.setColumnLabels(names)
+    for k, frame in enumerate(markers):
+        row = opensim.RowVectorVec3(len(names))
+        for i, point in enumerate(frame):
+            row[i] = opensim.Vec3(*point) if np.isfinite(point).all() else opensim.Vec3(np.nan)
+        table.appendRow(k / RATE_HZ, row)
+    table.addTableMetaDataString("Units", "m")
+    return table
+
+
 def opensim_ik(osim_path: Path, names: list[str], markers: np.ndarray,
                dofs: list[str]) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """OpenSim's IK of `markers` (frames, n, 3) m named `names` (NaN: missing): q per frame
@@ -62,14 +78,7 @@ def opensim_ik(osim_path: Path, names: list[str], markers: np.ndarray,
 
     model = opensim.Model(str(osim_path))
     state = model.initSystem()
-    table = opensim.TimeSeriesTableVec3()
-    table.setColumnLabels(names)
-    for k, frame in enumerate(markers):
-        row = opensim.RowVectorVec3(len(names))
-        for i, point in enumerate(frame):
-            row[i] = opensim.Vec3(*point) if np.isfinite(point).all() else opensim.Vec3(np.nan)
-        table.appendRow(k / RATE_HZ, row)
-    table.addTableMetaDataString("Units", "m")
+    table = marker_table(names, markers)
     weights = opensim.SetMarkerWeights()
     for name in names:
         weights.cloneAndAppend(opensim.MarkerWeight(name, 1.0))
@@ -99,15 +108,9 @@ def opensim_tool_seconds(osim_path: Path, names: list[str], markers: np.ndarray,
     writing its .mot (the same settings as `opensim_ik`)."""
     import opensim
 
-    table = opensim.TimeSeriesTableVec3()
-    table.setColumnLabels(names)
-    for k, frame in enumerate(markers):
-        row = opensim.RowVectorVec3(len(names))
-        for i, point in enumerate(frame):
-            row[i] = opensim.Vec3(*point) if np.isfinite(point).all() else opensim.Vec3(np.nan)
-        table.appendRow(k / RATE_HZ, row)
-    for key, value in (("DataRate", RATE_HZ), ("CameraRate", RATE_HZ), ("Units", "m")):
-        table.addTableMetaDataString(key, str(value))
+    table = marker_table(names, markers)
+    for key in ("DataRate", "CameraRate"):
+        table.addTableMetaDataString(key, str(RATE_HZ))
     trc = work / "trial.trc"
     opensim.TRCFileAdapter.write(table, str(trc))
     start = time.perf_counter()

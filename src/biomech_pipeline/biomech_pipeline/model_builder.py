@@ -47,9 +47,10 @@ REFERENCE_POSE_ARM = (0.0, 0.0, 0.0, 0.0, 0.0, 0.785, 0.26, 0.0, 1.22, 0.7)
 # 2010, ch. 5 (SC elevation ~45 deg, depression ~10, protraction / retraction 15-30;
 # AC rotations of 10-30 deg), widened by 5-15 deg since the model's zero is not the
 # subject's neutral (scapula internal rotation up to 60 deg: the shipped real trial's
-# scapula, fitted to its three scapula landmarks, reaches 51 deg from the model's zero); shoulder, elbow and forearm: Boone & Azen 1979, J Bone Joint Surg Am
-# 61:756-759 (flexion 167, extension 62, abduction 184, medial rotation 69, lateral
-# rotation 104, elbow flexion 143, pronation 76 and supination 82 from neutral).
+# scapula, fitted to its three scapula landmarks, reaches 51 deg from the model's zero);
+# shoulder, elbow and forearm: Boone & Azen 1979, J Bone Joint Surg Am 61:756-759
+# (flexion 167, extension 62, abduction 184, medial rotation 69, lateral rotation 104,
+# elbow flexion 143, pronation 76 and supination 82 from neutral).
 RANGES_DEG = {
     "clavicle": ((-35.0, 35.0), (-50.0, 15.0)),
     "scapula": ((-40.0, 60.0), (-45.0, 30.0), (-40.0, 30.0)),
