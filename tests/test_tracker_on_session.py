@@ -358,3 +358,32 @@ def test_an_8_s_session_has_no_label_swap_and_no_detection_far_off(tmp_path):
             errors.append(np.linalg.norm(markers.positions_m[i] - true.positions_m[order[i]]))
     assert swaps == 0
     assert np.nanmax(errors) <= DEPTH_EDGE_M + 0.005, np.nanmax(errors)
+
+
+def test_a_predicted_marker_has_no_3d_position_and_confidence_is_what_it_says(tracked):
+    """A marker without a blob keeps its predicted pixel but gets no 3D position (the
+    depth there is whatever covers it: 233 mm RMSE on the demo before). `confidence` is
+    the share of a status's pixels within 10 px of the truth: measured here within 0.2 of
+    the stated value for every status with 30 samples, and, with the default settings,
+    ordered like the median pixel error (the paper's seeding makes predictions better)."""
+    from marker_tracker.tracker import CONFIDENCE
+
+    _, tracker, results = tracked
+    errors: dict[int, list[float]] = {}
+    for markers, truth in results:
+        order = [truth.names.index(n) for n in markers.names]
+        predicted = markers.status == 2
+        assert np.isnan(markers.positions_m[predicted]).all()
+        assert np.isfinite(markers.pixels[predicted]).all()
+        assert (markers.confidence == CONFIDENCE[markers.status]).all()
+        distance = np.linalg.norm(markers.pixels - truth.pixels[order], axis=1)
+        for status, error in zip(markers.status, distance, strict=True):
+            errors.setdefault(int(status), []).append(float(error))
+    sampled = {s: np.array(e) for s, e in errors.items() if s != 0 and len(e) >= 30}
+    for status, error in sampled.items():
+        assert abs(np.mean(error < 10.0) - CONFIDENCE[status]) <= 0.2, status
+    if tracker.config.tracking.model_seeds_filters:
+        return
+    ranked = sorted(sampled, key=lambda s: -CONFIDENCE[s])
+    medians = [np.median(sampled[s]) for s in ranked]
+    assert medians == sorted(medians), dict(zip(ranked, medians, strict=True))

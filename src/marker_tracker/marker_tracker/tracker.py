@@ -8,8 +8,9 @@
   its error is large) and a constant-velocity Kalman filter — are each
   snapped to the nearest blob of the marker's area within the gate; the
   estimates that found a blob are averaged (status DETECTED), otherwise the
-  Kalman prediction is kept (PREDICTED) until it has been unseen for
-  `lost_after` frames (LOST, NaN). Two markers claiming one blob: the one
+  Kalman prediction is kept (PREDICTED: a pixel, no 3D position, since the
+  depth at a predicted pixel is whatever covers the marker) until it has been
+  unseen for `lost_after` frames (LOST, NaN). Two markers claiming one blob: the one
   closer to it keeps it, the other keeps its prediction — unless the blob is
   their two blobs merged (its area `merged_blob_ratio` times their usual
   ones): its centroid is neither marker's and its depth a mix of both
@@ -80,9 +81,13 @@ from rgbd_camera.frames import (
     RgbdFrame,
 )
 
-# confidence reported per status (LOST, DETECTED, PREDICTED, MODEL_CORRECTED):
-# a blob this frame; a 2D prediction only; the articulated model's estimate
-CONFIDENCE = np.array([0.0, 1.0, 0.3, 0.6], dtype=np.float32)
+# confidence reported per status (LOST, DETECTED, PREDICTED, MODEL_CORRECTED): the share
+# of that status's pixels within 10 px of the marker's true pixel, measured on the 2 s
+# synthetic sessions of tests/test_tracker_on_session.py (default settings): a blob this
+# frame 1.00; the articulated model's estimate 0.66; a 2D prediction only 0.38-0.48 (the
+# demo: 0.23). 3D positions: DETECTED within 1 cm of the truth 99 %, MODEL_CORRECTED
+# 46 %; PREDICTED has none (NaN).
+CONFIDENCE = np.array([0.0, 1.0, 0.4, 0.6], dtype=np.float32)
 # depth spread (m) within a depth window above which the window straddles an edge
 DEPTH_EDGE_M = 0.03
 # frames after which a marker's last detected depth no longer tells its surface at an
@@ -465,6 +470,9 @@ class MarkerTracker:
         self._kalman.update(corrected, self._pixels[corrected])
         t6 = time.perf_counter()
         confidence = CONFIDENCE[status]
+        # a predicted pixel's depth is whatever covers the marker there (measured on the
+        # demo: 233 mm RMSE from the truth): such a marker has a pixel, no 3D position
+        positions[status == MARKER_PREDICTED] = np.nan
         markers = LabelledMarkers(
             stamp_ns=frame.stamp_ns, frame_number=frame.frame_number, names=self.names,
             pixels=pixels, positions_m=positions, status=status,

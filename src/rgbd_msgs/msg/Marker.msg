@@ -9,7 +9,7 @@
 # How the marker's position in this frame was obtained.
 uint8 STATUS_LOST = 0             # not found and not predictable: position fields are NaN
 uint8 STATUS_DETECTED = 1         # snapped to a detected blob in this frame
-uint8 STATUS_PREDICTED = 2        # no blob: optical flow / Kalman prediction only
+uint8 STATUS_PREDICTED = 2        # no blob: optical flow / Kalman prediction of the pixel; position NaN
 uint8 STATUS_MODEL_CORRECTED = 3  # placed by the 3D articulated tracking model
 
 # Marker label from the marker set, e.g. "xiph", "clavac", "styl_r".
@@ -25,5 +25,7 @@ geometry_msgs/Point position
 # One of the STATUS_* constants above.
 uint8 status
 
-# Confidence in [0, 1] of the label and position (1: certain); NaN if not estimated.
+# Confidence in [0, 1] of the label and pixel: the share of markers of this status whose
+# pixel is within 10 px of the true one, as measured on synthetic sessions (1: certain);
+# NaN if not estimated.
 float32 confidence
