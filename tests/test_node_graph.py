@@ -182,6 +182,37 @@ def test_recorder_stores_exactly_the_published_bytes(session, tmp_path, ros_env,
     assert replay.process.wait(timeout=120) == 0, replay.output
 
 
+def test_a_stopped_recorder_writes_everything_it_was_sent(tmp_path, ros_context,
+                                                          start_executable):  # fmt: skip
+    """3000 reliable messages published in a burst, acknowledged by the recorder's reader,
+    and the recorder stopped at once (Ctrl-C): every one of them is in the bag, in order.
+    Its executor had taken a few; before, the rest was lost with the process."""
+    from rclpy.duration import Duration
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    record, count = tmp_path / "burst", 3000
+    recorder = start_executable("rgbd_camera", "recorder", "--ros-args", "-p",
+                                f"output:={record}", "-p", "topics:=[/burst]",
+                                "-p", f"depth:={count}")  # fmt: skip
+    node = Node("burster", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    wrench = conv.RclpyBackend().message_class("geometry_msgs/msg/WrenchStamped")
+    publisher = node.create_publisher(wrench, "/burst", QoSProfile(
+        depth=count, reliability=ReliabilityPolicy.RELIABLE))  # fmt: skip
+    assert spin_until(executor, lambda: publisher.get_subscription_count() > 0, 30.0)
+    for k in range(count):
+        msg = wrench()
+        msg.header.frame_id = str(k)
+        publisher.publish(msg)
+    assert publisher.wait_for_all_acked(Duration(seconds=30))
+    assert recorder.stop() == 0, recorder.output[-2000:]
+    executor.shutdown()
+    node.destroy_node()
+    written = [m.header.frame_id for _, _, m in read_bag(record)["/burst"]]
+    assert written == [str(k) for k in range(count)]
+
+
 def test_outputs_reach_a_sensor_data_subscriber(session, ros_context, ros_env, start_executable):
     """QoS: a best-effort (sensor data) subscriber gets the camera frames and /markers."""
     tracker = start_executable("marker_tracker", "tracker", "--ros-args",

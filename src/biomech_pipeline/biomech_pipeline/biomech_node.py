@@ -158,7 +158,7 @@ class BiomechNode(Node):
         except ImportError:
             self.get_logger().info("tf2_msgs is not installed: segment poses on /biomech/pose only")
         self.inbox = Inbox(self, self._work, s.max_backlog_frames, "pipeline")
-        self.workers = [self.inbox.thread]
+        self.workers, self.inboxes = [self.inbox.thread], [self.inbox]
         deep = qos_profile(QosSpec.named("DEFAULT", depth=max(10, s.max_backlog_frames)))
         self.create_subscription(message_class("rgbd_msgs/msg/MarkerArray"), s.markers_topic,
                                  self._on_markers, deep)  # fmt: skip

@@ -281,7 +281,6 @@ def run(
         while not interrupted.is_set():
             if source is not None and source.process.poll() is not None:
                 code = source.process.returncode
-                time.sleep(1.0)  # let the last outputs arrive before stopping the graph
                 break
             dead = [n for n in started if n is not source and n.process.poll() is not None]
             if dead:
@@ -294,7 +293,9 @@ def run(
         print(f"bringup: {err}", file=sys.stderr)
         code = 2
     finally:
-        # the source first, the recorder last, so nothing in flight is lost
+        # the source first, the recorder last: each node takes what it was sent, works it
+        # and waits for its outputs' acknowledgements before it goes (ros_node.finish), so
+        # nothing in flight is lost
         order = [n for n in reversed(started) if n.spec.executable != "recorder"]
         order += [n for n in started if n.spec.executable == "recorder"]
         for node in order:

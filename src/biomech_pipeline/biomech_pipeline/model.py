@@ -7,7 +7,10 @@ generates the project's own (see `model_builder`). Arrays are numpy: markers
 
 from __future__ import annotations
 
+import hashlib
+import os
 import tempfile
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +24,9 @@ AFFINE_MUSCLE_TYPES = ("hilldegroote", "hillthelen")
 # Largest plausible marker coordinate in metres: beyond it the input is most
 # likely in millimetres.
 MAX_MARKER_COORDINATE_M = 20.0
+
+
+DEFAULT_MODELS = Path(tempfile.gettempdir()) / "rgbd_models"  # generated default models
 
 
 class ModelError(ValueError):
@@ -86,10 +92,19 @@ class BiomechModel:
 
     @classmethod
     def default(cls, options: ModelOptions | None = None) -> BiomechModel:
-        """Generate and load the default model (written to a temporary file)."""
-        folder = Path(tempfile.mkdtemp(prefix="rgbd_model_"))
+        """Generate and load the default model. Its bioMod is written once per distinct
+        model, in the temporary folder's `rgbd_models/<hash of its text>/default.bioMod`
+        (under a temporary name, then renamed: a reader never sees half a file), and
+        reused by later loads: loads leave nothing behind (one temporary folder each,
+        before)."""
+        text = build_biomod(options)
+        folder = DEFAULT_MODELS / hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
         path = folder / "default.bioMod"
-        path.write_text(build_biomod(options), encoding="utf-8")
+        if not path.is_file() or path.read_text(encoding="utf-8") != text:
+            folder.mkdir(parents=True, exist_ok=True)
+            partial = folder / f".default.bioMod.{os.getpid()}.{threading.get_ident()}"
+            partial.write_text(text, encoding="utf-8")
+            os.replace(partial, path)
         return cls.load(path)
 
     def _joint_ranges(self) -> tuple[np.ndarray, np.ndarray]:

@@ -1,10 +1,12 @@
 """The generated default model: structure, inertia, actuation, anatomical signs, errors."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from biomech_pipeline import model_data as data
-from biomech_pipeline.model import BiomechModel, ModelError
+from biomech_pipeline.model import DEFAULT_MODELS, BiomechModel, ModelError
 from biomech_pipeline.model_builder import (
     DOF_NAMES_ARM,
     REFERENCE_POSE_ARM,
@@ -35,6 +37,22 @@ def test_free_thorax_adds_six_leading_dofs():
     model = BiomechModel.default(ModelOptions(thorax="free", muscles=False))
     assert model.nq == 16
     assert model.names.dofs[:6] == ModelOptions(thorax="free").dof_names[:6]
+
+
+def test_default_models_are_written_once_and_reused(tmp_path):
+    """Loading the default model leaves no folder behind: the same options load the same
+    file (its content unchanged), other options another one."""
+    import tempfile
+
+    before = set(Path(tempfile.gettempdir()).iterdir())
+    first = BiomechModel.default(ModelOptions(height_m=1.81, muscles=False))
+    again = BiomechModel.default(ModelOptions(height_m=1.81, muscles=False))
+    other = BiomechModel.default(ModelOptions(height_m=1.82, muscles=False))
+    assert first.path == again.path != other.path
+    assert first.path.read_text(encoding="utf-8") == build_biomod(
+        ModelOptions(height_m=1.81, muscles=False))  # fmt: skip
+    assert set(Path(tempfile.gettempdir()).iterdir()) - before <= {DEFAULT_MODELS}
+    assert not list(first.path.parent.glob(".default.bioMod.*"))  # no partial file left
 
 
 def test_mass_is_the_sum_of_the_published_fractions(right_model):

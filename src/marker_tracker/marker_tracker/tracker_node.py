@@ -138,7 +138,7 @@ class TrackerNode(Node):
         self.create_service(message_class("rgbd_msgs/srv/ResetTracker"), "/tracker/reset",
                             self._on_reset)  # fmt: skip
         self.inbox = Inbox(self, self._work, 1, "tracking")
-        self.workers = [self.inbox.thread]
+        self.workers, self.inboxes = [self.inbox.thread], [self.inbox]
         self.get_logger().info(
             f"tracking {len(self.config.marker_names)} markers from {s.rgbd_topic}"
             + (f", labels from {s.labels_file}" if self.labels else ", waiting for labels")

@@ -25,6 +25,7 @@ from rgbd_camera.ros_node import (
     NodeConfigError,
     dataclass_parameters,
     declare_parameters,
+    flush_outputs,
     message_class,
     qos_profile,
     run_node,
@@ -94,6 +95,7 @@ class PlayerNode(Node):
             if not self.settings.loop:
                 break
         if not self._stop.is_set():
+            flush_outputs(self)  # the reliable topics' last messages reach their readers
             self.get_logger().info(f"end of bag; published {self.published}")
             self.context.try_shutdown()
 

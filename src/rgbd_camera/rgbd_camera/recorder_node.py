@@ -5,7 +5,9 @@ soon as discovery shows a publisher for it, with a QoS compatible with all
 its publishers (best effort if any publisher is best effort), and stores
 the received bytes with their receive time and the publishers' QoS (Jazzy
 metadata; the bag plays with `rgbd_camera player` and `ros2 bag play`).
-Ctrl-C or shutdown closes the bag properly; nothing received is lost.
+Ctrl-C or SIGTERM closes the bag properly, after writing what DDS had
+delivered and the executor not yet taken (`rgbd_camera.ros_node.finish`):
+nothing received is lost.
 """
 
 from __future__ import annotations

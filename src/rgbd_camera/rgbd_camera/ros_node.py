@@ -17,6 +17,10 @@
 - `InputOrder`: which inputs of a stream are newer than the last one taken.
 - `GuardedThread`: a worker thread whose failure stops the node, said loudly.
 - `Inbox`: a bounded queue of inputs worked on a `GuardedThread`, drops counted.
+- `finish(node)`: what a node stopped by Ctrl-C / SIGTERM does before it goes, so that
+  nothing it received or sent is lost: the inputs DDS delivered and the executor has not
+  taken yet run through their callbacks (`drain_inputs`), the inboxes are worked empty,
+  and every reliable publisher waits for its readers' acknowledgements (`flush_outputs`).
 """
 
 from __future__ import annotations
@@ -38,16 +42,21 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import ParameterUninitializedException
+from rclpy.duration import Duration
+from rclpy.exceptions import InvalidHandle, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 
 from rgbd_camera.qos import DURABILITY, HISTORY, RELIABILITY, QosSpec
 
 SPIN_PERIOD_S = 0.1  # longest time between two checks for a stop request
+DRAIN_QUIET_S = 0.1  # a stopping node takes inputs until none has come for this long
+DRAIN_LIMIT_S = 2.0  # ... and for this long at most
+FLUSH_TIMEOUT_S = 2.0  # longest wait of a stopping node for its readers' acknowledgements
 
 
 class NodeConfigError(ValueError):
@@ -124,6 +133,8 @@ def run_node(
         code = 2
     finally:
         if node is not None:
+            if node.context.ok():  # stopped by a signal, not by a failure or shutdown
+                finish(node)
             node.destroy_node()
             if any(t.error is not None for t in getattr(node, "workers", ())):
                 code = 1
@@ -266,6 +277,61 @@ class InputOrder:
         self.number, self.stamp_ns = number, stamp_ns
 
 
+def _take(subscription: Subscription) -> tuple | None:
+    """The next input DDS holds for `subscription` as (message, info), or None (what the
+    executor does to take one)."""
+    try:
+        with subscription.handle:
+            return subscription.handle.take_message(subscription.msg_type, subscription.raw)
+    except InvalidHandle:  # destroyed meanwhile
+        return None
+
+
+def drain_inputs(node: Node, quiet_s: float = DRAIN_QUIET_S, limit_s: float = DRAIN_LIMIT_S) -> int:
+    """Run the callbacks of every input DDS delivered to `node` and its executor has not
+    taken yet, until none has arrived for `quiet_s` (at most `limit_s`); how many."""
+    taken, start = 0, time.monotonic()
+    last = start
+    while time.monotonic() - last < quiet_s and time.monotonic() - start < limit_s:
+        found = 0
+        for subscription in list(node.subscriptions):
+            while (taken_input := _take(subscription)) is not None:
+                message, info = taken_input
+                if subscription._callback_type is Subscription.CallbackType.WithMessageInfo:
+                    subscription.callback(message, info)
+                else:
+                    subscription.callback(message)
+                found += 1
+        if found:
+            taken, last = taken + found, time.monotonic()
+        else:
+            time.sleep(0.01)
+    return taken
+
+
+def flush_outputs(node: Node, timeout_s: float = FLUSH_TIMEOUT_S) -> bool:
+    """Wait until the readers of every reliable publisher of `node` acknowledged what it
+    sent (at most `timeout_s` in all); whether they all did."""
+    deadline = time.monotonic() + timeout_s
+    acknowledged = True
+    for publisher in list(node.publishers):
+        if publisher.qos_profile.reliability != ReliabilityPolicy.RELIABLE:
+            continue
+        left = max(deadline - time.monotonic(), 0.0)
+        acknowledged &= bool(publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))))
+    return acknowledged
+
+
+def finish(node: Node) -> None:
+    """A stopping node's last work (see the module docstring): inputs drained through the
+    callbacks, `node.inboxes` worked empty, reliable outputs acknowledged."""
+    drain_inputs(node)
+    for inbox in getattr(node, "inboxes", ()):
+        inbox.finish()
+    if not flush_outputs(node):
+        node.get_logger().warning("stopping before every reader acknowledged the outputs")
+
+
 class GuardedThread(threading.Thread):
     """A node's worker thread (daemon). An exception in `work` is logged with its traceback
     and stops the node (its context shut down, `error` set, and `run_node` exits with 1),
@@ -299,8 +365,9 @@ class Inbox:
     drains DDS at once; `capacity` bounds the backlog, and so the delay: a full inbox drops
     its oldest input, and `put` says so (the caller counts it). capacity 1 is a mailbox
     that always holds the newest input. `handle(item)` runs on a `GuardedThread` (append
-    `thread` to the node's `workers`); an exception it lets out stops the node. `close`
-    stops the worker after the item in hand; what is left is `pending`.
+    `thread` to the node's `workers`, the inbox to its `inboxes`); an exception it lets
+    out stops the node. `finish` works what is queued, then closes; `close` stops the
+    worker after the item in hand, what is left is `pending`.
     """
 
     def __init__(self, node: Node, handle: Callable[[Any], None], capacity: int, name: str) -> None:
@@ -311,6 +378,7 @@ class Inbox:
         self.capacity = capacity
         self._wake = threading.Condition()
         self._stop = False
+        self._busy = False  # an item in hand
         self.thread = GuardedThread(node, self._work, name)
         self.thread.start()
 
@@ -321,7 +389,7 @@ class Inbox:
             if not kept:
                 self._items.popleft()
             self._items.append(item)
-            self._wake.notify()
+            self._wake.notify_all()
         return kept
 
     @property
@@ -330,11 +398,22 @@ class Inbox:
         with self._wake:
             return len(self._items)
 
+    def finish(self, timeout_s: float = 2.0) -> None:
+        """Work every queued item (waits at most `timeout_s`), then close."""
+        deadline = time.monotonic() + timeout_s
+        with self._wake:
+            while (self._items or self._busy) and self.thread.is_alive():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._wake.wait(min(left, SPIN_PERIOD_S))
+        self.close(max(deadline - time.monotonic(), 0.1))
+
     def close(self, timeout_s: float = 2.0) -> None:
         """Stop the worker once the item in hand is done (waits at most `timeout_s`)."""
         with self._wake:
             self._stop = True
-            self._wake.notify()
+            self._wake.notify_all()
         if self.thread.is_alive() and threading.current_thread() is not self.thread:
             self.thread.join(timeout=timeout_s)
 
@@ -346,4 +425,10 @@ class Inbox:
                 if self._stop:
                     return
                 item = self._items.popleft()
-            self.handle(item)
+                self._busy = True
+            try:
+                self.handle(item)
+            finally:
+                with self._wake:
+                    self._busy = False
+                    self._wake.notify_all()

@@ -230,6 +230,17 @@ def test_inbox_works_in_order_drops_the_oldest_and_a_failure_stops_the_node():
         assert worked[-3:] == [3, 4, 5] and worked == sorted(worked)
         assert len(worked) == 6 - kept.count(False)
         assert context.ok() and inbox.thread.error is None
+
+        def slowly(item):
+            time.sleep(0.02)  # a closing worker would stop after the item in hand
+            worked.append(item)
+
+        finishing = Inbox(node, slowly, 10, "finishing")
+        for k in range(10):
+            finishing.put(("queued", k))
+        finishing.finish()  # what was queued is worked before the worker stops
+        assert [w for w in worked if isinstance(w, tuple)] == [("queued", k) for k in range(10)]
+        assert not finishing.thread.is_alive() and finishing.pending == 0
         inbox.put("fail")
         inbox.thread.join(5.0)
         assert isinstance(inbox.thread.error, RuntimeError) and not context.ok()
