@@ -213,6 +213,70 @@ def test_a_stopped_recorder_writes_everything_it_was_sent(tmp_path, ros_context,
     assert written == [str(k) for k in range(count)]
 
 
+def test_a_killed_recorders_bag_is_repaired_with_everything_written_before(
+    tmp_path, ros_context, ros_env, start_executable
+):
+    """The recorder killed hard (SIGKILL) after 400 messages: its bag has no MCAP footer and
+    no metadata.yaml, and `bag_info` says it cannot read it and how to repair it;
+    `bag_info --repair` makes it readable with every message the recorder had put on disk
+    (it does so every 0.5 s), in order, the original kept beside it."""
+    import shutil
+
+    from rclpy.duration import Duration
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from rgbd_camera.bag_repair import RepairError, needs_repair, repair_bag
+
+    record, count = tmp_path / "killed", 400
+    recorder = start_executable("rgbd_camera", "recorder", "--ros-args", "-p",
+                                f"output:={record}", "-p", "topics:=[/burst]",
+                                "-p", f"depth:={count}")  # fmt: skip
+    node = Node("burster", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    wrench = conv.RclpyBackend().message_class("geometry_msgs/msg/WrenchStamped")
+    publisher = node.create_publisher(wrench, "/burst", QoSProfile(
+        depth=count, reliability=ReliabilityPolicy.RELIABLE))  # fmt: skip
+    assert spin_until(executor, lambda: publisher.get_subscription_count() > 0, 30.0)
+    sent = []
+    for k in range(count):
+        msg = wrench()
+        msg.header.frame_id = str(k)
+        msg.wrench.force.x = float(k)
+        publisher.publish(msg)
+        sent.append((str(k), float(k)))
+    assert publisher.wait_for_all_acked(Duration(seconds=30))
+
+    def on_disk() -> int:  # messages a repair of a copy of the bag finds now
+        probe = tmp_path / "probe"
+        shutil.rmtree(probe, ignore_errors=True)
+        shutil.rmtree(tmp_path / "probe.killed", ignore_errors=True)
+        shutil.copytree(record, probe)
+        try:
+            return repair_bag(probe).messages.get("/burst", 0)
+        except RepairError:
+            return 0
+
+    deadline = time.monotonic() + 20.0
+    while on_disk() < count and time.monotonic() < deadline:
+        time.sleep(0.1)
+    recorder.process.kill()
+    recorder.process.communicate()
+    executor.shutdown()
+    node.destroy_node()
+    assert needs_repair(record)
+    command = [sys.executable, "-m", "rgbd_camera.bag_info", str(record)]
+    refused = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and "--repair" in refused.stderr, refused.stderr
+    repaired = subprocess.run([*command, "--repair"], env=ros_env, capture_output=True,
+                              text=True, timeout=60)  # fmt: skip
+    assert repaired.returncode == 0, repaired.stderr
+    assert "repaired" in repaired.stdout and (tmp_path / "killed.killed").is_dir()
+    assert not needs_repair(record)
+    kept = [(m.header.frame_id, m.wrench.force.x) for _, _, m in read_bag(record)["/burst"]]
+    assert kept == sent
+
+
 def test_outputs_reach_a_sensor_data_subscriber(session, ros_context, ros_env, start_executable):
     """QoS: a best-effort (sensor data) subscriber gets the camera frames and /markers."""
     tracker = start_executable("marker_tracker", "tracker", "--ros-args",

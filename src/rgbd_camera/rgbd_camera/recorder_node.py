@@ -7,7 +7,10 @@ the received bytes with their receive time and the publishers' QoS (Jazzy
 metadata; the bag plays with `rgbd_camera player` and `ros2 bag play`).
 Ctrl-C or SIGTERM closes the bag properly, after writing what DDS had
 delivered and the executor not yet taken (`rgbd_camera.ros_node.finish`):
-nothing received is lost.
+nothing received is lost. Every `flush_period_s` what was written goes to
+disk, so a recorder killed hard (SIGKILL, power loss) leaves a bag that
+`python -m rgbd_camera.bag_info BAG --repair` makes readable with every
+message written up to that period before the kill.
 """
 
 from __future__ import annotations
@@ -46,6 +49,9 @@ class RecorderSettings:
     storage: str = setting("mcap", "bag storage: mcap or sqlite3")
     discovery_period_s: float = setting(0.5, "how often to look for new publishers (s)")
     depth: int = setting(100, "subscription queue depth (messages)")
+    flush_period_s: float = setting(
+        0.5, "how often what was written is put on disk (s): a killed recorder loses at most this"
+    )
 
 
 class RecorderNode(Node):
@@ -65,6 +71,8 @@ class RecorderNode(Node):
         self._recorded: dict[str, object] = {}
         self._discover()
         self.create_timer(self.settings.discovery_period_s, self._discover)
+        if self.settings.flush_period_s > 0:
+            self.create_timer(self.settings.flush_period_s, self.recorder.flush)
         wanted = "every topic" if self.settings.all_topics else list(self.settings.topics)
         self.get_logger().info(f"recording {wanted} into {self.settings.output}")
 

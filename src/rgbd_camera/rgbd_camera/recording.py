@@ -4,7 +4,9 @@
 `add_topic(topic, msgtype, qos)` declares a connection with the
 publishers' QoS as offered_qos_profiles (Jazzy metadata, readable by
 `ros2 bag play`); `write(topic, raw, time_ns)` stores the bytes exactly as
-received (no re-serialization); `close()` finishes the bag. Message types
+received (no re-serialization); `flush()` puts them on disk (a killed
+recorder's bag is then repairable with everything written before);
+`close()` finishes the bag. Message types
 come from `rgbd_camera.typestore.rgbd_typestore()` (the Jazzy standard
 types plus rgbd_msgs); a type it does not know raises `RecordingError`.
 """
@@ -65,6 +67,19 @@ class BagRecorder:
             raise RecordingError(f"{self.path} is closed")
         self._writer.write(self._connections[topic], int(time_ns), bytes(raw))
         self.counts[topic] += 1
+
+    def flush(self) -> None:
+        """Put what was written on disk: the MCAP chunk being filled is closed and the file
+        flushed, so that a recorder killed after this loses nothing written before it
+        (`rgbd_camera.bag_repair`); rosbags closes a chunk only once it holds 1 MB. Uses
+        rosbags' MCAP writer's own `close_chunk` (tested with the pinned rosbags)."""
+        storage = getattr(self._writer, "storage", None)
+        chunk = getattr(storage, "chunk", None)
+        if self.closed or chunk is None:
+            return  # sqlite3 commits as it goes
+        if chunk.bio.tell():
+            storage.close_chunk()
+        storage.bio.flush()
 
     def close(self) -> None:
         """Finish the bag (metadata written); safe to call twice."""
