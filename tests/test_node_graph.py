@@ -182,15 +182,13 @@ def test_recorder_stores_exactly_the_published_bytes(session, tmp_path, ros_env,
     assert replay.process.wait(timeout=120) == 0, replay.output
 
 
-def test_a_stopped_recorder_writes_everything_it_was_sent(tmp_path, ros_context,
-                                                          start_executable):  # fmt: skip
-    """3000 reliable messages published in a burst, acknowledged by the recorder's reader,
-    and the recorder stopped at once (Ctrl-C): every one of them is in the bag, in order.
-    Its executor had taken a few; before, the rest was lost with the process."""
+def burst_into_recorder(record, count, ros_context, start_executable):
+    """A recorder of `/burst` into `record`, and `count` reliable WrenchStamped messages
+    (frame_id k, force.x k) published to it at once and acknowledged by its reader: the
+    recorder process and the values sent."""
     from rclpy.duration import Duration
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    record, count = tmp_path / "burst", 3000
     recorder = start_executable("rgbd_camera", "recorder", "--ros-args", "-p",
                                 f"output:={record}", "-p", "topics:=[/burst]",
                                 "-p", f"depth:={count}")  # fmt: skip
@@ -204,13 +202,28 @@ def test_a_stopped_recorder_writes_everything_it_was_sent(tmp_path, ros_context,
     for k in range(count):
         msg = wrench()
         msg.header.frame_id = str(k)
+        msg.wrench.force.x = float(k)
         publisher.publish(msg)
     assert publisher.wait_for_all_acked(Duration(seconds=30))
-    assert recorder.stop() == 0, recorder.output[-2000:]
     executor.shutdown()
     node.destroy_node()
-    written = [m.header.frame_id for _, _, m in read_bag(record)["/burst"]]
-    assert written == [str(k) for k in range(count)]
+    return recorder, [(str(k), float(k)) for k in range(count)]
+
+
+def recorded_burst(record):
+    """(frame_id, force.x) of every /burst message of a bag, in order."""
+    return [(m.header.frame_id, m.wrench.force.x) for _, _, m in read_bag(record)["/burst"]]
+
+
+def test_a_stopped_recorder_writes_everything_it_was_sent(tmp_path, ros_context,
+                                                          start_executable):  # fmt: skip
+    """3000 reliable messages published in a burst, acknowledged by the recorder's reader,
+    and the recorder stopped at once (Ctrl-C): every one of them is in the bag, in order.
+    Its executor had taken a few; before, the rest was lost with the process."""
+    record = tmp_path / "burst"
+    recorder, sent = burst_into_recorder(record, 3000, ros_context, start_executable)
+    assert recorder.stop() == 0, recorder.output[-2000:]
+    assert recorded_burst(record) == sent
 
 
 def test_a_killed_recorders_bag_is_repaired_with_everything_written_before(
@@ -222,30 +235,10 @@ def test_a_killed_recorders_bag_is_repaired_with_everything_written_before(
     (it does so every 0.5 s), in order, the original kept beside it."""
     import shutil
 
-    from rclpy.duration import Duration
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
     from rgbd_camera.bag_repair import RepairError, needs_repair, repair_bag
 
-    record, count = tmp_path / "killed", 400
-    recorder = start_executable("rgbd_camera", "recorder", "--ros-args", "-p",
-                                f"output:={record}", "-p", "topics:=[/burst]",
-                                "-p", f"depth:={count}")  # fmt: skip
-    node = Node("burster", context=ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(node)
-    wrench = conv.RclpyBackend().message_class("geometry_msgs/msg/WrenchStamped")
-    publisher = node.create_publisher(wrench, "/burst", QoSProfile(
-        depth=count, reliability=ReliabilityPolicy.RELIABLE))  # fmt: skip
-    assert spin_until(executor, lambda: publisher.get_subscription_count() > 0, 30.0)
-    sent = []
-    for k in range(count):
-        msg = wrench()
-        msg.header.frame_id = str(k)
-        msg.wrench.force.x = float(k)
-        publisher.publish(msg)
-        sent.append((str(k), float(k)))
-    assert publisher.wait_for_all_acked(Duration(seconds=30))
+    record = tmp_path / "killed"
+    recorder, sent = burst_into_recorder(record, 400, ros_context, start_executable)
 
     def on_disk() -> int:  # messages a repair of a copy of the bag finds now
         probe = tmp_path / "probe"
@@ -258,12 +251,10 @@ def test_a_killed_recorders_bag_is_repaired_with_everything_written_before(
             return 0
 
     deadline = time.monotonic() + 20.0
-    while on_disk() < count and time.monotonic() < deadline:
+    while on_disk() < len(sent) and time.monotonic() < deadline:
         time.sleep(0.1)
     recorder.process.kill()
     recorder.process.communicate()
-    executor.shutdown()
-    node.destroy_node()
     assert needs_repair(record)
     command = [sys.executable, "-m", "rgbd_camera.bag_info", str(record)]
     refused = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=60)
@@ -273,8 +264,7 @@ def test_a_killed_recorders_bag_is_repaired_with_everything_written_before(
     assert repaired.returncode == 0, repaired.stderr
     assert "repaired" in repaired.stdout and (tmp_path / "killed.killed").is_dir()
     assert not needs_repair(record)
-    kept = [(m.header.frame_id, m.wrench.force.x) for _, _, m in read_bag(record)["/burst"]]
-    assert kept == sent
+    assert recorded_burst(record) == sent
 
 
 def test_outputs_reach_a_sensor_data_subscriber(session, ros_context, ros_env, start_executable):
