@@ -709,7 +709,7 @@ def test_validation_of_the_recorded_run_agrees_with_an_independent_recount(
              ["/ground_truth/markers"]}  # fmt: skip
     assert metrics["frames"]["tracked"] == len(outputs["/markers"])
     assert metrics["frames"]["processed"] == len(outputs["/biomech/muscle_forces"])
-    errors, swaps = [], 0
+    errors, clean, swaps = [], [], 0
     for _, _, msg in outputs["/markers"]:
         markers = conv.markers_from_msg(msg)
         gt = truth[markers.frame_number]
@@ -719,14 +719,21 @@ def test_validation_of_the_recorded_run_agrees_with_an_independent_recount(
                 continue
             distances = np.linalg.norm(gt.pixels - markers.pixels[i], axis=1)
             nearest = int(np.argmin(np.where(gt.status == 1, distances, np.inf)))
-            if nearest != j:
-                swaps += 1
-            elif np.isfinite(markers.positions_m[i]).all():
+            swapped = nearest != j
+            swaps += swapped
+            if np.isfinite(markers.positions_m[i]).all():
                 errors.append(markers.positions_m[i] - gt.positions_m[j])
-    errors = np.array(errors)
-    recount = 1000 * np.sqrt(np.mean(np.sum(errors**2, axis=1)))
+                if not swapped:
+                    clean.append(errors[-1])
+
+    def rmse(values):
+        return 1000 * np.sqrt(np.mean(np.sum(np.array(values) ** 2, axis=1)))
+
     reported = metrics["markers_vs_ground_truth"]
-    assert reported["marker_rmse_3d_mm"]["all"] == pytest.approx(recount, rel=1e-9)
+    # every detected position counts, swapped labels included; the swap-free figure beside
+    assert reported["marker_rmse_3d_mm"]["all"] == pytest.approx(rmse(errors), rel=1e-9)
+    assert reported["marker_rmse_3d_mm"]["without_swaps"] == pytest.approx(rmse(clean),
+                                                                          rel=1e-9)  # fmt: skip
     assert reported["label_swaps"] == swaps
     assert metrics["latency_ms"] is None  # the run was not stamped live: no latency claimed
     report = (tmp_path / "report.md").read_text(encoding="utf-8")

@@ -184,8 +184,11 @@ def _is_itself(truth: object, order: list[int], pixel: np.ndarray, i: int) -> bo
 
 
 def marker_truth_metrics(run: RunData) -> tuple[dict, list[dict]]:
-    """Tracked markers vs the ground truth (synthetic sessions), visible markers only."""
-    errors, per_marker, swaps, pixel_errors = [], {}, 0, []
+    """Tracked markers vs the ground truth (synthetic sessions), visible markers only. The
+    3D RMSE counts every DETECTED position against its own marker's truth, swapped labels
+    included (`all`, and its image-plane and depth parts); `without_swaps` leaves out the
+    positions whose pixel sits nearest another visible marker (counted: `label_swaps`)."""
+    errors, clean, per_marker, swaps, pixel_errors = [], [], {}, 0, []
     for number, (_, markers) in sorted(run.markers.items()):
         truth = run.truth_markers.get(number)
         if truth is None:
@@ -198,18 +201,22 @@ def marker_truth_metrics(run: RunData) -> tuple[dict, list[dict]]:
             entry["seen"] += 1
             if markers.status[i] != 1:
                 continue
+            error = markers.positions_m[i] - truth.positions_m[order[i]]
+            measured = np.isfinite(error).all()
+            if measured:
+                entry["errors"].append(error)
+                errors.append(error)
             if not _is_itself(truth, order, markers.pixels[i], i):
                 swaps += 1
                 continue
             entry["found"] += 1
             pixel_errors.append(float(np.linalg.norm(truth.pixels[order[i]] - markers.pixels[i])))
-            error = markers.positions_m[i] - truth.positions_m[order[i]]
-            if np.isfinite(error).all():
-                entry["errors"].append(error)
-                errors.append(error)
+            if measured:
+                clean.append(error)
     if not errors:
         return {}, []
     e = np.array(errors)
+    swap_free = np.array(clean).reshape(-1, 3)
     rows = []
     for name, entry in per_marker.items():
         m = np.array(entry["errors"]).reshape(-1, 3)
@@ -227,6 +234,9 @@ def marker_truth_metrics(run: RunData) -> tuple[dict, list[dict]]:
             "all": 1000 * float(np.sqrt(np.mean(np.sum(e**2, axis=1)))),
             "image_plane": 1000 * float(np.sqrt(np.mean(np.sum(e[:, :2] ** 2, axis=1)))),
             "depth": 1000 * float(np.sqrt(np.mean(e[:, 2] ** 2))),
+            "without_swaps": 1000 * float(np.sqrt(np.mean(np.sum(swap_free**2, axis=1))))
+            if swap_free.size
+            else float("nan"),
         },
         "pixel_error_px": _stats(pixel_errors),
         "bland_altman_mm": {
@@ -722,10 +732,12 @@ def _report(m: dict, figures: list[str]) -> str:
     if truth:
         r = truth["marker_rmse_3d_mm"]
         lines.append(
-            f"| marker 3D RMSE vs ground truth (all / image plane / depth) | "
-            f"{_fmt(r['all'])} / {_fmt(r['image_plane'])} / {_fmt(r['depth'])} mm |"
-            f" 3.32 mm |"
+            f"| marker 3D RMSE vs ground truth, every detected position (all / image plane"
+            f" / depth) | {_fmt(r['all'])} / {_fmt(r['image_plane'])} / {_fmt(r['depth'])} mm"
+            f" | 3.32 mm |"
         )
+        lines.append(f"| the same without the swapped positions | {_fmt(r['without_swaps'])}"
+                     " mm | — |")  # fmt: skip
         lines.append(f"| label swaps | {truth['label_swaps']} | — |")
         rec = truth["recovery_frames"]
         lines.append(f"| frames to re-find a marker back in view (median / p95 / max;"
@@ -886,6 +898,13 @@ def summary(m: dict) -> str:
                 "marker 3D RMSE vs ground truth",
                 _fmt(truth["marker_rmse_3d_mm"]["all"], " mm"),
                 "3.32 mm (vs Vicon)",
+            )
+        )
+        rows.append(
+            (
+                "  without the swapped positions",
+                _fmt(truth["marker_rmse_3d_mm"]["without_swaps"], " mm"),
+                "",
             )
         )
         rows.append(
