@@ -153,6 +153,20 @@ def test_dependency_direction(package):
     assert internal & DESIGN_PACKAGES <= ALLOWED_INTERNAL[package]
 
 
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_every_package_a_package_starts_is_a_dependency(package):
+    """The nodes a package's bring-up and launch files start (NodeSpec("pkg", ...),
+    Node(package="pkg", ...)) come from packages its package.xml declares (exec_depend)."""
+    sources = [*python_sources(package), *sorted((SRC / package / "launch").glob("*.py"))]
+    started = set()
+    for path in sources:
+        text = path.read_text(encoding="utf-8")
+        started |= set(re.findall(r'NodeSpec\(\s*"(\w+)"', text))
+        started |= set(re.findall(r'package=["\'](\w+)["\']', text))
+    missing = started - {package} - declared(package)
+    assert not missing, f"{package} starts nodes of {sorted(missing)} without depending on them"
+
+
 def test_non_public_rosdep_keys_are_defined_in_rosdep_yaml():
     custom = yaml.safe_load((WORKSPACE / "rosdep.yaml").read_text(encoding="utf-8"))
     for package in PACKAGES:

@@ -13,6 +13,7 @@
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>rgbd_msgs</exec_depend>
   <exec_depend>rgbd_camera</exec_depend>
+  <exec_depend>marker_tracker</exec_depend>  <!-- its bring-up and launch files start the tracker -->
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
