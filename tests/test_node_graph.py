@@ -161,9 +161,8 @@ def test_recorder_stores_exactly_the_published_bytes(session, tmp_path, ros_env,
                               f"bag:={session / 'session'}", "-p", f"topics:={listed}",
                               "-p", "wait_for_topics:=[/pedal/wrench,/emg/raw,/camera/rgbd]",
                               "-p", f"rate:={RATE}")  # fmt: skip
-    assert player.process.wait(timeout=120) == 0
-    time.sleep(1.0)
-    assert recorder.stop() == 0, recorder.output[-2000:]
+    assert player.process.wait(timeout=120) == 0  # it waited for its readers' acknowledgements
+    assert recorder.stop() == 0, recorder.output[-2000:]  # and the recorder drains its queues
     original = read_bag(session / "session", set(topics))
     copy = read_bag(record)
     for topic in topics:

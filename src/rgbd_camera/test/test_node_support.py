@@ -223,10 +223,10 @@ def test_inbox_works_in_order_drops_the_oldest_and_a_failure_stops_the_node():
         waiting = inbox.pending
         assert waiting == 3
         release.set()
+        expected = 6 - kept.count(False)
         deadline = time.monotonic() + 5.0
-        while inbox.pending and time.monotonic() < deadline:
+        while len(worked) < expected and time.monotonic() < deadline:
             time.sleep(0.01)
-        time.sleep(0.1)
         assert worked[-3:] == [3, 4, 5] and worked == sorted(worked)
         assert len(worked) == 6 - kept.count(False)
         assert context.ok() and inbox.thread.error is None
