@@ -10,7 +10,11 @@ delay from a frame's stamp to the arrival of: the frame itself
 All traffic stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, a
 random ROS_DOMAIN_ID; the profile's UDP transport is restricted to 127.0.0.1).
 
-Usage (environment sourced): python benchmarks/bench_latency.py [--runs 2] [--duration 6]
+`--load N` runs N busy processes (`while 1: pass`) beside the graph, as other
+programs on a lab PC would (started before each bring-up, stopped after it).
+
+Usage (environment sourced):
+    python benchmarks/bench_latency.py [--runs 2] [--duration 6] [--load N]
 """
 
 from __future__ import annotations
@@ -43,8 +47,15 @@ TOPICS = {
 }
 
 
-def probe_run(session: Path, profile: Path | None, domain: int) -> dict[str, list[float]]:
-    """One bring-up; latencies (ms) per topic measured in a child probe process."""
+def busy_processes(count: int) -> list[subprocess.Popen]:
+    """`count` processes that keep one core each busy (stop them with `kill()`)."""
+    return [subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(count)]
+
+
+def probe_run(session: Path, profile: Path | None, domain: int,
+              load: int = 0) -> dict[str, list[float]]:  # fmt: skip
+    """One bring-up (beside `load` busy processes); latencies (ms) per topic measured in a
+    child probe process."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
     env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     if profile is not None:
@@ -56,7 +67,14 @@ def probe_run(session: Path, profile: Path | None, domain: int) -> dict[str, lis
         bringup = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
                    "--restamp", "--quiet"]  # fmt: skip
         bringup += ["--fastdds-profile", str(profile)] if profile else ["--no-fastdds-profile"]
-        result = subprocess.run(bringup, env=env, capture_output=True, text=True, timeout=600)
+        hogs = busy_processes(load)
+        try:
+            result = subprocess.run(bringup, env=env, capture_output=True, text=True,
+                                    timeout=600)  # fmt: skip
+        finally:
+            for hog in hogs:
+                hog.kill()
+                hog.wait()
         if result.returncode != 0:
             probe.kill()
             raise RuntimeError(f"bring-up failed:\n{result.stderr[-3000:]}")
@@ -107,6 +125,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=2)
     parser.add_argument("--duration", type=float, default=6.0)
+    parser.add_argument("--load", type=int, default=0, help="busy processes beside the graph")
     parser.add_argument("--probe", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.probe:
@@ -119,12 +138,15 @@ def main() -> None:
         session = Path(folder)
         write_session(session, SessionSettings(duration_s=args.duration, preset="easy", seed=5,
                                                camera_topics=False), progress=False)  # fmt: skip
-        print(f"session: {args.duration} s easy, 848x480 @ 60 Hz; {args.runs} runs per setting\n")
+        print(
+            f"session: {args.duration} s easy, 848x480 @ 60 Hz; {args.runs} runs per setting;"
+            f" {args.load} busy processes beside the graph\n"
+        )
         print(f"{'transport':48s} {'topic':24s} {'n':>5s} {'median ms':>10s} {'p95 ms':>8s}")
         for label, profile in PROFILES.items():
             merged: dict[str, list[float]] = {t: [] for t in TOPICS}
             for _ in range(args.runs):
-                run = probe_run(session, profile, random.randint(1, 100))
+                run = probe_run(session, profile, random.randint(1, 100), args.load)
                 for topic, values in run.items():
                     merged[topic].extend(values)
             for topic, values in merged.items():

@@ -13,7 +13,9 @@
 # 5. validate the recorded run against the reference, the other runs and the ground
 #    truth (out/demo/report: report.md, figures, metrics.json, CSV); print the summary.
 # All ROS traffic stays on loopback (LOCALHOST discovery, a random domain).
-# Environment: DEMO_DURATION_S (default 8), DEMO_OUT (default out/demo; emptied first).
+# Environment: DEMO_DURATION_S (default 8), DEMO_OUT (default out/demo; emptied first),
+# DEMO_LOAD (default 0): that many busy processes (`while 1: pass`) run beside the node
+# graph of step 3, as other programs on a lab PC would, stopped when it ends.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
@@ -44,9 +46,19 @@ python -m biomech_pipeline.scale "$S/static.c3d" --mapping "$S/mapping.yaml" \
     --c7-manubrium "$CALIPER" --out "$R/scaling/minimal" --quiet
 python -m biomech_pipeline.scale "$S/static.c3d" --mapping "$S/mapping_redundant.yaml" \
     --out "$R/scaling/redundant" --quiet
-echo "[demo] 3/5 replaying it through the node graph (player, tracker, biomech, emg, recorder)"
+LOAD=${DEMO_LOAD:-0}
+HOGS=()
+stop_hogs() { ((${#HOGS[@]})) && kill "${HOGS[@]}" 2>/dev/null; HOGS=(); }
+trap stop_hogs EXIT
+for ((k = 0; k < LOAD; k++)); do
+    python -c 'while 1: pass' &
+    HOGS+=($!)
+done
+echo "[demo] 3/5 replaying it through the node graph (player, tracker, biomech, emg, recorder)" \
+    "$( ((LOAD)) && echo "beside $LOAD busy processes")"
 python -m biomech_pipeline.bringup --session "$S" --mapping "$R/scaling/rgbd/mapping.yaml" \
     --record "$R/graph" --restamp --fastdds-profile config/fastdds_shm_localhost.xml --quiet
+stop_hogs
 echo "[demo] 4/5 the same pipeline on the reference C3D markers (120 Hz, EMG-informed)"
 for SET in minimal redundant; do
     python -m biomech_pipeline.analyze "$S/reference.c3d" --out "$R/$SET" \
