@@ -46,6 +46,7 @@ from biomech_pipeline.pipeline import (
     result_messages,
 )
 from biomech_pipeline.static_optimization import SoSettings
+from rgbd_camera import atomic
 
 
 class SessionError(ValueError):
@@ -284,13 +285,11 @@ class OutputWriter:
         names = self.mapping.model.names
         headers = {"activation": names.muscles, "muscle_force": names.muscles, "ik": IK_COLUMNS}
         for key, rows in self.rows.items():
-            with (self.out_dir / f"{key}.csv").open("w", newline="", encoding="utf-8") as handle:
+            with atomic.open_text(self.out_dir / f"{key}.csv", newline="") as handle:
                 table = csv.writer(handle)
                 table.writerow(["frame", "stamp_ns", "time_s", *headers.get(key, names.dofs)])
                 table.writerows(rows)
-        (self.out_dir / "timing.json").write_text(
-            json.dumps(timing, indent=2) + "\n", encoding="utf-8"
-        )
+        atomic.write_text(self.out_dir / "timing.json", json.dumps(timing, indent=2) + "\n")
 
 
 # ---------------------------------------------------------------- analysis

@@ -44,6 +44,8 @@ from typing import Any
 
 import numpy as np
 
+from rgbd_camera import atomic
+
 TILT_RAD = 1e-6  # how far a left-handed third axis is tilted (see the module docstring)
 CHECK_FRACTIONS = (0.1, 0.5, 0.9)  # where in its range each coordinate is checked
 UNBOUNDED_CHECK = (-0.5, 0.5)  # values (rad or m) for a coordinate without a finite range
@@ -290,7 +292,7 @@ def convert_osim(osim_path: Path | str, biomod_path: Path | str,
         biomod_path.unlink(missing_ok=True)
         raise
     report_path = biomod_path.with_suffix(".conversion.json")
-    report_path.write_text(report.to_json(), encoding="utf-8")
+    atomic.write_text(report_path, report.to_json())
     return report
 
 

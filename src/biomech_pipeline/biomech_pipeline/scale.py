@@ -52,6 +52,7 @@ from biomech_pipeline.scaling import (
     solve_factors,
     write_model,
 )
+from rgbd_camera import atomic
 
 
 def trial_markers(path: Path, mapping: SessionMapping, topic: str = "/markers") -> np.ndarray:
@@ -126,8 +127,7 @@ def scale_mapping(
     if not options:
         content.pop("model_options")
     header = f"# {mapping_path.name} on the model scaled by biomech_pipeline.scale ({trial.name})\n"
-    (out / "mapping.yaml").write_text(header + yaml.safe_dump(content, sort_keys=False),
-                                      encoding="utf-8")  # fmt: skip
+    atomic.write_text(out / "mapping.yaml", header + yaml.safe_dump(content, sort_keys=False))
     record = {
         "trial": str(trial),
         "mapping": str(mapping_path),
@@ -148,7 +148,7 @@ def scale_mapping(
             "static_motion_mm": placement.static_motion_m * 1e3,
         },
     }  # fmt: skip
-    (out / "scaling.json").write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    atomic.write_text(out / "scaling.json", json.dumps(record, indent=2) + "\n")
     return factors, placement
 
 

@@ -72,6 +72,7 @@ from scipy.optimize import least_squares
 
 from biomech_pipeline.kinematics import KinematicsError, fit_pose
 from biomech_pipeline.model import BiomechModel
+from rgbd_camera import atomic
 
 DEFAULT_CONFIG = Path(__file__).with_name("default_scaling.yaml")
 MASS_RULES = ("fixed", "volume")
@@ -421,7 +422,7 @@ def write_model(model: Any, path: Path) -> None:
     """Write a biobuddy model as a bioMod file (meshes are not written)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        model.to_biomod(str(path), with_mesh=False)
+        atomic.replace_with(path, lambda partial: model.to_biomod(str(partial), with_mesh=False))
     except (RuntimeError, ValueError) as err:  # biobuddy's checks of the model
         raise ScalingError(f"biobuddy cannot write the scaled model: {err}") from err
 

@@ -58,6 +58,7 @@ from biomech_pipeline.validation import (
     rmse,
     time_offset,
 )
+from rgbd_camera import atomic
 
 CAMERA_RATE_HZ = 60.0
 SETTLE_S = 0.5  # IK / filter start-up left out of the joint statistics
@@ -671,7 +672,7 @@ def validate(
         "latency_ms": latency if live else None,
         "paper": PAPER,
     }
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    atomic.write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     _write_csv(out / "markers.csv", marker_rows)
     _write_csv(out / "joints.csv", joint_rows)
     _write_csv(out / "timing.csv", [{"stage": k, **v} for k, v in stage.items()])
@@ -683,7 +684,7 @@ def validate(
         for values in by_quantity.values()
     ])  # fmt: skip
     figures = _figures(out, reference, series, truth_run)
-    (out / "report.md").write_text(_report(metrics, figures), encoding="utf-8")
+    atomic.write_text(out / "report.md", _report(metrics, figures))
     return metrics
 
 
@@ -697,7 +698,7 @@ def _labels_frame(session: Path) -> int:
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
-    with path.open("w", newline="", encoding="utf-8") as handle:
+    with atomic.open_text(path, newline="") as handle:
         if rows:
             writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
             writer.writeheader()
