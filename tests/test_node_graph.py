@@ -376,6 +376,36 @@ def bad_rgbd_messages(template):
     return [wrong_encoding, truncated, no_scale]
 
 
+def test_the_biomech_node_describes_its_model_as_a_robot(session, ros_context,
+                                                         start_executable):  # fmt: skip
+    """A subscriber that comes after the node started still gets `robot_description`
+    (transient local): the URDF of the session's model, its joints named as the
+    joint states the node publishes."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from biomech_pipeline.mapping import SessionMapping
+    from biomech_pipeline.urdf import urdf_text
+
+    mapping = session / "mapping.yaml"
+    biomech = start_executable("biomech_pipeline", "biomech", "--ros-args", "-p",
+                               f"mapping_file:={mapping}")  # fmt: skip
+    node = Node("robot_viewer", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    assert spin_until(executor, lambda: "/biomech/joint_states" in dict(
+        node.get_topic_names_and_types()), 30.0)  # fmt: skip
+    received = []
+    node.create_subscription(conv.RclpyBackend().message_class("std_msgs/msg/String"),
+                             "/robot_description", received.append, QoSProfile(
+                                 depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL))  # fmt: skip
+    assert spin_until(executor, lambda: bool(received), 30.0)
+    assert received[0].data == urdf_text(SessionMapping.load(mapping).model)
+    executor.shutdown()
+    node.destroy_node()
+    assert biomech.stop() == 0
+
+
 def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, start_executable):
     """Malformed frames, duplicate frame numbers, empty and NaN marker arrays, NaN wrenches:
     logged and counted; the nodes then still process good input and exit cleanly."""

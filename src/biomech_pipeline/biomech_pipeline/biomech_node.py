@@ -10,7 +10,10 @@ publishes, stamped with the camera frame's stamp: `/biomech/joint_states`
 `/biomech/joint_torques`, `/biomech/muscle_forces`, `/biomech/timing`,
 and for robots the lab-frame pose of each segment in `pose_segments` on
 `/biomech/pose/<segment>` (geometry_msgs/PoseStamped) and on `/tf` where
-tf2_msgs is installed (a full Jazzy install; not on PyPI).
+tf2_msgs is installed (a full Jazzy install; not on PyPI). The model as a
+robot (`biomech_pipeline.urdf`, joints named as the joint states) is on
+`robot_description` (std_msgs/String, transient local): robot_state_publisher
+and RViz show the arm with no other set-up.
 
 The model, marker/EMG names, force sensor and camera-to-lab transform come
 from `mapping_file` (biomech_pipeline.mapping); `camera_to_lab` (16 values,
@@ -52,6 +55,7 @@ from biomech_pipeline.pipeline import (
     result_messages,
 )
 from biomech_pipeline.static_optimization import OptimizationError, SoSettings
+from biomech_pipeline.urdf import urdf_text
 from rgbd_camera import conversions as conv
 from rgbd_camera.frames import (
     MEASURED_MARKER_STATUS,
@@ -149,6 +153,13 @@ class BiomechNode(Node):
         pose_class = message_class("geometry_msgs/msg/PoseStamped")
         self.pose_pubs = {n: self.create_publisher(pose_class, f"/biomech/pose/{n}", reliable)
                           for n, _ in self.pose_segments}  # fmt: skip
+        # the model as a robot (biomech_pipeline.urdf): robot_state_publisher and RViz show
+        # the arm from /biomech/joint_states; latched, so a late subscriber gets it
+        description = message_class("std_msgs/msg/String")
+        latched = qos_profile(QosSpec.named("LATCHED"))
+        self.description_pub = self.create_publisher(description, "robot_description", latched)
+        robot = urdf_text(mapping.model, lab_frame=s.lab_frame)
+        self.description_pub.publish(description(data=robot))
         self.tf_pub = None
         try:
             from tf2_msgs.msg import TFMessage
