@@ -214,6 +214,32 @@ def recorded_burst(record):
     return [(m.header.frame_id, m.wrench.force.x) for _, _, m in read_bag(record)["/burst"]]
 
 
+def test_the_bags_decode_with_an_independent_mcap_reader(session, graph_run):
+    """The simulated session and the recorded run read with `mcap` + `mcap-ros2-support`
+    (not rosbags, which wrote them): every message of every topic decodes from the
+    definitions the bag itself carries, the same messages rosbags reads (frame numbers,
+    marker names)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    _, record = graph_run
+    for bag in (session / "session", record):
+        ours = read_bag(bag)
+        theirs: dict[str, list] = {}
+        for path in sorted(bag.glob("*.mcap")):
+            with path.open("rb") as handle:
+                reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+                for _, channel, _, decoded in reader.iter_decoded_messages(log_time_order=False):
+                    theirs.setdefault(channel.topic, []).append(decoded)
+        assert {t: len(m) for t, m in theirs.items()} == {t: len(m) for t, m in ours.items()}
+        for topic in ("/camera/rgbd", "/markers", "/biomech/muscle_forces"):
+            if topic in ours:
+                assert [int(m.frame_number) for m in theirs[topic]] == [
+                    int(m.frame_number) for _, _, m in ours[topic]], topic  # fmt: skip
+        if "/markers" in ours:
+            assert theirs["/markers"][0].markers[0].name == ours["/markers"][0][2].markers[0].name
+
+
 def test_a_stopped_recorder_writes_everything_it_was_sent(tmp_path, ros_context,
                                                           start_executable):  # fmt: skip
     """3000 reliable messages published in a burst, acknowledged by the recorder's reader,
