@@ -45,7 +45,8 @@ is put on it, its velocity and acceleration away from the box removed, while
 the filter's own state goes on unchanged (clipping the state itself feeds the
 bound back into the next prediction). Counted per frame (`at_bound_dofs`) and
 over the run (`at_bound_frames`, DoF-frames); the residual is then the output
-pose's.
+pose's. (With DoFs held and none on a bound, the residual is the filter's; the
+held DoFs are counted per frame, `held_dofs`.)
 """
 
 from __future__ import annotations
@@ -357,16 +358,14 @@ class MarkerIK:
             observed = self._observed(seen, q)
             self._unobserved = np.where(observed, 0, self._unobserved + 1)
             hold = self._unobserved >= self.settings.hold_after_frames
-        at_bound = self._onto_ranges(q, qdot, qddot)
         held = 0
-        if hold is None or not hold.any():
-            self._held = q.copy()
-        else:
-            self._held[~hold] = q[~hold]
+        if hold is not None and hold.any():
             q[hold], qdot[hold], qddot[hold] = self._held[hold], 0.0, 0.0
             held = int(hold.sum())
             self.held_frames += held
-        if at_bound or held:  # the output is not the filter's pose: its own residual
+        at_bound = self._onto_ranges(q, qdot, qddot)  # held values are inside already
+        self._held = q.copy()
+        if at_bound:  # the output is not the filter's pose: its own residual
             residual = self._residual(markers_m, q)
         diagnostics = IkDiagnostics(residual, held_dofs=held, at_bound_dofs=at_bound,
                                     **self._events)  # fmt: skip
