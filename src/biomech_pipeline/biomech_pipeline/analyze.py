@@ -309,6 +309,14 @@ def _stats(values: list[float]) -> dict[str, float]:
     }
 
 
+def _with_sources(per_marker: dict[str, float], mapping: SessionMapping) -> dict[str, float]:
+    """Model marker name -> "name (the session's marker feeding it)" where one does."""
+    source = {model: trial for trial, model in mapping.markers.items() if model}
+    return {
+        (f"{k} ({source[k]})" if source.get(k, k) != k else k): v for k, v in per_marker.items()
+    }
+
+
 def analyze(
     session: Session,
     mapping: SessionMapping,
@@ -369,7 +377,11 @@ def analyze(
             **counts,
             "emg_informed": bool(informed),
             "stages": {stage: _stats(values) for stage, values in stages.items()},
-            "ik": ik_summary(pipeline.ik.counters(), [row[3] for row in writer.rows["ik"]]),
+            "ik": ik_summary(
+                pipeline.ik.counters(),
+                [row[3] for row in writer.rows["ik"]],
+                _with_sources(pipeline.ik.marker_misfit_m(), mapping),
+            ),
             "skipped_examples": errors,
         }
         writer.close(timing)

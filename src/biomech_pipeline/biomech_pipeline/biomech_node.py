@@ -289,7 +289,8 @@ class BiomechNode(Node):
         """Stop the worker, log the counts, then stop."""
         self.inbox.close()
         self.counts["left_at_stop"] = self.inbox.pending
-        run = ik_summary(self.pipeline.ik.counters(), self.residuals_m)
+        ik = self.pipeline.ik
+        run = ik_summary(ik.counters(), self.residuals_m, ik.marker_misfit_m())
         log_final(self, f"biomech counts: {self.counts}, problems: {self.problems.counts};"
                   f" IK over the run: {ik_summary_text(run)}")  # fmt: skip
         super().destroy_node()

@@ -1,4 +1,5 @@
-"""Inverse kinematics per frame with biorbd's extended Kalman filter.
+"""Inverse kinematics per frame with an extended Kalman filter (`marker_ekf`: biorbd's
+filter model, held within the joint ranges).
 
 Markers come in as `(n_markers, 3)` metres in the model's lab frame, in the
 model's technical-marker order; NaN marks a missing marker. The first frame
@@ -7,9 +8,10 @@ and seeds the EKF, which then runs one step per camera frame. A jump in frame
 numbers (dropped camera frames) advances the EKF by prediction steps, so
 velocities and accelerations stay in physical units.
 
-Robustness: before each update, a marker farther than `outlier_m` from where
-the EKF's prediction puts it is left out of that update (a mislabelled
-marker must not drag the model away). The filter restarts from a
+Robustness: before each update, a marker farther than `outlier_m` beyond its own
+misfit (the running mean of its distance from the model, what the model cannot fit
+of it) from where the EKF's prediction puts it is left out of that update (a
+mislabelled marker must not drag the model away). The filter restarts from a
 least-squares fit only when it has lost the markers: when the prediction
 error (RMS over the measured markers, outliers included) exceeds, by
 `restart_m`, the residual the model itself reaches on these markers (a
@@ -40,13 +42,12 @@ occlusion (counted: `held_frames`, DoF-frames).
 
 Joint ranges: `fit_pose` keeps a pose within the model's ranges (the scale
 tool's static pose, and every fit of the IK: its start, restarts and refits),
-and the IK's output is projected onto them: a DoF the EKF carried past a bound
-is put on it, its velocity and acceleration away from the box removed, while
-the filter's own state goes on unchanged (clipping the state itself feeds the
-bound back into the next prediction). Counted per frame (`at_bound_dofs`) and
-over the run (`at_bound_frames`, DoF-frames); the residual is then the output
-pose's. (With DoFs held and none on a bound, the residual is the filter's; the
-held DoFs are counted per frame, `held_dofs`.)
+and the filter's state is projected onto them after every update
+(`MarkerEkf.constrain`, weighted by the filter's covariance: the DoFs correlated
+with one on its bound take up what the markers ask; its velocity and
+acceleration away from the box removed). Counted per frame (`at_bound_dofs`)
+and over the run (`at_bound_frames`, DoF-frames). The residual is the output
+pose's (with DoFs held, the held values').
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from biomech_pipeline.marker_ekf import MarkerEkf
 from biomech_pipeline.model import BiomechModel
 
 
@@ -179,10 +181,10 @@ def _within_a_turn(model: BiomechModel, q: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class IkSettings:
-    """EKF settings: rate_hz of the camera; noise_factor (biorbd's measurement noise
-    factor); error_factor = initial state variance; min_markers to initialize;
-    outlier_m: largest distance (m) of a marker from its predicted position, for at
-    most outlier_frames frames in a row;
+    """EKF settings: rate_hz of the camera; noise_factor: measurement noise variance
+    (m^2, biorbd's noise factor); error_factor = initial state variance; min_markers to
+    initialize; outlier_m: largest distance (m) of a marker from its predicted position
+    beyond its misfit, for at most outlier_frames frames in a row;
     restart_m / restart_frames: excess (m) of the prediction error RMS over the residual
     baseline, and the run length of such frames, that restart the EKF;
     baseline_frames: frames of the running mean of the post-update residual (the baseline);
@@ -218,7 +220,7 @@ class IkDiagnostics:
     """What the IK did on one frame: residual_m, the RMS distance (m) between the model's
     markers at the output pose and the measured markers the update used (NaN: none);
     outliers left out; DoFs held; whether the filter restarted or refitted; DoFs the
-    output put on a bound of the model's joint ranges (the filter's pose was past it)."""
+    update carried past a bound of the model's joint ranges, put back on it."""
 
     residual_m: float = float("nan")
     outliers: int = 0
@@ -244,19 +246,16 @@ class MarkerIK:
     """Streaming EKF inverse kinematics on one model."""
 
     def __init__(self, model: BiomechModel, settings: IkSettings | None = None) -> None:
-        import biorbd
-
         self.model = model
         self.settings = settings or IkSettings()
-        self._biorbd = biorbd
-        self._kalman = None
-        self._q = biorbd.GeneralizedCoordinates(model.biorbd)
-        self._qdot = biorbd.GeneralizedVelocity(model.biorbd)
-        self._qddot = biorbd.GeneralizedAcceleration(model.biorbd)
+        self._kalman: MarkerEkf | None = None
         self._last_frame: int | None = None
         self._diverging = 0
         self._innovation_rms: float | None = None
         self._baseline_m: float | None = None
+        # per technical marker, the running mean of its distance (m) from the model at the
+        # filter's pose (NaN: not yet seen): what the model cannot fit of it
+        self._misfit_m = np.full(len(model.names.technical_markers), np.nan)
         self._trusted_q: np.ndarray | None = None  # the pose of the last frame not diverging
         self._events = {"outliers": 0, "restarted": False, "refitted": False}
         self._refused = np.zeros(len(model.names.technical_markers), dtype=int)
@@ -272,6 +271,15 @@ class MarkerIK:
         rotation = np.array(["_Rot" in name for name in model.names.dofs], dtype=bool)
         self._free_rotation = rotation & ~(np.isfinite(model.q_lower) | np.isfinite(model.q_upper))
         self.at_bound_frames = 0
+        self._distance_sum_m = np.zeros(len(model.names.technical_markers))
+        self._distance_frames = np.zeros(len(model.names.technical_markers), dtype=int)
+
+    def marker_misfit_m(self) -> dict[str, float]:
+        """Per technical marker, its mean distance (m) from the model's at the output
+        pose over the frames it was measured (outliers included; NaN: never measured)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = self._distance_sum_m / self._distance_frames
+        return dict(zip(self.model.names.technical_markers, mean.tolist(), strict=True))
 
     def counters(self) -> dict[str, int]:
         """Frames solved and the robustness counters (held_frames, at_bound_frames:
@@ -323,32 +331,27 @@ class MarkerIK:
                 return None
             self._start_at(self.fit_least_squares(markers_m))
         elif self._last_frame is not None and frame_number > self._last_frame + 1:
-            missing = np.full_like(markers_m, np.nan).reshape(-1)
-            for _ in range(min(frame_number - self._last_frame - 1, 60)):
-                self._kalman.reconstructFrame(
-                    self.model.biorbd, missing, self._q, self._qdot, self._qddot
-                )
+            self._kalman.predict(min(frame_number - self._last_frame - 1, 60))
         measured = markers_m
         self._innovation_rms = None
         self._events = {"outliers": 0, "restarted": False, "refitted": False}
         if self._kalman is not None and self._last_frame is not None:
             self._refit_returning(markers_m)
             markers_m = self._without_outliers(markers_m)
-        self._kalman.reconstructFrame(
-            self.model.biorbd, markers_m.reshape(-1), self._q, self._qdot, self._qddot
-        )
+        self._kalman.update(markers_m)
+        at_bound = int(self._kalman.constrain(self.model.q_lower, self.model.q_upper).sum())
         self._last_frame = frame_number
         residual = self._residual(markers_m)
         if self._check_divergence(measured):
             residual = self._residual(measured)
+            at_bound = 0
         elif not self._diverging:
-            self._trusted_q = self._q.to_array().copy()
+            self._trusted_q = self._kalman.q
             if np.isfinite(residual):
-                self._update_baseline(residual)
+                self._update_baselines(residual, markers_m)
         self.frames += 1
-        q = self._q.to_array().copy()
-        qdot = self._qdot.to_array().copy()
-        qddot = self._qddot.to_array().copy()
+        self.at_bound_frames += at_bound
+        q, qdot, qddot = self._kalman.q, self._kalman.qdot, self._kalman.qddot
         seen = ~np.isnan(markers_m[:, 0])
         hold = None
         self._ever_seen |= seen
@@ -363,29 +366,17 @@ class MarkerIK:
             q[hold], qdot[hold], qddot[hold] = self._held[hold], 0.0, 0.0
             held = int(hold.sum())
             self.held_frames += held
-        at_bound = self._onto_ranges(q, qdot, qddot)  # held values are inside already
         self._held = q.copy()
-        if at_bound:  # the output is not the filter's pose: its own residual
+        if held:  # the output is not the filter's pose: its own residual
             residual = self._residual(markers_m, q)
+        distance = np.linalg.norm(measured - self.model.technical_markers(q), axis=1)
+        seen = ~np.isnan(distance)
+        self._distance_sum_m[seen] += distance[seen]
+        self._distance_frames += seen
         diagnostics = IkDiagnostics(residual, held_dofs=held, at_bound_dofs=at_bound,
                                     **self._events)  # fmt: skip
         return JointState(frame_number=frame_number, q=q, qdot=qdot, qddot=qddot,
                           markers_used=valid, diagnostics=diagnostics)  # fmt: skip
-
-    def _onto_ranges(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> int:
-        """Project the output onto the model's joint ranges, in place: a DoF past a bound
-        is put on it, and its velocity and acceleration away from the box removed; the
-        filter's own state goes on unchanged. The number of DoFs put on a bound."""
-        below, above = q < self.model.q_lower, q > self.model.q_upper
-        outside = below | above
-        if not outside.any():
-            return 0
-        np.clip(q, self.model.q_lower, self.model.q_upper, out=q)
-        for rate in (qdot, qddot):
-            rate[(below & (rate < 0)) | (above & (rate > 0))] = 0.0
-        count = int(outside.sum())
-        self.at_bound_frames += count
-        return count
 
     def _observed(self, seen: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Per DoF, whether the seen technical markers observe it: one is on its segment
@@ -407,29 +398,29 @@ class MarkerIK:
         )
         return carried & ~lost
 
-    def _set_state(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> None:
-        """The filter goes on from this state."""
-        self._kalman.setInitState(q, qdot, qddot)
-        biorbd = self._biorbd
-        self._q = biorbd.GeneralizedCoordinates(q)
-        self._qdot = biorbd.GeneralizedVelocity(qdot)
-        self._qddot = biorbd.GeneralizedAcceleration(qddot)
-
     def _residual(self, markers_m: np.ndarray, q: np.ndarray | None = None) -> float:
         """RMS distance (m) of the measured markers from the model's at pose q (default:
         the filter's)."""
-        q = self._q.to_array() if q is None else q
+        q = self._kalman.q if q is None else q
         difference = markers_m - self.model.technical_markers(q)
         squared = np.einsum("ij,ij->i", difference, difference)
         squared = squared[~np.isnan(squared)]
         return float(np.sqrt(squared.mean())) if squared.size else float("nan")
 
-    def _update_baseline(self, residual_m: float) -> None:
-        """Running mean of the residual the model reaches (the restart rule's reference)."""
+    def _update_baselines(self, residual_m: float, markers_m: np.ndarray) -> None:
+        """Running means of the residual the model reaches (the restart rule's reference)
+        and of each marker's misfit (the outlier rule's), from this frame's update."""
+        rate = 1.0 / self.settings.baseline_frames
         if self._baseline_m is None:
             self._baseline_m = residual_m
         else:
-            self._baseline_m += (residual_m - self._baseline_m) / self.settings.baseline_frames
+            self._baseline_m += (residual_m - self._baseline_m) * rate
+        distance = np.linalg.norm(markers_m - self.model.technical_markers(self._kalman.q), axis=1)
+        seen = ~np.isnan(distance)
+        first = seen & np.isnan(self._misfit_m)
+        self._misfit_m[first] = distance[first]
+        again = seen & ~first
+        self._misfit_m[again] += (distance[again] - self._misfit_m[again]) * rate
 
     def _refit_returning(self, markers_m: np.ndarray) -> None:
         """Markers back on held DoFs: the pose restarts from a least-squares fit.
@@ -448,31 +439,35 @@ class MarkerIK:
         if not held.any():
             return
         seen = ~np.isnan(markers_m[:, 0])
-        if not (held & self._observed(seen, self._q.to_array())).any():
+        if not (held & self._observed(seen, self._kalman.q)).any():
             return
-        start = self._q.to_array().copy()
+        start = self._kalman.q
         start[held] = self._held[held]
         q = self.fit_least_squares(markers_m, start, self.settings.fit_max_evaluations)
-        qdot, qddot = self._qdot.to_array().copy(), self._qddot.to_array().copy()
+        qdot, qddot = self._kalman.qdot, self._kalman.qddot
         qdot[held], qddot[held] = 0.0, 0.0
-        self._set_state(q, qdot, qddot)
+        self._kalman.set_state(q, qdot, qddot)
         self._held = q.copy()
         self._unobserved[:] = 0
         self.refits += 1
         self._events["refitted"] = True
 
     def _without_outliers(self, markers_m: np.ndarray) -> np.ndarray:
-        """The markers with those far from the EKF's predicted positions set to NaN."""
+        """The markers farther from the EKF's predicted positions than `outlier_m` beyond
+        their own misfit set to NaN (a marker the model never fits closer than 15 cm, e.g.
+        mapped onto a landmark the model carries elsewhere, is not an outlier on every
+        frame: refusing and retaking it moved the pose by 10-60 deg each time)."""
         dt = 1.0 / self.settings.rate_hz
-        step = self._qdot.to_array() + (0.5 * dt) * self._qddot.to_array()
-        predicted = self.model.technical_markers(self._q.to_array() + dt * step)
+        step = self._kalman.qdot + (0.5 * dt) * self._kalman.qddot
+        predicted = self.model.technical_markers(self._kalman.q + dt * step)
         difference = markers_m - predicted
         squared = np.einsum("ij,ij->i", difference, difference)
         seen = squared[~np.isnan(squared)]
         enough = seen.size >= self.settings.min_markers
         self._innovation_rms = float(np.sqrt(seen.mean())) if enough else None
         distance = np.sqrt(squared)
-        far = distance > self.settings.outlier_m  # NaN distances compare False
+        far = distance > self.settings.outlier_m + np.nan_to_num(self._misfit_m)
+        # (NaN distances compare False)
         # a marker refused a few frames in a row is right and the model wrong (e.g. a
         # segment that drifted while its markers were hidden): take it again
         self._refused = np.where(far, self._refused + 1, 0)
@@ -499,7 +494,7 @@ class MarkerIK:
         self._diverging = self._diverging + 1 if self._innovation_rms > limit else 0
         if self._diverging < self.settings.restart_frames:
             return False
-        current = self._q.to_array().copy()
+        current = self._kalman.q
         starts = [current] if self._trusted_q is None else [current, self._trusted_q]
         fits = [self.fit_least_squares(markers_m, q, self.settings.fit_max_evaluations)
                 for q in starts]  # fmt: skip
@@ -516,34 +511,48 @@ class MarkerIK:
     def _start_at(self, q0: np.ndarray) -> None:
         """A new filter at pose q0, at rest."""
         self._unobserved[:] = 0
-        biorbd = self._biorbd
         s = self.settings
-        self._kalman = biorbd.KalmanReconsMarkers(
-            self.model.biorbd, biorbd.KalmanParam(s.rate_hz, s.noise_factor, s.error_factor)
-        )
-        zeros = np.zeros(self.model.nq)
-        self._set_state(q0, zeros, zeros)
+        self._kalman = MarkerEkf(self.model, s.rate_hz, s.noise_factor, s.error_factor, q0)
 
 
-def ik_summary(counters: dict[str, int], residuals_m: list[float]) -> dict[str, float]:
-    """`MarkerIK.counters()` with the median and p95 (mm) of per-frame residuals (m)."""
+def ik_summary(
+    counters: dict[str, int],
+    residuals_m: list[float],
+    misfit_m: dict[str, float] | None = None,
+    unfitted_m: float = IkSettings.outlier_m,
+) -> dict:
+    """`MarkerIK.counters()` with the median and p95 (mm) of per-frame residuals (m) and,
+    given `MarkerIK.marker_misfit_m()`, `marker_misfit_mm` (every marker) and `unfitted`:
+    the markers whose mean misfit exceeds `unfitted_m` (m), worst first: a marker the model
+    never brings near (a mapping onto another landmark, a model not scaled to the
+    subject), not noise."""
     finite = np.asarray(residuals_m, dtype=float)
     finite = finite[np.isfinite(finite)]
     nan = float("nan")
-    return {
+    summary = {
         **counters,
         "residual_median_mm": float(np.median(finite)) * 1e3 if finite.size else nan,
         "residual_p95_mm": float(np.percentile(finite, 95)) * 1e3 if finite.size else nan,
     }
+    if misfit_m is not None:
+        summary["marker_misfit_mm"] = {k: round(v * 1e3, 1) for k, v in misfit_m.items()}
+        far = sorted((v, k) for k, v in misfit_m.items() if v > unfitted_m)
+        summary["unfitted"] = {k: round(v * 1e3, 1) for v, k in reversed(far)}
+    return summary
 
 
-def ik_summary_text(summary: dict[str, float]) -> str:
-    """One line of an `ik_summary`."""
-    return (f"marker residual {summary['residual_median_mm']:.1f} mm median,"
+def ik_summary_text(summary: dict) -> str:
+    """One line of an `ik_summary` (and its markers the model does not fit, if any)."""
+    line = (f"marker residual {summary['residual_median_mm']:.1f} mm median,"
             f" {summary['residual_p95_mm']:.1f} mm p95; {summary['restarts']} restarts,"
             f" {summary['refits']} refits, {summary['outliers']} outliers left out,"
             f" {summary['held_frames']} held DoF-frames,"
             f" {summary['at_bound_frames']} DoF-frames put on a joint range's bound")  # fmt: skip
+    if summary.get("unfitted"):
+        far = ", ".join(f"{k} {v:.0f} mm" for k, v in summary["unfitted"].items())
+        line += (f"; markers the model never fits (mean distance): {far} - check the mapping"
+                 " (each on the model marker of its landmark?) and scale the model")  # fmt: skip
+    return line
 
 
 def _dof_observers(model: BiomechModel) -> np.ndarray:

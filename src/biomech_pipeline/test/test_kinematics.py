@@ -353,8 +353,12 @@ def test_fit_pose_stays_within_the_joint_ranges(right_model):
 def test_the_ik_output_stays_on_a_bound_and_the_rest_still_converges(right_model):
     """Markers that carry the elbow from 20 deg of flexion to 30 deg of hyperextension
     (range [-5, 145] deg) while the shoulder moves: the output's elbow stops on its bound
-    with no velocity away from the box, the other DoFs keep following the markers, the
-    residual is the output pose's own, and every DoF-frame on a bound is counted."""
+    with no velocity away from the box, the other DoFs converge to the best fit within
+    the ranges (bounded least squares on the same markers: the shoulder takes up part of
+    what the elbow cannot), the residual is the output pose's own, and every DoF-frame on
+    a bound is counted."""
+    from biomech_pipeline.kinematics import fit_pose
+
     elbow = DOF_NAMES_ARM.index("ulna_RotZ")
     flexion = DOF_NAMES_ARM.index("humerus_RotZ")
     ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ))
@@ -371,13 +375,51 @@ def test_the_ik_output_stays_on_a_bound_and_the_rest_still_converges(right_model
     past = [k for k, q in enumerate(truth) if q[elbow] < lower - np.radians(3.0)]
     assert past and all(states[k].q[elbow] == lower for k in past)
     assert all(states[k].qdot[elbow] >= 0.0 and states[k].qddot[elbow] >= 0.0 for k in past)
-    late = past[len(past) // 2 :]  # the filter has settled: the shoulder follows the markers
-    assert max(abs(states[k].q[flexion] - truth[k][flexion]) for k in late) < np.radians(1.0)
+    late = past[len(past) // 2 :]  # the filter has settled on the bounded optimum
+    best = {
+        k: fit_pose(right_model, right_model.technical_markers(truth[k]), truth[k]) for k in late
+    }
+    assert max(abs(states[k].q - best[k]).max() for k in late) < np.radians(1.0)
+    assert max(abs(best[k][flexion] - truth[k][flexion]) for k in late) > np.radians(2.0)
     k = past[-1]
     distance = right_model.technical_markers(states[k].q) - right_model.technical_markers(truth[k])
     assert states[k].diagnostics.residual_m == pytest.approx(
         np.sqrt(np.mean(np.sum(distance**2, axis=1))), rel=1e-9
     )
     counted = [s.diagnostics.at_bound_dofs for s in states]
-    assert counted[0] == 0 and all(counted[k] == 1 for k in past)
+    on_bound = [int(((s.q == right_model.q_lower) | (s.q == right_model.q_upper)).sum())
+                for s in states]  # fmt: skip
+    assert counted[0] == 0 and counted == on_bound and all(counted[k] >= 1 for k in past)
     assert ik.counters()["at_bound_frames"] == sum(counted)
+
+
+@pytest.mark.parametrize("offset_m", [0.055, 0.15])
+def test_a_marker_the_model_never_fits_is_reported_not_refused_frame_after_frame(
+    right_model, offset_m
+):
+    """The lateral forearm marker measured `offset_m` from where the model carries it on
+    every frame (a mapping onto another landmark), 2 mm noise: it is not an outlier frame
+    after frame (refusing and retaking a marker near the outlier distance moved the pose
+    at each change), the angles stay continuous, and the summary names the marker with
+    its mean distance."""
+    from biomech_pipeline.kinematics import ik_summary, ik_summary_text
+
+    q_true, _ = motion(300)
+    rng = np.random.default_rng(8)
+    names = right_model.names.technical_markers
+    moved = names.index("larm_l")
+    ik = MarkerIK(right_model, IkSettings(rate_hz=RATE_HZ))
+    states = []
+    for i, q in enumerate(q_true):
+        markers = right_model.technical_markers(q) + rng.normal(0.0, NOISE_M, (13, 3))
+        markers[moved] += [0.0, offset_m, 0.0]
+        states.append(ik.step(markers, i))
+    assert ik.outliers <= 3 and ik.restarts == 0
+    assert rotation_steps_deg(states, right_model).max() < 10.0
+    misfit = ik.marker_misfit_m()
+    assert misfit["larm_l"] > 0.5 * offset_m
+    assert max(v for k, v in misfit.items() if k != "larm_l") < 0.5 * misfit["larm_l"]
+    summary = ik_summary(ik.counters(), [s.diagnostics.residual_m for s in states], misfit)
+    assert list(summary["unfitted"]) == (["larm_l"] if misfit["larm_l"] > 0.05 else [])
+    if summary["unfitted"]:
+        assert f"larm_l {misfit['larm_l'] * 1e3:.0f} mm" in ik_summary_text(summary)
