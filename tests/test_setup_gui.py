@@ -146,7 +146,7 @@ def test_draw_tune_label_save_then_track(session, browser, serve, tmp_path):
     assert saved.frame_number == labels["frame_number"]
     for name, (u, v) in labels["markers"].items():
         assert np.hypot(u - saved.positions[name][0], v - saved.positions[name][1]) < 1.5, name
-    counts = track_bag(session / "session", config, saved, tmp_path / "tracked", progress=False)
+    counts, _ = track_bag(session / "session", config, saved, tmp_path / "tracked", progress=False)
     assert counts["frames_tracked"] == counts["frames_in"] - counts["frames_before_labels"] - 1
 
 

@@ -292,21 +292,15 @@ def body_scene(
     return capsules, patches, centers
 
 
-def _marker_visible(patch: MarkerPatch, pixel: np.ndarray, depth_mm: np.ndarray) -> bool:
-    """A marker counts as seen when the depth at its centre pixel is its own (within
-    1.5 cm); at a dropout pixel, the median of the valid 3x3 neighbours decides."""
+def _marker_visible(patch: MarkerPatch, pixel: np.ndarray, true_depth_m: np.ndarray) -> bool:
+    """A marker counts as seen when the scene's depth at its centre pixel, before any
+    sensor effect (`SyntheticCamera.true_depth_m`), is its own (within 1.5 cm): nothing
+    in front of it, whatever the depth camera returns there."""
     u, v = int(np.rint(pixel[0])), int(np.rint(pixel[1]))
-    h, w = depth_mm.shape
+    h, w = true_depth_m.shape
     if not (0 <= u < w and 0 <= v < h) or patch.normal @ patch.center >= 0:
         return False
-    value = float(depth_mm[v, u])
-    if value == 0:
-        window = depth_mm[max(v - 1, 0) : v + 2, max(u - 1, 0) : u + 2].astype(float)
-        window = window[window > 0]
-        if not window.size:
-            return False
-        value = float(np.median(window))
-    return abs(value / 1000.0 - patch.center[2]) < 0.015
+    return abs(float(true_depth_m[v, u]) - patch.center[2]) < 0.015
 
 
 def write_session(out_dir: Path, settings: SessionSettings, progress: bool = True) -> dict:
@@ -418,8 +412,9 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
         centers = np.array([p.center for p in patches])
         color, depth = camera.render(scenes, t_s)
         pixels = project_points(centers, intrinsics)
+        truth_depth = camera.true_depth_m
         seen = np.array(
-            [_marker_visible(p, px, depth) for p, px in zip(patches, pixels, strict=True)]
+            [_marker_visible(p, px, truth_depth) for p, px in zip(patches, pixels, strict=True)]
         )
         visibility[i] = seen
         all_pixels.append(pixels)

@@ -6,6 +6,9 @@
         markers: [xiph, ster, clavsc]              # names of the markers inside
         filters:
           threshold: [150, 255]                    # grey levels kept as "white"
+          local_contrast_px: 0                     # and, with a window (px; 0: off), at
+          min_contrast: 0                          # least this many levels above the
+                                                   # local background
           blob_area_px: [8, 200]                   # accepted blob areas
           circularity: 0.1                         # min 4 pi area / perimeter^2
           convexity: 0.1                           # min area / convex hull area
@@ -74,6 +77,8 @@ class AreaFilters:
     clahe_clip: float = 2.0
     clahe_tile: int = 4
     blur_kernel_px: int = 3
+    local_contrast_px: int = 0
+    min_contrast: int = 0
 
     def __post_init__(self) -> None:
         low, high = self.threshold
@@ -89,6 +94,11 @@ class AreaFilters:
             raise ConfigError(f"blur_kernel_px = {self.blur_kernel_px}; expected 0 or odd")
         if self.clahe_tile < 1 or self.clahe_clip < 0:
             raise ConfigError("clahe_tile must be >= 1 and clahe_clip >= 0")
+        if self.local_contrast_px < 0 or (self.local_contrast_px and self.local_contrast_px < 3):
+            raise ConfigError(f"local_contrast_px = {self.local_contrast_px}; expected 0 or >= 3")
+        if bool(self.local_contrast_px) != bool(self.min_contrast) or self.min_contrast < 0:
+            raise ConfigError(f"local_contrast_px = {self.local_contrast_px}, min_contrast ="
+                              f" {self.min_contrast}: both on (> 0) or both 0")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -272,6 +282,21 @@ class TrackerConfig:
         if not isinstance(content, dict):
             raise ConfigError(f"{path} must hold a mapping")
         return cls.from_dict(content)
+
+
+def areas_as_dicts(areas: tuple[Area, ...]) -> list[dict]:
+    """Areas as the YAML's `areas:` entries (plain lists and numbers, as `from_dict` reads)."""
+
+    def plain(value: object) -> object:
+        if isinstance(value, tuple):
+            return [plain(v) for v in value]
+        return round(value, 3) if isinstance(value, float) else value
+
+    return [
+        {"name": a.name, "rect_px": list(a.rect_px), "markers": list(a.markers),
+         "filters": {k: plain(v) for k, v in a.filters.__dict__.items()}}
+        for a in areas
+    ]  # fmt: skip
 
 
 def original_project_labels(content: dict) -> dict[str, tuple[float, float]]:

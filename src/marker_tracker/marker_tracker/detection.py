@@ -1,12 +1,18 @@
 """Blob detection of the white markers in one area of an RGBD frame.
 
 Per area: pixels whose aligned depth is outside the area's depth range are
-background (pixels without depth are kept); the grey image is blurred, contrast-equalized
-(CLAHE) and thresholded; connected components are kept when their area,
-circularity (4 pi A / P^2) and convexity (A / hull area) pass the area's
-limits. Centroids are sub-pixel: over the blob grown by one pixel, weighted
-by brightness above the local background, so partly covered edge pixels count
-in proportion to their coverage. `cv2.SimpleBlobDetector` with the same
+background (pixels without depth are kept); the grey image is blurred,
+contrast-equalized (CLAHE) and thresholded, and with `local_contrast_px` a pixel
+must also stand `min_contrast` grey levels above its local background (a white
+top-hat: the image minus its grey opening by a disc of that diameter, which keeps
+what is brighter than its surroundings and smaller than the disc: a grey marker on
+lit skin, where no global grey level separates the markers from the brightest skin
+under uneven light; the grey level keeps out darker small things, a handle's
+highlight). Connected components are kept when their area, circularity
+(4 pi A / P^2) and convexity (A / hull area) pass the area's limits. Centroids
+are sub-pixel: over the blob grown by one pixel, weighted by brightness above
+the local background, so partly covered edge pixels count in proportion to their
+coverage. `cv2.SimpleBlobDetector` with the same
 criteria on the same masked areas takes about half the time but gives
 binary-moment centroids, 2.5x farther from the true marker pixels at the
 median (0.20 instead of 0.08 px) and without the pixel counts that tell two
@@ -22,7 +28,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from marker_tracker.config import Area
+from marker_tracker.config import Area, AreaFilters
 
 _GROW = np.ones((3, 3), np.uint8)  # one-pixel growth of a blob (8-connected)
 _GROW_TWICE = np.ones((5, 5), np.uint8)  # two pixels: the background ring's outer edge
@@ -54,15 +60,27 @@ def _window(
     return x0, y0, max(x1, x0), max(y1, y0)
 
 
-def area_mask(
+@dataclass(frozen=True)
+class FilteredArea:
+    """An area's crop after the image filters, before the threshold: grey (uint8), its
+    contrast above the local background (uint8; None without `local_contrast_px`) and
+    the crop's top-left full-image pixel (x0, y0)."""
+
+    gray: np.ndarray
+    contrast: np.ndarray | None
+    x0: int
+    y0: int
+
+
+def filter_area(
     image: np.ndarray,
     depth: np.ndarray,
     depth_scale_m: float,
     area: Area,
     origin_px: tuple[int, int] = (0, 0),
-) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """The area's filtered grey image and binary mask (0/255; crop of the area) and the
-    crop's top-left pixel (x0, y0): what blob detection sees (and the set-up page previews).
+) -> FilteredArea:
+    """The area's crop through depth range, blur, CLAHE and local contrast (what every
+    threshold level of these filters starts from).
 
     image: bgr8 color (h, w, 3) or its grey image (h, w), whose pixel [0, 0] is full-image
     pixel origin_px (a window of the frame); depth: the whole aligned depth image.
@@ -70,8 +88,7 @@ def area_mask(
     f = area.filters
     x0, y0, x1, y1 = _window(image.shape, origin_px, depth.shape, area)
     if x1 <= x0 or y1 <= y0:
-        empty = np.zeros((0, 0), np.uint8)
-        return empty, empty, x0, y0
+        return FilteredArea(np.zeros((0, 0), np.uint8), None, x0, y0)
     crop = image[y0 - origin_px[1] : y1 - origin_px[1], x0 - origin_px[0] : x1 - origin_px[0]]
     gray = crop if crop.ndim == 2 else cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
     depth_crop = depth[y0:y1, x0:x1]
@@ -84,12 +101,41 @@ def area_mask(
     if f.clahe_clip:
         clahe = cv2.createCLAHE(clipLimit=f.clahe_clip, tileGridSize=(f.clahe_tile, f.clahe_tile))
         gray = clahe.apply(gray)
-    low, high = f.threshold
+    contrast = None
+    if f.local_contrast_px:
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (f.local_contrast_px,) * 2)
+        contrast = cv2.morphologyEx(gray, cv2.MORPH_TOPHAT, disc)
+    return FilteredArea(gray, contrast, x0, y0)
+
+
+def threshold_mask(filtered: FilteredArea, filters: AreaFilters) -> np.ndarray:
+    """The binary mask (0/255) of a filtered crop: grey within `threshold` and, with a
+    contrast image, at least `min_contrast` above the local background."""
+    low, high = filters.threshold
     if high >= 255:  # a plain threshold: 3x faster than a range
-        mask = cv2.threshold(gray, low - 1, 255, cv2.THRESH_BINARY)[1]
+        mask = cv2.threshold(filtered.gray, low - 1, 255, cv2.THRESH_BINARY)[1]
     else:
-        mask = cv2.inRange(gray, low, high)
-    return gray, mask, x0, y0
+        mask = cv2.inRange(filtered.gray, low, high)
+    if filtered.contrast is not None and filters.min_contrast:
+        mask &= cv2.threshold(filtered.contrast, filters.min_contrast - 1, 255,
+                              cv2.THRESH_BINARY)[1]  # fmt: skip
+    return mask
+
+
+def area_mask(
+    image: np.ndarray,
+    depth: np.ndarray,
+    depth_scale_m: float,
+    area: Area,
+    origin_px: tuple[int, int] = (0, 0),
+) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """The area's filtered grey image and binary mask (0/255; crop of the area) and the
+    crop's top-left pixel (x0, y0): what blob detection sees (and the set-up page previews);
+    arguments as `filter_area`."""
+    filtered = filter_area(image, depth, depth_scale_m, area, origin_px)
+    if filtered.gray.size == 0:
+        return filtered.gray, filtered.gray, filtered.x0, filtered.y0
+    return filtered.gray, threshold_mask(filtered, area.filters), filtered.x0, filtered.y0
 
 
 def detect_blobs(
@@ -100,10 +146,17 @@ def detect_blobs(
     origin_px: tuple[int, int] = (0, 0),
 ) -> Blobs:
     """Blobs of one area (see the module docstring); image and origin_px as `area_mask`."""
-    f = area.filters
-    gray, mask, x0, y0 = area_mask(image, depth, depth_scale_m, area, origin_px)
-    if mask.size == 0:
+    filtered = filter_area(image, depth, depth_scale_m, area, origin_px)
+    return blobs_of(filtered, area.filters)
+
+
+def blobs_of(filtered: FilteredArea, filters: AreaFilters) -> Blobs:
+    """The blobs of a filtered crop under `filters`' threshold and shape limits."""
+    f = filters
+    if filtered.gray.size == 0:
         return Blobs.empty()
+    gray, x0, y0 = filtered.gray, filtered.x0, filtered.y0
+    mask = threshold_mask(filtered, f)
     # labels without statistics and one contour pass: on these small areas OpenCV's
     # statistics cost 5x the labelling itself (measured: benchmarks/bench_tracker.py)
     try:  # 16-bit labels: OpenCV dilates them (the centroids' rings)

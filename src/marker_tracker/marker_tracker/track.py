@@ -1,7 +1,7 @@
 """Track the markers of a recorded session offline.
 
     python -m marker_tracker.track BAG --config tracker.yaml (--labels labels.yaml | --auto)
-        --out OUT [--annotate-every N] [--rgbd-topic /camera/rgbd] [--quiet]
+        --out OUT [--auto-filters] [--annotate-every N] [--rgbd-topic /camera/rgbd] [--quiet]
 
 Reads `rgbd_msgs/RGBD` frames from a rosbag2, labels one frame and tracks
 every following frame. Labels come from the labels file (`markers: {name:
@@ -14,7 +14,9 @@ camera optical frame, stamps and frame numbers of the input frames),
 `/tracker/timing` (rgbd_msgs/StageTimings) and, with --annotate-every N,
 every Nth tracked frame as `/tracker/annotated_image` (sensor_msgs/Image,
 bgr8: areas and markers by status). Frames that cannot be used are counted
-and skipped; the summary says how many.
+and skipped; the summary says how many. With --auto-filters, each area's filters
+are tuned (`marker_tracker.tuning`) on the labelled frame and the frames after
+it, before tracking; the tuned configuration goes to OUT.tracker.yaml.
 """
 
 from __future__ import annotations
@@ -29,11 +31,13 @@ import yaml
 
 from marker_tracker.annotate import annotate_frame
 from marker_tracker.autolabel import AutoLabelError, auto_label
-from marker_tracker.config import ConfigError, TrackerConfig
+from marker_tracker.config import ConfigError, TrackerConfig, areas_as_dicts
 from marker_tracker.tracker import MarkerTracker, TrackingError
+from marker_tracker.tuning import tune_filters
 
 # marker statuses in rgbd_camera.frames order (LOST, DETECTED, PREDICTED, MODEL_CORRECTED)
 STATUS_NAMES = ("lost", "detected", "predicted", "model_corrected")
+TUNING_FRAMES = 30  # frames after the labelled one that `--auto-filters` tunes on
 OUTPUT_TOPICS = {
     "/markers": "rgbd_msgs/msg/MarkerArray",
     "/tracker/timing": "rgbd_msgs/msg/StageTimings",
@@ -68,11 +72,15 @@ def track_bag(
     topic: str = "/camera/rgbd",
     progress: bool = True,
     annotate_every: int = 0,
-) -> dict[str, int | float]:
+    auto_filters: bool = False,
+) -> tuple[dict[str, int | float], TrackerConfig]:
     """Track every frame of `bag` into `out` (labels None: automatic); returns frame
     counts, the labelled frame's number, the labelling confidence, marker-frames per
     status (`markers_<status>`) and the tracker's counters (rigid-group refusals,
-    markers found again, 3D-model restarts, whether the model calibrated)."""
+    markers found again, 3D-model restarts, whether the model calibrated), and the
+    configuration tracked with: with `auto_filters`, each area's filters tuned
+    (`marker_tracker.tuning`) on the labelled frame and the TUNING_FRAMES after it
+    (counts `tuning_<area>`: its labelled markers found, of `tuning_<area>_labelled`)."""
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import StoragePlugin, Writer
     from tqdm import tqdm
@@ -105,28 +113,10 @@ def track_bag(
                 writer.write(outputs[name], stamp, typestore.serialize_cdr(msg, topics[name]))
 
             tracker = None
-            messages = reader.messages(connections=connections)
-            bar = tqdm(messages, total=total, disable=not progress, unit="frame", mininterval=2.0)
-            for connection, _, raw in bar:
-                counts["frames_in"] += 1
-                try:
-                    frame = conv.rgbd_from_msg(reader.deserialize(raw, connection.msgtype))
-                    if tracker is None or not tracker.labelled:
-                        positions, confidence, refusal = _labels_for(frame, config, labels)
-                        if positions is None:
-                            counts["frames_before_labels"] += 1
-                            continue
-                        tracker = tracker or MarkerTracker(config, frame.intrinsics)
-                        tracker.label(frame, positions)
-                        counts["labelled_frame"] = frame.frame_number
-                        counts["label_confidence"] = confidence
-                        continue
-                    markers, timings = tracker.step(frame)
-                except (conv.ConversionError, TrackingError) as err:
-                    if tracker is None or not tracker.labelled:
-                        raise TrackingError(f"cannot start tracking: {err}") from err
-                    counts["frames_skipped"] += 1
-                    continue
+            tuning: list = []  # the labelled frame, its labels, the frames read after it
+
+            def write_frame(frame: object, markers: object, timings: dict) -> None:
+                nonlocal statuses
                 stamp = markers.stamp_ns
                 write("/markers", stamp, conv.markers_to_msg(markers, backend))
                 write("/tracker/timing", stamp, conv.timing_to_msg(StageTiming(
@@ -139,11 +129,62 @@ def track_bag(
                     msg = conv.image_to_msg(image, "bgr8", backend, stamp_ns=stamp,
                                             frame_id=markers.frame_id)  # fmt: skip
                     write("/tracker/annotated_image", stamp, msg)
+
+            def start(frames: list, positions: dict) -> None:
+                nonlocal tracker, config
+                if auto_filters:
+                    config, report = tune_filters(config, frames[0], positions, frames[1:])
+                    for r in report:
+                        counts[f"tuning_{r.area}"] = r.found
+                        counts[f"tuning_{r.area}_labelled"] = r.labelled
+                tracker = MarkerTracker(config, frames[0].intrinsics)
+                tracker.label(frames[0], positions)
+                counts["labelled_frame"] = frames[0].frame_number
+                for frame in frames[1:]:
+                    track(frame)
+
+            def track(frame: object) -> None:
+                try:
+                    markers, timings = tracker.step(frame)
+                except TrackingError:
+                    counts["frames_skipped"] += 1
+                    return
+                write_frame(frame, markers, timings)
+
+            messages = reader.messages(connections=connections)
+            bar = tqdm(messages, total=total, disable=not progress, unit="frame", mininterval=2.0)
+            for connection, _, raw in bar:
+                counts["frames_in"] += 1
+                try:
+                    frame = conv.rgbd_from_msg(reader.deserialize(raw, connection.msgtype))
+                except conv.ConversionError as err:
+                    if tracker is None:
+                        raise TrackingError(f"cannot start tracking: {err}") from err
+                    counts["frames_skipped"] += 1
+                    continue
+                if tracker is not None:
+                    track(frame)
+                    continue
+                if tuning:  # frames after the labelled one, for the filters
+                    tuning[0].append(frame)
+                    if len(tuning[0]) > TUNING_FRAMES:
+                        start(*tuning)
+                    continue
+                positions, confidence, refusal = _labels_for(frame, config, labels)
+                if positions is None:
+                    counts["frames_before_labels"] += 1
+                    continue
+                counts["label_confidence"] = confidence
+                tuning = [[frame], positions]
+                if not auto_filters:
+                    start(*tuning)
+            if tracker is None and tuning:  # a bag shorter than the tuning frames
+                start(*tuning)
     if "labelled_frame" not in counts:
         raise TrackingError(f"no frame was labelled ({counts['frames_in']} read): {refusal}")
     counts |= {f"markers_{name}": int(n) for name, n in zip(STATUS_NAMES, statuses, strict=True)}
     counts |= tracker.counters()
-    return counts
+    return counts, config
 
 
 def summary(counts: dict[str, int | float]) -> str:
@@ -187,14 +228,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="rosbag2 folder to create")
     parser.add_argument("--annotate-every", type=int, default=0, metavar="N",
                         help="write every Nth tracked frame annotated (0: none)")  # fmt: skip
+    parser.add_argument("--auto-filters", action="store_true",
+                        help="tune each area's filters on the labelled frame and the"
+                        f" {TUNING_FRAMES} after it; the tuned configuration is written to"
+                        " OUT.tracker.yaml")  # fmt: skip
     parser.add_argument("--rgbd-topic", default="/camera/rgbd")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     try:
         config = TrackerConfig.load(args.config)
         labels = None if args.auto else read_labels(args.labels)
-        counts = track_bag(args.bag, config, labels, args.out, args.rgbd_topic, not args.quiet,
-                           args.annotate_every)  # fmt: skip
+        counts, tracked = track_bag(args.bag, config, labels, args.out, args.rgbd_topic,
+                                    not args.quiet, args.annotate_every,
+                                    args.auto_filters)  # fmt: skip
+        if args.auto_filters:
+            written = _write_tuned(args.config, tracked, Path(f"{args.out}.tracker.yaml"))
     except (ConfigError, TrackingError, OSError) as err:
         print(f"track: {err}", file=sys.stderr)
         return 2
@@ -204,7 +252,25 @@ def main(argv: list[str] | None = None) -> int:
           f" labelled frame {counts['labelled_frame']}, labelled {how}, confidence"
           f" {counts['label_confidence']:.2f}) -> {args.out}")  # fmt: skip
     print(f"track: {summary(counts)}")
+    if args.auto_filters:
+        found = ", ".join(f"{a.name} {counts[f'tuning_{a.name}']} of"
+                          f" {counts[f'tuning_{a.name}_labelled']}"
+                          for a in tracked.areas)  # fmt: skip
+        print(f"track: filters tuned (labelled markers found: {found}) -> {written}")
     return 0
+
+
+def _write_tuned(source: Path, tuned: TrackerConfig, path: Path) -> Path:
+    """The configuration file `source` (YAML; an original project JSON gives its areas
+    only) with the tuned areas, written to `path` (atomically)."""
+    from rgbd_camera.atomic import write_text
+
+    content = {}
+    if Path(source).suffix.lower() != ".json":
+        content = yaml.safe_load(Path(source).read_text(encoding="utf-8"))
+    content["areas"] = areas_as_dicts(tuned.areas)
+    write_text(path, yaml.safe_dump(content, sort_keys=False, default_flow_style=None))
+    return path
 
 
 if __name__ == "__main__":

@@ -92,3 +92,37 @@ def test_an_area_of_noise_with_more_components_than_16_bit_labels():
     color[100:110, 100:110] = 255  # one marker-sized square among the noise
     blobs = detect_blobs(color, depth, 0.001, area)
     np.testing.assert_allclose(blobs.centers, [[104.5, 104.5]], atol=0.05)
+
+
+def test_grey_markers_on_skin_under_uneven_light_are_found_by_local_contrast():
+    """Grey markers (72 % of white) on a skin-coloured limb across the image under a
+    lamp's falloff (markers at grey 124-158, the skin up to 149): no global grey
+    threshold keeps every marker without keeping skin, while a least
+    contrast above the local background (a top-hat by a disc twice the markers' size)
+    with a loose grey level finds exactly the markers, at their projections."""
+    from dataclasses import replace
+
+    from rgbd_camera.synthetic import RenderEffects
+
+    skin = Capsule(np.array([-0.25, -0.2, 1.0]), np.array([0.25, 0.2, 1.0]), 0.16)
+    centers = np.array([[-0.25, -0.2, 0.85], [0.0, 0.0, 0.842], [0.2, 0.16, 0.855],
+                        [0.12, 0.05, 0.845], [-0.1, -0.1, 0.845]])  # fmt: skip
+    normals = centers - np.array([[0.0, 0.0, 1.0]])
+    markers = [MarkerPatch(str(i), c, n / np.linalg.norm(n))
+               for i, (c, n) in enumerate(zip(centers, normals, strict=True))]  # fmt: skip
+    effects = RenderEffects(color_noise=2.0, marker_grey=0.72, uneven_light=0.35)
+    color, depth = SyntheticCamera(INTRINSICS, effects, seed=2).render([([skin], markers)], 0.0)
+    expected = project_points(centers, INTRINSICS)
+    area = Area("trunk", (150, 20, 700, 460), tuple(m.name for m in markers), FILTERS)
+
+    def found(filters):
+        blobs = detect_blobs(color, depth, 0.001, replace(area, filters=filters))
+        hits = sum(np.linalg.norm(blobs.centers - e, axis=1).min() < 0.5
+                   for e in expected if len(blobs.centers))  # fmt: skip
+        return hits, len(blobs.centers) - hits
+
+    for level in range(60, 250, 5):  # every global level misses a marker or keeps skin
+        hits, extra = found(replace(FILTERS, threshold=(level, 255)))
+        assert hits < len(markers) or extra > 0, level
+    local = replace(FILTERS, threshold=(100, 255), local_contrast_px=19, min_contrast=16)
+    assert found(local) == (len(markers), 0)

@@ -12,7 +12,8 @@ color pixel, in millimetres (depth_scale 0.001), 0 where there is no return.
 Sensor effects (`RenderEffects`), all seeded: depth noise growing with z^2,
 1 mm quantization, random and edge dropouts, color noise, slow lighting
 drift, motion blur (averaged sub-frames), all adjustable; `EFFECT_PRESETS`
-holds "easy" and "hard".
+holds "easy", "hard" and "low_contrast" (grey markers, uneven light, depth holes
+under markers).
 """
 
 from __future__ import annotations
@@ -61,7 +62,14 @@ class RenderEffects:
     depth_dropout: fraction of random invalid pixels; edge_dropout_px: band
     of invalid pixels along depth edges; color_noise: SD in grey levels;
     lighting_drift: relative amplitude of a slow gain change (period
-    lighting_period_s); motion_blur_samples: sub-frames averaged per frame.
+    lighting_period_s); motion_blur_samples: sub-frames averaged per frame;
+    marker_grey: the markers' reflectance relative to white (1: white; real flat markers
+    under real light can be as grey as lit skin); uneven_light: the light's falloff
+    across the image, the relative loss from the brightest corner (upper left) to the
+    farthest one (a lamp beside the subject, not a diffuse room light);
+    marker_depth_holes: probability, per marker and frame, that the depth camera
+    returns nothing over the marker and a one-pixel rim (a reflective or dark patch
+    under an active stereo camera).
     """
 
     depth_noise_at_1m_m: float = 0.0
@@ -71,6 +79,9 @@ class RenderEffects:
     lighting_drift: float = 0.0
     lighting_period_s: float = 7.0
     motion_blur_samples: int = 1
+    marker_grey: float = 1.0
+    uneven_light: float = 0.0
+    marker_depth_holes: float = 0.0
 
     def __post_init__(self) -> None:
         if self.motion_blur_samples < 1:
@@ -86,6 +97,10 @@ class RenderEffects:
             < 0
         ):
             raise RenderError(f"{self}: effect sizes must be >= 0")
+        if not (0 < self.marker_grey <= 1 and 0 <= self.uneven_light < 1):
+            raise RenderError(f"{self}: marker_grey in (0, 1], uneven_light in [0, 1)")
+        if not 0 <= self.marker_depth_holes <= 1:
+            raise RenderError(f"{self}: marker_depth_holes is a probability")
 
 
 EFFECT_PRESETS = {
@@ -104,6 +119,19 @@ EFFECT_PRESETS = {
         color_noise=5.0,
         lighting_drift=0.10,
         motion_blur_samples=3,
+    ),
+    # what the set-up page and the tracker meet outside the project's own renders (the
+    # issue's independent renderer: forearm markers at grey ~167 on skin at 130-144):
+    # grey markers, a lamp's falloff, depth holes under markers
+    "low_contrast": RenderEffects(
+        depth_noise_at_1m_m=0.001,
+        depth_dropout=0.002,
+        edge_dropout_px=1,
+        color_noise=2.0,
+        lighting_drift=0.03,
+        marker_grey=0.72,
+        uneven_light=0.35,
+        marker_depth_holes=0.15,
     ),
 }
 
@@ -126,6 +154,7 @@ def d455_color_intrinsics(width: int = 848, height: int = 480) -> CameraIntrinsi
 class _Scene:
     depth: np.ndarray  # (H, W) metres, inf = nothing
     shade: np.ndarray  # (H, W, 3) float BGR in [0, 1]
+    holes: np.ndarray  # (H, W) bool: no depth return (a marker's depth hole)
 
 
 class SyntheticCamera:
@@ -150,6 +179,8 @@ class SyntheticCamera:
         self.ray_z = self.rays[..., 2]
         # direction the light travels: from the upper left, behind the camera
         self.light = np.array([0.3, 0.6, 0.75]) / np.linalg.norm([0.3, 0.6, 0.75])
+        corner = np.hypot(u / w, v / h) / np.sqrt(2.0)  # 0 at the upper left, 1 opposite
+        self.illumination = 1.0 - effects.uneven_light * corner
 
     # ------------------------------------------------------------ geometry
 
@@ -256,7 +287,11 @@ class SyntheticCamera:
         z_center = np.where(visible, z, 0.0).sum(axis=2) / np.maximum(visible.sum(axis=2), 1)
         covered = coverage >= 0.5
         scene.depth[box] = np.where(covered, z_center, scene.depth[box])
-        white = 0.92 + 0.08 * np.clip(-(n @ self.light), 0.0, 1.0)
+        holes = self.effects.marker_depth_holes  # drawn only when on: the seeded stream stays
+        if holes and self.rng.random() < holes:
+            rim = cv2.dilate((coverage > 0).astype(np.uint8), np.ones((3, 3), np.uint8))
+            scene.holes[box] |= rim.astype(bool)
+        white = self.effects.marker_grey * (0.92 + 0.08 * np.clip(-(n @ self.light), 0.0, 1.0))
         scene.shade[box] = (
             scene.shade[box] * (1 - coverage[..., None]) + white * coverage[..., None]
         )
@@ -266,7 +301,7 @@ class SyntheticCamera:
         depth = np.full((h, w), WALL_DEPTH_M)  # a back wall facing the camera
         shade = np.empty((h, w, 3))
         shade[:] = (0.16, 0.17, 0.18)
-        scene = _Scene(depth, shade)
+        scene = _Scene(depth, shade, np.zeros((h, w), dtype=bool))
         for capsule in capsules:
             self._capsule(scene, capsule)
         for marker in markers:
@@ -283,14 +318,20 @@ class SyntheticCamera:
         """Color (H, W, 3) bgr8 and depth (H, W) uint16 mm of one frame.
 
         `scenes` are the sub-frame states within the exposure (one for no
-        motion blur); depth comes from the middle one.
+        motion blur); depth comes from the middle one. `self.true_depth_m` keeps that
+        sub-frame's depth before any sensor effect (m, inf = nothing): what is really
+        in front of the camera, for ground truth (a marker in a depth hole is still seen
+        in the color image).
         """
         fx = self.effects
         rendered = [self._scene(c, m) for c, m in scenes]
         shade = np.mean([s.shade for s in rendered], axis=0)
         depth_m = rendered[len(rendered) // 2].depth.copy()
+        self.true_depth_m = rendered[len(rendered) // 2].depth
         gain = 1.0 + fx.lighting_drift * np.sin(2 * np.pi * time_s / fx.lighting_period_s)
         color = shade * 255.0 * gain
+        if fx.uneven_light:
+            color *= self.illumination[..., None]
         if fx.color_noise:
             color += self.rng.normal(0.0, fx.color_noise, color.shape)
         color = np.clip(np.rint(color), 0, 255).astype(np.uint8)
@@ -299,7 +340,7 @@ class SyntheticCamera:
                 self.rng.normal(0.0, 1.0, depth_m.shape) * fx.depth_noise_at_1m_m * depth_m**2
             )
         depth_mm = np.rint(depth_m * 1000.0)
-        invalid = ~np.isfinite(depth_mm)
+        invalid = ~np.isfinite(depth_mm) | rendered[len(rendered) // 2].holes
         if fx.depth_dropout:
             invalid |= self.rng.random(depth_mm.shape) < fx.depth_dropout
         if fx.edge_dropout_px:

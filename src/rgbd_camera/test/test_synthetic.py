@@ -118,3 +118,30 @@ def test_bad_settings():
         RenderEffects(motion_blur_samples=0)
     with pytest.raises(RenderError, match="must be >= 0"):
         RenderEffects(color_noise=-1)
+
+
+def test_low_contrast_effects_grey_markers_uneven_light_and_depth_holes():
+    """Grey markers are painted at `marker_grey` of the white; the light falls off from
+    the upper left corner by `uneven_light`; a marker in a depth hole has no depth over
+    itself and a rim, while the scene's true depth (ground truth) keeps it."""
+    marker = MarkerPatch("m", np.array([0.0, 0.0, 0.866]), TOWARD_CAMERA)
+    pixel = np.rint(project_points(marker.center[None], INTRINSICS)[0]).astype(int)
+    grey = SyntheticCamera(INTRINSICS, RenderEffects(marker_grey=0.6), seed=0)
+    white = SyntheticCamera(INTRINSICS, RenderEffects(), seed=0)
+    painted = [c.render([([TRUNK], [marker])], 0.0)[0][pixel[1], pixel[0]].astype(float)
+               for c in (grey, white)]  # fmt: skip
+    np.testing.assert_allclose(painted[0], 0.6 * painted[1], atol=1.0)
+    lit = SyntheticCamera(INTRINSICS, RenderEffects(uneven_light=0.4), seed=0)
+    wall = lit.render([([], [])], 0.0)[0].astype(float).mean(axis=2)
+    assert wall[0, 0] / wall[-1, -1] == pytest.approx(1 / 0.6, rel=0.03)
+    holed = SyntheticCamera(INTRINSICS, RenderEffects(marker_depth_holes=1.0), seed=0)
+    _, depth = holed.render([([TRUNK], [marker])], 0.0)
+    u, v = pixel
+    assert (depth[v - 4 : v + 5, u - 4 : u + 5] == 0).all()  # the ~9 px marker and its rim
+    assert (depth[v - 20 : v - 15, u - 20 : u - 15] > 0).all()  # the trunk around it
+    assert holed.true_depth_m[v, u] == pytest.approx(marker.center[2], abs=1e-6)
+    assert EFFECT_PRESETS["low_contrast"].marker_grey < 1.0
+    with pytest.raises(RenderError, match="marker_grey"):
+        RenderEffects(marker_grey=0.0)
+    with pytest.raises(RenderError, match="probability"):
+        RenderEffects(marker_depth_holes=1.5)

@@ -1,0 +1,61 @@
+"""A session the default filters cannot see: grey markers, a lamp's falloff, depth holes
+(the synthetic `low_contrast` preset), tracked with filters tuned on its labelled frame."""
+
+import numpy as np
+import pytest
+import yaml
+from rosbags.highlevel import AnyReader
+
+from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
+from marker_tracker import track
+from marker_tracker.config import TrackerConfig
+from rgbd_camera import conversions as conv
+from rgbd_camera.frames import MARKER_DETECTED
+from rgbd_camera.typestore import rgbd_typestore
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("low_contrast") / "session"
+    write_session(out, SessionSettings(duration_s=3.0, preset="low_contrast", seed=3,
+                                       camera_topics=False), progress=False)  # fmt: skip
+    return out
+
+
+def tracked_markers(bag):
+    with AnyReader([bag], default_typestore=rgbd_typestore()) as reader:
+        connections = [c for c in reader.connections if c.topic == "/markers"]
+        return [conv.markers_from_msg(reader.deserialize(raw, c.msgtype))
+                for c, _, raw in reader.messages(connections=connections)]  # fmt: skip
+
+
+def availability(session, markers):
+    """DETECTED marker-frames within 3 px of their truth / marker-frames visible in the
+    truth (computed from the renderer's own visibility, not the tracker's)."""
+    _, truth = read_tracking_inputs(session)
+    visible = found = 0
+    for m in markers:
+        true = truth[m.frame_number]
+        order = [true.names.index(n) for n in m.names]
+        seen = true.status[order] == MARKER_DETECTED
+        near = np.linalg.norm(m.pixels - true.pixels[order], axis=1) < 3.0
+        visible += int(seen.sum())
+        found += int((seen & near & (m.status == MARKER_DETECTED)).sum())
+    return found / visible
+
+
+def test_tuned_filters_find_the_markers_the_default_ones_miss(session, tmp_path, capsys):
+    common = [str(session / "session"), "--config", str(session / "tracker.yaml"),
+              "--labels", str(session / "labels.yaml"), "--quiet"]  # fmt: skip
+    assert track.main([*common, "--out", str(tmp_path / "given")]) == 0
+    assert track.main([*common, "--out", str(tmp_path / "tuned"), "--auto-filters"]) == 0
+    printed = capsys.readouterr().out
+    assert "filters tuned (labelled markers found: thorax 3 of 3, shoulder 4 of 4" in printed
+    given = availability(session, tracked_markers(tmp_path / "given"))
+    tuned = availability(session, tracked_markers(tmp_path / "tuned"))
+    assert given < 0.05 and tuned > 0.8, (given, tuned)
+    written = tmp_path / "tuned.tracker.yaml"
+    config = TrackerConfig.load(written)  # the tuned configuration, as the tracker reads it
+    source = yaml.safe_load((session / "tracker.yaml").read_text(encoding="utf-8"))
+    assert config.rigid_groups == tuple(tuple(g) for g in source["rigid_groups"])
+    assert any(a.filters.local_contrast_px for a in config.areas)
