@@ -90,6 +90,16 @@ from rgbd_camera.frames import (
 CONFIDENCE = np.array([0.0, 1.0, 0.4, 0.6], dtype=np.float32)
 # depth spread (m) within a depth window above which the window straddles an edge
 DEPTH_EDGE_M = 0.03
+# pixels beyond the depth window of the ring whose surface a marker in a depth hole takes
+# (a 2 cm marker is 8-14 px wide at 0.6-1 m, its hole a pixel wider)
+HOLE_RING_PX = 8
+# largest RMS distance (m) of those pixels from their plane for one surface (skin on a
+# 4-13 cm radius limb over ~5 cm: a few mm; skin and a wall behind: tens of cm)
+HOLE_SURFACE_RMS_M = 0.006
+# largest distance (m) of that plane from the marker's expected depth (its last detected
+# depth at most DEPTH_EXPECTATION_FRAMES old): motion since then and a thin marker's
+# standoff
+HOLE_AGREEMENT_M = 0.01
 # frames after which a marker's last detected depth no longer tells its surface at an
 # edge (a 60 rpm arm moves up to ~1.5 cm in depth per frame; measured on 12 synthetic
 # sessions: 2 leaves markers back from a merged blob, 3 frames unseen, 6 cm off, 4 and 8
@@ -115,22 +125,58 @@ def depth_at(
     edge (valid depths spread over more than DEPTH_EDGE_M — an occluder's rim, a
     neighbour marker in front) keeps only the pixels within DEPTH_EDGE_M of it, when
     there are any, so the median is the marker's surface and not a mix of two.
+
+    A window without any valid pixel (a depth hole over the marker: reflective or dark
+    patches return nothing to active stereo) takes the surface around the hole, with an
+    expected depth only: a plane fitted to the valid pixels within DEPTH_EDGE_M of the
+    expected depth in the ring up to HOLE_RING_PX beyond the window (the skin the flat
+    marker is stuck on, seen obliquely), at the marker's pixel, when they lie on it
+    within HOLE_SURFACE_RMS_M and it is within HOLE_AGREEMENT_M of the expected depth
+    (a marker standing off the skin, a cluster's, has a surface centimetres behind it:
+    NaN); otherwise NaN, never the background behind a limb's edge.
     """
     h, w = frame.depth.shape
     cu, cv = int(np.rint(u)), int(np.rint(v))
     if not (0 <= cu < w and 0 <= cv < h):
         return float("nan")
+    edge = DEPTH_EDGE_M / frame.depth_scale_m
     for r in range(1, window_px + 1):
         window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
         valid = np.sort(window[window > 0])  # the median of a few values: sort beats np.median
         if valid.size:
-            edge = DEPTH_EDGE_M / frame.depth_scale_m
             if float(valid[-1]) - float(valid[0]) > edge and np.isfinite(expected_m):
                 near = valid[np.abs(valid - expected_m / frame.depth_scale_m) <= edge]
                 valid = near if near.size else valid
-            middle = (float(valid[(valid.size - 1) // 2]) + float(valid[valid.size // 2])) / 2
-            return middle * frame.depth_scale_m
-    return float("nan")
+            return _middle(valid) * frame.depth_scale_m
+    return _surface_around(frame, u, v, window_px + HOLE_RING_PX, expected_m)
+
+
+def _surface_around(frame: RgbdFrame, u: float, v: float, r: int, expected_m: float) -> float:
+    """Depth (m) at (u, v) of the plane through the valid depth pixels within r pixels
+    (see `depth_at`); NaN without one surface."""
+    if not np.isfinite(expected_m):
+        return float("nan")  # nothing to tell the marker's surface from another
+    cu, cv = int(np.rint(u)), int(np.rint(v))
+    v0, u0 = max(cv - r, 0), max(cu - r, 0)
+    ring = frame.depth[v0 : cv + r + 1, u0 : cu + r + 1]
+    rows, cols = np.nonzero(ring)
+    z = ring[rows, cols].astype(np.float64) * frame.depth_scale_m
+    keep = np.abs(z - expected_m) <= DEPTH_EDGE_M
+    rows, cols, z = rows[keep], cols[keep], z[keep]
+    if z.size < 12:
+        return float("nan")
+    design = np.column_stack([cols + u0 - u, rows + v0 - v, np.ones(z.size)])
+    plane, *_ = np.linalg.lstsq(design, z, rcond=None)
+    misfit = np.sqrt(np.mean((design @ plane - z) ** 2))
+    depth = float(plane[2])
+    if misfit > HOLE_SURFACE_RMS_M or abs(depth - expected_m) > HOLE_AGREEMENT_M:
+        return float("nan")
+    return depth
+
+
+def _middle(values: np.ndarray) -> float:
+    """The median of sorted values (a few: indexing beats np.median)."""
+    return (float(values[(values.size - 1) // 2]) + float(values[values.size // 2])) / 2
 
 
 def blob_positions(

@@ -69,6 +69,37 @@ def frame_of(color, depth, number=0):
     return RgbdFrame(number * 16_666_667, number, color, depth, 0.001, INTRINSICS)
 
 
+def test_a_marker_in_a_depth_hole_takes_its_skin_or_nan_never_the_background():
+    """Markers whose depth camera returns nothing over them and a rim (rendered): with
+    its expected depth, a marker on the skin takes the plane of the skin around the hole
+    at its pixel (within 3 mm of its true depth, the trunk seen obliquely), also at the
+    trunk's edge where the ring holds the wall 1.3 m behind; without an expectation, or
+    standing 3 cm off the skin (its surface disagrees with where it was), NaN."""
+    from rgbd_camera.synthetic import RenderEffects
+
+    trunk = Capsule(np.array([0.0, -0.3, 1.1]), np.array([0.0, 0.3, 1.1]), 0.15)
+    axis = np.array([0.0, 0.0, 1.1])
+
+    def on_skin(x, y, standoff=0.0):
+        direction = np.array([x, 0.0, -np.sqrt(0.15**2 - x**2)]) / 0.15
+        return np.array([0.0, y, 0.0]) + axis + (0.15 + standoff) * direction, direction
+
+    spots = {"middle": on_skin(0.0, 0.0), "oblique": on_skin(0.09, -0.1),
+             "edge": on_skin(-0.125, 0.1), "standing off": on_skin(0.04, 0.15, 0.03)}  # fmt: skip
+    markers = [MarkerPatch(k, c, n) for k, (c, n) in spots.items()]
+    camera = SyntheticCamera(INTRINSICS, RenderEffects(marker_depth_holes=1.0), seed=0)
+    color, depth = camera.render([([trunk], markers)], 0.0)
+    frame = frame_of(color, depth)
+    for name, (center, _) in spots.items():
+        u, v = project_points(center[None], INTRINSICS)[0]
+        assert np.isnan(depth_at(frame, u, v, 3)), name  # in a hole, nothing expected
+        found = depth_at(frame, u, v, 3, expected_m=center[2])
+        if name == "standing off":
+            assert np.isnan(found)
+        else:
+            assert abs(found - center[2]) < 0.003, (name, found, center[2])
+
+
 def test_depth_at_a_depth_edge_is_the_expected_surface():
     depth = np.zeros((480, 848), np.uint16)
     depth[:, :400] = 980  # a marker's surface, mm
