@@ -9,8 +9,13 @@ innovation gate 12 px, second gating 15 px) — and prints per marker: availabil
 how many hidden markers the model placed (MODEL_CORRECTED) and their 3D RMSE, and
 label swaps (a detected marker whose nearest visible true marker is another one).
 
+With --auto-filters, each area's filters are first tuned on the labelled frame and the
+30 after it (`marker_tracker.tuning`, what `track --auto-filters` does). The summary
+line of each configuration also gives the detected markers' 3D RMSE over all markers,
+the detections more than 15 mm from their truth, and whether the 3D model started.
+
 Usage (environment sourced): python benchmarks/eval_tracker.py [--preset easy] [--seed 3]
-    [--duration 8] [--session DIR]
+    [--duration 8] [--session DIR] [--auto-filters]
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, wri
 from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.tracker import MarkerTracker
 from marker_tracker.tracking_model import TrackingModelSettings
+from marker_tracker.tuning import FOLLOWING_FRAMES, tune_filters
 from rgbd_camera.frames import MARKER_DETECTED, MARKER_MODEL_CORRECTED
 
 PAPER = TrackingSettings(model_reject_px=12.0, model_gate_px=15.0, model_seeds_filters=True)
@@ -74,6 +80,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--duration", type=float, default=8.0)
     parser.add_argument("--session", type=Path, help="a session directory (default: synthesize)")
+    parser.add_argument("--auto-filters", action="store_true", help="tune the filters first")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         session = args.session
@@ -83,18 +90,29 @@ def main() -> None:
                                                    seed=args.seed, camera_topics=False),
                           progress=False)  # fmt: skip
         config = TrackerConfig.load(session / "tracker.yaml")
+        if args.auto_filters:
+            frames, _ = read_tracking_inputs(session)
+            labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
+            start = labels["frame_number"]
+            config, _ = tune_filters(config, frames[start], labels["markers"],
+                                     frames[start + 1 : start + 1 + FOLLOWING_FRAMES])  # fmt: skip
         model = replace(config, tracking_model=TrackingModelSettings())
         variants = {"no 3D model": (config, None), "3D model": (model, None),
                     "3D model, paper's seeding and gatings": (model, PAPER)}  # fmt: skip
         results = {name: evaluate(session, c, s) for name, (c, s) in variants.items()}
     print(describe())
     source = args.session or f"synthetic, preset {args.preset}, seed {args.seed}, {args.duration} s"
-    print(f"session: {source}\n")
+    tuned = ", filters tuned on the labelled frame" if args.auto_filters else ""
+    print(f"session: {source}{tuned}\n")
     for name, stats in results.items():
         swaps = sum(s["swaps"] for s in stats.values())
         placed = [e for s in stats.values() for e in s["placed"]]
-        print(f"## {name}: {swaps} label swaps, {len(placed)} model-placed markers,"
-              f" {rms_mm(placed)} mm RMS\n")  # fmt: skip
+        detected = [e for s in stats.values() for e in s["detected"]]
+        visible = sum(s["visible"] for s in stats.values())
+        far = sum(1 for e in detected if e > 0.015)
+        print(f"## {name}: availability {len(detected) / max(visible, 1):.2f}, detected"
+              f" {rms_mm(detected)} mm RMS, {far} detections > 15 mm off, {swaps} label swaps,"
+              f" {len(placed)} model-placed markers, {rms_mm(placed)} mm RMS\n")  # fmt: skip
         print("| marker | availability | detected RMSE mm | model-placed | placed RMSE mm |")
         print("|---|---|---|---|---|")
         for marker, s in stats.items():

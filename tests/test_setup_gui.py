@@ -202,6 +202,56 @@ def test_a_loaded_config_is_labelled_automatically(session, browser, serve, tmp_
     page.close()
 
 
+def test_filters_tuned_on_the_page_find_the_markers_of_a_low_contrast_session(browser, tmp_path):
+    """A session whose grey markers the simulator's filters do not see (blob counts 0):
+    "Tune filters" on the labelled frame gives every area filters whose preview shows
+    at least its markers' blobs; saved, they track with most markers detected."""
+    session = tmp_path / "low"
+    write_session(session, SessionSettings(duration_s=1.5, preset="low_contrast", seed=3,
+                                           camera_topics=False), progress=False)  # fmt: skip
+    labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
+    out = tmp_path / "tuned"
+    app = load_app(session / "session", out, session / "tracker.yaml", session / "labels.yaml")
+    server = make_server(app, "127.0.0.1", 0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        page = open_page(browser, server.url)
+        page.select_option("#frame", str(labels["frame_number"]))
+        page.wait_for_timeout(500)
+        count = page.locator("#area-list li").count()
+        before = []
+        for k in range(count):
+            page.locator("#area-list li").nth(k).click()
+            before.append(blob_count(page))
+        page.click("#tune")
+        assert shows(page, "filters tuned", timeout_ms=60000)
+        text = page.inner_text("#messages")
+        found = text.split("placed markers found: ")[1].split(")")[0]
+        after = []
+        for k in range(count):
+            page.locator("#area-list li").nth(k).click()
+            after.append(blob_count(page))
+        page.click("#save")
+        page.wait_for_function("document.getElementById('status').textContent === 'saved'")
+        page.close()
+    finally:
+        server.shutdown()
+        server.server_close()
+        app.frames.close()
+    config = TrackerConfig.load(out / "tracker.yaml")
+    assert before == [0] * count
+    # every marker (all visible on this frame) has its blob; an area may also show a
+    # neighbour area's marker where the rectangles overlap
+    assert all(n >= len(a.markers) for n, a in zip(after, config.areas, strict=True)), after
+    assert found == ", ".join(f"{a.name} {len(a.markers)} of {len(a.markers)}"
+                              for a in config.areas)  # fmt: skip
+    assert any(a.filters.local_contrast_px for a in config.areas)
+    counts, _ = track_bag(session / "session", config, read_labels(out / "labels.yaml"),
+                          tmp_path / "tracked", progress=False)  # fmt: skip
+    detected = counts["markers_detected"] / (counts["frames_tracked"] * len(config.marker_names))
+    assert detected > 0.7, detected
+
+
 def test_live_frames_from_a_running_camera(session, browser, ros_context, ros_domain_id,
                                            monkeypatch, tmp_path):  # fmt: skip
     """--live: frames published on /camera/rgbd (a camera test double) reach the page, the

@@ -22,8 +22,10 @@ both are complete.
 
 HTTP API (JSON; the page uses it, tests too): GET /api/session, GET
 /api/frame/<number>.png, POST /api/preview {frame, area}, POST /api/check
-{config, labels}, POST /api/autolabel {frame, config}, POST /api/save
-{config, labels}.
+{config, labels}, POST /api/autolabel {frame, config}, POST /api/tune {frame,
+config, labels} (each area's filters tuned on the labelled frame and the ones after
+it, `marker_tracker.tuning`; the page's "Tune filters"), POST /api/save {config,
+labels}.
 
 Only the user's own browser tab gets in: the printed URL carries a random
 token made at start-up, and every /api/ request must carry it (header
@@ -57,10 +59,11 @@ import cv2
 import yaml
 
 from marker_tracker.autolabel import DEFAULT_LAYOUT_M, AutoLabelError, auto_label
-from marker_tracker.config import Area, AreaFilters, ConfigError, TrackerConfig
+from marker_tracker.config import Area, AreaFilters, ConfigError, TrackerConfig, areas_as_dicts
 from marker_tracker.detection import area_mask, detect_blobs
 from marker_tracker.track import read_labels
 from marker_tracker.tracker import TrackingError
+from marker_tracker.tuning import FOLLOWING_FRAMES, tune_filters
 
 MAX_BODY_BYTES = 1 << 20  # a configuration with its labels is a few kB
 TOKEN_HEADER = "X-Setup-Token"
@@ -178,6 +181,24 @@ def preview(frame: object, area: dict) -> dict:
     return {"blobs": found, "mask_png": base64.b64encode(png.tobytes()).decode() if ok else ""}
 
 
+def tune(frames: object, number: int, config: dict, labels: dict) -> dict:
+    """Each area's filters tuned on frame `number` with the labels and the
+    FOLLOWING_FRAMES frames after it: {"filters": {area: filters}, "report": [...]}."""
+    try:
+        parsed = TrackerConfig.from_dict(config)
+    except ConfigError as err:
+        raise SetupError(f"tuning: {err}") from err
+    positions = {k: (float(u), float(v)) for k, (u, v) in (labels.get("markers") or {}).items()}
+    unplaced = [m for m in parsed.marker_names if m not in positions]
+    if unplaced:
+        raise SetupError(f"tuning: place every marker first ({', '.join(unplaced)})")
+    following = [n for n in frames.numbers if n > number][:FOLLOWING_FRAMES]
+    later = [frames.frame(n) for n in following]
+    tuned, report = tune_filters(parsed, frames.frame(number), positions, later)
+    return {"filters": {a["name"]: a["filters"] for a in areas_as_dicts(tuned.areas)},
+            "report": [asdict(r) | {"filters": None} for r in report]}  # fmt: skip
+
+
 def save(out: Path, config: dict, labels: dict, with_frame_number: bool = True) -> list[Path]:
     """Write tracker.yaml and labels.yaml into `out` after `check`; both or neither."""
     errors, _ = check(config, labels)
@@ -255,6 +276,9 @@ class SetupApp:
             except (ConfigError, AutoLabelError) as err:
                 raise SetupError(f"automatic labelling: {err}") from err
             return self._json({"markers": result.positions, "confidence": result.confidence})
+        if method == "POST" and path == "/api/tune":
+            number = int(body["frame"])
+            return self._json(tune(self.frames, number, body["config"], body["labels"]))
         if method == "POST" and path == "/api/save":
             written = save(self.out, body["config"], body["labels"], not self.live)
             self.config, self.labels = body["config"], body["labels"]

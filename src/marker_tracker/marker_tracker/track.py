@@ -33,11 +33,10 @@ from marker_tracker.annotate import annotate_frame
 from marker_tracker.autolabel import AutoLabelError, auto_label
 from marker_tracker.config import ConfigError, TrackerConfig, areas_as_dicts
 from marker_tracker.tracker import MarkerTracker, TrackingError
-from marker_tracker.tuning import tune_filters
+from marker_tracker.tuning import FOLLOWING_FRAMES, tune_filters
 
 # marker statuses in rgbd_camera.frames order (LOST, DETECTED, PREDICTED, MODEL_CORRECTED)
 STATUS_NAMES = ("lost", "detected", "predicted", "model_corrected")
-TUNING_FRAMES = 30  # frames after the labelled one that `--auto-filters` tunes on
 OUTPUT_TOPICS = {
     "/markers": "rgbd_msgs/msg/MarkerArray",
     "/tracker/timing": "rgbd_msgs/msg/StageTimings",
@@ -79,7 +78,7 @@ def track_bag(
     status (`markers_<status>`) and the tracker's counters (rigid-group refusals,
     markers found again, 3D-model restarts, whether the model calibrated), and the
     configuration tracked with: with `auto_filters`, each area's filters tuned
-    (`marker_tracker.tuning`) on the labelled frame and the TUNING_FRAMES after it
+    (`marker_tracker.tuning`) on the labelled frame and the FOLLOWING_FRAMES after it
     (counts `tuning_<area>`: its labelled markers found, of `tuning_<area>_labelled`)."""
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import StoragePlugin, Writer
@@ -167,7 +166,7 @@ def track_bag(
                     continue
                 if tuning:  # frames after the labelled one, for the filters
                     tuning[0].append(frame)
-                    if len(tuning[0]) > TUNING_FRAMES:
+                    if len(tuning[0]) > FOLLOWING_FRAMES:
                         start(*tuning)
                     continue
                 positions, confidence, refusal = _labels_for(frame, config, labels)
@@ -230,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="write every Nth tracked frame annotated (0: none)")  # fmt: skip
     parser.add_argument("--auto-filters", action="store_true",
                         help="tune each area's filters on the labelled frame and the"
-                        f" {TUNING_FRAMES} after it; the tuned configuration is written to"
+                        f" {FOLLOWING_FRAMES} after it; the tuned configuration is written to"
                         " OUT.tracker.yaml")  # fmt: skip
     parser.add_argument("--rgbd-topic", default="/camera/rgbd")
     parser.add_argument("--quiet", action="store_true")

@@ -30,6 +30,7 @@ from marker_tracker.detection import FilteredArea, blobs_of, filter_area
 from rgbd_camera.frames import RgbdFrame
 
 MARKER_SIZE_M = 0.02
+FOLLOWING_FRAMES = 30  # frames after the labelled one that tuning checks the filters on
 GREY_LEVELS = tuple(range(60, 251, 5))  # grey levels
 CONTRASTS = (8, 16, 24, 32, 48, 64)  # grey levels above the local background
 
