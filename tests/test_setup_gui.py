@@ -41,11 +41,12 @@ def browser():
 
 @pytest.fixture
 def serve(session):
-    """start(out, config=None, labels=None) -> page URL; servers stop after the test."""
+    """start(out, config=None, labels=None, bag=the module's session) -> page URL;
+    servers stop after the test."""
     servers = []
 
-    def start(out, config=None, labels=None):
-        app = load_app(session / "session", out, config, labels)
+    def start(out, config=None, labels=None, bag=None):
+        app = load_app(bag or session / "session", out, config, labels)
         server = make_server(app, "127.0.0.1", 0)
         threading.Thread(target=server.serve_forever, daemon=True).start()
         servers.append((server, app))
@@ -202,7 +203,9 @@ def test_a_loaded_config_is_labelled_automatically(session, browser, serve, tmp_
     page.close()
 
 
-def test_filters_tuned_on_the_page_find_the_markers_of_a_low_contrast_session(browser, tmp_path):
+def test_filters_tuned_on_the_page_find_the_markers_of_a_low_contrast_session(
+    browser, serve, tmp_path
+):
     """A session whose grey markers the simulator's filters do not see (blob counts 0):
     "Tune filters" on the labelled frame gives every area filters whose preview shows
     at least its markers' blobs; saved, they track with most markers detected."""
@@ -211,33 +214,25 @@ def test_filters_tuned_on_the_page_find_the_markers_of_a_low_contrast_session(br
                                            camera_topics=False), progress=False)  # fmt: skip
     labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
     out = tmp_path / "tuned"
-    app = load_app(session / "session", out, session / "tracker.yaml", session / "labels.yaml")
-    server = make_server(app, "127.0.0.1", 0)
-    threading.Thread(target=server.serve_forever, daemon=True).start()
-    try:
-        page = open_page(browser, server.url)
-        page.select_option("#frame", str(labels["frame_number"]))
-        page.wait_for_timeout(500)
-        count = page.locator("#area-list li").count()
-        before = []
-        for k in range(count):
-            page.locator("#area-list li").nth(k).click()
-            before.append(blob_count(page))
-        page.click("#tune")
-        assert shows(page, "filters tuned", timeout_ms=60000)
-        text = page.inner_text("#messages")
-        found = text.split("placed markers found: ")[1].split(")")[0]
-        after = []
-        for k in range(count):
-            page.locator("#area-list li").nth(k).click()
-            after.append(blob_count(page))
-        page.click("#save")
-        page.wait_for_function("document.getElementById('status').textContent === 'saved'")
-        page.close()
-    finally:
-        server.shutdown()
-        server.server_close()
-        app.frames.close()
+    url = serve(out, session / "tracker.yaml", session / "labels.yaml", session / "session")
+    page = open_page(browser, url)
+    page.select_option("#frame", str(labels["frame_number"]))
+    page.wait_for_timeout(500)
+    count = page.locator("#area-list li").count()
+    before = []
+    for k in range(count):
+        page.locator("#area-list li").nth(k).click()
+        before.append(blob_count(page))
+    page.click("#tune")
+    assert shows(page, "filters tuned", timeout_ms=60000)
+    found = page.inner_text("#messages").split("placed markers found: ")[1].split(")")[0]
+    after = []
+    for k in range(count):
+        page.locator("#area-list li").nth(k).click()
+        after.append(blob_count(page))
+    page.click("#save")
+    page.wait_for_function("document.getElementById('status').textContent === 'saved'")
+    page.close()
     config = TrackerConfig.load(out / "tracker.yaml")
     assert before == [0] * count
     # every marker (all visible on this frame) has its blob; an area may also show a
