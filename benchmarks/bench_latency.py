@@ -10,6 +10,10 @@ delay from a frame's stamp to the arrival of: the frame itself
 All traffic stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, a
 random ROS_DOMAIN_ID; the profile's UDP transport is restricted to 127.0.0.1).
 
+Also the CPU time of every node per camera frame (user + system once the graph is up,
+start-up left out, from bring-up's `CPU s per node` line: the kernel's accounting of
+each process, divided by the session's frames), median over the runs.
+
 `--load N` runs N busy processes (`while 1: pass`) beside the graph, as other
 programs on a lab PC would (started before each bring-up, stopped after it).
 
@@ -53,9 +57,9 @@ def busy_processes(count: int) -> list[subprocess.Popen]:
 
 
 def probe_run(session: Path, profile: Path | None, domain: int,
-              load: int = 0) -> dict[str, list[float]]:  # fmt: skip
-    """One bring-up (beside `load` busy processes); latencies (ms) per topic measured in a
-    child probe process."""
+              load: int = 0) -> tuple[dict[str, list[float]], dict[str, float]]:  # fmt: skip
+    """One bring-up (beside `load` busy processes): latencies (ms) per topic measured in a
+    child probe process, and CPU s per node."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
     env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     if profile is not None:
@@ -81,7 +85,10 @@ def probe_run(session: Path, profile: Path | None, domain: int,
         probe.send_signal(2)
         probe.wait(timeout=30)
         data = np.load(out)
-        return {topic: data[topic.strip("/").replace("/", "_")].tolist() for topic in TOPICS}
+        latencies = {topic: data[topic.strip("/").replace("/", "_")].tolist() for topic in TOPICS}
+        line = next(x for x in result.stdout.splitlines() if "CPU s per node" in x)
+        used = (part.split() for part in line.split("running): ")[1].split(", "))
+        return latencies, {name: float(seconds.split("+")[1]) for name, seconds in used}
 
 
 def probe(out: Path) -> None:
@@ -143,16 +150,25 @@ def main() -> None:
             f" {args.load} busy processes beside the graph\n"
         )
         print(f"{'transport':48s} {'topic':24s} {'n':>5s} {'median ms':>10s} {'p95 ms':>8s}")
+        frames = round(args.duration * 60.0)
+        cpu: dict[str, dict[str, list[float]]] = {}
         for label, profile in PROFILES.items():
             merged: dict[str, list[float]] = {t: [] for t in TOPICS}
             for _ in range(args.runs):
-                run = probe_run(session, profile, random.randint(1, 100), args.load)
+                run, used = probe_run(session, profile, random.randint(1, 100), args.load)
                 for topic, values in run.items():
                     merged[topic].extend(values)
+                for node, seconds in used.items():
+                    cpu.setdefault(label, {}).setdefault(node, []).append(seconds)
             for topic, values in merged.items():
                 v = np.array(values)
                 print(f"{label:48s} {topic:24s} {v.size:5d} {np.median(v):10.2f}"
                       f" {np.percentile(v, 95):8.2f}")  # fmt: skip
+        print(f"\nCPU ms per camera frame ({frames} frames), median over the runs:")
+        for label, nodes in cpu.items():
+            per_frame = {n: 1000.0 * float(np.median(s)) / frames for n, s in nodes.items()}
+            parts = ", ".join(f"{n} {ms:.2f}" for n, ms in per_frame.items())
+            print(f"  {label}: {parts}; all {sum(per_frame.values()):.2f}")
 
 
 if __name__ == "__main__":

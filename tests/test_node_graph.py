@@ -92,6 +92,12 @@ def test_bringup_exits_cleanly(graph_run):
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     for node in ("tracker", "biomech", "emg", "recorder", "player"):
         assert f"[{node}]" in result.stdout
+    # the CPU time of every node, from the kernel's accounting of the reaped processes
+    line = next(x for x in result.stdout.splitlines() if x.startswith("bringup: CPU s per node"))
+    parts = (p.split() for p in line.split("running): ")[1].split(", "))
+    cpu = {k: tuple(float(x) for x in v.split("+")) for k, v in parts}
+    assert set(cpu) == {"tracker", "biomech", "emg", "recorder", "player"}, line
+    assert all(start > 0.0 and running > 0.0 for start, running in cpu.values()), line
 
 
 def test_every_output_topic_arrives_with_its_type(graph_run):

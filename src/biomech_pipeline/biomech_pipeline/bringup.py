@@ -23,7 +23,10 @@ everything the same way. With --live the camera node is the source and runs
 until stopped; `--camera-source synthetic --camera-path SESSION_BAG` makes it a
 camera test double looping a recorded session's frames at the camera rate.
 Arguments are checked before any node starts (exit code 2 with a message).
-The exit code is 0 when every node exited cleanly.
+The exit code is 0 when every node exited cleanly. At the end, the CPU time each
+node used (user + system, from the kernel's accounting of the reaped process) is
+printed, split at the moment the whole graph was up: `bringup: CPU s per node
+(start-up + running): tracker 1.52+4.10, ...`.
 
 The Fast DDS profile is --fastdds-profile, else the one FASTRTPS_DEFAULT_PROFILES_FILE
 already names, else `config/fastdds_shm.xml` of the workspace (shared memory with a
@@ -111,7 +114,8 @@ def ros_value(value: object) -> str:
 
 
 class NodeProcess:
-    """A started node: its output is echoed with a prefix and kept for readiness checks."""
+    """A started node: its output is echoed with a prefix and kept for readiness checks;
+    once it has exited, `cpu_s` is the CPU time (s, user + system) it used."""
 
     def __init__(self, spec: NodeSpec, env: dict[str, str], quiet: bool) -> None:
         self.spec = spec
@@ -123,6 +127,30 @@ class NodeProcess:
         )  # fmt: skip
         self._reader = threading.Thread(target=self._read, args=(quiet,), daemon=True)
         self._reader.start()
+        self.cpu_s: float | None = None
+        self.startup_cpu_s: float | None = None
+
+    def mark_started(self) -> None:
+        """Note the CPU time used so far (start-up: imports, models; Linux /proc)."""
+        try:
+            fields = Path(f"/proc/{self.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return
+        self.startup_cpu_s = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+    def exited(self) -> bool:
+        """Whether the process has exited (reaped with its resource usage: `cpu_s`)."""
+        if self.process.returncode is not None:
+            return True
+        try:
+            pid, status, usage = os.wait4(self.process.pid, os.WNOHANG)
+        except ChildProcessError:  # reaped elsewhere: its exit code only
+            return self.process.poll() is not None
+        if pid == 0:
+            return False
+        self.process.returncode = os.waitstatus_to_exitcode(status)
+        self.cpu_s = usage.ru_utime + usage.ru_stime
+        return True
 
     def _read(self, quiet: bool) -> None:
         assert self.process.stdout is not None
@@ -143,7 +171,7 @@ class NodeProcess:
                 >= self.spec.ready_count
             ):
                 return
-            if self.process.poll() is not None:
+            if self.exited():
                 self._reader.join(timeout=1.0)
                 tail = "\n  ".join(self.lines[-8:])
                 raise BringupError(
@@ -154,13 +182,15 @@ class NodeProcess:
 
     def stop(self, timeout_s: float) -> int:
         """SIGINT, wait, kill after the timeout; the exit code."""
-        if self.process.poll() is None:
+        if not self.exited():
             self.process.send_signal(signal.SIGINT)
-        try:
-            self.process.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
+        deadline = time.monotonic() + timeout_s
+        while not self.exited() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        if not self.exited():
             os.killpg(self.process.pid, signal.SIGKILL)
-            self.process.wait()
+            while not self.exited():
+                time.sleep(0.02)
         self._reader.join(timeout=2.0)
         return self.process.returncode
 
@@ -278,11 +308,13 @@ def run(
             started.append(node)
             node.wait_ready(ready_timeout_s)
         source = started[-1] if started and source_ends else None
+        for node in started:
+            node.mark_started()
         while not interrupted.is_set():
-            if source is not None and source.process.poll() is not None:
+            if source is not None and source.exited():
                 code = source.process.returncode
                 break
-            dead = [n for n in started if n is not source and n.process.poll() is not None]
+            dead = [n for n in started if n is not source and n.exited()]
             if dead:
                 code = 1
                 print(f"bringup: {dead[0].name} exited with {dead[0].process.returncode}",
@@ -305,6 +337,11 @@ def run(
                 print(f"bringup: {node.name} exited with {exit_code}", file=sys.stderr)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        measured = [n for n in started if n.cpu_s is not None and n.startup_cpu_s is not None]
+        used = [f"{n.spec.executable} {n.startup_cpu_s:.2f}+{n.cpu_s - n.startup_cpu_s:.2f}"
+                for n in measured]  # fmt: skip
+        if used:
+            print(f"bringup: CPU s per node (start-up + running): {', '.join(used)}", flush=True)
     return code
 
 
