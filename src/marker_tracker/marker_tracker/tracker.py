@@ -116,7 +116,12 @@ class TrackingError(ValueError):
 
 
 def depth_at(
-    frame: RgbdFrame, u: float, v: float, window_px: int, expected_m: float = float("nan")
+    frame: RgbdFrame,
+    u: float,
+    v: float,
+    window_px: int,
+    expected_m: float = float("nan"),
+    in_hole: bool = False,
 ) -> float:
     """Median of the valid depth pixels (m) around (u, v), the window growing from 3x3
     up to (2 window_px + 1)^2; NaN outside the image or without valid pixels.
@@ -126,7 +131,8 @@ def depth_at(
     neighbour marker in front) keeps only the pixels within DEPTH_EDGE_M of it, when
     there are any, so the median is the marker's surface and not a mix of two.
 
-    A window without any valid pixel (a depth hole over the marker: reflective or dark
+    With `in_hole` (a marker's own blob is at (u, v): a hole there is the marker's), a
+    window without any valid pixel (a depth hole over the marker: reflective or dark
     patches return nothing to active stereo) takes the surface around the hole, with an
     expected depth only: a plane fitted to the valid pixels within DEPTH_EDGE_M of the
     expected depth in the ring up to HOLE_RING_PX beyond the window (the skin the flat
@@ -148,6 +154,8 @@ def depth_at(
                 near = valid[np.abs(valid - expected_m / frame.depth_scale_m) <= edge]
                 valid = near if near.size else valid
             return _middle(valid) * frame.depth_scale_m
+    if not in_hole:
+        return float("nan")
     return _surface_around(frame, u, v, window_px + HOLE_RING_PX, expected_m)
 
 
@@ -701,10 +709,12 @@ class MarkerTracker:
                 continue
             last, age = self._depth[i], max(int(self._depth_age[i]), 1)
             expected = last if age <= DEPTH_EXPECTATION_FRAMES else float("nan")
-            depth = depth_at(frame, u, v, s.depth_window_px, expected)
+            detected = status[i] == MARKER_DETECTED
+            # a hole under a marker's own blob only: at a predicted pixel, the surface
+            # around may be an occluder's or a neighbour's
+            depth = depth_at(frame, u, v, s.depth_window_px, expected, in_hole=detected)
             if np.isnan(depth):
                 continue
-            detected = status[i] == MARKER_DETECTED
             jump = not np.isnan(last) and abs(depth - last) > s.max_depth_jump_m * age
             if jump and self._rejected[i] < s.max_rejected_depths:
                 if detected:  # a jump: probably the background or an occluder

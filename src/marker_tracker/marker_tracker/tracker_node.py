@@ -98,8 +98,11 @@ class TrackerNode(Node):
         self.backend = conv.RclpyBackend()
         self.problems = ProblemLog(self)
         self.tracker: MarkerTracker | None = None
-        self.counts = {"received": 0, "tracked": 0, "dropped_behind": 0, "camera_gaps": 0,
-                       "skipped": 0}  # fmt: skip
+        # every received frame ends in one of: tracked, labelled (the frame labels were
+        # set on), before_labels, skipped, dropped_behind, left_at_stop
+        self.counts = {"received": 0, "tracked": 0, "labelled": 0, "before_labels": 0,
+                       "skipped": 0, "dropped_behind": 0, "left_at_stop": 0,
+                       "camera_gaps": 0}  # fmt: skip
         self.order = InputOrder(self.problems, "frame")
         self._dropped_at_last = 0
         self._latest: RgbdFrame | None = None
@@ -221,8 +224,10 @@ class TrackerNode(Node):
             pending = restart if pending is None else pending
         if pending is not None:
             self.tracker.label(frame, pending)
+            self.counts["labelled"] += 1
             return
         if not self.tracker.labelled:
+            self.counts["before_labels"] += 1
             if self.labels is not None and (
                 self.labels.frame_number is None or frame.frame_number >= self.labels.frame_number
             ):
@@ -237,6 +242,9 @@ class TrackerNode(Node):
                 self.labels = Labels(result.positions, frame.frame_number)
                 self.get_logger().info(f"labelled automatically on frame {frame.frame_number}"
                                        f" (confidence {result.confidence:.2f})")  # fmt: skip
+            if self.tracker.labelled:
+                self.counts["before_labels"] -= 1
+                self.counts["labelled"] += 1
             return
         start = time.perf_counter()
         markers, timings = self.tracker.step(frame)
@@ -332,6 +340,7 @@ class TrackerNode(Node):
     def destroy_node(self) -> None:
         """Stop the worker, log the counts."""
         self.inbox.close()
+        self.counts["left_at_stop"] = self.inbox.pending
         checks = self.tracker.counters() if self.tracker is not None else {}
         log_final(self, f"tracker counts: {self.counts}, checks: {checks},"
                         f" problems: {self.problems.counts}")  # fmt: skip

@@ -70,8 +70,8 @@ def frame_of(color, depth, number=0):
 
 
 def test_a_marker_in_a_depth_hole_takes_its_skin_or_nan_never_the_background():
-    """Markers whose depth camera returns nothing over them and a rim (rendered): with
-    its expected depth, a marker on the skin takes the plane of the skin around the hole
+    """Markers whose depth camera returns nothing over them and a rim (rendered): at its
+    own blob (`in_hole`) and with its expected depth, a marker on the skin takes the plane of the skin around the hole
     at its pixel (within 3 mm of its true depth, the trunk seen obliquely), also at the
     trunk's edge where the ring holds the wall 1.3 m behind; without an expectation, or
     standing 3 cm off the skin (its surface disagrees with where it was), NaN."""
@@ -93,7 +93,8 @@ def test_a_marker_in_a_depth_hole_takes_its_skin_or_nan_never_the_background():
     for name, (center, _) in spots.items():
         u, v = project_points(center[None], INTRINSICS)[0]
         assert np.isnan(depth_at(frame, u, v, 3)), name  # in a hole, nothing expected
-        found = depth_at(frame, u, v, 3, expected_m=center[2])
+        assert np.isnan(depth_at(frame, u, v, 3, expected_m=center[2]))  # no blob said so
+        found = depth_at(frame, u, v, 3, expected_m=center[2], in_hole=True)
         if name == "standing off":
             assert np.isnan(found)
         else:

@@ -1,0 +1,118 @@
+"""The node graph beside two busy processes (a lab PC runs other programs): whatever the
+timing, no marker on another's blob, no published 3D position far from the truth, an IK
+that does not diverge, and every frame accounted for. Timing figures belong to
+benchmarks/bench_latency.py --load N, not here.
+
+Truth comes from the session bag (`/ground_truth/markers`, the renderer's own projections
+and positions), not from the nodes under test.
+"""
+
+import ast
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import WORKSPACE, claimed_domain
+from rosbags.highlevel import AnyReader
+
+from biomech_pipeline.simulate import SessionSettings, write_session
+from rgbd_camera import conversions as conv
+from rgbd_camera.frames import MARKER_DETECTED
+from rgbd_camera.typestore import rgbd_typestore
+
+BUSY_PROCESSES = int(os.environ.get("HOGS", 2))  # the 2-core machine fully taken by other programs
+FAR_M = 0.03  # no published 3D position farther than this from its truth
+
+
+@pytest.fixture(scope="module")
+def loaded_run(tmp_path_factory):
+    """A 3 s session replayed at full speed through the graph beside the busy processes."""
+    session = tmp_path_factory.mktemp("loaded_session")
+    write_session(session, SessionSettings(duration_s=3.0, preset="easy", seed=11,
+                                           camera_topics=False), progress=False)  # fmt: skip
+    record = tmp_path_factory.mktemp("loaded_out") / "results"
+    command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
+               "--fastdds-profile", str(WORKSPACE / "config" / "fastdds_shm_localhost.xml"),
+               "--record", str(record)]  # fmt: skip
+    hogs = [subprocess.Popen([sys.executable, "-c", "while 1: pass"])
+            for _ in range(BUSY_PROCESSES)]  # fmt: skip
+    try:
+        with claimed_domain() as domain:
+            env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                       ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")  # fmt: skip
+            result = subprocess.run(command, env=env, capture_output=True, text=True,
+                                    timeout=300)  # fmt: skip
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return session, record, result.stdout + result.stderr
+
+
+def read_markers(bag, topic):
+    """{frame number: LabelledMarkers} of a marker topic."""
+    out = {}
+    with AnyReader([bag], default_typestore=rgbd_typestore()) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        for connection, _, raw in reader.messages(connections=connections):
+            markers = conv.markers_from_msg(reader.deserialize(raw, connection.msgtype))
+            out[markers.frame_number] = markers
+    return out
+
+
+def final_counts(output, node):
+    """The counts dict of a node's final log line ("<node> counts: {...}")."""
+    line = next(x for x in output.splitlines() if f"{node} counts: " in x)
+    return ast.literal_eval(re.search(r"counts: (\{[^}]*\})", line).group(1))
+
+
+def test_no_marker_takes_another_ones_blob_and_no_position_is_far_off(loaded_run):
+    session, record, _ = loaded_run
+    truth = read_markers(session / "session", "/ground_truth/markers")
+    published = read_markers(record, "/markers")
+    assert len(published) > 60  # the graph tracked under load
+    swaps, far, positions = [], [], 0
+    for number, markers in published.items():
+        true = truth[number]
+        order = [true.names.index(n) for n in markers.names]
+        pixels, points = true.pixels[order], true.positions_m[order]
+        for i, name in enumerate(markers.names):
+            # on another's blob: nearer another marker's true pixel than its own (a marker
+            # whose centre is just hidden may still show an edge: its own, not a swap)
+            if markers.status[i] == MARKER_DETECTED:
+                nearest = int(np.argmin(np.linalg.norm(pixels - markers.pixels[i], axis=1)))
+                if nearest != i:
+                    swaps.append((number, name, markers.names[nearest]))
+            if np.isfinite(markers.positions_m[i]).all():
+                positions += 1
+                error = float(np.linalg.norm(markers.positions_m[i] - points[i]))
+                if error > FAR_M:
+                    far.append((number, name, round(error, 3), int(markers.status[i])))
+    assert positions > 500
+    assert not swaps, swaps[:10]
+    assert not far, far[:10]
+
+
+def test_the_ik_does_not_diverge_and_every_frame_is_accounted_for(loaded_run):
+    _, record, output = loaded_run
+    biomech = final_counts(output, "biomech")
+    tracker = final_counts(output, "tracker")
+    run = next(x for x in output.splitlines() if "IK over the run" in x)
+    assert re.search(r"\b0 restarts\b", run), run
+    # every frame the tracker received ended somewhere counted
+    ends = ("tracked", "labelled", "before_labels", "skipped", "dropped_behind", "left_at_stop")
+    assert tracker["received"] == sum(tracker[k] for k in ends), tracker
+    assert tracker["labelled"] == 1
+    # every marker frame the biomech node received was processed, waiting for the IK,
+    # skipped, dropped behind or left at the stop (all counted)
+    handled = sum(biomech.get(k, 0) for k in ("processed", "waiting_ik", "skipped",
+                                              "dropped_behind", "left_at_stop"))  # fmt: skip
+    assert biomech["frames_in"] == handled, biomech
+    with AnyReader([record], default_typestore=rgbd_typestore()) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts["/markers"] == tracker["tracked"]
+    assert counts["/biomech/muscle_forces"] == biomech["processed"]
