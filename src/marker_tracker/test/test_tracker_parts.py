@@ -71,10 +71,11 @@ def frame_of(color, depth, number=0):
 
 def test_a_marker_in_a_depth_hole_takes_its_skin_or_nan_never_the_background():
     """Markers whose depth camera returns nothing over them and a rim (rendered): at its
-    own blob (`in_hole`) and with its expected depth, a marker on the skin takes the plane of the skin around the hole
-    at its pixel (within 3 mm of its true depth, the trunk seen obliquely), also at the
-    trunk's edge where the ring holds the wall 1.3 m behind; without an expectation, or
-    standing 3 cm off the skin (its surface disagrees with where it was), NaN."""
+    own blob (`in_hole`) and with its expected depth, a marker on the skin takes the
+    plane of the skin around the hole at its pixel (within 3 mm of its true depth, the
+    trunk seen obliquely), also at the trunk's edge where the ring holds the wall 1.3 m
+    behind; without an expectation, or standing 3 cm off the skin (its surface
+    disagrees with where it was), NaN."""
     from rgbd_camera.synthetic import RenderEffects
 
     trunk = Capsule(np.array([0.0, -0.3, 1.1]), np.array([0.0, 0.3, 1.1]), 0.15)
