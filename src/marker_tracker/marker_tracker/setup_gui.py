@@ -18,7 +18,10 @@ edit is checked: errors (an invalid number, a marker without a position, a
 marker in no area, two markers with one name) block saving and nothing is
 written; warnings (a marker outside its area's rectangle, overlapping areas)
 are shown. Both files are written to temporary names and renamed only when
-both are complete.
+both are complete; the labels carry the SHA-256 of the configuration saved with
+them (`config_sha256`), and the tracker node and `track` refuse labels that do
+not belong to the configuration they are given (a save interrupted between the
+two renames).
 
 HTTP API (JSON; the page uses it, tests too): GET /api/session, GET
 /api/frame/<number>.png, POST /api/preview {frame, area}, POST /api/check
@@ -41,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import base64
+import hashlib
 import hmac
 import json
 import os
@@ -200,20 +204,31 @@ def tune(frames: object, number: int, config: dict, labels: dict) -> dict:
 
 
 def save(out: Path, config: dict, labels: dict, with_frame_number: bool = True) -> list[Path]:
-    """Write tracker.yaml and labels.yaml into `out` after `check`; both or neither."""
+    """Write tracker.yaml and labels.yaml into `out` after `check`: each complete or not at
+    all (a temporary name, fsync, rename), and the labels carry the digest of the
+    configuration written with them (`config_sha256`), so that a pair broken by a crash
+    between the two renames is refused by its readers."""
     errors, _ = check(config, labels)
     if errors:
         raise SetupError("not saved: " + "; ".join(errors))
     out.mkdir(parents=True, exist_ok=True)
+    text = yaml.safe_dump(config, sort_keys=False)
     marks = {"markers": {k: [float(u), float(v)] for k, (u, v) in labels["markers"].items()}}
     if with_frame_number:
         marks = {"frame_number": int(labels["frame_number"]), **marks}
-    files = {out / "tracker.yaml": config, out / "labels.yaml": marks}
+    # the labels name the configuration they belong to: a save interrupted between the two
+    # renames leaves labels that readers refuse (`track.read_labels`), never a silent mix
+    marks["config_sha256"] = hashlib.sha256(text.encode("utf-8")).hexdigest()
+    files = {out / "tracker.yaml": text,
+             out / "labels.yaml": yaml.safe_dump(marks, sort_keys=False)}  # fmt: skip
     temporary = []
     try:
         for path, content in files.items():
             tmp = path.with_name(f".{path.name}.tmp")
-            tmp.write_text(yaml.safe_dump(content, sort_keys=False), encoding="utf-8")
+            with tmp.open("w", encoding="utf-8") as handle:
+                handle.write(content)
+                handle.flush()
+                os.fsync(handle.fileno())
             temporary.append(tmp)
         for tmp, path in zip(temporary, files, strict=True):
             os.replace(tmp, path)

@@ -22,6 +22,7 @@ it, before tracking; the tuned configuration goes to OUT.tracker.yaml.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,16 +52,35 @@ class Labels:
     frame_number: int | None = None
 
 
-def read_labels(path: Path) -> Labels:
-    """A labels YAML (`markers: {name: [u, v]}`, optional `frame_number`)."""
+def config_digest(path: Path) -> str:
+    """SHA-256 (hex) of a tracker configuration file's bytes: the set-up page writes it
+    into the labels it saves with that file (`config_sha256`)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def read_labels(path: Path, config: Path | None = None) -> Labels:
+    """A labels YAML (`markers: {name: [u, v]}`, optional `frame_number`). With the
+    configuration file they are used with: labels saved with another one (their
+    `config_sha256` is not its digest: a save interrupted between its two files, or files
+    of two saves) are refused; labels without the key (hand-written, simulated) are not."""
     try:
         content = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
         positions = {str(k): (float(v[0]), float(v[1])) for k, v in content["markers"].items()}
         frame = content.get("frame_number")
-        return Labels(positions, None if frame is None else int(frame))
+        saved_with = content.get("config_sha256")
     except (OSError, yaml.YAMLError, KeyError, TypeError, IndexError, ValueError,
             AttributeError) as err:  # fmt: skip
         raise TrackingError(f"cannot read labels {path}: {err!r}") from err
+    if config is not None and saved_with is not None:
+        try:
+            digest = config_digest(config)
+        except OSError as err:
+            raise TrackingError(f"cannot read {config}: {err}") from err
+        if digest != saved_with:
+            raise TrackingError(f"{path} was saved with another {Path(config).name} than"
+                                f" {config} (a save interrupted between the two files, or"
+                                " files of two saves): save both again")  # fmt: skip
+    return Labels(positions, None if frame is None else int(frame))
 
 
 def track_bag(
@@ -236,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         config = TrackerConfig.load(args.config)
-        labels = None if args.auto else read_labels(args.labels)
+        labels = None if args.auto else read_labels(args.labels, args.config)
         counts, tracked = track_bag(args.bag, config, labels, args.out, args.rgbd_topic,
                                     not args.quiet, args.annotate_every,
                                     args.auto_filters)  # fmt: skip

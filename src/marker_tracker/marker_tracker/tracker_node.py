@@ -91,7 +91,8 @@ class TrackerNode(Node):
             self.config = TrackerConfig.load(s.config_file) if s.config_file else None
             if self.config is None:
                 raise ConfigError("parameter 'config_file' is empty; give a tracker YAML")
-            self.labels: Labels | None = read_labels(s.labels_file) if s.labels_file else None
+            self.labels: Labels | None = (read_labels(s.labels_file, s.config_file)
+                                          if s.labels_file else None)  # fmt: skip
             input_qos = QosSpec.named(s.input_qos)
         except (ConfigError, TrackingError, QosError) as err:
             raise NodeConfigError(str(err)) from err
