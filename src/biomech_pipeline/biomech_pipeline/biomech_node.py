@@ -44,7 +44,7 @@ import numpy as np
 from rclpy.node import Node
 
 from biomech_pipeline.dynamics import WrenchResampler
-from biomech_pipeline.kinematics import ik_summary, ik_summary_text
+from biomech_pipeline.kinematics import ResidualHistogram, ik_summary, ik_summary_text
 from biomech_pipeline.mapping import MappingError, SessionMapping
 from biomech_pipeline.model import ModelError
 from biomech_pipeline.pipeline import (
@@ -141,8 +141,11 @@ class BiomechNode(Node):
                        "dropped_behind": 0, "left_at_stop": 0}  # fmt: skip
         self._inputs_lock = threading.Lock()  # force and EMG: executor in, worker out
         self.order = InputOrder(self.problems, "marker frame")
-        self.residuals_m: list[float] = []  # per processed frame, for the IK logs
-        self._logged = (0, self.pipeline.ik.counters())  # frames and counters at the last log
+        # residuals (m) per processed frame: of the period (the periodic IK log empties
+        # it) and of the whole run in bounded memory (a node may run for days)
+        self.residuals_m: list[float] = []
+        self.run_residuals = ResidualHistogram()
+        self._logged = self.pipeline.ik.counters()  # the counters at the last log
         if s.ik_log_period_s > 0:
             self.create_timer(s.ik_log_period_s, self._log_ik)
         reliable = qos_profile(QosSpec.named("DEFAULT"))
@@ -243,19 +246,17 @@ class BiomechNode(Node):
         self._publish(result, markers.frame_id, queued_ms, (time.perf_counter() - start) * 1e3)
         self.counts["processed"] += 1
         self.residuals_m.append(result.kinematics.diagnostics.residual_m)
+        self.run_residuals.add(result.kinematics.diagnostics.residual_m)
 
     def _log_ik(self) -> None:
         """The IK's residual and counters since the previous log."""
-        first, before = self._logged
-        counters = self.pipeline.ik.counters()
-        if len(self.residuals_m) == first:
+        before, counters = self._logged, self.pipeline.ik.counters()
+        if not self.residuals_m:
             return
-        period = ik_summary({k: v - before[k] for k, v in counters.items()},
-                            self.residuals_m[first:])  # fmt: skip
-        self.get_logger().info(
-            f"IK over {len(self.residuals_m) - first} frames: {ik_summary_text(period)}"
-        )
-        self._logged = (len(self.residuals_m), counters)
+        residuals, self.residuals_m = self.residuals_m, []  # the worker appends to the new one
+        period = ik_summary({k: v - before[k] for k, v in counters.items()}, residuals)
+        self.get_logger().info(f"IK over {len(residuals)} frames: {ik_summary_text(period)}")
+        self._logged = counters
 
     # ----------------------------------------------------------- outputs
 
@@ -290,7 +291,7 @@ class BiomechNode(Node):
         self.inbox.close()
         self.counts["left_at_stop"] = self.inbox.pending
         ik = self.pipeline.ik
-        run = ik_summary(ik.counters(), self.residuals_m, ik.marker_misfit_m())
+        run = ik_summary(ik.counters(), self.run_residuals, ik.marker_misfit_m())
         log_final(self, f"biomech counts: {self.counts}, problems: {self.problems.counts};"
                   f" IK over the run: {ik_summary_text(run)}")  # fmt: skip
         super().destroy_node()

@@ -515,25 +515,51 @@ class MarkerIK:
         self._kalman = MarkerEkf(self.model, s.rate_hz, s.noise_factor, s.error_factor, q0)
 
 
+class ResidualHistogram:
+    """Per-frame residuals (m) of a run of any length in bounded memory: counts per
+    BIN_M up to 1 m (beyond: the last bin), for their median and p95 to 0.1 mm."""
+
+    BIN_M = 1e-4
+    BINS = 10_000
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS + 1, dtype=np.int64)
+
+    def add(self, residual_m: float) -> None:
+        """One frame's residual (NaN: none)."""
+        if np.isfinite(residual_m):
+            self.counts[min(int(residual_m / self.BIN_M), self.BINS)] += 1
+
+    def percentile_mm(self, q: float) -> float:
+        """The q-th percentile (mm) of the residuals added, the middle of its bin."""
+        total = int(self.counts.sum())
+        if not total:
+            return float("nan")
+        index = int(np.searchsorted(np.cumsum(self.counts), q / 100.0 * total))
+        return (index + 0.5) * self.BIN_M * 1e3
+
+
 def ik_summary(
     counters: dict[str, int],
-    residuals_m: list[float],
+    residuals_m: list[float] | ResidualHistogram,
     misfit_m: dict[str, float] | None = None,
     unfitted_m: float = IkSettings.outlier_m,
 ) -> dict:
-    """`MarkerIK.counters()` with the median and p95 (mm) of per-frame residuals (m) and,
+    """`MarkerIK.counters()` with the median and p95 (mm) of per-frame residuals (m; a
+    list, or a `ResidualHistogram` for a run of any length) and,
     given `MarkerIK.marker_misfit_m()`, `marker_misfit_mm` (every marker) and `unfitted`:
     the markers whose mean misfit exceeds `unfitted_m` (m), worst first: a marker the model
     never brings near (a mapping onto another landmark, a model not scaled to the
     subject), not noise."""
-    finite = np.asarray(residuals_m, dtype=float)
-    finite = finite[np.isfinite(finite)]
-    nan = float("nan")
-    summary = {
-        **counters,
-        "residual_median_mm": float(np.median(finite)) * 1e3 if finite.size else nan,
-        "residual_p95_mm": float(np.percentile(finite, 95)) * 1e3 if finite.size else nan,
-    }
+    if isinstance(residuals_m, ResidualHistogram):
+        median, p95 = residuals_m.percentile_mm(50.0), residuals_m.percentile_mm(95.0)
+    else:
+        finite = np.asarray(residuals_m, dtype=float)
+        finite = finite[np.isfinite(finite)]
+        nan = float("nan")
+        median = float(np.median(finite)) * 1e3 if finite.size else nan
+        p95 = float(np.percentile(finite, 95)) * 1e3 if finite.size else nan
+    summary = {**counters, "residual_median_mm": median, "residual_p95_mm": p95}
     if misfit_m is not None:
         summary["marker_misfit_mm"] = {k: round(v * 1e3, 1) for k, v in misfit_m.items()}
         far = sorted((v, k) for k, v in misfit_m.items() if v > unfitted_m)

@@ -423,3 +423,23 @@ def test_a_marker_the_model_never_fits_is_reported_not_refused_frame_after_frame
     assert list(summary["unfitted"]) == (["larm_l"] if misfit["larm_l"] > 0.05 else [])
     if summary["unfitted"]:
         assert f"larm_l {misfit['larm_l'] * 1e3:.0f} mm" in ik_summary_text(summary)
+
+
+def test_a_runs_residual_statistics_take_bounded_memory_and_match_the_exact_ones():
+    """Residuals of a long run in a histogram of 0.1 mm bins: its median and p95 are
+    numpy's within a bin, whatever the number of frames (its size does not grow), NaN
+    frames are left out, and beyond 1 m counts in the last bin."""
+    from biomech_pipeline.kinematics import ResidualHistogram, ik_summary
+
+    rng = np.random.default_rng(2)
+    residuals = np.abs(rng.normal(0.03, 0.01, 50_000))
+    histogram = ResidualHistogram()
+    size = histogram.counts.nbytes
+    for r in [*residuals, float("nan"), 3.0]:
+        histogram.add(float(r))
+    assert histogram.counts.nbytes == size and histogram.counts[-1] == 1
+    summary = ik_summary({"restarts": 0}, histogram)
+    exact = ik_summary({"restarts": 0}, [*residuals.tolist(), float("nan"), 3.0])
+    assert summary["residual_median_mm"] == pytest.approx(exact["residual_median_mm"], abs=0.1)
+    assert summary["residual_p95_mm"] == pytest.approx(exact["residual_p95_mm"], abs=0.1)
+    assert np.isnan(ResidualHistogram().percentile_mm(50.0))
