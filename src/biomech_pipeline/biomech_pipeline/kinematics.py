@@ -162,6 +162,14 @@ def fit_pose(
     return _within_a_turn(model, least_squares(residual, best, **options).x)
 
 
+def _rms_distance(markers_m: np.ndarray, modelled_m: np.ndarray) -> float:
+    """RMS distance (m) of the measured markers (NaN: not measured) from the model's."""
+    difference = markers_m - modelled_m
+    squared = np.einsum("ij,ij->i", difference, difference)
+    squared = squared[~np.isnan(squared)]
+    return float(np.sqrt(squared.mean())) if squared.size else float("nan")
+
+
 def _identifiability(jacobian: np.ndarray) -> np.ndarray:
     """Per DoF, 1 / sqrt([(J^T J + e I)^-1]_jj) (m/rad or m/m) of markers whose Jacobian
     is `jacobian` (n_markers, 3, nq); e = (1 mm/rad)^2."""
@@ -341,14 +349,16 @@ class MarkerIK:
         self._kalman.update(markers_m)
         at_bound = int(self._kalman.constrain(self.model.q_lower, self.model.q_upper).sum())
         self._last_frame = frame_number
-        residual = self._residual(markers_m)
+        modelled = self.model.technical_markers(self._kalman.q)  # at the filter's pose
+        residual = _rms_distance(markers_m, modelled)
         if self._check_divergence(measured):
-            residual = self._residual(measured)
+            modelled = self.model.technical_markers(self._kalman.q)
+            residual = _rms_distance(measured, modelled)
             at_bound = 0
         elif not self._diverging:
             self._trusted_q = self._kalman.q
             if np.isfinite(residual):
-                self._update_baselines(residual, markers_m)
+                self._update_baselines(residual, markers_m, modelled)
         self.frames += 1
         self.at_bound_frames += at_bound
         q, qdot, qddot = self._kalman.q, self._kalman.qdot, self._kalman.qddot
@@ -368,8 +378,9 @@ class MarkerIK:
             self.held_frames += held
         self._held = q.copy()
         if held:  # the output is not the filter's pose: its own residual
-            residual = self._residual(markers_m, q)
-        distance = np.linalg.norm(measured - self.model.technical_markers(q), axis=1)
+            modelled = self.model.technical_markers(q)
+            residual = _rms_distance(markers_m, modelled)
+        distance = np.linalg.norm(measured - modelled, axis=1)
         seen = ~np.isnan(distance)
         self._distance_sum_m[seen] += distance[seen]
         self._distance_frames += seen
@@ -402,20 +413,20 @@ class MarkerIK:
         """RMS distance (m) of the measured markers from the model's at pose q (default:
         the filter's)."""
         q = self._kalman.q if q is None else q
-        difference = markers_m - self.model.technical_markers(q)
-        squared = np.einsum("ij,ij->i", difference, difference)
-        squared = squared[~np.isnan(squared)]
-        return float(np.sqrt(squared.mean())) if squared.size else float("nan")
+        return _rms_distance(markers_m, self.model.technical_markers(q))
 
-    def _update_baselines(self, residual_m: float, markers_m: np.ndarray) -> None:
+    def _update_baselines(
+        self, residual_m: float, markers_m: np.ndarray, modelled_m: np.ndarray
+    ) -> None:
         """Running means of the residual the model reaches (the restart rule's reference)
-        and of each marker's misfit (the outlier rule's), from this frame's update."""
+        and of each marker's misfit (the outlier rule's), from this frame's update
+        (modelled_m: the model's markers at the filter's pose)."""
         rate = 1.0 / self.settings.baseline_frames
         if self._baseline_m is None:
             self._baseline_m = residual_m
         else:
             self._baseline_m += (residual_m - self._baseline_m) * rate
-        distance = np.linalg.norm(markers_m - self.model.technical_markers(self._kalman.q), axis=1)
+        distance = np.linalg.norm(markers_m - modelled_m, axis=1)
         seen = ~np.isnan(distance)
         first = seen & np.isnan(self._misfit_m)
         self._misfit_m[first] = distance[first]
