@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from biomech_pipeline.model import BiomechModel, ModelError
+from biomech_pipeline.model import BiomechModel, InPlaceVector, ModelError
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,11 @@ class InverseDynamics:
         self.hand = hand or HandForce()
         model.segment_index(self.hand.segment)  # clear error for an unknown segment
         self._forces = model.biorbd.externalForceSet()
-        self._point = np.asarray(self.hand.point_m, dtype=np.float64)
+        import biorbd
+
+        self._force = InPlaceVector(biorbd.Vector3d, 3, inline=True)
+        self._point = InPlaceVector(biorbd.Vector3d, 3, inline=True)
+        self._point.fill(np.asarray(self.hand.point_m, dtype=np.float64))
 
     def torques(
         self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray, force_lab_n: np.ndarray | None
@@ -103,10 +107,11 @@ class InverseDynamics:
         """Generalized forces (nq,) N m / N; force_lab_n None or NaN means no hand force."""
         self._forces.setZero()
         if force_lab_n is not None and not np.isnan(force_lab_n).any():
-            self._forces.addTranslationalForce(
-                np.asarray(force_lab_n, dtype=np.float64), self.hand.segment, self._point
-            )
-        return self.model.biorbd.InverseDynamics(q, qdot, qddot, self._forces).to_array()
+            force = self._force.fill(force_lab_n)
+            self._forces.addTranslationalForce(force, self.hand.segment, self._point.vector)
+        m = self.model
+        vectors = m.q_vector.fill(q), m.qdot_vector.fill(qdot), m.qddot_vector.fill(qddot)
+        return m.biorbd.InverseDynamics(*vectors, self._forces).to_array()
 
 
 class WrenchResampler:

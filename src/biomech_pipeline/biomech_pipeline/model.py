@@ -7,6 +7,7 @@ generates the project's own (see `model_builder`). Arrays are numpy: markers
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import tempfile
@@ -27,6 +28,60 @@ MAX_MARKER_COORDINATE_M = 20.0
 
 
 DEFAULT_MODELS = Path(tempfile.gettempdir()) / "rgbd_models"  # generated default models
+
+
+class InPlaceVector:
+    """One biorbd vector refilled in place: `fill(values)` copies the values into the C++
+    object's own storage and returns the object, to hand to biorbd's calls.
+
+    Why: biorbd 1.12's Python binding leaks memory on every call given a numpy array where it
+    takes a vector (130 B with the same array, 340 B with a fresh one, 620 B for a hand force;
+    README, soak), while an object biorbd owns leaks nothing. The storage is found once, in
+    the object's memory: the values themselves (a fixed-size `Vector3d`, `inline`) or Eigen's
+    data pointer beside the size (a generalized vector); then checked: values written there
+    must be what biorbd's own `to_array` reads back. Where that fails (another layout),
+    `fill` builds a new object from the values (correct, leaking) and `in_place` is False."""
+
+    def __init__(self, kind: type, size: int, inline: bool = False) -> None:
+        self._kind, self.size, self._inline = kind, size, inline
+        probe = np.arange(1.0, size + 1.0) * np.pi
+        self.vector = self._build(probe)
+        self._view = self._storage_view(probe) if size else None
+        self.in_place = self._view is not None
+
+    def _build(self, values: np.ndarray) -> object:
+        return self._kind(*values) if self._inline else self._kind(values)
+
+    def _storage_view(self, probe: np.ndarray) -> np.ndarray | None:
+        """A numpy view on the vector's values, or None when they are not found or the
+        view does not write what biorbd reads."""
+        address = int(self.vector.this)
+        if self._inline:  # the values inside the object, after its other members
+            words = 16
+            doubles = np.ctypeslib.as_array((ctypes.c_double * words).from_address(address))
+            starts = [k for k in range(words - self.size + 1)
+                      if np.array_equal(doubles[k:k + self.size], probe)]  # fmt: skip
+            candidates = [address + 8 * k for k in starts]
+        else:  # a data pointer, then the size (after a virtual table pointer or not)
+            slots = (ctypes.c_uint64 * 3).from_address(address)
+            candidates = [slots[k - 1] for k in (1, 2) if slots[k] == self.size and slots[k - 1]]
+        for data in candidates:
+            view = np.ctypeslib.as_array((ctypes.c_double * self.size).from_address(data))
+            if not np.array_equal(view, probe):
+                continue
+            view[:] = -2.0 * probe
+            if np.array_equal(np.asarray(self.vector.to_array()).ravel(), -2.0 * probe):
+                view[:] = 0.0
+                return view
+            view[:] = probe
+        return None
+
+    def fill(self, values: np.ndarray) -> object:
+        """The biorbd vector holding `values` (size,) (float64 copy)."""
+        if self._view is None:
+            return self._build(np.asarray(values, dtype=np.float64))
+        self._view[:] = values
+        return self.vector
 
 
 class ModelError(ValueError):
@@ -69,6 +124,10 @@ class BiomechModel:
         # evaluates the forces at both to get the affine force model
         self.states_at_zero = [biorbd.State(0.0, 0.0) for _ in range(self.n_muscles)]
         self.states_at_one = [biorbd.State(1.0, 1.0) for _ in range(self.n_muscles)]
+        # the vectors every per-frame call hands to biorbd, refilled in place (no leak)
+        self.q_vector = InPlaceVector(biorbd.GeneralizedCoordinates, self.nq)
+        self.qdot_vector = InPlaceVector(biorbd.GeneralizedVelocity, self.nq)
+        self.qddot_vector = InPlaceVector(biorbd.GeneralizedAcceleration, self.nq)
 
     @classmethod
     def load(cls, path: Path | str) -> BiomechModel:
@@ -185,15 +244,21 @@ class BiomechModel:
 
     def technical_markers(self, q: np.ndarray) -> np.ndarray:
         """Technical marker positions (n, 3) in the lab frame for q."""
-        return np.array([m.to_array() for m in self.biorbd.technicalMarkers(q)])
+        q_vector = self.q_vector.fill(q)
+        return np.array([m.to_array() for m in self.biorbd.technicalMarkers(q_vector)])
 
     def technical_markers_jacobian(self, q: np.ndarray) -> np.ndarray:
         """d(marker position)/dq, shape (n, 3, nq)."""
-        return np.array([j.to_array() for j in self.biorbd.technicalMarkersJacobian(q)])
+        q_vector = self.q_vector.fill(q)
+        return np.array([j.to_array() for j in self.biorbd.technicalMarkersJacobian(q_vector)])
 
     def markers(self, q: np.ndarray) -> np.ndarray:
         """All marker positions (n_markers, 3) in the lab frame for q."""
-        return np.array([m.to_array() for m in self.biorbd.markers(q)])
+        return np.array([m.to_array() for m in self.biorbd.markers(self.q_vector.fill(q))])
+
+    def segment_frame(self, q: np.ndarray, index: int) -> np.ndarray:
+        """Homogeneous transform (4, 4) of segment `index` in the lab frame for q."""
+        return self.biorbd.globalJCS(self.q_vector.fill(q), index).to_array()
 
     def segment_index(self, name: str) -> int:
         """Index of a segment; clear error listing the model's segments."""

@@ -484,7 +484,7 @@ def place_markers(
     for k in np.flatnonzero(valid):
         name = technical[k]
         segment = zero.marker_segment[name]
-        frame = model.biorbd.globalJCS(q, model.segment_index(segment)).to_array()
+        frame = model.segment_frame(q, model.segment_index(segment))
         local = frame[:3, :3].T @ (targets[k] - frame[:3, 3])
         for marker in real_model.segments[segment].markers:
             if marker.name == name:

@@ -102,7 +102,7 @@ class MuscleTerms:
 def muscle_terms(model: BiomechModel, q: np.ndarray, qdot: np.ndarray) -> MuscleTerms:
     """Moment-arm and force terms of every muscle at (q, qdot) (two force evaluations)."""
     m = model.biorbd
-    m.updateMuscles(q, qdot, True)
+    m.updateMuscles(model.q_vector.fill(q), model.qdot_vector.fill(qdot), True)
     passive = m.muscleForces(model.states_at_zero).to_array()
     gain = m.muscleForces(model.states_at_one).to_array() - passive
     moment_arms = -m.musclesLengthJacobian().to_array()  # (n_muscles, nq)

@@ -1,5 +1,6 @@
 """The generated default model: structure, inertia, actuation, anatomical signs, errors."""
 
+import ctypes
 from pathlib import Path
 
 import numpy as np
@@ -205,3 +206,66 @@ def test_joint_ranges_of_the_default_model_and_of_a_biomod_without_them(tmp_path
                     encoding="utf-8")  # fmt: skip
     bare = BiomechModel.load(path)
     assert np.isinf(bare.q_lower).all() and np.isinf(bare.q_upper).all()
+
+
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in (
+        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks",
+        "fordblks", "keepcost")]  # fmt: skip
+
+
+def _allocated_bytes() -> int:
+    """Bytes the C heap has handed out and not got back (glibc's mallinfo2)."""
+    libc = ctypes.CDLL(None)
+    libc.mallinfo2.restype = _MallInfo2
+    info = libc.mallinfo2()
+    return info.uordblks + info.hblkhd
+
+
+def _growth_per_call(call, calls: int = 20000) -> float:
+    call()
+    start = _allocated_bytes()
+    for _ in range(calls):
+        call()
+    return (_allocated_bytes() - start) / calls
+
+
+@pytest.mark.skipif(
+    not hasattr(ctypes.CDLL(None), "mallinfo2"), reason="needs glibc's mallinfo2 (glibc 2.33+)"
+)
+def test_biorbd_vectors_are_filled_in_place_and_leak_nothing(right_model):
+    """biorbd reads back exactly the values written in place (generalized vectors and the
+    hand force's Vector3d), its results equal those of its own numpy conversion, and the
+    per-frame calls stop growing memory (that conversion, measured beside them by the same
+    gauge, grows it by 100+ B per call)."""
+    import biorbd
+
+    from biomech_pipeline.dynamics import HandForce, InverseDynamics
+
+    model, b = right_model, right_model.biorbd
+    dynamics = InverseDynamics(model, HandForce())
+    assert model.q_vector.in_place and dynamics._force.in_place, "biorbd's layout not recognized"
+    rng = np.random.default_rng(4)
+    forces = b.externalForceSet()
+    for _ in range(5):
+        q, qdot, qddot = rng.uniform(-1.0, 1.0, (3, model.nq))
+        force = rng.uniform(-50.0, 50.0, 3)
+        assert np.array_equal(model.q_vector.fill(q).to_array(), q)
+        assert np.array_equal(dynamics._force.fill(force).to_array(), force)
+        reference = np.array([m.to_array() for m in b.markers(q)])
+        np.testing.assert_array_equal(model.markers(q), reference)
+        forces.setZero()
+        forces.addTranslationalForce(force, "radius", np.array([0.0, -0.31, 0.0]))
+        tau = b.InverseDynamics(q, qdot, qddot, forces).to_array()
+        np.testing.assert_array_equal(dynamics.torques(q, qdot, qddot, force), tau)
+    q, qdot, qddot = rng.uniform(-1.0, 1.0, (3, model.nq))
+    leaky = _growth_per_call(lambda: b.markers(biorbd.GeneralizedCoordinates(q)))
+    in_place = _growth_per_call(
+        lambda: (model.markers(q), b.updateMuscles(
+            model.q_vector.fill(q), model.qdot_vector.fill(qdot), True))
+    )  # fmt: skip
+    assert leaky > 100.0, f"the gauge did not see biorbd's own leak ({leaky:.0f} B per call)"
+    assert in_place < 10.0, f"{in_place:.0f} B per call"
+    # biorbd's external force set keeps ~50 B per force added, however it is given
+    with_force = _growth_per_call(lambda: dynamics.torques(q, qdot, qddot, np.ones(3)))
+    assert with_force < 100.0, f"{with_force:.0f} B per call"
