@@ -117,31 +117,68 @@ def spin_until(
     return done()
 
 
-class NodeProcess:
+def wait_for_message(domain: int, topic: str, msg_type: type, timeout_s: float) -> bool:
+    """Whether a message arrives on `topic` within the timeout (a subscriber of this test's
+    own on `domain`, reliable, as the pipeline's topics are)."""
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node("test_waiter", context=context)
+        got: list[object] = []
+        node.create_subscription(msg_type, topic, got.append, 10)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        return spin_until(executor, lambda: bool(got), timeout_s)
+    finally:
+        context.try_shutdown()
+
+
+class OutputProcess:
+    """A process whose output (stdout and stderr) is read on a thread, into `output`."""
+
+    def __init__(self, process: subprocess.Popen) -> None:
+        self.process = process
+        self.output = ""
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.process.stdout is not None
+        for line in self.process.stdout:
+            self.output += line
+
+    def wait_for(self, pattern: str, timeout_s: float) -> re.Match:
+        """The first match of `pattern` in the output; fails if the process ends first."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            found = re.search(pattern, self.output)
+            if found:
+                return found
+            assert self.process.poll() is None, f"exited {self.process.returncode}:\n{self.output}"
+            time.sleep(0.05)
+        raise AssertionError(f"no {pattern!r} within {timeout_s} s:\n{self.output[-3000:]}")
+
+
+class NodeProcess(OutputProcess):
     """A node script (or a command) in its own process; stopped with SIGINT like Ctrl-C."""
 
     def __init__(self, script: Path | list[str], env: dict[str, str], *args: str) -> None:
         command = list(script) if isinstance(script, list) else [sys.executable, str(script)]
-        self.process = subprocess.Popen(
-            [*command, *args],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        self.output = ""
+        super().__init__(subprocess.Popen([*command, *args], env=env, stdout=subprocess.PIPE,
+                                          stderr=subprocess.STDOUT, text=True))  # fmt: skip
 
     def stop(self, timeout_s: float = 15.0) -> int:
         """SIGINT, wait, return the exit code (kills after the timeout)."""
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGINT)
         try:
-            self.output, _ = self.process.communicate(timeout=timeout_s)
+            self.process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             self.process.send_signal(signal.SIGUSR1)  # nodes print their stacks (faulthandler)
             time.sleep(1.0)
             self.process.kill()
-            self.output, _ = self.process.communicate()
+            self.process.wait()
+        self._reader.join(timeout=10.0)
         return self.process.returncode
 
 
@@ -159,7 +196,7 @@ def start_node(ros_env: dict[str, str]) -> Iterator[Callable[..., NodeProcess]]:
     for node in started:
         if node.process.poll() is None:
             node.process.kill()
-            node.process.communicate()
+            node.process.wait()
 
 
 def installed_executable(package: str, executable: str) -> Path:
@@ -183,7 +220,7 @@ def start_executable(ros_env: dict[str, str]) -> Iterator[Callable[..., NodeProc
     for node in started:
         if node.process.poll() is None:
             node.process.kill()
-            node.process.communicate()
+            node.process.wait()
 
 
 def ros_processes(domain: int) -> dict[int, str]:
@@ -203,33 +240,14 @@ def ros_processes(domain: int) -> dict[int, str]:
     return found
 
 
-class Server:
-    """A long-running command: its output read on a thread, stopped with SIGINT."""
+class Server(OutputProcess):
+    """A long-running command (a shell script, in its own session), stopped with SIGINT."""
 
     def __init__(self, script: str, cwd: Path, env: dict[str, str]) -> None:
-        self.process = subprocess.Popen(["bash", "-c", script], cwd=cwd, env=env, text=True,
-                                        encoding="utf-8", errors="replace",
-                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                        start_new_session=True)  # fmt: skip
-        self.output = ""
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.process.stdout is not None
-        for line in self.process.stdout:
-            self.output += line
-
-    def wait_for(self, pattern: str, timeout_s: float) -> re.Match:
-        """The first match of `pattern` in the output; fails if the process ends first."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            found = re.search(pattern, self.output)
-            if found:
-                return found
-            assert self.process.poll() is None, f"exited {self.process.returncode}:\n{self.output}"
-            time.sleep(0.1)
-        raise AssertionError(f"no {pattern!r} within {timeout_s} s:\n{self.output[-3000:]}")
+        super().__init__(subprocess.Popen(["bash", "-c", script], cwd=cwd, env=env, text=True,
+                                          encoding="utf-8", errors="replace",
+                                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                          start_new_session=True))  # fmt: skip
 
     def interrupt(self, timeout_s: float = 60.0) -> int:
         """Ctrl-C; the exit code (killed, and the test failed, after the timeout)."""

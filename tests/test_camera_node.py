@@ -4,6 +4,7 @@ The RealSense recording is written by the test (`write_sdk_bag`) from known
 frames; what the node publishes is compared with those frames.
 """
 
+import re
 import time
 from typing import ClassVar
 
@@ -127,11 +128,11 @@ def test_synthetic_source_streams_at_its_rate(collector, start_executable):
 def test_no_device_is_reported_and_retried_until_ctrl_c(start_executable):
     camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p", "source:=realsense",
                               "-p", "retry_period_s:=0.5")  # fmt: skip
-    time.sleep(4.0)
+    camera.wait_for(r"no RealSense device is connected.*\(no_device: [2-9]", 60.0)
     assert camera.process.poll() is None  # still running, waiting for a camera
     assert camera.stop() == 0
-    assert "no RealSense device is connected" in camera.output
-    assert "'connection_attempts': " in camera.output
+    attempts = re.search(r"'connection_attempts': (\d+)", camera.output)
+    assert attempts and int(attempts.group(1)) >= 2, camera.output
 
 
 def test_bad_camera_parameters_fail_at_start_up(start_executable):

@@ -285,7 +285,7 @@ def test_a_killed_recorders_bag_is_repaired_with_everything_written_before(
     while on_disk() < len(sent) and time.monotonic() < deadline:
         time.sleep(0.1)
     recorder.process.kill()
-    recorder.process.communicate()
+    recorder.process.wait()
     assert needs_repair(record)
     command = [sys.executable, "-m", "rgbd_camera.bag_info", str(record)]
     refused = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=60)
@@ -332,17 +332,20 @@ def test_outputs_reach_a_sensor_data_subscriber(session, ros_context, ros_env, s
 
 
 def start_bringup_mid_session(session, record, ros_env):
-    """A session bring-up recording into `record`, returned once tracking has started."""
+    """A session bring-up recording into `record`, returned once the pipeline's results flow
+    (the first joint angles seen)."""
     import shlex
 
-    from conftest import Server
+    from conftest import Server, wait_for_message
+    from sensor_msgs.msg import JointState
 
     command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
                "--fastdds-profile", str(LOCAL_PROFILE), "--rate", "0.25", "--record",
                str(record)]  # fmt: skip
     server = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
     server.wait_for(r"\[player\]: publishing", 120.0)
-    time.sleep(4.0)  # mid-session: the replay takes 8 s at this rate, tracking starts at ~3 s
+    domain = int(ros_env["ROS_DOMAIN_ID"])
+    assert wait_for_message(domain, "/biomech/joint_states", JointState, 60.0), server.output
     return server
 
 

@@ -229,14 +229,15 @@ def bag_counts(path: Path) -> dict[str, int]:
 def check_live_without_camera(server: Server, sandbox: Path) -> None:
     """The graph comes up, the camera node reports the missing device and keeps retrying."""
     server.wait_for(r"\[camera\]: .*no RealSense device is connected", 60.0)
-    time.sleep(4.5)  # two more attempts at the 2 s retry period
+    server.wait_for(r"\[camera\]: .*no RealSense device .*\(no_device: ([2-9]|\d\d+) so far\)",
+                    60.0)  # fmt: skip
     assert server.process.poll() is None
 
 
 def check_live_test_double(server: Server, sandbox: Path) -> None:
     """The camera test double's frames go through the graph for a while."""
     server.wait_for(r"\[camera\]: camera source synthetic", 60.0)
-    time.sleep(10.0)
+    server.wait_for(r"\[biomech\]: IK over \d{3,} frames", 120.0)  # 100+ frames through
 
 
 def check_page(server: Server, sandbox: Path) -> None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import re
 import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -129,18 +128,30 @@ def test_topics_nodes_echo_and_hz_of_a_playing_bag(ros_env, markers_bag, tmp_pat
         player.interrupt()
 
 
+PLAY_DELAY_S = 6.0  # `ros2 bag play --delay`: the recorder subscribes within it (checked)
+
+
+def play_into(recorder: Server, source, tmp_path, env, topics=("/markers", "/pedal/wrench")):
+    """`ros2 bag play --delay` of `source` once `recorder` is up; returns when the player has
+    published everything and its readers acknowledged it (the player waits for that). The
+    recorder must have subscribed to every topic before the first message goes."""
+    player = Server(f"exec {ROS2} bag play {source} --delay {PLAY_DELAY_S}", tmp_path, env)
+    for topic in topics:
+        recorder.wait_for(rf"recording {topic} \(", 60)
+    assert "publishing" not in player.output, "the recorder subscribed after the first message"
+    assert player.process.wait(timeout=120) == 0, player.output
+
+
 def test_record_then_play_round_trips_every_byte(ros_env, markers_bag, tmp_path):
-    """`ros2 bag record` of `ros2 bag play` (waiting 2 s for the recorder) holds every message
-    of the bag byte for byte; recording that recording's replay gives it back again."""
+    """`ros2 bag record` of `ros2 bag play` holds every message of the bag byte for byte;
+    recording that recording's replay gives it back again."""
     first, second = tmp_path / "first", tmp_path / "second"
     for source, target in ((markers_bag, first), (first, second)):
         recorder = Server(f"exec {ROS2} bag record -o {target} /markers /pedal/wrench",
                           tmp_path, ros_env)  # fmt: skip
-        recorder.wait_for("recording", 30)
-        result = ros2(ros_env, "bag", "play", source, "--delay", "2.0", timeout=120)
-        assert result.returncode == 0, result.stderr
-        time.sleep(1.0)
-        assert recorder.interrupt() == 0
+        recorder.wait_for(r"recording \[", 30)
+        play_into(recorder, source, tmp_path, ros_env)
+        assert recorder.interrupt() == 0  # play ends once its readers acknowledged all
         expected = read_bag(source)
         got = read_bag(target)
         for topic in ("/markers", "/pedal/wrench"):
@@ -168,9 +179,8 @@ def test_record_all_and_service_call(ros_env, markers_bag, tmp_path):
         emg.interrupt()
     everything = tmp_path / "all"
     recorder = Server(f"exec {ROS2} bag record -a -o {everything}", tmp_path, ros_env)
-    recorder.wait_for("recording", 30)
-    assert ros2(ros_env, "bag", "play", markers_bag, "--delay", "2.0").returncode == 0
-    time.sleep(1.0)
+    recorder.wait_for("recording every topic", 30)
+    play_into(recorder, markers_bag, tmp_path, ros_env)
     assert recorder.interrupt() == 0
     topics = {t for t, _ in read_bag(everything)}
     assert {"/markers", "/pedal/wrench"} <= topics and "/rosout" not in topics
