@@ -451,7 +451,7 @@ def test_live_frames_skip_what_is_no_frame(session, ros_context, ros_domain_id, 
     live = LiveFrames("/camera/rgbd")
     try:
         assert spin_until(executor, lambda: publisher.get_subscription_count() > 0, 30.0)
-        numbers = [conv.rgbd_frame_number(raw) for raw in raws]
+        numbers = [conv.stamp_and_number_from_cdr(raw)[1] for raw in raws]
 
         def round_trip(raw, held):  # best effort: again until it is there (DDS matching)
             for _ in range(20):

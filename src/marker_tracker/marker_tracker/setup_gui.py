@@ -99,9 +99,9 @@ class SessionFrames:
         if not self._connections:
             self._reader.close()
             raise SetupError(f"{bag} has no {topic} topic")
-        from rgbd_camera.conversions import rgbd_frame_number
+        from rgbd_camera.conversions import stamp_and_number_from_cdr
 
-        self._times = {rgbd_frame_number(bytes(raw)): time_ns for _, time_ns, raw
+        self._times = {stamp_and_number_from_cdr(bytes(raw))[1]: time_ns for _, time_ns, raw
                        in self._reader.messages(connections=self._connections)}  # fmt: skip
         self._lock = threading.Lock()
         self._cache: dict[int, object] = {}

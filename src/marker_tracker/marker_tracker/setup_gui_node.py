@@ -57,7 +57,7 @@ class LiveFrames:
 
     def _on_frame(self, raw: bytes) -> None:
         try:
-            number = conv.rgbd_frame_number(raw)
+            number = conv.stamp_and_number_from_cdr(raw)[1]
         except conv.ConversionError:
             self.skipped += 1
             return

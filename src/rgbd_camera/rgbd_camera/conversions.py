@@ -326,21 +326,61 @@ def rgbd_to_msg(frame: RgbdFrame, backend: MessageBackend) -> Any:
     )
 
 
-def rgbd_frame_number(cdr: bytes) -> int:
-    """The frame number of serialized rgbd_msgs/RGBD bytes without decoding the images.
+class _CdrReader:
+    """Sequential reads of CDR (XCDR1) data: alignment counted from the data's start."""
 
-    CDR: 4-byte encapsulation (byte order), then the header (stamp: 8 bytes,
-    frame_id: uint32 length + bytes), then the uint64 frame number aligned to 8
-    from the start of the data.
-    """
-    if len(cdr) < 16:
-        raise ConversionError(f"{len(cdr)} bytes cannot be an rgbd_msgs/RGBD message")
-    order = "little" if cdr[1] == 1 else "big"
-    length = int.from_bytes(cdr[12:16], order)
-    offset = -(-(12 + length) // 8) * 8  # data offset of the frame number
-    if len(cdr) < 12 + offset:
-        raise ConversionError(f"{len(cdr)} bytes end before the frame number (at {4 + offset})")
-    return int.from_bytes(cdr[4 + offset : 12 + offset], order)
+    def __init__(self, cdr: bytes) -> None:
+        if len(cdr) < 4:
+            raise ConversionError(f"{len(cdr)} bytes cannot be a CDR message")
+        self.cdr, self.position = memoryview(cdr), 4
+        self.order = "little" if cdr[1] == 1 else "big"
+
+    def _take(self, size: int, align: int) -> memoryview:
+        start = 4 + -(-(self.position - 4) // align) * align
+        if start + size > len(self.cdr):
+            raise ConversionError(f"{len(self.cdr)} bytes end within the message (at {start})")
+        self.position = start + size
+        return self.cdr[start : start + size]
+
+    def uint(self, size: int) -> int:
+        return int.from_bytes(self._take(size, size), self.order)
+
+    def string(self) -> str:
+        return bytes(self._take(self.uint(4), 1)).rstrip(b"\0").decode("utf-8", "replace")
+
+    def header(self) -> tuple[int, str]:
+        sec, nanosec = self.uint(4), self.uint(4)
+        return sec * 1_000_000_000 + nanosec, self.string()
+
+
+def stamp_and_number_from_cdr(cdr: bytes) -> tuple[int, int]:
+    """(stamp ns, frame number) of the serialized bytes of a message that begins with a
+    std_msgs/Header and a uint64 frame number (rgbd_msgs RGBD, MarkerArray), the rest left
+    undecoded."""
+    reader = _CdrReader(cdr)
+    stamp_ns, _ = reader.header()
+    return stamp_ns, reader.uint(8)
+
+
+def rgbd_color_from_cdr(cdr: bytes) -> tuple[int, int, str, np.ndarray, str]:
+    """(stamp ns, frame number, frame id, color pixels (H, W, 3) uint8, color encoding) of
+    serialized rgbd_msgs/RGBD bytes, the depth and camera info left undecoded: what a
+    viewer needs of a frame, a view on `cdr` (no copy)."""
+    reader = _CdrReader(cdr)
+    stamp_ns, frame_id = reader.header()
+    number = reader.uint(8)
+    reader.header()  # the color image's own header
+    height, width = reader.uint(4), reader.uint(4)
+    encoding = reader.string()
+    reader.uint(1)  # is_bigendian
+    step = reader.uint(4)
+    data = reader._take(reader.uint(4), 1)
+    if encoding not in COLOR_ENCODINGS:
+        raise ConversionError(f"color encoding {encoding!r}; expected {', '.join(COLOR_ENCODINGS)}")
+    if step < 3 * width or len(data) != step * height:
+        raise ConversionError(f"color data of {len(data)} bytes, step {step}, for {width}x{height}")
+    rows = np.frombuffer(data, np.uint8).reshape(height, step)
+    return stamp_ns, number, frame_id, rows[:, : 3 * width].reshape(height, width, 3), encoding
 
 
 def rgbd_from_msg(msg: Any, *, copy: bool = False) -> RgbdFrame:

@@ -259,19 +259,47 @@ def test_rgbd_round_trip_is_exact(backend, typestore):
 
 
 @pytest.mark.parametrize("frame_id", ["", "cam", "camera_color_optical_frame", "x" * 13])
-def test_rgbd_frame_number_is_read_from_the_bytes(typestore, frame_id):
-    """Every frame_id length (so every alignment padding): the number read from the CDR
-    bytes equals the decoded one."""
+def test_stamp_and_frame_number_are_read_from_the_bytes(typestore, frame_id):
+    """Every frame_id length (so every alignment padding), an RGBD frame and a marker
+    array: the stamp and number read from the CDR bytes equal the decoded ones."""
     backend = conv.RosbagsBackend(typestore)
     small = dataclasses.replace(D455_COLOR, width=8, height=4)
     frame = make_frame(np.random.default_rng(5), small, frame_id=frame_id)
     raw = bytes(typestore.serialize_cdr(conv.rgbd_to_msg(frame, backend), "rgbd_msgs/msg/RGBD"))
-    assert conv.rgbd_frame_number(raw) == frame.frame_number == 2**40 + 3
+    assert conv.stamp_and_number_from_cdr(raw) == (frame.stamp_ns, 2**40 + 3)
+    markers = LabelledMarkers(stamp_ns=frame.stamp_ns, frame_number=7, names=("a",),
+                              pixels=np.zeros((1, 2)), positions_m=np.zeros((1, 3)),
+                              status=np.ones(1, np.uint8), confidence=np.ones(1, np.float32),
+                              frame_id=frame_id)  # fmt: skip
+    msg = conv.markers_to_msg(markers, backend)
+    raw_markers = bytes(typestore.serialize_cdr(msg, "rgbd_msgs/msg/MarkerArray"))
+    assert conv.stamp_and_number_from_cdr(raw_markers) == (frame.stamp_ns, 7)
     # bytes that end before the frame number are no frame (before: a number made up of
     # whatever was there, or an IndexError)
     for short in (raw[:1], raw[:15], raw[: 8 + len(frame_id) + 16]):
         with pytest.raises(conv.ConversionError, match="bytes"):
-            conv.rgbd_frame_number(short)
+            conv.stamp_and_number_from_cdr(short)
+
+
+@pytest.mark.parametrize("frame_id", ["", "cam", "camera_color_optical_frame", "x" * 13])
+@pytest.mark.parametrize("encoding", ["bgr8", "rgb8"])
+def test_the_color_image_is_read_from_the_bytes(typestore, frame_id, encoding):
+    """Every frame_id length (every alignment padding) and both encodings: stamp, number,
+    frame id and pixels read from the CDR bytes equal the decoded frame's; bytes cut short
+    anywhere are refused."""
+    backend = conv.RosbagsBackend(typestore)
+    small = dataclasses.replace(D455_COLOR, width=8, height=4)
+    frame = make_frame(np.random.default_rng(5), small, frame_id=frame_id,
+                       color_encoding=encoding)  # fmt: skip
+    raw = bytes(typestore.serialize_cdr(conv.rgbd_to_msg(frame, backend), "rgbd_msgs/msg/RGBD"))
+    stamp, number, got_id, color, got_encoding = conv.rgbd_color_from_cdr(raw)
+    assert (stamp, number, got_id, got_encoding) == (
+        frame.stamp_ns, frame.frame_number, frame.frame_id, encoding)  # fmt: skip
+    np.testing.assert_array_equal(color, frame.color)
+    end_of_color = raw.find(frame.color.tobytes()) + frame.color.size
+    for short in (raw[:3], raw[:20], raw[: end_of_color - 1]):
+        with pytest.raises(conv.ConversionError, match="bytes"):
+            conv.rgbd_color_from_cdr(short)
 
 
 def test_color_bgr_reorders_rgb_frames_only():
