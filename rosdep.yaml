@@ -65,3 +65,24 @@ python3-opensim-pip:
   ubuntu:
     pip:
       packages: [opensim]
+python3-foxglove-sdk-pip:
+  debian:
+    pip:
+      packages: [foxglove-sdk]
+  ubuntu:
+    pip:
+      packages: [foxglove-sdk]
+python3-websockets-pip:  # websockets >= 11 (its sync client); Ubuntu 24.04's is 10.4
+  debian:
+    pip:
+      packages: [websockets]
+  ubuntu:
+    pip:
+      packages: [websockets]
+python3-protobuf-pip:  # protobuf >= 4.21 (message_factory.GetMessageClass); Ubuntu's is 3.21
+  debian:
+    pip:
+      packages: [protobuf]
+  ubuntu:
+    pip:
+      packages: [protobuf]

@@ -56,20 +56,23 @@ def busy_processes(count: int) -> list[subprocess.Popen]:
     return [subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(count)]
 
 
-def probe_run(session: Path, profile: Path | None, domain: int,
-              load: int = 0) -> tuple[dict[str, list[float]], dict[str, float]]:  # fmt: skip
-    """One bring-up (beside `load` busy processes): latencies (ms) per topic measured in a
-    child probe process, and CPU s per node."""
+def probe_run(session: Path, profile: Path | None, domain: int, load: int = 0,
+              bringup_args: tuple[str, ...] = (), probe_args: tuple[str, ...] = (),
+              ) -> tuple[dict[str, list[float]], dict[str, float]]:  # fmt: skip
+    """One bring-up (beside `load` busy processes, with `bringup_args`): latencies (ms) per
+    topic measured in a child probe process (`probe_args`: `--scene` also subscribes to the
+    3D scene, as RViz would), and CPU s per node."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
     env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     if profile is not None:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "latency.npz"
-        probe = subprocess.Popen([sys.executable, __file__, "--probe", str(out)], env=env)
+        probe = subprocess.Popen([sys.executable, __file__, "--probe", str(out), *probe_args],
+                                 env=env)  # fmt: skip
         time.sleep(2.0)  # the probe subscribes before the player starts
         bringup = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
-                   "--restamp", "--quiet"]  # fmt: skip
+                   "--restamp", "--quiet", *bringup_args]  # fmt: skip
         bringup += ["--fastdds-profile", str(profile)] if profile else ["--no-fastdds-profile"]
         hogs = busy_processes(load)
         try:
@@ -91,8 +94,9 @@ def probe_run(session: Path, profile: Path | None, domain: int,
         return latencies, {name: float(seconds.split("+")[1]) for name, seconds in used}
 
 
-def probe(out: Path) -> None:
-    """Child process: subscribe, record (receive time - stamp) per topic until Ctrl-C."""
+def probe(out: Path, scene: bool = False) -> None:
+    """Child process: subscribe, record (receive time - stamp) per topic until Ctrl-C;
+    `scene`: also subscribe to `/biomech/scene` (the biomech node builds it only then)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.qos import qos_profile_sensor_data
@@ -113,6 +117,9 @@ def probe(out: Path) -> None:
 
         return record
 
+    if scene:
+        node.create_subscription(backend.message_class("visualization_msgs/msg/MarkerArray"),
+                                 "/biomech/scene", lambda _: None, 10, raw=True)  # fmt: skip
     for topic, kind in TOPICS.items():  # serialized: the probe does not slow the graph down
         qos = qos_profile_sensor_data if topic == "/camera/rgbd" else 100
         node.create_subscription(backend.message_class(kind), topic, recorder(topic), qos,
@@ -134,9 +141,10 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=6.0)
     parser.add_argument("--load", type=int, default=0, help="busy processes beside the graph")
     parser.add_argument("--probe", type=Path, help=argparse.SUPPRESS)
+    parser.add_argument("--scene", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.probe:
-        probe(args.probe)
+        probe(args.probe, args.scene)
         return
     from biomech_pipeline.simulate import SessionSettings, write_session
 

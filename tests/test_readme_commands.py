@@ -259,6 +259,12 @@ def check_page(server: Server, sandbox: Path) -> None:
     assert session["frames"] and session["width"] == 848
 
 
+def check_viewer(server: Server, sandbox: Path) -> None:
+    """The viewer serves its live view (on loopback) and keeps running."""
+    server.wait_for(r"\[viewer\]: live view on ws://127\.0\.0\.1:\d+ ", 60.0)
+    assert server.process.poll() is None
+
+
 def after_live_without_camera(server: Server, sandbox: Path) -> None:
     attempts = re.search(r"'connection_attempts': (\d+)", server.output)
     assert attempts and int(attempts.group(1)) >= 2, server.output[-3000:]
@@ -302,6 +308,7 @@ RUN_WAYS: tuple[RunWay, ...] = (
     RunWay(r"python -m marker_tracker\.setup_gui --live", True, check_page, needs_camera=True),
     RunWay(r"python -m marker_tracker\.setup_gui ", True, check_page),
     RunWay(r"make (setup|demo)$", in_workspace=True),
+    RunWay(r"ros2 run biomech_pipeline viewer", True, check_viewer),
     RunWay(r"source env\.sh$"),
     RunWay(r"ros2 launch biomech_pipeline live\.launch\.py .*camera_source:=synthetic", True,
            check_live_test_double, after_live_test_double),

@@ -55,6 +55,7 @@ MODULE_KEYS = {
     "daqp": "python3-daqp-pip",
     "osqp": "python3-osqp-pip",
     "ezc3d": "python3-ezc3d-pip",
+    "foxglove": "python3-foxglove-sdk-pip",
 }
 # Imported by an offline tool only, never by a node, and so a test dependency (the
 # tool says how to install it): opensim checks .osim conversions (biomech_pipeline.osim).

@@ -30,6 +30,7 @@ setup(
             "simulate = biomech_pipeline.simulate:main",
             "biomech = biomech_pipeline.biomech_node:main",
             "emg = biomech_pipeline.emg_node:main",
+            "viewer = biomech_pipeline.viewer_node:main",
             "bringup = biomech_pipeline.bringup:main",
             "scale = biomech_pipeline.scale:main",
             "validate = biomech_pipeline.validate:main",

@@ -13,7 +13,11 @@ and for robots the lab-frame pose of each segment in `pose_segments` on
 tf2_msgs is installed (a full Jazzy install; not on PyPI). The model as a
 robot (`biomech_pipeline.urdf`, joints named as the joint states) is on
 `robot_description` (std_msgs/String, transient local): robot_state_publisher
-and RViz show the arm with no other set-up.
+and RViz show the arm with no other set-up. At `scene_rate_hz` (15 Hz), after a
+frame's results are out, and only while someone subscribes, the 3D scene on `/biomech/scene`
+(visualization_msgs/MarkerArray, lab frame; `biomech_pipeline.scene`): the
+tracked markers coloured by status, the model's markers, the skeleton and every
+muscle's path coloured and widened by its force.
 
 The model, marker/EMG names, force sensor and camera-to-lab transform come
 from `mapping_file` (biomech_pipeline.mapping); `camera_to_lab` (16 values,
@@ -54,6 +58,7 @@ from biomech_pipeline.pipeline import (
     PipelineSettings,
     result_messages,
 )
+from biomech_pipeline.scene import SceneBuilder, scene_to_msg
 from biomech_pipeline.static_optimization import OptimizationError, SoSettings
 from biomech_pipeline.urdf import urdf_text
 from rgbd_camera import conversions as conv
@@ -100,6 +105,9 @@ class BiomechNodeSettings:
     ik_log_period_s: float = setting(10.0, "period of the IK summary log (s); 0: at shutdown only")
     max_backlog_frames: int = setting(
         30, "marker frames waiting for the pipeline at most; beyond, the oldest is dropped"
+    )
+    scene_rate_hz: float = setting(
+        15.0, "rate of the 3D scene on /biomech/scene (visualization_msgs/MarkerArray); 0: none"
     )
 
 
@@ -171,6 +179,11 @@ class BiomechNode(Node):
             self._tf_class = TFMessage
         except ImportError:
             self.get_logger().info("tf2_msgs is not installed: segment poses on /biomech/pose only")
+        self.scene = SceneBuilder(mapping.model, camera_to_lab) if s.scene_rate_hz > 0 else None
+        self.scene_pub = self.create_publisher(
+            message_class("visualization_msgs/msg/MarkerArray"), "/biomech/scene", reliable
+        )
+        self._scene_due = 0.0  # perf_counter time of the next scene
         self.inbox = Inbox(self, self._work, s.max_backlog_frames, "pipeline")
         self.workers, self.inboxes = [self.inbox.thread], [self.inbox]
         deep = qos_profile(QosSpec.named("DEFAULT", depth=max(10, s.max_backlog_frames)))
@@ -245,6 +258,10 @@ class BiomechNode(Node):
         queued_ms = (start - arrived) * 1e3
         self._publish(result, markers.frame_id, queued_ms, (time.perf_counter() - start) * 1e3)
         self.counts["processed"] += 1
+        if (self.scene is not None and time.perf_counter() >= self._scene_due
+                and self.scene_pub.get_subscription_count() > 0):  # fmt: skip
+            self._scene_due = time.perf_counter() + 1.0 / self.settings.scene_rate_hz
+            self._publish_scene(result, markers)
         self.residuals_m.append(result.kinematics.diagnostics.residual_m)
         self.run_residuals.add(result.kinematics.diagnostics.residual_m)
 
@@ -273,11 +290,18 @@ class BiomechNode(Node):
         self.pubs["/biomech/timing"].publish(conv.timing_to_msg(
             StageTiming(stamp, frame, stages, durations, camera_frame), b))  # fmt: skip
 
+    def _publish_scene(self, result: object, markers: object) -> None:
+        """The scene at this frame, after its results are out (it never delays them): the
+        tracked markers in the lab frame, the model, its muscles."""
+        scene = self.scene.build(result.kinematics.q, result.stamp_ns, markers.positions_m,
+                                 markers.names, markers.status, result.muscles.force_n)  # fmt: skip
+        self.scene_pub.publish(scene_to_msg(scene, self.settings.lab_frame, self.backend))
+
     def _publish_poses(self, q: np.ndarray, stamp_ns: int) -> None:
-        model = self.mapping.model.biorbd
+        model = self.mapping.model
         transforms = []
         for name, index in self.pose_segments:
-            matrix = model.globalJCS(q, index).to_array()
+            matrix = model.segment_frame(q, index)
             pose = conv.pose_to_msg(matrix, stamp_ns, self.settings.lab_frame, self.backend)
             self.pose_pubs[name].publish(pose)
             if self.tf_pub is not None:

@@ -4,12 +4,14 @@
         [--mapping YAML] [--fastdds-profile XML | --no-fastdds-profile] [--quiet]
     python -m biomech_pipeline.bringup --live [--tracker-config YAML --labels YAML
         --mapping YAML] [--camera-source synthetic|folder|realsense|realsense_file ...]
+    either with [--view [--view-port 8765]]: the live view for the Foxglove app
 
 Starts the same executables, parameters and topics as the launch files of a
 full Jazzy install, each as its own process (`install/<pkg>/lib/<pkg>/<exe>
 --ros-args --params-file share/<pkg>/config/<exe>_params.yaml -p ...`):
 `marker_tracker tracker`, `biomech_pipeline biomech`, `biomech_pipeline emg`,
-optionally `rgbd_camera recorder` (the output topics into OUT), then the
+optionally `rgbd_camera recorder` (the output topics into OUT) and
+`biomech_pipeline viewer` (--view: ws://127.0.0.1:PORT for the Foxglove app), then the
 source: `rgbd_camera player` replaying DIR/session (a session written by
 `biomech_pipeline.simulate`, or any folder holding session/, tracker.yaml,
 labels.yaml, mapping.yaml; --mapping replaces the last, e.g. by a scaled one
@@ -216,6 +218,13 @@ def recorder_spec(record: Path) -> NodeSpec:
                     len(OUTPUT_TOPICS))  # fmt: skip
 
 
+def viewer_spec(port: int, mapping: Path | None) -> NodeSpec:
+    """The live view for the Foxglove app on ws://127.0.0.1:`port`, of the model of
+    `mapping` (None: the default model), ready once serving."""
+    parameters = {"port": port, "mapping_file": None if mapping is None else str(mapping)}
+    return NodeSpec("biomech_pipeline", "viewer", parameters, r"\[viewer\]: live view on ")
+
+
 def _require_files(files: dict[str, Path | None]) -> None:
     """BringupError naming every given file (by its option) that does not exist."""
     missing = [f"{option} {path}" for option, path in files.items()
@@ -383,6 +392,17 @@ def main(argv: list[str] | None = None) -> int:
     profile = parser.add_mutually_exclusive_group()
     profile.add_argument("--fastdds-profile", type=Path, help="Fast DDS XML profile")
     profile.add_argument("--no-fastdds-profile", action="store_true", help="DDS defaults")
+    parser.add_argument(
+        "--view",
+        action="store_true",
+        help="also start the live view for the Foxglove app (viewer node)",
+    )
+    parser.add_argument(
+        "--view-port",
+        type=int,
+        default=8765,
+        help="its port on 127.0.0.1 (default 8765, the app's default)",
+    )
     parser.add_argument("--quiet", action="store_true", help="do not echo node output")
     args = parser.parse_args(argv)
     env = dict(os.environ)
@@ -399,6 +419,9 @@ def main(argv: list[str] | None = None) -> int:
     except BringupError as err:
         print(f"bringup: {err}", file=sys.stderr)
         return 2
+    if args.view:
+        mapping = args.mapping or (args.session / "mapping.yaml" if args.session else None)
+        specs.insert(len(specs) - 1, viewer_spec(args.view_port, mapping))  # before the source
     return run(specs, env, quiet=args.quiet, source_ends=bool(args.session))
 
 

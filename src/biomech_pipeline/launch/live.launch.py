@@ -2,6 +2,7 @@
 
     ros2 launch biomech_pipeline live.launch.py tracker_config:=tracker.yaml labels:=labels.yaml
         [mapping:=mapping.yaml] [camera_source:=realsense] [camera_path:=...] [record:=OUT]
+        [view:=true [view_port:=8765]]
 
 The same nodes and parameters as `python -m biomech_pipeline.bringup --live`.
 A force-sensor driver publishing /pedal/wrench and an EMG driver publishing
@@ -43,6 +44,20 @@ def nodes(context: object) -> list:
              parameters=[params("rgbd_camera", "camera"),
                          {"source": value["camera_source"], "path": value["camera_path"]}]),
     ]  # fmt: skip
+    if LaunchConfiguration("view").perform(context).lower() == "true":
+        graph.insert(
+            0,
+            Node(
+                package="biomech_pipeline",
+                executable="viewer",
+                name="viewer",
+                output="screen",
+                parameters=[
+                    mapping,
+                    {"port": int(LaunchConfiguration("view_port").perform(context))},
+                ],
+            ),
+        )
     if value["record"]:
         recording = {"output": value["record"], "topics": list(OUTPUT_TOPICS)}
         graph.insert(
@@ -67,5 +82,8 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("camera_source", default_value="realsense"),
         DeclareLaunchArgument("camera_path", default_value=""),
         DeclareLaunchArgument("record", default_value="", description="bag of the outputs"),
+        DeclareLaunchArgument("view", default_value="false",
+                              description="true: the live view for the Foxglove app (viewer)"),
+        DeclareLaunchArgument("view_port", default_value="8765", description="its port"),
         OpaqueFunction(function=nodes),
     ])  # fmt: skip

@@ -1,6 +1,7 @@
 """Replay a recorded session through the node graph (full Jazzy install).
 
     ros2 launch biomech_pipeline session_replay.launch.py session:=/path/to/session [record:=OUT]
+        [view:=true [view_port:=8765]]
 
 The same nodes, parameter files and parameters as the pip-only
 `python -m biomech_pipeline.bringup --session DIR [--record OUT]`.
@@ -41,6 +42,20 @@ def nodes(context: object) -> list:
                           "topics": ["/camera/rgbd", "/pedal/wrench", "/emg/raw"],
                           "wait_for_topics": ["/camera/rgbd", "/emg/raw"]}]),
     ]  # fmt: skip
+    if LaunchConfiguration("view").perform(context).lower() == "true":
+        graph.insert(
+            0,
+            Node(
+                package="biomech_pipeline",
+                executable="viewer",
+                name="viewer",
+                output="screen",
+                parameters=[
+                    mapping,
+                    {"port": int(LaunchConfiguration("view_port").perform(context))},
+                ],
+            ),
+        )
     if record:
         graph.append(Node(package="rgbd_camera", executable="recorder", name="recorder",
                           output="screen", parameters=[params("rgbd_camera", "recorder"),
@@ -55,6 +70,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("session", description="session folder (session/, tracker.yaml,"
                               " labels.yaml, mapping.yaml)"),
         DeclareLaunchArgument("record", default_value="", description="bag of the outputs"),
+        DeclareLaunchArgument("view", default_value="false",
+                              description="true: the live view for the Foxglove app (viewer)"),
+        DeclareLaunchArgument("view_port", default_value="8765", description="its port"),
         DeclareLaunchArgument("rate", default_value="1.0", description="replay speed factor"),
         OpaqueFunction(function=nodes),
     ])  # fmt: skip

@@ -34,13 +34,14 @@ SUBSET = ("run", "launch", "bag play|record|info", "topic list|echo|hz|info", "n
 # launch files this project ships -> how the pip-only environment runs them: the graphs
 # through `biomech_pipeline.bringup` (launch argument -> option), single nodes as their
 # executable with the package's parameter file (launch argument -> parameter)
+VIEW = {"view": "--view", "view_port": "--view-port"}  # view:=true is the flag --view
 GRAPHS = {
     ("biomech_pipeline", "session_replay.launch.py"): (
-        ["--session"], {"session": "--session", "record": "--record", "rate": "--rate"}),
+        ["--session"], {"session": "--session", "record": "--record", "rate": "--rate", **VIEW}),
     ("biomech_pipeline", "live.launch.py"): (
         ["--live"], {"tracker_config": "--tracker-config", "labels": "--labels",
                      "mapping": "--mapping", "camera_source": "--camera-source",
-                     "camera_path": "--camera-path", "record": "--record"}),
+                     "camera_path": "--camera-path", "record": "--record", **VIEW}),
 }  # fmt: skip
 NODES = {
     ("marker_tracker", "tracker.launch.py"): ("tracker", {"config": "config_file",
@@ -117,7 +118,11 @@ def launch(package: str, file: str, arguments: list[str]) -> None:
         if first == ["--live"]:
             command.append("--live")
         for name, value in values.items():
-            if value:
+            if name == "view":
+                if value.lower() not in ("true", "false"):
+                    raise CliError(f"view:={value}: expected true or false")
+                command += ["--view"] if value.lower() == "true" else []
+            elif value:
                 command += [options[name], value]
         os.execv(sys.executable, command)
     name, parameters = NODES[key]

@@ -15,6 +15,7 @@
 - `log_final(node, text)`: a last log line that survives the context shutdown.
 - `ProblemLog`: counts bad inputs per kind and logs them throttled.
 - `InputOrder`: which inputs of a stream are newer than the last one taken.
+- `take_waiting(subscription)`: the messages waiting for a subscription no executor spins.
 - `GuardedThread`: a worker thread whose failure stops the node, said loudly.
 - `Inbox`: a bounded queue of inputs worked on a `GuardedThread`, drops counted.
 - `finish(node)`: what a node stopped by Ctrl-C / SIGTERM does before it goes, so that
@@ -285,6 +286,16 @@ def _take(subscription: Subscription) -> tuple | None:
             return subscription.handle.take_message(subscription.msg_type, subscription.raw)
     except InvalidHandle:  # destroyed meanwhile
         return None
+
+
+def take_waiting(subscription: Subscription) -> list:
+    """Every message DDS holds for `subscription` (oldest first), taken now: for a
+    subscription of a node that no executor spins, read when its owner wants (its queue
+    depth bounds what waits; with depth 1, the newest message only)."""
+    out = []
+    while (taken := _take(subscription)) is not None:
+        out.append(taken[0])
+    return out
 
 
 def drain_inputs(node: Node, quiet_s: float = DRAIN_QUIET_S, limit_s: float = DRAIN_LIMIT_S) -> int:

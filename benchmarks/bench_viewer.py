@@ -1,0 +1,149 @@
+"""Benchmark: what the live view and the 3D scene cost the pipeline, and the viewer itself.
+
+The same session through the real node graph (`biomech_pipeline.bringup --session
+--restamp`, shared-memory profile), in turn with neither, either or both of: `--view`
+(the viewer node) with a Foxglove WebSocket client on loopback subscribed to every channel
+(as the Foxglove app with an image, a 3D and two plot panels open); a ROS subscriber on
+`/biomech/scene` (as RViz; the biomech node builds its scene only while one listens).
+Per configuration, over the runs: camera -> muscle forces latency (median, p95 ms, from
+`bench_latency`'s probe), the CPU of every node, and the viewer's CPU as a share of one
+core over the session (its running CPU time / the session's length) with the messages
+the client received.
+
+Targets (the live-view issue): latency median within 0.5 ms of the run without the view;
+the viewer <= 10 % of a core at 15 Hz.
+
+Usage (environment sourced): python benchmarks/bench_viewer.py [--runs 3] [--duration 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import socket
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from bench_latency import PROFILES, probe_run
+from machine import describe
+
+PROFILE = next(p for p in PROFILES.values() if p is not None)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class ViewClient(threading.Thread):
+    """A Foxglove WebSocket client that connects as soon as the server is up, subscribes to
+    every channel and counts the messages and bytes it receives until the server closes."""
+
+    def __init__(self, port: int) -> None:
+        super().__init__(daemon=True)
+        self.port = port
+        self.counts: dict[str, int] = {}
+        self.received_bytes = 0
+
+    def run(self) -> None:
+        from websockets.exceptions import ConnectionClosed
+        from websockets.sync.client import connect
+
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline:
+            try:
+                ws = connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1"])
+                break
+            except OSError:
+                time.sleep(0.2)
+        else:
+            return
+        topics: dict[int, str] = {}
+        with ws:
+            try:
+                while True:
+                    frame = ws.recv()
+                    if isinstance(frame, str):
+                        message = json.loads(frame)
+                        if message["op"] == "advertise":
+                            new = [{"id": len(topics) + k, "channelId": c["id"]}
+                                   for k, c in enumerate(message["channels"])]  # fmt: skip
+                            for sub, channel in zip(new, message["channels"], strict=True):
+                                topics[sub["id"]] = channel["topic"]
+                            ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                    else:
+                        topic = topics[int.from_bytes(frame[1:5], "little")]
+                        self.counts[topic] = self.counts.get(topic, 0) + 1
+                        self.received_bytes += len(frame)
+            except ConnectionClosed:
+                return
+
+
+def main() -> None:
+    """Run the configurations in turn, several rounds, and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--duration", type=float, default=6.0)
+    args = parser.parse_args()
+    from biomech_pipeline.simulate import SessionSettings, write_session
+
+    print(describe())
+    # label -> (the viewer and its client, a ROS subscriber on /biomech/scene)
+    configurations = {"neither": (False, False), "RViz-like scene subscriber": (False, True),
+                      "viewer + client": (True, False), "both": (True, True)}  # fmt: skip
+    results: dict[str, dict[str, list]] = {label: {} for label in configurations}
+    with tempfile.TemporaryDirectory() as folder:
+        session = Path(folder)
+        write_session(session, SessionSettings(duration_s=args.duration, preset="easy", seed=5,
+                                               camera_topics=False), progress=False)  # fmt: skip
+        print(f"session: {args.duration} s easy, 848x480 @ 60 Hz; {args.runs} runs per"
+              " configuration, in turn\n")  # fmt: skip
+        for run in range(args.runs):
+            for label, store in results.items():
+                view, scene = configurations[label]
+                extra, client = (), None
+                if view:
+                    port = free_port()
+                    extra = ("--view", "--view-port", str(port))
+                    client = ViewClient(port)
+                    client.start()
+                latencies, cpu = probe_run(session, PROFILE, random.randint(1, 100),
+                                           bringup_args=extra,
+                                           probe_args=("--scene",) if scene else ())  # fmt: skip
+                forces = latencies["/biomech/muscle_forces"]
+                store.setdefault("forces_ms", []).extend(forces)
+                store.setdefault("median_ms", []).append(float(np.median(forces)))
+                for node, seconds in cpu.items():
+                    store.setdefault(node, []).append(seconds)
+                if client is not None:
+                    client.join(timeout=30)
+                    store.setdefault("client", []).append(dict(client.counts))
+                print(f"  run {run + 1}, {label}: camera -> muscle forces median"
+                      f" {store['median_ms'][-1]:.2f} ms", flush=True)  # fmt: skip
+    print(f"\n{'configuration':28s} {'median ms':>10s} {'p95 ms':>8s} {'run medians':>22s}"
+          "  CPU s per node (median)")  # fmt: skip
+    for label, store in results.items():
+        v = np.array(store["forces_ms"])
+        medians = ", ".join(f"{m:.2f}" for m in store["median_ms"])
+        nodes = [k for k in store if k not in ("forces_ms", "median_ms", "client")]
+        used = ", ".join(f"{n} {np.median(store[n]):.2f}" for n in nodes)
+        print(f"{label:28s} {np.median(v):10.2f} {np.percentile(v, 95):8.2f} {medians:>22s}"
+              f"  {used}")  # fmt: skip
+    for label in ("viewer + client", "both"):
+        share = 100.0 * np.array(results[label]["viewer"]) / args.duration
+        print(
+            f"\nviewer CPU ({label}): {np.median(share):.1f} % of a core (runs: "
+            f"{', '.join(f'{x:.1f}' for x in share)}), over the {args.duration} s session"
+        )
+        for counts in results[label]["client"]:
+            rates = ", ".join(f"{t} {n / args.duration:.1f}/s" for t, n in sorted(counts.items()))
+            print(f"  the client received: {rates}")
+
+
+if __name__ == "__main__":
+    main()

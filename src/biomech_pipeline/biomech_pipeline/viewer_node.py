@@ -1,0 +1,279 @@
+"""`biomech_pipeline viewer`: the running session live in the Foxglove app, no ROS desktop needed.
+
+A Foxglove SDK WebSocket server (`host`:`port`, loopback by default: only this computer
+connects) streams, at `rate_hz` (15 Hz):
+
+- `/view/image` (foxglove.CompressedImage, JPEG): the camera's colour image (at
+  `image_scale`, half size by default) with the tracked markers of the same frame drawn
+  by status (`marker_tracker.annotate`);
+- `/view/scene` (foxglove.SceneUpdate, lab frame): the tracked markers, the model's
+  markers, skeleton and muscles coloured by force (`biomech_pipeline.scene`, built here
+  from the joint angles, on the model of `mapping_file`, as the biomech node's
+  `/biomech/scene` for RViz);
+- `/view/joint_angles` and `/view/muscle_forces` (JSON, one number per DoF, degrees, or
+  per muscle, N): for the Plot panel.
+
+In the Foxglove app (desktop or web): Open connection > Foxglove WebSocket >
+`ws://localhost:8765`. The inputs are read at each send, not as they come: the camera
+with a queue of one (only the newest frame is ever copied out of DDS, and only its colour
+image read, from the bytes), the others with short queues; so the viewer's work follows
+its own rate, not the camera's, and the pipeline's nodes do none for it. A frame whose
+markers have not come yet is shown at the next send, with them (one send later; without
+them when the tracker never gives them). Counts of what was sent are logged at the end;
+a frame that cannot be decoded is counted and skipped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+
+from biomech_pipeline import live_view
+from biomech_pipeline.mapping import MappingError, SessionMapping
+from biomech_pipeline.model import ModelError
+from biomech_pipeline.scene import SceneBuilder
+from marker_tracker.annotate import annotate
+from rgbd_camera import conversions as conv
+from rgbd_camera.frames import LabelledMarkers
+from rgbd_camera.qos import QosSpec
+from rgbd_camera.ros_node import (
+    NodeConfigError,
+    ProblemLog,
+    dataclass_parameters,
+    declare_parameters,
+    log_final,
+    message_class,
+    qos_profile,
+    run_node,
+    take_waiting,
+)
+from rgbd_camera.settings import setting
+
+
+class ColourFrame(NamedTuple):
+    """A camera frame's colour image (H, W, 3) uint8, as `rgbd_color_from_cdr` reads it."""
+
+    stamp_ns: int
+    frame_number: int
+    frame_id: str
+    color: np.ndarray
+    encoding: str
+
+
+CHANNELS = ("/view/image", "/view/scene", "/view/joint_angles", "/view/muscle_forces")
+MARKERS_QUEUE = 30  # marker frames kept between two sends (0.5 s at 60 Hz), matched by frame
+NEWEST_QUEUE = 2  # joint states and forces kept: the newest (one has its markers, its forces)
+
+
+@dataclass(frozen=True)
+class ViewerSettings:
+    """Parameters of the viewer node."""
+
+    host: str = setting("127.0.0.1", "address the WebSocket server binds to (loopback: only"
+                        " this computer; 0.0.0.0 opens it to the network)")  # fmt: skip
+    port: int = setting(8765, "its port (the Foxglove app's default connection)")
+    rate_hz: float = setting(15.0, "rate of the image, scene and plots sent (Hz)")
+    jpeg_quality: int = setting(80, "JPEG quality of the image (0-100)")
+    image_scale: float = setting(0.5, "size of the image sent, of the camera's (0-1]: half"
+                                 " (424x240 of a D455's 848x480) costs a quarter")  # fmt: skip
+    mapping_file: str = setting("", "session mapping YAML of the model shown (empty: default)")
+    camera_topic: str = setting("/camera/rgbd", "input rgbd_msgs/RGBD topic")
+    markers_topic: str = setting("/markers", "input rgbd_msgs/MarkerArray topic")
+    joint_states_topic: str = setting("/biomech/joint_states", "input sensor_msgs/JointState")
+    muscle_forces_topic: str = setting("/biomech/muscle_forces", "input rgbd_msgs/MuscleForces")
+    lab_frame: str = setting("lab", "frame id of the scene")
+
+
+class ViewerNode(Node):
+    """The pipeline's topics in, a Foxglove WebSocket stream out."""
+
+    def __init__(self) -> None:
+        super().__init__("viewer")
+        s: ViewerSettings = declare_parameters(self, ViewerSettings())
+        self.settings = s
+        if not s.rate_hz > 0 or not 0 <= s.jpeg_quality <= 100 or not 0 < s.image_scale <= 1:
+            raise NodeConfigError(f"rate_hz {s.rate_hz} must be > 0, jpeg_quality"
+                                  f" {s.jpeg_quality} within 0-100 and image_scale"
+                                  f" {s.image_scale} within (0, 1]")  # fmt: skip
+        try:
+            mapping = SessionMapping.load(s.mapping_file) if s.mapping_file else None
+            mapping = mapping or SessionMapping.default()
+        except (MappingError, ModelError, OSError) as err:
+            raise NodeConfigError(str(err)) from err
+        self.scene = SceneBuilder(mapping.model, mapping.camera_to_lab)
+        import foxglove
+        from foxglove.channels import CompressedImageChannel, SceneUpdateChannel
+
+        try:
+            self.server = foxglove.start_server(name="rgbd upper limb", host=s.host, port=s.port)
+        except Exception as err:  # the SDK raises RuntimeError from Rust (port taken, ...)
+            raise NodeConfigError(f"cannot serve the live view on {s.host}:{s.port}: {err}"
+                                  " (another viewer or program on that port? -p port:=...)"
+                                  ) from err  # fmt: skip
+        self.image_channel = CompressedImageChannel("/view/image")
+        self.scene_channel = SceneUpdateChannel("/view/scene")
+        self.plot_channels = {
+            "/view/joint_angles": foxglove.Channel(
+                "/view/joint_angles", schema=live_view.plot_schema(mapping.model.names.dofs)),
+            "/view/muscle_forces": foxglove.Channel(
+                "/view/muscle_forces", schema=live_view.plot_schema(mapping.model.names.muscles)),
+        }  # fmt: skip
+        self.problems = ProblemLog(self)
+        self.counts = dict.fromkeys(CHANNELS, 0)
+        # inputs on a node no executor spins: read at each send (take_waiting)
+        self.inputs = Node("viewer_inputs", context=self.context)
+        newest = qos_profile(QosSpec.named("SENSOR_DATA", depth=1))
+        markers = qos_profile(QosSpec.named("DEFAULT", depth=MARKERS_QUEUE))
+        results = qos_profile(QosSpec.named("DEFAULT", depth=NEWEST_QUEUE))
+
+        def subscribe(kind: str, topic: str, qos: object, raw: bool = False) -> object:
+            return self.inputs.create_subscription(message_class(kind), topic, lambda _: None,
+                                                   qos, raw=raw)  # fmt: skip
+
+        self.frames = subscribe("rgbd_msgs/msg/RGBD", s.camera_topic, newest, raw=True)
+        self.markers = subscribe("rgbd_msgs/msg/MarkerArray", s.markers_topic, markers, raw=True)
+        self._markers_class = message_class("rgbd_msgs/msg/MarkerArray")
+        self.joints = subscribe("sensor_msgs/msg/JointState", s.joint_states_topic, results)
+        self.forces = subscribe("rgbd_msgs/msg/MuscleForces", s.muscle_forces_topic, results)
+        self._markers_by_frame: dict[int, tuple[int, bytes]] = {}  # number -> (stamp, bytes)
+        self._pending: object | None = None  # a decoded frame waiting for its markers
+        self.create_timer(1.0 / s.rate_hz, self._send)
+        self.get_logger().info(
+            f"live view on ws://{s.host}:{s.port} ({', '.join(CHANNELS)} at {s.rate_hz:g} Hz):"
+            " in the Foxglove app, Open connection > Foxglove WebSocket > this address"
+        )
+
+    def _send(self) -> None:
+        """What came since the last send, the newest of each, to the clients that subscribe
+        to it (a channel no one looks at costs nothing)."""
+        for raw in take_waiting(self.markers):  # kept serialized: decoded when shown
+            try:
+                stamp_ns, number = conv.stamp_and_number_from_cdr(raw)
+            except conv.ConversionError as err:
+                self.problems.report("bad_markers", f"marker frame not shown: {err}")
+                continue
+            self._markers_by_frame[number] = (stamp_ns, raw)
+        while len(self._markers_by_frame) > MARKERS_QUEUE:
+            del self._markers_by_frame[next(iter(self._markers_by_frame))]
+        self._send_image()
+        joints, forces = take_waiting(self.joints), take_waiting(self.forces)
+        if self.scene_channel.has_sinks():
+            by_stamp = dict(self._markers_by_frame.values())
+            # the newest joint angles whose frame's markers are here (the markers' copy to
+            # this node can come after the results computed from them: then the next send)
+            complete = [j for j in joints if conv.stamp_from_msg(j) in by_stamp]
+            if complete:
+                raw = by_stamp[conv.stamp_from_msg(complete[-1])]
+                self._send_scene(complete[-1], self._markers(raw), forces)
+        if joints:
+            self._plot("/view/joint_angles", live_view.joint_angles, joints[-1])
+        if forces:
+            self._plot("/view/muscle_forces", live_view.muscle_forces, forces[-1])
+
+    def _markers(self, raw: bytes) -> LabelledMarkers | None:
+        """A marker frame decoded (None, counted, when it does not decode)."""
+        try:
+            return conv.markers_from_msg(deserialize_message(raw, self._markers_class))
+        except (conv.ConversionError, ValueError, TypeError) as err:
+            self.problems.report("bad_markers", f"marker frame not shown: {err}")
+            return None
+
+    def _markers_of(self, frame_number: int) -> tuple[bool, LabelledMarkers | None]:
+        """(whether the frame's markers came, the markers decoded)."""
+        kept = self._markers_by_frame.get(frame_number)
+        return (False, None) if kept is None else (True, self._markers(kept[1]))
+
+    def _send_image(self) -> None:
+        """The pending frame with its markers (or without, a send late), then the newest."""
+        raws = take_waiting(self.frames)
+        if not self.image_channel.has_sinks():
+            self._pending = None
+            return
+        frame = None
+        if raws:
+            try:  # the colour image only, read from the bytes (no depth, no message objects)
+                frame = ColourFrame(*conv.rgbd_color_from_cdr(raws[-1]))
+            except conv.ConversionError as err:
+                self.problems.report("bad_frame", f"camera frame not shown: {err}")
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            self._log_image(pending, self._markers_of(pending.frame_number)[1])
+        if frame is None:
+            return
+        came, markers = self._markers_of(frame.frame_number)
+        if came:
+            self._log_image(frame, markers)
+        else:
+            self._pending = frame
+
+    def _log_image(self, frame: ColourFrame, markers: LabelledMarkers | None) -> None:
+        image = frame.color if frame.encoding == "bgr8" else frame.color[..., ::-1]
+        scale = self.settings.image_scale
+        if scale < 1:  # the markers drawn after, at their scaled pixels: crisp at any size
+            size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+            if markers is not None:
+                markers = dataclasses.replace(markers, pixels=markers.pixels * scale)
+        if markers is not None:
+            image = annotate(image, markers)
+        quality = [cv2.IMWRITE_JPEG_QUALITY, self.settings.jpeg_quality]
+        ok, jpeg = cv2.imencode(".jpg", image, quality)
+        if not ok:
+            self.problems.report("not_encoded", "a frame could not be JPEG-encoded")
+            return
+        self.image_channel.log(live_view.image_message(jpeg.tobytes(), frame.stamp_ns,
+                                                       frame.frame_id))  # fmt: skip
+        self.counts["/view/image"] += 1
+
+    def _send_scene(self, joint_state: object, tracked: LabelledMarkers | None,
+                    forces: list) -> None:  # fmt: skip
+        """The scene at these joint angles, with their frame's markers and forces."""
+        try:
+            sample = conv.joint_state_from_msg(joint_state)
+        except conv.ConversionError as err:
+            self.problems.report("bad_joint_state", f"joint state not shown: {err}")
+            return
+        if sample.position.shape != (self.scene.model.nq,):
+            self.problems.report("bad_joint_state", f"{sample.position.size} joint angles for"
+                                 f" {self.scene.model.nq} DoFs: not shown")  # fmt: skip
+            return
+        if tracked is None:
+            return
+        solved = [m for m in forces if conv.stamp_from_msg(m) == sample.stamp_ns]
+        n = self.scene.model.n_muscles
+        force = np.array(solved[-1].force, dtype=np.float64) if solved else np.full(n, np.nan)
+        if force.shape != (n,):
+            force = np.full(n, np.nan)
+        scene = self.scene.build(sample.position, sample.stamp_ns, tracked.positions_m,
+                                 tracked.names, tracked.status, force)  # fmt: skip
+        self.scene_channel.log(live_view.scene_update(scene, self.settings.lab_frame))
+        self.counts["/view/scene"] += 1
+
+    def _plot(self, topic: str, convert: object, msg: object) -> None:
+        channel = self.plot_channels[topic]
+        if channel.has_sinks():
+            channel.log(convert(msg))
+            self.counts[topic] += 1
+
+    def destroy_node(self) -> None:
+        """Stop the server, log what was sent."""
+        self.server.stop()
+        self.inputs.destroy_node()
+        log_final(self, f"viewer sent: {self.counts}, problems: {self.problems.counts}")
+        super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`ros2 run biomech_pipeline viewer [--ros-args -p port:=8765]`."""
+    return run_node(ViewerNode, __doc__.splitlines()[0], argv,
+                    dataclass_parameters(ViewerSettings()))  # fmt: skip
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
