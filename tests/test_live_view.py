@@ -171,3 +171,52 @@ def test_the_live_view_streams_what_the_session_computes(session, ros_env):
     forces = got["/view/muscle_forces"][-1]
     assert set(forces) == {"stamp_ns", *model.names.muscles}
     assert "[viewer]: viewer sent:" in bringup.output
+
+
+def test_the_biomech_node_publishes_the_scene_for_ros_tools(session, ros_env, ros_context):
+    """A ROS subscriber on `/biomech/scene` (as RViz) gets the scene at no more than the
+    scene rate, fewer than the frames: the tracked markers, the model's markers, the
+    skeleton and a strip per muscle, in the lab frame, stamped as a processed frame."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from rgbd_camera.conversions import RclpyBackend, stamp_from_msg
+
+    backend = RclpyBackend()
+    node = Node("scene_viewer", context=ros_context)
+    scenes, joints = [], []
+    node.create_subscription(backend.message_class("visualization_msgs/msg/MarkerArray"),
+                             "/biomech/scene", scenes.append, 100)  # fmt: skip
+    node.create_subscription(backend.message_class("sensor_msgs/msg/JointState"),
+                             "/biomech/joint_states", joints.append, 1000)  # fmt: skip
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
+               "--fastdds-profile", str(LOCAL_PROFILE), "--rate", "0.5"]  # fmt: skip
+    bringup = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
+    try:
+        while bringup.process.poll() is None:
+            executor.spin_once(timeout_sec=0.05)
+        for _ in range(40):  # what is still in flight
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        code = bringup.interrupt() if bringup.process.poll() is None else bringup.process.wait()
+        executor.shutdown()
+        node.destroy_node()
+    assert code == 0, bringup.output[-3000:]
+    assert scenes and joints
+    replay_s = 3.0 / 0.5
+    assert len(scenes) <= 15.0 * replay_s * 1.2 and len(scenes) < 0.75 * len(joints), (
+        len(scenes), len(joints))  # fmt: skip
+    model = SessionMapping.load(session / "mapping.yaml").model
+    processed = {stamp_from_msg(j) for j in joints}
+    for scene in scenes:
+        by_ns: dict[str, list] = {}
+        for marker in scene.markers:
+            by_ns.setdefault(marker.ns, []).append(marker)
+            assert marker.header.frame_id == "lab"
+        assert {stamp_from_msg(m) for m in scene.markers} <= processed
+        assert len(by_ns["muscles"]) == model.n_muscles
+        assert len(by_ns["model_markers"][0].points) == len(model.names.markers)
+        assert 7 <= len(by_ns["tracked"][0].points) <= 13
+        assert by_ns["skeleton"][0].points
