@@ -58,7 +58,7 @@ from biomech_pipeline.pipeline import (
     PipelineSettings,
     result_messages,
 )
-from biomech_pipeline.scene import SceneBuilder, scene_to_msg
+from biomech_pipeline.scene import SceneBuilder, scene_to_cdr
 from biomech_pipeline.static_optimization import OptimizationError, SoSettings
 from biomech_pipeline.urdf import urdf_text
 from rgbd_camera import conversions as conv
@@ -295,7 +295,7 @@ class BiomechNode(Node):
         tracked markers in the lab frame, the model, its muscles."""
         scene = self.scene.build(result.kinematics.q, result.stamp_ns, markers.positions_m,
                                  markers.names, markers.status, result.muscles.force_n)  # fmt: skip
-        self.scene_pub.publish(scene_to_msg(scene, self.settings.lab_frame, self.backend))
+        self.scene_pub.publish(scene_to_cdr(scene, self.settings.lab_frame))
 
     def _publish_poses(self, q: np.ndarray, stamp_ns: int) -> None:
         model = self.mapping.model

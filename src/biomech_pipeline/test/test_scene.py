@@ -10,7 +10,7 @@ from biomech_pipeline.scene import (
     STATUS_COLOURS,
     SceneBuilder,
     force_colour,
-    scene_to_msg,
+    scene_to_cdr,
     status_colour,
 )
 from rgbd_camera.frames import MARKER_DETECTED, MARKER_MODEL_CORRECTED, MARKER_PREDICTED
@@ -72,23 +72,33 @@ def test_colours_tell_status_and_force():
 
 
 def test_the_scene_as_a_marker_array(scene_at_random_pose):
-    """One sphere list of tracked markers coloured per status, the model's markers, the
-    skeleton's lines, a line strip per muscle widened by its share of its maximal force;
-    every pose a valid identity (RViz refuses a zero quaternion)."""
-    from rgbd_camera.conversions import RclpyBackend
+    """The bytes written from the arrays decode (rclpy's own deserializer) to one sphere
+    list of tracked markers coloured per status, the model's markers, the skeleton's lines,
+    a line strip per muscle widened by its share of its maximal force; every pose a valid
+    identity (RViz refuses a zero quaternion); every other field empty."""
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import MarkerArray
 
     model, _, _, scene = scene_at_random_pose
-    msg = scene_to_msg(scene, "lab", RclpyBackend())
+    msg = deserialize_message(scene_to_cdr(scene, "lab"), MarkerArray)
     by_ns = {}
     for marker in msg.markers:
         by_ns.setdefault(marker.ns, []).append(marker)
         assert marker.header.frame_id == "lab" and marker.header.stamp.nanosec == 123
-        assert marker.pose.orientation.w == 1.0
+        assert marker.action == marker.ADD and marker.pose.orientation.w == 1.0
+        assert marker.scale.x == marker.scale.y == marker.scale.z
+        assert (marker.lifetime.sec, marker.text, marker.mesh_resource, len(marker.texture.data),
+                len(marker.uv_coordinates)) == (0, "", "", 0, 0)  # fmt: skip
     assert sorted(by_ns) == ["model_markers", "muscles", "skeleton", "tracked"]
     (tracked,) = by_ns["tracked"]
     assert tracked.type == tracked.SPHERE_LIST and len(tracked.points) == 3
+    np.testing.assert_allclose([(p.x, p.y, p.z) for p in tracked.points], scene.tracked_m)
     assert [tuple(np.float32((c.r, c.g, c.b, c.a))) for c in tracked.colors] == [
         tuple(np.float32(status_colour(s))) for s in scene.tracked_status]  # fmt: skip
+    (model_markers,) = by_ns["model_markers"]
+    np.testing.assert_allclose([(p.x, p.y, p.z) for p in model_markers.points],
+                               scene.model_markers_m)  # fmt: skip
+    assert not model_markers.colors
     (skeleton,) = by_ns["skeleton"]
     assert skeleton.type == skeleton.LINE_LIST and len(skeleton.points) == 2 * len(scene.bones_m)
     muscles = by_ns["muscles"]
@@ -97,8 +107,11 @@ def test_the_scene_as_a_marker_array(scene_at_random_pose):
     share = np.clip(scene.muscle_forces_n / scene.muscle_max_forces_n, 0.0, 1.0)
     widths = MUSCLE_WIDTH_M[0] + share * (MUSCLE_WIDTH_M[1] - MUSCLE_WIDTH_M[0])
     np.testing.assert_allclose([m.scale.x for m in muscles], widths)
-    for marker, path in zip(muscles, scene.muscle_paths_m, strict=True):
+    for marker, path, force, scale in zip(muscles, scene.muscle_paths_m, scene.muscle_forces_n,
+                                          scene.muscle_max_forces_n, strict=True):  # fmt: skip
         np.testing.assert_allclose([(p.x, p.y, p.z) for p in marker.points], path)
+        c = marker.color
+        np.testing.assert_allclose((c.r, c.g, c.b, c.a), force_colour(force, scale), atol=1e-7)
 
 
 def test_the_scene_for_foxglove_draws_the_same_items(scene_at_random_pose):

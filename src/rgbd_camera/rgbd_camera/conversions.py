@@ -353,6 +353,52 @@ class _CdrReader:
         return sec * 1_000_000_000 + nanosec, self.string()
 
 
+class CdrWriter:
+    """Sequential writes of little-endian CDR (XCDR1) data, aligned from the data's start:
+    for a message built faster from arrays than from message objects (`data()` the bytes,
+    encapsulation header included; publish them as a serialized message)."""
+
+    def __init__(self) -> None:
+        self.buffer = bytearray(b"\x00\x01\x00\x00")
+
+    def _align(self, size: int) -> None:
+        self.buffer += bytes(-(len(self.buffer) - 4) % size)
+
+    def uint32(self, value: int) -> None:
+        self._align(4)
+        self.buffer += int(value).to_bytes(4, "little")
+
+    def int32(self, value: int) -> None:
+        self._align(4)
+        self.buffer += int(value).to_bytes(4, "little", signed=True)
+
+    def boolean(self, value: bool) -> None:
+        self.buffer += b"\x01" if value else b"\x00"
+
+    def string(self, text: str) -> None:
+        data = text.encode("utf-8") + b"\x00"
+        self.uint32(len(data))
+        self.buffer += data
+
+    def float64s(self, values: np.ndarray) -> None:
+        """Consecutive float64 (a fixed-size group such as a point, or a sequence's items)."""
+        self._align(8)
+        self.buffer += np.ascontiguousarray(values, dtype="<f8").tobytes()
+
+    def float32s(self, values: np.ndarray) -> None:
+        self._align(4)
+        self.buffer += np.ascontiguousarray(values, dtype="<f4").tobytes()
+
+    def header(self, stamp_ns: int, frame_id: str) -> None:
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        self.int32(sec)
+        self.uint32(nanosec)
+        self.string(frame_id)
+
+    def data(self) -> bytes:
+        return bytes(self.buffer)
+
+
 def stamp_and_number_from_cdr(cdr: bytes) -> tuple[int, int]:
     """(stamp ns, frame number) of the serialized bytes of a message that begins with a
     std_msgs/Header and a uint64 frame number (rgbd_msgs RGBD, MarkerArray), the rest left

@@ -529,3 +529,21 @@ def test_biomech_outputs_reject_length_mismatch(backend):
     msg.name = ["a"]
     with pytest.raises(conv.ConversionError, match=r"effort has shape \(3,\); expected \(1,\)"):
         conv.torques_from_msg(msg)
+
+
+@pytest.mark.parametrize("frame_id", ["", "cam", "camera_color_optical_frame"])
+def test_cdr_writer_writes_what_rclpy_reads(frame_id):
+    """A geometry_msgs/PolygonStamped written field by field (header, a sequence of float32
+    points after a string of any length: every padding) decodes with rclpy's deserializer."""
+    from geometry_msgs.msg import PolygonStamped
+    from rclpy.serialization import deserialize_message
+
+    points = np.arange(12, dtype=np.float32).reshape(4, 3) * 0.5
+    cdr = conv.CdrWriter()
+    cdr.header(3_000_000_123, frame_id)
+    cdr.uint32(len(points))
+    cdr.float32s(points.reshape(-1))
+    msg = deserialize_message(cdr.data(), PolygonStamped)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 123)
+    assert msg.header.frame_id == frame_id
+    np.testing.assert_array_equal([(p.x, p.y, p.z) for p in msg.polygon.points], points)
