@@ -258,10 +258,10 @@ class BiomechNode(Node):
         queued_ms = (start - arrived) * 1e3
         self._publish(result, markers.frame_id, queued_ms, (time.perf_counter() - start) * 1e3)
         self.counts["processed"] += 1
-        if (self.scene is not None and time.perf_counter() >= self._scene_due
-                and self.scene_pub.get_subscription_count() > 0):  # fmt: skip
+        if self.scene is not None and time.perf_counter() >= self._scene_due:
             self._scene_due = time.perf_counter() + 1.0 / self.settings.scene_rate_hz
-            self._publish_scene(result, markers)
+            if self.scene_pub.get_subscription_count() > 0:  # asked at the scene rate only
+                self._publish_scene(result, markers)
         self.residuals_m.append(result.kinematics.diagnostics.residual_m)
         self.run_residuals.add(result.kinematics.diagnostics.residual_m)
 
