@@ -123,6 +123,35 @@ def test_synthetic_source_streams_at_its_rate(collector, start_executable):
     stamps = np.array([conv.stamp_from_msg(m) for m in msgs[-20:]])
     assert np.median(np.diff(stamps)) == pytest.approx(1e9 / 30, rel=0.2)
     assert not collector.messages["/camera/camera/color/image_raw"]
+    assert "'sent_for_live_views': 0" in camera.output  # no one subscribed to the copy
+
+
+def test_the_throttled_copy_carries_some_frames_at_its_rate(collector, start_executable):
+    """`/camera/rgbd_throttle` while subscribed: frames of `/camera/rgbd` (the same content),
+    at `throttle_rate_hz`, a third of the 30 frames per second here."""
+    backend = conv.RclpyBackend()
+    throttled = []
+    collector.node.create_subscription(backend.message_class("rgbd_msgs/msg/RGBD"),
+                                       "/camera/rgbd_throttle", throttled.append,
+                                       qos_profile_sensor_data)  # fmt: skip
+    camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p", "source:=synthetic",
+                              "-p", "rate_hz:=30.0", "-p", "throttle_rate_hz:=10.0",
+                              "-p", "publish_compat_topics:=false")  # fmt: skip
+    spin_until(collector.executor, lambda: len(collector.messages["/camera/rgbd"]) >= 90, 90.0)
+    assert camera.stop() == 0
+    full = {int(m.frame_number): m for m in collector.messages["/camera/rgbd"]}
+    numbers = [int(m.frame_number) for m in throttled]
+    assert numbers == sorted(set(numbers)) and set(numbers) <= set(full), numbers
+    window = [n for n in full if numbers and numbers[0] <= n <= numbers[-1]]
+    assert 0.25 <= len(numbers) / len(window) <= 0.4, (len(numbers), len(window))
+    stamps = np.array([conv.stamp_from_msg(m) for m in throttled])
+    assert np.median(np.diff(stamps)) == pytest.approx(1e8, rel=0.25)  # 10 Hz
+    for msg in throttled[:3]:
+        copy, original = conv.rgbd_from_msg(msg), conv.rgbd_from_msg(full[int(msg.frame_number)])
+        np.testing.assert_array_equal(copy.color, original.color)
+        np.testing.assert_array_equal(copy.depth, original.depth)
+    sent = int(re.search(r"'sent_for_live_views': (\d+)", camera.output).group(1))
+    assert sent >= len(throttled)  # counted by the camera (it ran on after the last taken)
 
 
 def test_no_device_is_reported_and_retried_until_ctrl_c(start_executable):

@@ -29,7 +29,9 @@ from rgbd_camera import conversions as conv
 from rgbd_camera.typestore import rgbd_typestore
 
 LOCAL_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
-RATE = 0.5  # replay at half speed: every frame is tracked on this 2-core machine
+# a quarter speed: every frame is tracked on a slow 2-core VM too (at half speed one with
+# 20 % of its CPU stolen by the host tracked 56-66 of 74)
+RATE = 0.25
 SUBJECT = SegmentScales(thorax=1.05, thorax_depth=0.96, clavicle=1.08, scapula=1.1,
                         humerus=0.95, forearm=1.04)  # fmt: skip
 # The tracker must track at least this share of the frames after the labelled one
@@ -98,6 +100,10 @@ def test_bringup_exits_cleanly(graph_run):
     cpu = {k: tuple(float(x) for x in v.split("+")) for k, v in parts}
     assert set(cpu) == {"tracker", "biomech", "emg", "recorder", "player"}, line
     assert all(start > 0.0 and running > 0.0 for start, running in cpu.values()), line
+    up = next(x for x in result.stdout.splitlines() if x.startswith("bringup: graph up for"))
+    assert 0.0 < float(up.split()[-2]) < 600.0, up
+    # no live view here: the player's copy of frames for one was never sent
+    assert "for live views {'/camera/rgbd_throttle': 0}" in result.stdout
 
 
 def test_every_output_topic_arrives_with_its_type(graph_run):

@@ -28,7 +28,9 @@ Arguments are checked before any node starts (exit code 2 with a message).
 The exit code is 0 when every node exited cleanly. At the end, the CPU time each
 node used (user + system, from the kernel's accounting of the reaped process) is
 printed, split at the moment the whole graph was up: `bringup: CPU s per node
-(start-up + running): tracker 1.52+4.10, ...`.
+(start-up + running): tracker 1.52+4.10, ...`, then how long it ran from that moment
+to the last node's exit: `bringup: graph up for 10.21 s` (a node's share of a core is
+its running CPU time over that).
 
 The Fast DDS profile is --fastdds-profile, else the one FASTRTPS_DEFAULT_PROFILES_FILE
 already names, else `config/fastdds_shm.xml` of the workspace (shared memory with a
@@ -309,6 +311,7 @@ def run(
     interrupted = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in STOP_SIGNALS}
     code = 0
+    up_since = None
     try:
         for spec in specs:
             if interrupted.is_set():
@@ -319,6 +322,7 @@ def run(
         source = started[-1] if started and source_ends else None
         for node in started:
             node.mark_started()
+        up_since = time.monotonic()
         while not interrupted.is_set():
             if source is not None and source.exited():
                 code = source.process.returncode
@@ -351,6 +355,8 @@ def run(
                 for n in measured]  # fmt: skip
         if used:
             print(f"bringup: CPU s per node (start-up + running): {', '.join(used)}", flush=True)
+        if up_since is not None:
+            print(f"bringup: graph up for {time.monotonic() - up_since:.2f} s", flush=True)
     return code
 
 

@@ -2,7 +2,8 @@
 or a synthetic test double, on `/camera/rgbd` and realsense2_camera's topic names.
 
 Publishes `/camera/rgbd` (rgbd_msgs/RGBD: color, depth aligned to color,
-depth scale, color CameraInfo, the source's frame number) and, with
+depth scale, color CameraInfo, the source's frame number), `/camera/rgbd_throttle`
+(the same frames at `throttle_rate_hz`, 15, for live views; only while subscribed) and, with
 `publish_compat_topics`, what realsense2_camera publishes for the same data:
 `/camera/camera/color/image_raw`, `/camera/camera/color/camera_info`,
 `/camera/camera/aligned_depth_to_color/image_raw` and `.../camera_info`
@@ -36,6 +37,7 @@ from rgbd_camera.ros_node import (
     GuardedThread,
     NodeConfigError,
     ProblemLog,
+    ThrottledCopy,
     dataclass_parameters,
     declare_parameters,
     log_final,
@@ -83,6 +85,11 @@ class CameraNode(Node):
         )
         self.rgbd_pub = self.create_publisher(message_class("rgbd_msgs/msg/RGBD"), "/camera/rgbd",
                                               color_qos)  # fmt: skip
+        self.throttled = None
+        if self.settings.throttle_rate_hz > 0:
+            self.throttled = ThrottledCopy(self, message_class("rgbd_msgs/msg/RGBD"),
+                                           "/camera/rgbd", color_qos,
+                                           self.settings.throttle_rate_hz)  # fmt: skip
         self.compat_pubs = {}
         if self.compat:
             self.compat_pubs = {
@@ -166,7 +173,10 @@ class CameraNode(Node):
             source.close()
 
     def _publish(self, frame: object) -> None:
-        self.rgbd_pub.publish(conv.rgbd_to_msg(frame, self.backend))
+        message = conv.rgbd_to_msg(frame, self.backend)
+        self.rgbd_pub.publish(message)
+        if self.throttled is not None:
+            self.throttled.offer(message)
         if self.compat:
             b, stamp, fid = self.backend, frame.stamp_ns, frame.frame_id
             info = conv.camera_info_to_msg(frame.intrinsics, b, stamp_ns=stamp, frame_id=fid)
@@ -187,6 +197,8 @@ class CameraNode(Node):
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=3.0)
+        if self.throttled is not None:
+            self.counts["sent_for_live_views"] = self.throttled.published
         log_final(self, f"camera counts: {self.counts}, problems: {self.problems.counts}")
         super().destroy_node()
 

@@ -57,6 +57,9 @@ class CameraSettings:
     )
     wait_for_topic: str = setting("/camera/rgbd", "the output topic wait_for_subscriber_s watches")
     wait_for_count: int = setting(1, "subscribers of wait_for_topic to wait for")
+    throttle_rate_hz: float = setting(15.0, "rate of /camera/rgbd_throttle, a copy of some"
+                                      " frames for live views, sent only while subscribed"
+                                      " (Hz; 0: no such topic)")  # fmt: skip
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -66,8 +69,9 @@ class CameraSettings:
         if self.path and self.source == "realsense":
             raise SourceError("source realsense reads a device and takes no 'path';"
                               " realsense_file plays an SDK .bag")  # fmt: skip
-        if self.rate_hz < 0:
-            raise SourceError(f"rate_hz = {self.rate_hz}; expected >= 0")
+        if self.rate_hz < 0 or self.throttle_rate_hz < 0:
+            raise SourceError(f"rate_hz = {self.rate_hz}, throttle_rate_hz ="
+                              f" {self.throttle_rate_hz}; expected >= 0")  # fmt: skip
 
 
 @dataclass(frozen=True)

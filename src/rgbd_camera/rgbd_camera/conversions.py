@@ -352,6 +352,11 @@ class _CdrReader:
         sec, nanosec = self.uint(4), self.uint(4)
         return sec * 1_000_000_000 + nanosec, self.string()
 
+    def floats(self, count: int, size: int) -> np.ndarray:
+        """`count` consecutive float64 (size 8) or float32 (size 4) values."""
+        kind = ("<" if self.order == "little" else ">") + f"f{size}"
+        return np.frombuffer(self._take(count * size, size), kind)
+
 
 class CdrWriter:
     """Sequential writes of little-endian CDR (XCDR1) data, aligned from the data's start:
@@ -406,6 +411,28 @@ def stamp_and_number_from_cdr(cdr: bytes) -> tuple[int, int]:
     reader = _CdrReader(cdr)
     stamp_ns, _ = reader.header()
     return stamp_ns, reader.uint(8)
+
+
+def markers_from_cdr(cdr: bytes) -> LabelledMarkers:
+    """`markers_from_msg` of serialized rgbd_msgs/MarkerArray bytes, read straight from them
+    (no message objects: a third of the time of deserializing with rclpy first)."""
+    reader = _CdrReader(cdr)
+    stamp_ns, frame_id = reader.header()
+    number = reader.uint(8)
+    count = reader.uint(4)
+    if count > len(cdr):
+        raise ConversionError(f"{count} markers in {len(cdr)} bytes")
+    names, values, status, confidence = [], np.empty((count, 5)), [], []
+    for i in range(count):
+        names.append(reader.string())
+        values[i] = reader.floats(5, 8)  # u, v, then the position's x, y, z
+        status.append(reader.uint(1))
+        confidence.append(reader.floats(1, 4)[0])
+    return LabelledMarkers(
+        stamp_ns=stamp_ns, frame_number=number, names=tuple(names), pixels=values[:, :2],
+        positions_m=values[:, 2:], status=np.array(status, dtype=np.uint8),
+        confidence=np.array(confidence, dtype=np.float32), frame_id=frame_id,
+    )  # fmt: skip
 
 
 def rgbd_color_from_cdr(cdr: bytes) -> tuple[int, int, str, np.ndarray, str]:

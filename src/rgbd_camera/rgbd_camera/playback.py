@@ -47,6 +47,9 @@ class PlaybackSettings:
     restamp: bool = setting(
         False, "stamp top-level headers with the publish time (live-like replay, latency)"
     )
+    throttle_rate_hz: float = setting(15.0, "rate of <topic>_throttle for each rgbd_msgs/RGBD"
+                                      " topic, a copy of some frames for live views, sent only"
+                                      " while subscribed (Hz; 0: none)")  # fmt: skip
 
     def __post_init__(self) -> None:
         if not self.rate > 0:
@@ -55,6 +58,8 @@ class PlaybackSettings:
             raise PlaybackError(f"start_offset_s = {self.start_offset_s}; expected >= 0")
         if self.delay_s < 0:
             raise PlaybackError(f"delay_s = {self.delay_s}; expected >= 0")
+        if self.throttle_rate_hz < 0:
+            raise PlaybackError(f"throttle_rate_hz = {self.throttle_rate_hz}; expected >= 0")
 
 
 @dataclass(frozen=True)

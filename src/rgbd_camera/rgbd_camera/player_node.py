@@ -1,7 +1,9 @@
 """`rgbd_camera player`: replay a recorded session (rosbag2) into the ROS graph.
 
 Publishes each recorded message's bytes unchanged, on its recorded topic,
-type and QoS, at the recorded pace (scaled by `rate`), optionally looping,
+type and QoS, at the recorded pace (scaled by `rate`), and every RGBD topic's frames
+also on `<topic>_throttle` at `throttle_rate_hz` while subscribed (for live views, as
+the camera node does), optionally looping,
 from a start offset, for a topic selection, with `/clock` (bag time). It
 can wait for subscribers on chosen topics first, so a freshly started graph
 misses nothing. At the end of the bag (no loop) it logs the counts and exits 0.
@@ -21,8 +23,10 @@ from rgbd_camera.playback import (
     set_header_stamp,
 )
 from rgbd_camera.ros_node import (
+    THROTTLE_SUFFIX,
     GuardedThread,
     NodeConfigError,
+    ThrottledCopy,
     dataclass_parameters,
     declare_parameters,
     flush_outputs,
@@ -30,6 +34,8 @@ from rgbd_camera.ros_node import (
     qos_profile,
     run_node,
 )
+
+RGBD_TYPE = "rgbd_msgs/msg/RGBD"
 
 
 class PlayerNode(Node):
@@ -46,6 +52,12 @@ class PlayerNode(Node):
             t.name: self.create_publisher(message_class(t.msgtype), t.name, qos_profile(t.qos))
             for t in self.playback.topics
         }
+        self.throttled = {
+            t.name: ThrottledCopy(self, message_class(t.msgtype), t.name, qos_profile(t.qos),
+                                  self.settings.throttle_rate_hz)
+            for t in self.playback.topics
+            if t.msgtype == RGBD_TYPE and self.settings.throttle_rate_hz > 0
+        }  # fmt: skip
         self.clock_publisher = None
         if self.settings.publish_clock:
             from rosgraph_msgs.msg import Clock
@@ -92,11 +104,15 @@ class PlayerNode(Node):
                     self.clock_publisher.publish(clock)
                 self.publishers_by_topic[topic].publish(raw)
                 self.published[topic] += 1
+                if topic in self.throttled:
+                    self.throttled[topic].offer(raw)
             if not self.settings.loop:
                 break
         if not self._stop.is_set():
             flush_outputs(self)  # the reliable topics' last messages reach their readers
-            self.get_logger().info(f"end of bag; published {self.published}")
+            throttled = {t + THROTTLE_SUFFIX: c.published for t, c in self.throttled.items()}
+            self.get_logger().info(f"end of bag; published {self.published}, for live views"
+                                   f" {throttled}")  # fmt: skip
             self.context.try_shutdown()
 
     def destroy_node(self) -> None:

@@ -23,6 +23,7 @@ from rclpy.node import Node
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.recording import BagRecorder, RecordingError
 from rgbd_camera.ros_node import (
+    THROTTLE_SUFFIX,
     NodeConfigError,
     dataclass_parameters,
     declare_parameters,
@@ -44,7 +45,9 @@ class RecorderSettings:
     output: str = setting("", "rosbag2 folder to create")
     topics: tuple[str, ...] = setting((), "topics to record")
     all_topics: bool = setting(
-        False, "record every topic that appears (but /rosout and /parameter_events)"
+        False,
+        "record every topic that appears (but /rosout, /parameter_events and the"
+        " *_throttle copies for live views)",
     )
     storage: str = setting("mcap", "bag storage: mcap or sqlite3")
     discovery_period_s: float = setting(0.5, "how often to look for new publishers (s)")
@@ -52,6 +55,15 @@ class RecorderSettings:
     flush_period_s: float = setting(
         0.5, "how often what was written is put on disk (s): a killed recorder loses at most this"
     )
+
+
+def wanted_topics(settings: RecorderSettings, available: tuple[str, ...]) -> tuple[str, ...]:
+    """The topics to record of those `available`: the listed ones, or with `all_topics`
+    every one but the graph's own and the throttled copies for live views."""
+    if not settings.all_topics:
+        return settings.topics
+    return tuple(t for t in available
+                 if t not in GRAPH_TOPICS and not t.endswith(THROTTLE_SUFFIX))  # fmt: skip
 
 
 class RecorderNode(Node):
@@ -78,10 +90,7 @@ class RecorderNode(Node):
 
     def _discover(self) -> None:
         types = dict(self.get_topic_names_and_types())
-        wanted = self.settings.topics
-        if self.settings.all_topics:
-            wanted = tuple(t for t in types if t not in GRAPH_TOPICS)
-        for topic in wanted:
+        for topic in wanted_topics(self.settings, tuple(types)):
             if topic in self._recorded or topic not in types:
                 continue
             publishers = self.get_publishers_info_by_topic(topic)

@@ -16,6 +16,8 @@
 - `ProblemLog`: counts bad inputs per kind and logs them throttled.
 - `InputOrder`: which inputs of a stream are newer than the last one taken.
 - `take_waiting(subscription)`: the messages waiting for a subscription no executor spins.
+- `ThrottledCopy`: a topic repeating another's messages at a lower rate, only while
+  someone subscribes to it.
 - `GuardedThread`: a worker thread whose failure stops the node, said loudly.
 - `Inbox`: a bounded queue of inputs worked on a `GuardedThread`, drops counted.
 - `finish(node)`: what a node stopped by Ctrl-C / SIGTERM does before it goes, so that
@@ -341,6 +343,37 @@ def finish(node: Node) -> None:
         inbox.finish()
     if not flush_outputs(node):
         node.get_logger().warning("stopping before every reader acknowledged the outputs")
+
+
+THROTTLE_SUFFIX = "_throttle"  # /camera/rgbd -> /camera/rgbd_throttle
+
+
+class ThrottledCopy:
+    """A second topic (`<topic>_throttle`) carrying at most `rate_hz` of the messages
+    published on `topic`, and only while someone subscribes to it: `topic_tools
+    throttle`'s idea inside the publishing node. A live view showing 15 camera frames per
+    second is handed 15 of the 60 by DDS (each 2 MB frame a reader does not get is a copy
+    saved), and costs the publisher nothing while no one looks. Call `offer(message)`
+    after each publish on `topic` (a message object or its serialized bytes); the
+    subscriber count is asked once per period, not per message."""
+
+    def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile,
+                 rate_hz: float) -> None:  # fmt: skip
+        self.publisher = node.create_publisher(msg_type, topic + THROTTLE_SUFFIX, qos)
+        self.period_s = 1.0 / rate_hz
+        self.published = 0
+        self._due = 0.0
+
+    def offer(self, message: Any) -> None:
+        """Publish `message` on the throttled topic if one is due and someone listens."""
+        now = time.monotonic()
+        if now < self._due:
+            return
+        # one period after the last due time (an even rate), or after now past a pause
+        self._due = (now if now - self._due > self.period_s else self._due) + self.period_s
+        if self.publisher.get_subscription_count() > 0:
+            self.publisher.publish(message)
+            self.published += 1
 
 
 class GuardedThread(threading.Thread):

@@ -282,6 +282,37 @@ def test_stamp_and_frame_number_are_read_from_the_bytes(typestore, frame_id):
 
 
 @pytest.mark.parametrize("frame_id", ["", "cam", "camera_color_optical_frame", "x" * 13])
+@pytest.mark.parametrize("count", [0, 1, 13])
+def test_markers_are_read_from_the_bytes(typestore, frame_id, count):
+    """Every frame_id length and names of every length (every alignment padding), NaN
+    positions and every status: the markers read from the CDR bytes equal those of the
+    deserialized message; bytes cut short anywhere are refused."""
+    backend = conv.RosbagsBackend(typestore)
+    rng = np.random.default_rng(count)
+    positions = rng.normal(size=(count, 3))
+    positions[::3] = np.nan
+    markers = LabelledMarkers(
+        stamp_ns=1_700_000_000_123_456_789, frame_number=2**33 + count,
+        names=tuple("m" * (i % 5) + str(i) for i in range(count)),
+        pixels=rng.uniform(0, 848, (count, 2)), positions_m=positions,
+        status=np.arange(count, dtype=np.uint8) % 4,
+        confidence=rng.uniform(0, 1, count).astype(np.float32), frame_id=frame_id,
+    )  # fmt: skip
+    msg = conv.markers_to_msg(markers, backend)
+    raw = bytes(typestore.serialize_cdr(msg, "rgbd_msgs/msg/MarkerArray"))
+    expected = conv.markers_from_msg(typestore.deserialize_cdr(raw, "rgbd_msgs/msg/MarkerArray"))
+    got = conv.markers_from_cdr(raw)
+    assert (got.stamp_ns, got.frame_number, got.names, got.frame_id) == (
+        expected.stamp_ns, expected.frame_number, expected.names, expected.frame_id)  # fmt: skip
+    for field in ("pixels", "positions_m", "status", "confidence"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(expected, field))
+        assert getattr(got, field).dtype == getattr(expected, field).dtype
+    for short in (raw[:3], raw[: len(raw) - 1] if count else raw[:20]):
+        with pytest.raises(conv.ConversionError, match="bytes"):
+            conv.markers_from_cdr(short)
+
+
+@pytest.mark.parametrize("frame_id", ["", "cam", "camera_color_optical_frame", "x" * 13])
 @pytest.mark.parametrize("encoding", ["bgr8", "rgb8"])
 def test_the_color_image_is_read_from_the_bytes(typestore, frame_id, encoding):
     """Every frame_id length (every alignment padding) and both encodings: stamp, number,

@@ -248,3 +248,16 @@ def test_inbox_works_in_order_drops_the_oldest_and_a_failure_stops_the_node():
     finally:
         node.destroy_node()
         context.try_shutdown()
+
+
+def test_recording_every_topic_leaves_out_the_graphs_own_and_the_live_view_copies():
+    """`all_topics`: not /rosout, /parameter_events or a `*_throttle` copy of frames (it
+    would store a quarter of the frames twice); listed topics are taken as listed."""
+    from rgbd_camera.recorder_node import RecorderSettings, wanted_topics
+
+    available = ("/camera/rgbd", "/camera/rgbd_throttle", "/markers", "/rosout",
+                 "/parameter_events", "/biomech/joint_states")  # fmt: skip
+    every = wanted_topics(RecorderSettings(output="x", all_topics=True), available)
+    assert every == ("/camera/rgbd", "/markers", "/biomech/joint_states")
+    listed = RecorderSettings(output="x", topics=("/camera/rgbd_throttle", "/markers"))
+    assert wanted_topics(listed, available) == ("/camera/rgbd_throttle", "/markers")
