@@ -58,10 +58,11 @@ def busy_processes(count: int) -> list[subprocess.Popen]:
 
 def probe_run(session: Path, profile: Path | None, domain: int, load: int = 0,
               bringup_args: tuple[str, ...] = (), probe_args: tuple[str, ...] = (),
-              ) -> tuple[dict[str, list[float]], dict[str, float]]:  # fmt: skip
+              ) -> tuple[dict[str, list[float]], dict[str, float], float]:  # fmt: skip
     """One bring-up (beside `load` busy processes, with `bringup_args`): latencies (ms) per
     topic measured in a child probe process (`probe_args`: `--scene` also subscribes to the
-    3D scene, as RViz would), and CPU s per node."""
+    3D scene, as RViz would), CPU s per node once the graph was up, and how long it was up
+    (s)."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
     env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     if profile is not None:
@@ -91,7 +92,9 @@ def probe_run(session: Path, profile: Path | None, domain: int, load: int = 0,
         latencies = {topic: data[topic.strip("/").replace("/", "_")].tolist() for topic in TOPICS}
         line = next(x for x in result.stdout.splitlines() if "CPU s per node" in x)
         used = (part.split() for part in line.split("running): ")[1].split(", "))
-        return latencies, {name: float(seconds.split("+")[1]) for name, seconds in used}
+        cpu = {name: float(seconds.split("+")[1]) for name, seconds in used}
+        up = next(x for x in result.stdout.splitlines() if x.startswith("bringup: graph up"))
+        return latencies, cpu, float(up.split()[-2])
 
 
 def probe(out: Path, scene: bool = False) -> None:
@@ -163,7 +166,7 @@ def main() -> None:
         for label, profile in PROFILES.items():
             merged: dict[str, list[float]] = {t: [] for t in TOPICS}
             for _ in range(args.runs):
-                run, used = probe_run(session, profile, random.randint(1, 100), args.load)
+                run, used, _ = probe_run(session, profile, random.randint(1, 100), args.load)
                 for topic, values in run.items():
                     merged[topic].extend(values)
                 for node, seconds in used.items():

@@ -7,13 +7,15 @@ The same session through the real node graph (`biomech_pipeline.bringup --sessio
 `/biomech/scene` (as RViz; the biomech node builds its scene only while one listens).
 Per configuration, over the runs: camera -> muscle forces latency (median, p95 ms, from
 `bench_latency`'s probe), the CPU of every node, and the viewer's CPU as a share of one
-core over the session (its running CPU time / the session's length) with the messages
-the client received.
+core (its CPU time once the graph was up / how long it was up, from bring-up's last
+lines: playback, its wait for subscribers and the graph's stop included) with the
+messages the client received per second of it.
 
 Targets (the live-view issue): latency median within 0.5 ms of the run without the view;
 the viewer <= 10 % of a core at 15 Hz.
 
-Usage (environment sourced): python benchmarks/bench_viewer.py [--runs 3] [--duration 6]
+Usage (environment sourced):
+    python benchmarks/bench_viewer.py [--runs 3] [--duration 6] [--rate 1.0]
 """
 
 from __future__ import annotations
@@ -89,6 +91,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--duration", type=float, default=6.0)
+    parser.add_argument("--rate", type=float, default=1.0,
+                        help="replay speed (0.5: 30 frames/s, for a machine where the graph"
+                        " cannot keep up with 60)")  # fmt: skip
     args = parser.parse_args()
     from biomech_pipeline.simulate import SessionSettings, write_session
 
@@ -101,18 +106,18 @@ def main() -> None:
         session = Path(folder)
         write_session(session, SessionSettings(duration_s=args.duration, preset="easy", seed=5,
                                                camera_topics=False), progress=False)  # fmt: skip
-        print(f"session: {args.duration} s easy, 848x480 @ 60 Hz; {args.runs} runs per"
-              " configuration, in turn\n")  # fmt: skip
+        print(f"session: {args.duration} s easy, 848x480 @ 60 Hz replayed at {args.rate:g}x;"
+              f" {args.runs} runs per configuration, in turn\n")  # fmt: skip
         for run in range(args.runs):
             for label, store in results.items():
                 view, scene = configurations[label]
-                extra, client = (), None
+                extra, client = ("--rate", str(args.rate)), None
                 if view:
                     port = free_port()
-                    extra = ("--view", "--view-port", str(port))
+                    extra += ("--view", "--view-port", str(port))
                     client = ViewClient(port)
                     client.start()
-                latencies, cpu = probe_run(session, PROFILE, random.randint(1, 100),
+                latencies, cpu, up_s = probe_run(session, PROFILE, random.randint(1, 100),
                                            bringup_args=extra,
                                            probe_args=("--scene",) if scene else ())  # fmt: skip
                 forces = latencies["/biomech/muscle_forces"]
@@ -120,6 +125,7 @@ def main() -> None:
                 store.setdefault("median_ms", []).append(float(np.median(forces)))
                 for node, seconds in cpu.items():
                     store.setdefault(node, []).append(seconds)
+                store.setdefault("up_s", []).append(up_s)
                 if client is not None:
                     client.join(timeout=30)
                     store.setdefault("client", []).append(dict(client.counts))
@@ -130,18 +136,20 @@ def main() -> None:
     for label, store in results.items():
         v = np.array(store["forces_ms"])
         medians = ", ".join(f"{m:.2f}" for m in store["median_ms"])
-        nodes = [k for k in store if k not in ("forces_ms", "median_ms", "client")]
+        nodes = [k for k in store if k not in ("forces_ms", "median_ms", "client", "up_s")]
         used = ", ".join(f"{n} {np.median(store[n]):.2f}" for n in nodes)
         print(f"{label:28s} {np.median(v):10.2f} {np.percentile(v, 95):8.2f} {medians:>22s}"
               f"  {used}")  # fmt: skip
     for label in ("viewer + client", "both"):
-        share = 100.0 * np.array(results[label]["viewer"]) / args.duration
+        up = np.array(results[label]["up_s"])
+        share = 100.0 * np.array(results[label]["viewer"]) / up
         print(
             f"\nviewer CPU ({label}): {np.median(share):.1f} % of a core (runs: "
-            f"{', '.join(f'{x:.1f}' for x in share)}), over the {args.duration} s session"
+            f"{', '.join(f'{x:.1f}' for x in share)}), its CPU time over the"
+            f" {np.median(up):.1f} s the graph was up (median)"
         )
-        for counts in results[label]["client"]:
-            rates = ", ".join(f"{t} {n / args.duration:.1f}/s" for t, n in sorted(counts.items()))
+        for counts, up_s in zip(results[label]["client"], up, strict=True):
+            rates = ", ".join(f"{t} {n / up_s:.1f}/s" for t, n in sorted(counts.items()))
             print(f"  the client received: {rates}")
 
 

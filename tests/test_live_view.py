@@ -1,18 +1,16 @@
 """The live view: a session bring-up with `--view`, read by a real Foxglove WebSocket client.
 
-The client speaks the Foxglove WebSocket protocol itself (the `websockets` library, over
-loopback): it reads the server's channel advertisements, subscribes, and decodes every
-message with the schema the server advertised (protobuf descriptors, JSON schemas), so
-what the Foxglove app would show is checked, not the SDK's calls.
+The client (`biomech_pipeline.view_client`) speaks the Foxglove WebSocket protocol itself
+(the `websockets` library, over loopback): it reads the server's channel advertisements,
+subscribes, and decodes every message with the schema the server advertised (protobuf
+descriptors, JSON schemas), so what the Foxglove app would show is checked, not the
+SDK's calls.
 """
 
 from __future__ import annotations
 
-import base64
-import json
 import shlex
 import socket
-import struct
 import sys
 
 import cv2
@@ -26,13 +24,12 @@ from biomech_pipeline.simulate import SessionSettings, write_session
 
 pytest.importorskip("foxglove", reason="the viewer needs foxglove-sdk (requirements.txt)")
 websockets = pytest.importorskip("websockets.sync.client", reason="the test client: websockets")
-from websockets.exceptions import ConnectionClosed  # noqa: E402
-
-descriptor_pb2 = pytest.importorskip("google.protobuf.descriptor_pb2", reason="protobuf")
+pytest.importorskip("google.protobuf", reason="the test client decodes protobuf")
+from biomech_pipeline import view_snapshot  # noqa: E402
+from biomech_pipeline.view_client import SUBPROTOCOL, ViewClient  # noqa: E402
 
 LOCAL_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
 CHANNELS = {"/view/image", "/view/scene", "/view/joint_angles", "/view/muscle_forces"}
-MESSAGE_DATA = 0x01  # binary opcode of the protocol's message frames
 
 
 @pytest.fixture(scope="module")
@@ -49,69 +46,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def protobuf_class(channel: dict) -> type:
-    """The message class of a protobuf channel, from the descriptors it advertised."""
-    from google.protobuf import descriptor_pool, message_factory
-
-    files = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
-    pool = descriptor_pool.DescriptorPool()
-    for file in files.file:
-        pool.Add(file)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
-
-
-class FoxgloveClient:
-    """A minimal client of the Foxglove WebSocket protocol on an open connection: subscribes
-    to every channel as it is advertised; `messages[topic]` holds the decoded messages."""
-
-    def __init__(self, ws: object) -> None:
-        self.ws = ws
-        self.closed = False
-        self.server_info: dict = {}
-        self.channels: dict[int, dict] = {}
-        self.subscribed: dict[int, dict] = {}  # subscription id -> channel
-        self.messages: dict[str, list] = {}
-        self.decoders: dict[int, object] = {}
-
-    def read(self, timeout_s: float) -> bool:
-        """One frame of the server; False when none came within the timeout or the server
-        closed the connection (`closed`)."""
-        try:
-            frame = self.ws.recv(timeout=timeout_s)
-        except TimeoutError:
-            return False
-        except ConnectionClosed:
-            self.closed = True
-            return False
-        if isinstance(frame, str):
-            self._on_json(json.loads(frame))
-        elif frame[0] == MESSAGE_DATA:
-            subscription, _log_time = struct.unpack_from("<IQ", frame, 1)
-            channel = self.subscribed[subscription]
-            payload = frame[13:]
-            decode = self.decoders[channel["id"]]
-            self.messages.setdefault(channel["topic"], []).append(decode(payload))
-        return True
-
-    def _on_json(self, message: dict) -> None:
-        if message["op"] == "serverInfo":
-            self.server_info = message
-        elif message["op"] == "advertise":
-            new = []
-            for channel in message["channels"]:
-                self.channels[channel["id"]] = channel
-                if channel["encoding"] == "protobuf":
-                    self.decoders[channel["id"]] = protobuf_class(channel).FromString
-                else:
-                    assert channel["encoding"] == "json", channel
-                    self.decoders[channel["id"]] = json.loads
-                sub = len(self.subscribed)
-                self.subscribed[sub] = channel
-                new.append({"id": sub, "channelId": channel["id"]})
-            self.ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
-
-
-def test_the_live_view_streams_what_the_session_computes(session, ros_env):
+def test_the_live_view_streams_what_the_session_computes(session, ros_env, tmp_path):
     """Through `bringup --session --view`: the server binds loopback, advertises the image,
     scene and plot channels, and every message decodes to the session's content: JPEG
     frames of the camera's size, scenes with the 13 tracked markers, the skeleton and one
@@ -125,9 +60,9 @@ def test_the_live_view_streams_what_the_session_computes(session, ros_env):
     try:
         bringup.wait_for(rf"\[viewer\]: live view on ws://127\.0\.0\.1:{port} ", 120.0)
         url = f"ws://127.0.0.1:{port}"
-        with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
-            client = FoxgloveClient(ws)
-            assert ws.subprotocol == "foxglove.sdk.v1"
+        with websockets.connect(url, subprotocols=[SUBPROTOCOL], open_timeout=10) as ws:
+            client = ViewClient(ws)
+            assert ws.subprotocol == SUBPROTOCOL
             while not client.closed and (bringup.process.poll() is None or client.read(1.0)):
                 client.read(1.0)  # until the session ends and the server closes
     finally:
@@ -171,6 +106,22 @@ def test_the_live_view_streams_what_the_session_computes(session, ros_env):
     forces = got["/view/muscle_forces"][-1]
     assert set(forces) == {"stamp_ns", *model.names.muscles}
     assert "[viewer]: viewer sent:" in bringup.output
+    # the player sent the viewer a copy of some frames, at most its 15 Hz over the replay
+    copies = int(bringup.output.split("for live views {'/camera/rgbd_throttle': ")[1].split("}")[0])
+    assert 0 < copies <= 15.0 * (3.0 / 0.5) * 1.1, copies
+
+    # the snapshot of what was received: the four panels, the newest image among them
+    picture = cv2.imread(str(view_snapshot.draw(got, tmp_path / "view.png")), cv2.IMREAD_COLOR)
+    assert picture.shape == (800, 1300, 3)
+    top_left = picture[:400, :650].reshape(-1, 3)
+    assert len(np.unique(top_left, axis=0)) > 1000  # a camera image, not an empty panel
+
+
+def test_the_snapshot_says_when_no_viewer_runs(capsys):
+    """No server at the address: exit code 2 and what to start, no picture."""
+    url = f"ws://127.0.0.1:{free_port()}"
+    assert view_snapshot.main(["--url", url, "--wait", "0.5", "--out", "never.png"]) == 2
+    assert "no live view at" in capsys.readouterr().err
 
 
 def test_the_biomech_node_publishes_the_scene_for_ros_tools(session, ros_env, ros_context):

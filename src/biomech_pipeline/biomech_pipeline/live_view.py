@@ -4,7 +4,7 @@ The viewer node (`biomech_pipeline.viewer_node`) streams, through the Foxglove S
 WebSocket server, what these functions make of the session (ROS messages, rclpy or
 rosbags objects alike: only their fields are read):
 
-- `scene_update(scene, frame_id)`: a `biomech_pipeline.scene.Scene` as a
+- `scene_update(scene, frame_id)`: a `biomech_pipeline.scene.Scene` as a serialized
   `foxglove.SceneUpdate`, an entity per drawable (the same items, colours and widths as
   the biomech node's `/biomech/scene` for RViz).
 - `image_message(jpeg, stamp_ns, frame_id)`: a `foxglove.CompressedImage`.
@@ -19,79 +19,111 @@ offers them (e.g. `/view/joint_angles.humerus_RotY`).
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 import numpy as np
-from foxglove.messages import (
-    Color,
-    CompressedImage,
-    LinePrimitive,
-    LinePrimitiveLineType,
-    Point3,
-    Pose,
-    Quaternion,
-    SceneEntity,
-    SceneEntityDeletion,
-    SceneEntityDeletionType,
-    SceneUpdate,
-    SpherePrimitive,
-    Timestamp,
-    Vector3,
-)
+from foxglove.messages import CompressedImage, Timestamp
 
 from biomech_pipeline.scene import Drawable, Scene, drawables
-
-_LINE_TYPES = {"line_strip": LinePrimitiveLineType.LineStrip,
-               "line_list": LinePrimitiveLineType.LineList}  # fmt: skip
-_IDENTITY = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-
-
-def _timestamp(stamp_ns: int) -> Timestamp:
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    return Timestamp(sec=sec, nsec=nsec)
 
 
 def _stamp_ns(header: Any) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def _colour(rgba: tuple[float, ...]) -> Color:
-    r, g, b, a = (float(c) for c in rgba)
-    return Color(r=r, g=g, b=b, a=a)
+# The scene update is written as protobuf bytes straight from the arrays (the schema is
+# the SDK's `foxglove.SceneUpdate`; field numbers below are its): a scene of ~30 spheres
+# and ~140 line points costs ~0.2 ms this way, ~1.4 ms as the SDK's message objects.
+_VECTOR = struct.Struct("<BdBdBd")  # Vector3 / Point3: x, y, z (fields 1-3, doubles)
+_QUAD = struct.Struct("<BdBdBdBd")  # Color r, g, b, a / Quaternion x, y, z, w
+_POINT = np.dtype([("key", "u1"), ("size", "u1"), ("kx", "u1"), ("x", "<f8"), ("ky", "u1"),
+                   ("y", "<f8"), ("kz", "u1"), ("z", "<f8")])  # fmt: skip
+_LINE_TYPES = {"line_strip": 0, "line_list": 2}  # foxglove.LinePrimitive.Type
+_DELETE_ALL = 1  # foxglove.SceneEntityDeletion.Type.ALL
 
 
-def _entity(item: Drawable, stamp: Timestamp, frame_id: str) -> SceneEntity:
-    spheres, lines = [], []
+_ONE_BYTE = [bytes((value,)) for value in range(0x80)]  # varints below 128
+_LENGTH_KEYS = [bytes((number << 3 | 2,)) for number in range(16)]  # fields 1-15
+
+
+def _varint(value: int) -> bytes:
+    if value < 0x80:
+        return _ONE_BYTE[value]
+    out = bytearray()
+    while value > 0x7F:
+        out.append(value & 0x7F | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+def _field(number: int, payload: bytes) -> bytes:
+    """A length-delimited field (an embedded message or a string) of number 1-15."""
+    return _LENGTH_KEYS[number] + _varint(len(payload)) + payload
+
+
+def _vector(x: float, y: float, z: float) -> bytes:
+    return _VECTOR.pack(0x09, x, 0x11, y, 0x19, z)
+
+
+def _quad(values: tuple[float, ...]) -> bytes:
+    a, b, c, d = values
+    return _QUAD.pack(0x09, float(a), 0x11, float(b), 0x19, float(c), 0x21, float(d))
+
+
+_IDENTITY_POSE = _field(1, _vector(0.0, 0.0, 0.0)) + _field(2, _quad((0.0, 0.0, 0.0, 1.0)))
+
+
+def _timestamp(stamp_ns: int) -> bytes:
+    """A google.protobuf.Timestamp: seconds (1), nanos (2)."""
+    seconds, nanos = divmod(int(stamp_ns), 1_000_000_000)
+    return bytes([0x08]) + _varint(seconds) + bytes([0x10]) + _varint(nanos)
+
+
+def _points(points_m: np.ndarray) -> bytes:
+    """Repeated Point3 of a LinePrimitive (field 5), vectorized: 29 bytes per point."""
+    xyz = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+    out = np.empty(len(xyz), _POINT)
+    out["key"], out["size"] = 5 << 3 | 2, _VECTOR.size
+    out["kx"], out["ky"], out["kz"] = 0x09, 0x11, 0x19
+    out["x"], out["y"], out["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    return out.tobytes()
+
+
+def _entity(item: Drawable, stamp: bytes, frame_id: bytes) -> bytes:
+    """A SceneEntity: timestamp (1), frame_id (2), id (3), spheres (9) or a line (11)."""
+    parts = [_field(1, stamp), _field(2, frame_id), _field(3, f"{item.ns}/{item.index}".encode())]
     if item.kind == "spheres":
-        size = Vector3(x=item.size_m, y=item.size_m, z=item.size_m)
+        size = _field(2, _vector(item.size_m, item.size_m, item.size_m))
+        orientation = _field(2, _quad((0.0, 0.0, 0.0, 1.0)))
         colours = item.point_rgba or (item.rgba,) * len(item.points_m)
-        spheres = [
-            SpherePrimitive(pose=Pose(position=Vector3(x=float(x), y=float(y), z=float(z)),
-                                      orientation=_IDENTITY), size=size, color=_colour(c))
-            for (x, y, z), c in zip(item.points_m, colours, strict=True)
-        ]  # fmt: skip
+        for (x, y, z), colour in zip(np.asarray(item.points_m, dtype=float).reshape(-1, 3).tolist(),
+                                     colours, strict=True):  # fmt: skip
+            pose = _field(1, _vector(x, y, z)) + orientation
+            parts.append(_field(9, _field(1, pose) + size + _field(3, _quad(colour))))
     else:
-        points = [Point3(x=float(x), y=float(y), z=float(z)) for x, y, z in item.points_m]
-        lines = [LinePrimitive(type=_LINE_TYPES[item.kind], thickness=float(item.size_m),
-                               points=points, color=_colour(item.rgba))]  # fmt: skip
-    return SceneEntity(timestamp=stamp, frame_id=frame_id, id=f"{item.ns}/{item.index}",
-                       spheres=spheres, lines=lines)  # fmt: skip
+        line = (bytes([0x08]) + _varint(_LINE_TYPES[item.kind]) + _field(2, _IDENTITY_POSE)
+                + struct.pack("<Bd", 3 << 3 | 1, float(item.size_m))
+                + _points(item.points_m) + _field(6, _quad(item.rgba)))  # fmt: skip
+        parts.append(_field(11, line))
+    return b"".join(parts)
 
 
-def scene_update(scene: Scene, frame_id: str) -> SceneUpdate:
-    """A scene (`biomech_pipeline.scene`) as a Foxglove scene update: an entity per
-    drawable, named `ns/index`, replacing the previous scene's."""
-    stamp = _timestamp(scene.stamp_ns)
-    return SceneUpdate(
-        deletions=[SceneEntityDeletion(type=SceneEntityDeletionType.All)],
-        entities=[_entity(item, stamp, frame_id) for item in drawables(scene)],
-    )
+def scene_update(scene: Scene, frame_id: str) -> bytes:
+    """A scene (`biomech_pipeline.scene`) as a serialized `foxglove.SceneUpdate` (protobuf,
+    the schema `foxglove.messages.SceneUpdate.get_schema()`): a deletion of everything
+    shown before (1), then an entity per drawable, named `ns/index` (2)."""
+    stamp, frame = _timestamp(scene.stamp_ns), frame_id.encode()
+    deletion = _field(1, _field(1, stamp) + bytes([0x10]) + _varint(_DELETE_ALL))
+    return deletion + b"".join(_field(2, _entity(item, stamp, frame)) for item in drawables(scene))
 
 
 def image_message(jpeg: bytes, stamp_ns: int, frame_id: str) -> CompressedImage:
     """A JPEG image as a Foxglove compressed image."""
-    return CompressedImage(timestamp=_timestamp(stamp_ns), frame_id=frame_id, data=jpeg,
-                           format="jpeg")  # fmt: skip
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return CompressedImage(timestamp=Timestamp(sec=sec, nsec=nsec), frame_id=frame_id,
+                           data=jpeg, format="jpeg")  # fmt: skip
 
 
 def plot_schema(names: tuple[str, ...]) -> dict:

@@ -13,6 +13,7 @@ for RViz and other ROS tools; the colours are chosen here
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,7 @@ MODEL_MARKER_COLOUR = (0.85, 0.3, 0.85, 1.0)
 BONE_COLOUR = (0.9, 0.9, 0.85, 1.0)
 FORCE_COLOUR_LOW = np.array([0.2, 0.35, 0.9, 0.9])  # a muscle at rest
 FORCE_COLOUR_HIGH = np.array([0.95, 0.15, 0.1, 1.0])  # at the scale's force
+_LOW, _HIGH = tuple(FORCE_COLOUR_LOW.tolist()), tuple(FORCE_COLOUR_HIGH.tolist())
 
 
 @dataclass(frozen=True)
@@ -60,15 +62,22 @@ def status_colour(status: int) -> tuple[float, float, float, float]:
     return STATUS_COLOURS.get(int(status), OTHER_STATUS_COLOUR)
 
 
+def force_share(force_n: float, scale_n: float) -> float:
+    """A muscle's force as a share of `scale_n`, within 0-1 (0 where it is unknown)."""
+    force_n, scale_n = float(force_n), float(scale_n)
+    if not math.isfinite(force_n) or not scale_n > 0:
+        return 0.0
+    return min(max(force_n / scale_n, 0.0), 1.0)
+
+
 def force_colour(force_n: float, scale_n: float) -> tuple[float, float, float, float]:
     """RGBA of a muscle pulling `force_n`: blue at rest to red at `scale_n` and above
     (grey where the force is unknown)."""
-    if not np.isfinite(force_n):
+    if not math.isfinite(float(force_n)):
         return OTHER_STATUS_COLOUR
-    share = float(np.clip(force_n / scale_n, 0.0, 1.0)) if scale_n > 0 else 0.0
-    return tuple(
-        float(c) for c in FORCE_COLOUR_LOW + share * (FORCE_COLOUR_HIGH - FORCE_COLOUR_LOW)
-    )
+    share = force_share(force_n, scale_n)
+    return tuple(low + share * (high - low)
+                 for low, high in zip(_LOW, _HIGH, strict=True))  # fmt: skip
 
 
 class SceneBuilder:
@@ -173,8 +182,8 @@ def drawables(scene: Scene) -> list[Drawable]:
     low, high = MUSCLE_WIDTH_M
     for i, path in enumerate(scene.muscle_paths_m):
         force, scale = scene.muscle_forces_n[i], scene.muscle_max_forces_n[i]
-        share = float(np.clip(force / scale, 0.0, 1.0)) if np.isfinite(force) else 0.0
-        items.append(Drawable("muscles", i, "line_strip", low + share * (high - low),
+        items.append(Drawable("muscles", i, "line_strip",
+                              low + force_share(force, scale) * (high - low),
                               force_colour(force, scale), path))  # fmt: skip
     return items
 

@@ -1,7 +1,8 @@
 """`biomech_pipeline viewer`: the running session live in the Foxglove app, no ROS desktop needed.
 
 A Foxglove SDK WebSocket server (`host`:`port`, loopback by default: only this computer
-connects) streams, at `rate_hz` (15 Hz):
+connects) streams, at `rate_hz` (15 Hz; the image as often as its source sends a frame,
+up to twice that):
 
 - `/view/image` (foxglove.CompressedImage, JPEG): the camera's colour image (at
   `image_scale`, half size by default) with the tracked markers of the same frame drawn
@@ -14,25 +15,30 @@ connects) streams, at `rate_hz` (15 Hz):
   per muscle, N): for the Plot panel.
 
 In the Foxglove app (desktop or web): Open connection > Foxglove WebSocket >
-`ws://localhost:8765`. The inputs are read at each send, not as they come: the camera
-with a queue of one (only the newest frame is ever copied out of DDS, and only its colour
-image read, from the bytes), the others with short queues; so the viewer's work follows
-its own rate, not the camera's, and the pipeline's nodes do none for it. A frame whose
-markers have not come yet is shown at the next send, with them (one send later; without
-them when the tracker never gives them). Counts of what was sent are logged at the end;
-a frame that cannot be decoded is counted and skipped.
+`ws://localhost:8765`. The frames come from `/camera/rgbd_throttle`, the copy of 15
+frames per second that the camera and player nodes send only while someone subscribes
+(`camera_topic:=/camera/rgbd` beside a source without it: DDS then hands the viewer
+every 2 MB frame, more CPU). The inputs are read at each send, not as they come: the
+frames with a queue of one (only the newest is copied out of DDS, only its colour image
+read, from the bytes, and none while no client shows the image), the others with short
+queues; so the viewer's work follows its own rate, not the camera's, and the pipeline's
+nodes do none for it. A frame whose markers have not come yet is shown at the next
+send, with them (one send later; without them when the tracker never gives them).
+Counts of what was sent are logged at the end; a frame that cannot be decoded is
+counted and skipped.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import threading
+import time
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import cv2
 import numpy as np
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 
 from biomech_pipeline import live_view
 from biomech_pipeline.mapping import MappingError, SessionMapping
@@ -43,6 +49,7 @@ from rgbd_camera import conversions as conv
 from rgbd_camera.frames import LabelledMarkers
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.ros_node import (
+    GuardedThread,
     NodeConfigError,
     ProblemLog,
     dataclass_parameters,
@@ -83,7 +90,8 @@ class ViewerSettings:
     image_scale: float = setting(0.5, "size of the image sent, of the camera's (0-1]: half"
                                  " (424x240 of a D455's 848x480) costs a quarter")  # fmt: skip
     mapping_file: str = setting("", "session mapping YAML of the model shown (empty: default)")
-    camera_topic: str = setting("/camera/rgbd", "input rgbd_msgs/RGBD topic")
+    camera_topic: str = setting("/camera/rgbd_throttle", "input rgbd_msgs/RGBD topic (the"
+                                " camera's copy for live views; /camera/rgbd: all)")  # fmt: skip
     markers_topic: str = setting("/markers", "input rgbd_msgs/MarkerArray topic")
     joint_states_topic: str = setting("/biomech/joint_states", "input sensor_msgs/JointState")
     muscle_forces_topic: str = setting("/biomech/muscle_forces", "input rgbd_msgs/MuscleForces")
@@ -108,7 +116,8 @@ class ViewerNode(Node):
             raise NodeConfigError(str(err)) from err
         self.scene = SceneBuilder(mapping.model, mapping.camera_to_lab)
         import foxglove
-        from foxglove.channels import CompressedImageChannel, SceneUpdateChannel
+        from foxglove.channels import CompressedImageChannel
+        from foxglove.messages import SceneUpdate
 
         try:
             self.server = foxglove.start_server(name="rgbd upper limb", host=s.host, port=s.port)
@@ -117,7 +126,8 @@ class ViewerNode(Node):
                                   " (another viewer or program on that port? -p port:=...)"
                                   ) from err  # fmt: skip
         self.image_channel = CompressedImageChannel("/view/image")
-        self.scene_channel = SceneUpdateChannel("/view/scene")
+        self.scene_channel = foxglove.Channel("/view/scene", schema=SceneUpdate.get_schema(),
+                                              message_encoding="protobuf")  # fmt: skip
         self.plot_channels = {
             "/view/joint_angles": foxglove.Channel(
                 "/view/joint_angles", schema=live_view.plot_schema(mapping.model.names.dofs)),
@@ -138,20 +148,35 @@ class ViewerNode(Node):
 
         self.frames = subscribe("rgbd_msgs/msg/RGBD", s.camera_topic, newest, raw=True)
         self.markers = subscribe("rgbd_msgs/msg/MarkerArray", s.markers_topic, markers, raw=True)
-        self._markers_class = message_class("rgbd_msgs/msg/MarkerArray")
         self.joints = subscribe("sensor_msgs/msg/JointState", s.joint_states_topic, results)
         self.forces = subscribe("rgbd_msgs/msg/MuscleForces", s.muscle_forces_topic, results)
         self._markers_by_frame: dict[int, tuple[int, bytes]] = {}  # number -> (stamp, bytes)
         self._pending: object | None = None  # a decoded frame waiting for its markers
-        self.create_timer(1.0 / s.rate_hz, self._send)
+        # paced on a thread of its own: rclpy's executor would rebuild its wait set at
+        # every timer tick, costing as much CPU as the sends themselves (cProfile)
+        self._stop = threading.Event()
+        self._thread = GuardedThread(self, self._run, "view")
+        self.workers = (self._thread,)
+        self._thread.start()
         self.get_logger().info(
             f"live view on ws://{s.host}:{s.port} ({', '.join(CHANNELS)} at {s.rate_hz:g} Hz):"
             " in the Foxglove app, Open connection > Foxglove WebSocket > this address"
         )
 
-    def _send(self) -> None:
+    def _run(self) -> None:
+        """Until stopped, twice per 1 / rate_hz s (no catching up after a stall): the newest
+        frame if a new one came (so the image follows its source's rate, up to twice the
+        view's, rather than beating against it), and every second time the results."""
+        period = 0.5 / self.settings.rate_hz
+        due, tick = time.monotonic(), 0
+        while not self._stop.wait(max(0.0, due - time.monotonic())):
+            self._send(results=tick % 2 == 0)
+            due, tick = max(due + period, time.monotonic()), tick + 1
+
+    def _send(self, results: bool) -> None:
         """What came since the last send, the newest of each, to the clients that subscribe
-        to it (a channel no one looks at costs nothing)."""
+        to it (a channel no one looks at costs nothing): the image, and with `results` the
+        scene and plots."""
         for raw in take_waiting(self.markers):  # kept serialized: decoded when shown
             try:
                 stamp_ns, number = conv.stamp_and_number_from_cdr(raw)
@@ -162,6 +187,8 @@ class ViewerNode(Node):
         while len(self._markers_by_frame) > MARKERS_QUEUE:
             del self._markers_by_frame[next(iter(self._markers_by_frame))]
         self._send_image()
+        if not results:
+            return
         joints, forces = take_waiting(self.joints), take_waiting(self.forces)
         if self.scene_channel.has_sinks():
             by_stamp = dict(self._markers_by_frame.values())
@@ -179,8 +206,8 @@ class ViewerNode(Node):
     def _markers(self, raw: bytes) -> LabelledMarkers | None:
         """A marker frame decoded (None, counted, when it does not decode)."""
         try:
-            return conv.markers_from_msg(deserialize_message(raw, self._markers_class))
-        except (conv.ConversionError, ValueError, TypeError) as err:
+            return conv.markers_from_cdr(raw)
+        except conv.ConversionError as err:
             self.problems.report("bad_markers", f"marker frame not shown: {err}")
             return None
 
@@ -191,10 +218,10 @@ class ViewerNode(Node):
 
     def _send_image(self) -> None:
         """The pending frame with its markers (or without, a send late), then the newest."""
-        raws = take_waiting(self.frames)
-        if not self.image_channel.has_sinks():
+        if not self.image_channel.has_sinks():  # the queue of one keeps only the newest
             self._pending = None
             return
+        raws = take_waiting(self.frames)
         frame = None
         if raws:
             try:  # the colour image only, read from the bytes (no depth, no message objects)
@@ -262,7 +289,10 @@ class ViewerNode(Node):
             self.counts[topic] += 1
 
     def destroy_node(self) -> None:
-        """Stop the server, log what was sent."""
+        """Stop sending, stop the server, log what was sent."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=2.0)
         self.server.stop()
         self.inputs.destroy_node()
         log_final(self, f"viewer sent: {self.counts}, problems: {self.problems.counts}")

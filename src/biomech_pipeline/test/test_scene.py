@@ -130,19 +130,27 @@ def test_the_scene_for_foxglove_draws_the_same_items(scene_at_random_pose):
         pool.Add(file)
     decoded = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
     _, _, _, scene = scene_at_random_pose
-    update = decoded.FromString(scene_update(scene, "lab").encode())
+    update = decoded.FromString(scene_update(scene, "lab"))
     items = drawables(scene)
+    (deletion,) = update.deletions
+    assert deletion.type == deletion.ALL  # each update replaces the previous scene
     assert [e.id for e in update.entities] == [f"{d.ns}/{d.index}" for d in items]
     for entity, item in zip(update.entities, items, strict=True):
         assert entity.frame_id == "lab"
+        assert (entity.timestamp.seconds, entity.timestamp.nanos) == (0, 123)
         if item.kind == "spheres":
             positions = [(p.pose.position.x, p.pose.position.y, p.pose.position.z)
                          for p in entity.spheres]  # fmt: skip
             colours = [(p.color.r, p.color.g, p.color.b, p.color.a) for p in entity.spheres]
             np.testing.assert_allclose(positions, item.points_m.reshape(-1, 3))
             np.testing.assert_allclose(colours, item.point_rgba or [item.rgba] * len(colours))
-            assert all(p.size.x == item.size_m for p in entity.spheres)
+            assert all(p.size.x == p.size.z == item.size_m for p in entity.spheres)
+            assert all(p.pose.orientation.w == 1.0 for p in entity.spheres)
         else:
             (line,) = entity.lines
             np.testing.assert_allclose([(p.x, p.y, p.z) for p in line.points], item.points_m)
             assert line.thickness == pytest.approx(item.size_m)
+            kinds = {line.LINE_STRIP: "line_strip", line.LINE_LIST: "line_list"}
+            assert kinds[line.type] == item.kind and line.pose.orientation.w == 1.0
+            c = line.color
+            np.testing.assert_allclose((c.r, c.g, c.b, c.a), item.rgba)
