@@ -25,7 +25,10 @@ from biomech_pipeline.simulate import SessionSettings, write_session
 from rgbd_camera.typestore import rgbd_typestore
 
 RUN_S = 60.0
-CAMERA_HZ = 60.0
+# A D455 rate that a slow 2-core VM holds with the whole graph beside the camera: this test
+# checks what the live graph does, not how fast (at 60 Hz one VM with 20 % of its CPU taken
+# by its host tracked 29 % of the frames; speed is bench_latency's, docs/performance.md)
+CAMERA_HZ = 15.0
 LOCAL_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
 # The camera double must hold its rate (a 2-core machine running five nodes beside it)...
 MIN_RATE_SHARE = 0.9
@@ -69,7 +72,8 @@ def one_minute(session, tmp_path_factory, domain):
         sys.executable, "-m", "biomech_pipeline.bringup", "--live",
         "--tracker-config", str(session / "tracker.yaml"), "--labels", str(session / "labels.yaml"),
         "--mapping", str(session / "mapping.yaml"), "--camera-source", "synthetic",
-        "--camera-path", str(session / "session"), "--record", str(record),
+        "--camera-path", str(session / "session"), "--camera-rate", str(CAMERA_HZ),
+        "--record", str(record),
     ]), WORKSPACE, env)  # fmt: skip
     drivers = None
     try:

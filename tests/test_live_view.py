@@ -23,10 +23,10 @@ from biomech_pipeline.scene import STATUS_COLOURS
 from biomech_pipeline.simulate import SessionSettings, write_session
 
 pytest.importorskip("foxglove", reason="the viewer needs foxglove-sdk (requirements.txt)")
-websockets = pytest.importorskip("websockets.sync.client", reason="the test client: websockets")
+pytest.importorskip("websockets.sync.client", reason="the snapshot client: websockets")
 pytest.importorskip("google.protobuf", reason="the test client decodes protobuf")
-from biomech_pipeline import view_snapshot  # noqa: E402
-from biomech_pipeline.view_client import SUBPROTOCOL, ViewClient  # noqa: E402
+from biomech_pipeline import view_snapshot
+from biomech_pipeline.view_client import SUBPROTOCOL
 
 LOCAL_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
 CHANNELS = {"/view/image", "/view/scene", "/view/joint_angles", "/view/muscle_forces"}
@@ -59,15 +59,12 @@ def test_the_live_view_streams_what_the_session_computes(session, ros_env, tmp_p
     bringup = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
     try:
         bringup.wait_for(rf"\[viewer\]: live view on ws://127\.0\.0\.1:{port} ", 120.0)
-        url = f"ws://127.0.0.1:{port}"
-        with websockets.connect(url, subprotocols=[SUBPROTOCOL], open_timeout=10) as ws:
-            client = ViewClient(ws)
-            assert ws.subprotocol == SUBPROTOCOL
-            while not client.closed and (bringup.process.poll() is None or client.read(1.0)):
-                client.read(1.0)  # until the session ends and the server closes
+        # connected until the session ends and the server closes (the snapshot's client)
+        client = view_snapshot.collect(f"ws://127.0.0.1:{port}", 300.0)
     finally:
         code = bringup.interrupt() if bringup.process.poll() is None else bringup.process.wait()
     assert code == 0, bringup.output[-3000:]
+    assert client.ws.subprotocol == SUBPROTOCOL
     assert client.server_info["name"] == "rgbd upper limb"
     assert {c["topic"] for c in client.channels.values()} == CHANNELS
     got = client.messages

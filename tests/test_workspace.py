@@ -56,6 +56,8 @@ MODULE_KEYS = {
     "osqp": "python3-osqp-pip",
     "ezc3d": "python3-ezc3d-pip",
     "foxglove": "python3-foxglove-sdk-pip",
+    "websockets": "python3-websockets-pip",
+    "google": "python3-protobuf-pip",  # google.protobuf
 }
 # Imported by an offline tool only, never by a node, and so a test dependency (the
 # tool says how to install it): opensim checks .osim conversions (biomech_pipeline.osim).

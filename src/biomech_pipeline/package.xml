@@ -31,13 +31,13 @@
   <exec_depend>python3-daqp-pip</exec_depend>
   <exec_depend>python3-osqp-pip</exec_depend>
   <exec_depend>python3-foxglove-sdk-pip</exec_depend>  <!-- the viewer node -->
+  <exec_depend>python3-websockets-pip</exec_depend>  <!-- view_client, view_snapshot -->
+  <exec_depend>python3-protobuf-pip</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-quadprog-pip</test_depend>
   <test_depend>python3-opensim-pip</test_depend>
-  <test_depend>python3-websockets-pip</test_depend>  <!-- the live view's test client -->
-  <test_depend>python3-protobuf-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

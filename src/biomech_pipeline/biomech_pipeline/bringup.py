@@ -274,26 +274,33 @@ def live_specs(
     record: Path | None,
     camera_source: str,
     camera_path: Path | None = None,
+    camera_rate_hz: float = 0.0,
 ) -> list[NodeSpec]:
     """Nodes of the live system: the processing nodes, the recorder, the camera node last.
 
     Checked before anything starts: the files exist, the camera source is known and has the
-    path it needs (`rgbd_camera.camera_sources.CameraSettings`)."""
+    path it needs (`rgbd_camera.camera_sources.CameraSettings`); `camera_rate_hz` (0: the
+    source's own) is for the file, folder and synthetic sources."""
     from rgbd_camera.camera_sources import CameraSettings, SourceError
 
     if tracker_config is None:
         raise BringupError("--live needs --tracker-config (and usually --labels)")
     _require_files({"--tracker-config": tracker_config, "--labels": labels, "--mapping": mapping,
                     "--camera-path": camera_path})  # fmt: skip
+    if camera_rate_hz and camera_source == "realsense":
+        raise BringupError("--camera-rate: a RealSense streams at its profile's rate"
+                           " (rgb_camera.color_profile, e.g. 848,480,30)")  # fmt: skip
     try:
-        CameraSettings(source=camera_source, path="" if camera_path is None else str(camera_path))
+        CameraSettings(source=camera_source, path="" if camera_path is None else str(camera_path),
+                       rate_hz=camera_rate_hz)  # fmt: skip
     except SourceError as err:
         raise BringupError(f"camera: {err}") from err
     specs = processing_specs(tracker_config, labels, mapping)
     if record is not None:
         specs.append(recorder_spec(record))
     camera = {"source": camera_source, "path": None if camera_path is None else str(camera_path),
-              "wait_for_subscriber_s": CAMERA_WAITS_FOR_TRACKER_S}  # fmt: skip
+              "wait_for_subscriber_s": CAMERA_WAITS_FOR_TRACKER_S,
+              "rate_hz": float(camera_rate_hz)}  # fmt: skip
     specs.append(NodeSpec("rgbd_camera", "camera", camera, r"\[camera\]: camera source "))
     return specs
 
@@ -395,6 +402,12 @@ def main(argv: list[str] | None = None) -> int:
         type=Path,
         help="realsense_file: SDK .bag; folder: PNG folder; synthetic: a session bag to loop",
     )
+    parser.add_argument(
+        "--camera-rate",
+        type=float,
+        default=0.0,
+        help="frames per second of a file, folder or synthetic camera (0: the recorded)",
+    )
     profile = parser.add_mutually_exclusive_group()
     profile.add_argument("--fastdds-profile", type=Path, help="Fast DDS XML profile")
     profile.add_argument("--no-fastdds-profile", action="store_true", help="DDS defaults")
@@ -421,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
             specs = session_specs(args.session, args.record, args.rate, args.restamp, args.mapping)
         else:
             specs = live_specs(args.tracker_config, args.labels, args.mapping, args.record,
-                               args.camera_source, args.camera_path)  # fmt: skip
+                               args.camera_source, args.camera_path, args.camera_rate)  # fmt: skip
     except BringupError as err:
         print(f"bringup: {err}", file=sys.stderr)
         return 2

@@ -24,9 +24,10 @@ class SnapshotError(RuntimeError):
     """No viewer to connect to, or nothing received from it."""
 
 
-def collect(url: str, seconds: float, connect_timeout_s: float = 10.0) -> dict[str, list]:
-    """{topic: decoded messages} received from the viewer at `url` for `seconds` (less if
-    the server closes the connection)."""
+def collect(url: str, seconds: float, connect_timeout_s: float = 10.0) -> ViewClient:
+    """The client after `seconds` connected to the viewer at `url` (less if the server
+    closes the connection): its `messages` {topic: decoded messages}, the server's
+    `server_info` and `channels`."""
     from websockets.sync.client import connect
 
     deadline = time.monotonic() + connect_timeout_s
@@ -47,7 +48,7 @@ def collect(url: str, seconds: float, connect_timeout_s: float = 10.0) -> dict[s
             client.read(min(left, 0.5))
     if not client.messages:
         raise SnapshotError(f"{url} sent nothing in {seconds:g} s (is a session running?)")
-    return client.messages
+    return client
 
 
 def _image_panel(ax: object, images: list) -> None:
@@ -142,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="how long to wait for the viewer to accept (s)")  # fmt: skip
     args = parser.parse_args(argv)
     try:
-        messages = collect(args.url, args.seconds, args.wait)
+        messages = collect(args.url, args.seconds, args.wait).messages
     except SnapshotError as err:
         print(f"view_snapshot: {err}", file=sys.stderr)
         return 2
