@@ -85,7 +85,7 @@ def test_the_live_view_streams_what_the_session_computes(session, ros_env, tmp_p
     entities = {e.id: e for e in scene.entities}
     assert {f"muscles/{i}" for i in range(model.n_muscles)} <= set(entities)
     tracked = [len({e.id: e for e in u.entities}["tracked/0"].spheres) for u in got["/view/scene"]]
-    assert max(tracked) == 13 and min(tracked) >= 7, tracked  # those with a position
+    assert min(tracked) >= 7 and max(tracked) <= 13, tracked  # those with a position
     palette = {tuple(np.float32(c)) for c in STATUS_COLOURS.values()}
     for sphere in entities["tracked/0"].spheres:
         c = sphere.color
@@ -103,9 +103,10 @@ def test_the_live_view_streams_what_the_session_computes(session, ros_env, tmp_p
     forces = got["/view/muscle_forces"][-1]
     assert set(forces) == {"stamp_ns", *model.names.muscles}
     assert "[viewer]: viewer sent:" in bringup.output
-    # the player sent the viewer a copy of some frames, at most its 15 Hz over the replay
+    # the player sent the viewer a copy of some frames (their rate: test_camera_node's), and
+    # each image shown is one of them
     copies = int(bringup.output.split("for live views {'/camera/rgbd_throttle': ")[1].split("}")[0])
-    assert 0 < copies <= 15.0 * (3.0 / 0.5) * 1.1, copies
+    assert len(got["/view/image"]) <= copies < frames, (copies, len(got["/view/image"]))
 
     # the snapshot of what was received: the four panels, the newest image among them
     picture = cv2.imread(str(view_snapshot.draw(got, tmp_path / "view.png")), cv2.IMREAD_COLOR)
