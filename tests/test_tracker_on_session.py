@@ -335,6 +335,37 @@ def test_markers_are_found_again_within_frames_of_reappearing(easy_session):
     assert recovery["median"] <= 1 and recovery["max"] <= 10, recovery
 
 
+def test_frames_dropped_at_random_cost_no_identity(easy_session):
+    """A loaded tracker node skips to the newest frame: it sees the session with gaps.
+    Three patterns of steps of 1 to 3 frames (a third of the frames or more dropped):
+    no visible DETECTED marker nearer another visible marker, and the visible markers
+    on their own blobs as often as without gaps (measured: 0 swaps, 0.985-0.987, as
+    every frame gives 0.986; the former nearest-claim rule and counts per step instead
+    of per frame: 55, 90 and 3 swaps, availability 0.71-0.98)."""
+    out, (frames, truth) = easy_session
+    config = TrackerConfig.load(out / "tracker.yaml")
+    content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    start = content["frame_number"]
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        tracker = MarkerTracker(config, frames[0].intrinsics)
+        tracker.label(frames[start], content["markers"])
+        index, steps, swaps, on_own, visible = start, 0, 0, 0, 0
+        while (index := index + int(rng.integers(1, 4))) < len(frames):
+            markers, _ = tracker.step(frames[index])
+            true = truth[frames[index].frame_number]
+            order = [true.names.index(n) for n in markers.names]
+            seen = true.status[order] == MARKER_DETECTED
+            visible += int(seen.sum())
+            steps += 1
+            for i in np.flatnonzero(seen & (markers.status == MARKER_DETECTED)):
+                own = nearest_visible(true, order, markers.pixels[i]) == i
+                on_own, swaps = on_own + int(own), swaps + int(not own)
+        assert steps < 0.6 * (len(frames) - start)  # frames were dropped
+        assert swaps == 0, (seed, swaps)
+        assert on_own / visible >= 0.95, (seed, on_own / visible)
+
+
 def test_an_8_s_session_has_no_label_swap_and_no_detection_far_off(tmp_path):
     """Every cycle the lateral epicondyle's blob and the forearm marker's, 11 cm nearer the
     camera, touch and merge: the merged centroid is neither marker's and its depth a mix of

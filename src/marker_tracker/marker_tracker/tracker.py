@@ -5,22 +5,31 @@
   snapped to the nearest blob of its area within the gating radius;
 - `step(frame)`: for every marker, two predictions — pyramidal Lucas-Kanade
   optical flow from the previous frame (rejected when LK's status fails or
-  its error is large) and a constant-velocity Kalman filter — are each
-  snapped to the nearest blob of the marker's area within the gate; the
-  estimates that found a blob are averaged (status DETECTED), otherwise the
-  Kalman prediction is kept (PREDICTED: a pixel, no 3D position, since the
-  depth at a predicted pixel is whatever covers the marker) until it has been
-  unseen for `lost_after` frames (LOST, NaN). Two markers claiming one blob: the one
-  closer to it keeps it, the other keeps its prediction — unless the blob is
-  their two blobs merged (its area `merged_blob_ratio` times their usual
-  ones): its centroid is neither marker's and its depth a mix of both
-  surfaces, so both keep their predictions. Depth is the median of the valid
+  its error is large) and a constant-velocity Kalman filter; the markers are
+  then assigned to distinct blobs of their areas jointly, the assignment of least
+  total squared distance from each marker's nearer prediction to its blob within
+  the gate (a marker without a blob costs the squared gate; `_assign`), so a
+  marker whose optical flow slid onto a neighbour's blob does not take it from the
+  neighbour whose own prediction is near it (with frames dropped at random, up to
+  3 in a row, on a 4 s session: 3-90 label swaps per pattern with the former
+  nearest-claim rule, none now; `benchmarks/bench_dropped_frames.py`). A marker
+  on a blob is DETECTED; otherwise its prediction is kept (the flow's, else the
+  Kalman's: PREDICTED, a pixel and no 3D position, since the depth at a predicted
+  pixel is whatever covers the marker) until it has been unseen for `lost_after`
+  frames (LOST, NaN). A blob that two markers' predictions find nearest and whose
+  area is `merged_blob_ratio` times their usual ones is their two blobs merged: its
+  centroid is neither marker's and its depth a mix of both surfaces, so both keep
+  their predictions. Depth is the median of the valid
   aligned-depth pixels around the marker, those of the marker's own surface
   when the window straddles a depth edge (`depth_at`; the window grows from
   3x3 until it holds valid pixels); a depth more than `max_depth_jump_m` per
   frame away from the marker's last detected depth is refused (only detections
   renew that depth: a predicted pixel may sit on an occluder); 3D positions
-  come from deprojection with the color intrinsics.
+  come from deprojection with the color intrinsics. After dropped frames (a jump in
+  frame numbers: camera gaps, a loaded tracker taking the newest frame) the Kalman
+  filters advance as many frames and every count — frames unseen, the age of a
+  depth, `lost_after`, `confirm_after_unseen` — is in frames, not steps; the gate
+  stays (measured: growing it with the gap detected more and swapped more).
 
 With rigid groups (`marker_tracker.rigidity`): a detection that breaks its
 group's 3D distances is refused, and a marker unseen for
@@ -65,6 +74,7 @@ import time
 
 import cv2
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids
@@ -109,6 +119,8 @@ DEPTH_EXPECTATION_FRAMES = 4
 BLOB_AREA_SMOOTHING = 0.2
 # largest number of marker-to-blob assignments tried per rigid group and frame
 MAX_ASSIGNMENTS = 256
+# cost of a marker-blob pair outside the gate in the joint assignment (px^2)
+UNASSIGNABLE = 1e12
 
 
 class TrackingError(ValueError):
@@ -272,7 +284,8 @@ class MarkerTracker:
         self._depth_age = np.zeros(n, dtype=int)  # frames since it was measured
         self._depth_before = self._depth.copy()  # both as they were before this frame
         self._age_before = self._depth_age.copy()
-        self._unseen = np.zeros(n, dtype=int)
+        self._unseen = np.zeros(n, dtype=int)  # frames since each marker's last blob
+        self._elapsed = 1  # frames between the last two steps (more after dropped ones)
         self._rejected = np.zeros(n, dtype=int)
         self._gray: np.ndarray | None = None
         self.labelled = False
@@ -427,7 +440,8 @@ class MarkerTracker:
         t1 = time.perf_counter()
         # dropped frames (a jump in frame numbers): the filters advance as many frames
         gap = frame.frame_number - self._frame_number if self._frame_number is not None else 1
-        kalman = self._kalman.predict(min(max(gap, 1), self.settings.lost_after))
+        self._elapsed = min(max(gap, 1), s.lost_after + 1)  # frames since the last step
+        kalman = self._kalman.predict(self._elapsed)
         self._frame_number = frame.frame_number
         flow = np.full_like(self._pixels, np.nan)
         known = ~np.isnan(self._pixels).any(axis=1)
@@ -445,50 +459,10 @@ class MarkerTracker:
             flow[known] = values
         t2 = time.perf_counter()
         n = len(self.names)
-        # blobs of overlapping areas are the same physical blob: claims are resolved
-        # on one global list, so a marker never takes a blob nearer another marker
+        # blobs of overlapping areas are the same physical blob: one global list of ids
         global_id = global_blob_ids(blobs)
-        claims: dict[int, list[tuple[float, int]]] = {}
-        blob_area: dict[int, float] = {}
-        estimate = np.full((n, 2), np.nan)
-        for area, members in enumerate(self._members_of_area):
-            centers = blobs[area].centers
-            if not centers.shape[0]:
-                continue
-            # both guesses (optical flow, Kalman) of every marker of the area at once
-            guesses = np.concatenate([flow[members], kalman[members]])
-            distances = np.linalg.norm(guesses[:, None] - centers[None], axis=2)
-            distances[np.isnan(distances)] = np.inf
-            nearest = np.argmin(distances, axis=1)
-            gap = distances[np.arange(len(guesses)), nearest]
-            for k, i in enumerate(members):
-                options = [(gap[g], nearest[g]) for g in (k, k + len(members))
-                           if gap[g] <= self.config.gating_radius_px]  # fmt: skip
-                if options:
-                    distance, index = min(options)
-                    gid = int(global_id[area][index])
-                    claims.setdefault(gid, []).append((float(distance), i))
-                    blob_area[gid] = blobs[area].areas[index]
-                    estimate[i] = centers[index]
-        detected = np.zeros(n, dtype=bool)
-        self._blob_id = np.full(n, -1)  # global id of each detected marker's blob
-        self._merged_ids = set()  # blobs of two markers merged: nobody's
-        for gid, contenders in claims.items():
-            contenders.sort()
-            winners = contenders[:1]
-            if len(contenders) > 1 and self._merged(blob_area[gid], contenders):
-                winners = []
-                self._merged_ids.add(gid)
-                self.merged_blobs += 1
-            for _, winner in winners:
-                detected[winner] = True
-                self._blob_id[winner] = gid
-                usual, area_px = self._blob_area[winner], blob_area[gid]
-                self._blob_area[winner] = (
-                    area_px if np.isnan(usual) else usual + BLOB_AREA_SMOOTHING * (area_px - usual)
-                )
-            for _, loser in contenders[len(winners) :]:
-                estimate[loser] = np.nan
+        detected, estimate = self._assign(blobs, global_id, flow, kalman,
+                                          self.config.gating_radius_px)  # fmt: skip
         status = np.full(n, MARKER_LOST, dtype=np.uint8)
         unseen_before = self._unseen.copy()
         for i in range(n):
@@ -497,7 +471,7 @@ class MarkerTracker:
                 self._unseen[i] = 0
                 status[i] = MARKER_DETECTED
                 continue
-            self._unseen[i] += 1
+            self._unseen[i] += self._elapsed
             if self._unseen[i] > s.lost_after:
                 self._pixels[i] = np.nan
                 continue
@@ -506,7 +480,7 @@ class MarkerTracker:
             status[i] = MARKER_PREDICTED
         self._gray = gray
         t3 = time.perf_counter()
-        self._depth_age += 1
+        self._depth_age += self._elapsed
         self._depth_before, self._age_before = self._depth.copy(), self._depth_age.copy()
         depth_m = self._lookup_depth(frame, status)
         positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
@@ -541,6 +515,76 @@ class MarkerTracker:
         if self._model_order is not None:
             timings["model_3d"] = (t5 - t4) * 1e3
         return markers, timings
+
+    def _assign(
+        self,
+        blobs: list[Blobs],
+        global_id: list[np.ndarray],
+        flow: np.ndarray,
+        kalman: np.ndarray,
+        gate_px: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Markers to distinct blobs of their areas, jointly: the assignment of least total
+        squared distance (each marker's nearer guess, optical flow or Kalman, to the blob;
+        a marker left without a blob costs the squared gate), so a marker whose guess
+        lands on a neighbour's blob does not take it from the neighbour whose own guess
+        is near it. A blob that two markers' guesses find nearest and whose area is both
+        their blobs merged (`_merged`) is nobody's. Returns (detected (n,) bool, the
+        pixel of each detected marker's blob (n, 2), NaN otherwise); sets `_blob_id`,
+        `_merged_ids` and the markers' running blob areas."""
+        n = len(self.names)
+        center_of: dict[int, np.ndarray] = {}
+        area_of_blob: dict[int, float] = {}
+        pairs: dict[tuple[int, int], float] = {}  # (marker, global id) -> distance, px
+        for area, members in enumerate(self._members_of_area):
+            centers = blobs[area].centers
+            if not centers.shape[0]:
+                continue
+            guesses = np.stack([flow[members], kalman[members]])  # (2, k, 2)
+            distances = np.linalg.norm(guesses[:, :, None] - centers[None, None], axis=3)
+            distances = np.fmin(distances[0], distances[1])  # NaN guesses: the other one
+            for k, index in zip(*np.nonzero(distances <= gate_px), strict=True):
+                gid = int(global_id[area][index])
+                center_of[gid], area_of_blob[gid] = centers[index], blobs[area].areas[index]
+                key = (int(members[k]), gid)
+                pairs[key] = min(pairs.get(key, np.inf), float(distances[k, index]))
+        self._blob_id = np.full(n, -1)  # global id of each detected marker's blob
+        self._merged_ids = set()  # blobs of two markers merged: nobody's
+        nearest: dict[int, tuple[float, int]] = {}
+        for (i, gid), distance in pairs.items():
+            if distance < nearest.get(i, (np.inf, -1))[0]:
+                nearest[i] = (distance, gid)
+        contenders: dict[int, list[tuple[float, int]]] = {}
+        for i, (distance, gid) in nearest.items():
+            contenders.setdefault(gid, []).append((distance, i))
+        for gid, claims in contenders.items():
+            if len(claims) > 1 and self._merged(area_of_blob[gid], sorted(claims)):
+                self._merged_ids.add(gid)
+                self.merged_blobs += 1
+        pairs = {key: d for key, d in pairs.items() if key[1] not in self._merged_ids}
+        detected = np.zeros(n, dtype=bool)
+        estimate = np.full((n, 2), np.nan)
+        if not pairs:
+            return detected, estimate
+        rows = sorted({i for i, _ in pairs})
+        columns = sorted({gid for _, gid in pairs})
+        row_of = {i: r for r, i in enumerate(rows)}
+        column_of = {gid: c for c, gid in enumerate(columns)}
+        # a column per blob, then one "no blob" column per marker at the gate's cost
+        cost = np.full((len(rows), len(columns) + len(rows)), UNASSIGNABLE)
+        cost[:, len(columns) :][np.diag_indices(len(rows))] = gate_px**2
+        for (i, gid), distance in pairs.items():
+            cost[row_of[i], column_of[gid]] = distance**2
+        for r, c in zip(*linear_sum_assignment(cost), strict=True):
+            if c >= len(columns):
+                continue
+            i, gid = rows[r], columns[c]
+            detected[i], estimate[i], self._blob_id[i] = True, center_of[gid], gid
+            usual, area_px = self._blob_area[i], area_of_blob[gid]
+            self._blob_area[i] = (
+                area_px if np.isnan(usual) else usual + BLOB_AREA_SMOOTHING * (area_px - usual)
+            )
+        return detected, estimate
 
     def _merged(self, area_px: float, contenders: list[tuple[float, int]]) -> bool:
         """Whether a blob the two nearest contenders claim is both their blobs merged: its
@@ -577,7 +621,7 @@ class MarkerTracker:
         kept[unconfirmed] = False
         for i in refused + unconfirmed:
             status[i] = MARKER_PREDICTED
-            self._unseen[i] = unseen_before[i] + 1 if i in unconfirmed else 1
+            self._unseen[i] = self._elapsed + (unseen_before[i] if i in unconfirmed else 0)
             self._pixels[i] = flow[i] if np.isfinite(flow[i]).all() else kalman[i]
             self.rigidity_refusals += 1
         if refused or unconfirmed:
@@ -633,7 +677,7 @@ class MarkerTracker:
                 for i in refused:
                     claimed.discard(int(self._blob_id[i]))
                     status[i] = MARKER_PREDICTED
-                    self._unseen[i] = 1
+                    self._unseen[i] = self._elapsed
                     measured[i] = np.nan
         # a segment with two measured markers (and its joint) has a determined pose:
         # only its hidden markers are re-found near their reprojection or placed there
