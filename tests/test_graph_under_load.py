@@ -25,9 +25,12 @@ from rgbd_camera.typestore import rgbd_typestore
 
 BUSY_PROCESSES = int(os.environ.get("HOGS", 2))  # the 2-core machine fully taken by other programs
 FAR_M = 0.03  # no published 3D position farther than this from its truth
-# Where the tracker dropped frames (taking the newest when behind), it tracks across gaps,
-# which it does not handle yet: swaps there are an expected failure, reported as such with
-# their counts; with no frame dropped, no swap is allowed.
+# Where the tracker dropped frames (taking the newest when behind), it tracks across gaps:
+# steps of 1-3 frames cost no identity offline (tests/test_tracker_on_session.py), but
+# across longer ones, or when the two styloid markers' predictions cross while both are
+# hidden (their distances to the other forearm markers differ by 6-12 mm, under the rigid
+# tolerance), a marker still takes a neighbour's blob: swaps there are an expected
+# failure, reported as such with their counts; with no frame dropped, no swap is allowed.
 
 
 @pytest.fixture(scope="module")
@@ -104,8 +107,8 @@ def test_no_marker_takes_another_ones_blob_and_no_position_is_far_off(loaded_run
         pytest.xfail(
             f"{len(swaps)} marker positions on another's blob and {len(far)} far off, with"
             f" {after_gap:.0%} of the tracked frames after dropped ones (a machine this"
-            " busy or slow): after such gaps markers are not yet confirmed before they"
-            " take a blob"
+            " busy or slow): hidden markers whose predictions crossed during the gaps"
+            " take each other's blobs (the under-load issue)"
         )
     assert not swaps, swaps[:10]
     assert not far, far[:10]
