@@ -8,7 +8,8 @@ distances from the first frame where all its markers are measured, then
 frame: repeatedly the marker breaking the most distances (by more than the
 tolerance) among the measured ones of its group; when two measured markers
 only disagree with each other, the one that jumped farther from its last
-accepted position. `confirmed(i, measured)`: whether a marker has another
+accepted position; a marker refused in one group (a marker may be in two) no longer
+counts as measured in the others. `confirmed(i, measured)`: whether a marker has another
 measured marker in one of its learned groups (what a marker coming back
 after an occlusion needs before it is believed). `deviation(i, point_m,
 positions_m, measured)`: how far (m) a candidate position of marker i breaks its
@@ -47,7 +48,9 @@ class RigidGroups:
             reference = self.reference[k]
             if reference is None:
                 continue
-            active = [a for a in range(len(group)) if measured[group[a]]]
+            # a marker refused in one group (the epicondyle is in two) is no witness here
+            active = [a for a in range(len(group)) if measured[group[a]]
+                      and int(group[a]) not in refused]  # fmt: skip
             while len(active) >= 2:
                 broken = {a: 0 for a in active}
                 for a, b in itertools.combinations(active, 2):

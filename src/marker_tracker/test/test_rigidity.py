@@ -45,3 +45,17 @@ def test_deviation_of_an_estimate_from_the_learned_distances():
                    TRIANGLE[o])) for o in (0, 1))  # fmt: skip
     assert groups.deviation(2, off, TRIANGLE, measured) == np.float64(expected)
     assert groups.deviation(3, off, TRIANGLE, measured) == 0.0  # its group has no measured marker
+
+
+def test_a_marker_refused_in_one_group_is_no_witness_in_its_other_group():
+    """Marker 2 is in both groups (as the lateral epicondyle is in the arm's and the
+    forearm's): refused in the first, it is refused once and does not, in the second,
+    make marker 3 (whose segment moved 15 cm, farther than marker 2's 10 cm jump) the
+    culprit."""
+    groups = RigidGroups([np.array([0, 1, 2]), np.array([2, 3])], tolerance_m=0.02)
+    measured = np.ones(4, dtype=bool)
+    groups.learn(TRIANGLE, measured)
+    now = TRIANGLE.copy()
+    now[3] += [0.15, 0.0, 0.0]  # the second segment moved 15 cm since the last frame
+    now[2] = TRIANGLE[0] + [0.06, 0.0, 0.0]  # marker 2 snapped onto another point, 6 cm off
+    assert groups.violators(now, measured, TRIANGLE) == [2]
