@@ -21,12 +21,10 @@ Usage (environment sourced):
 from __future__ import annotations
 
 import argparse
-import json
 import random
 import socket
 import tempfile
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -42,48 +40,25 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-class ViewClient(threading.Thread):
-    """A Foxglove WebSocket client that connects as soon as the server is up, subscribes to
-    every channel and counts the messages and bytes it receives until the server closes."""
+class CountingClient(threading.Thread):
+    """A Foxglove WebSocket client (`view_client.ViewClient`, not decoding) that connects
+    as soon as the server is up, subscribes to every channel and counts what it receives
+    until the server closes."""
 
     def __init__(self, port: int) -> None:
         super().__init__(daemon=True)
         self.port = port
         self.counts: dict[str, int] = {}
-        self.received_bytes = 0
 
     def run(self) -> None:
-        from websockets.exceptions import ConnectionClosed
-        from websockets.sync.client import connect
+        from biomech_pipeline.view_snapshot import SnapshotError, collect
 
-        deadline = time.monotonic() + 120.0
-        while time.monotonic() < deadline:
-            try:
-                ws = connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1"])
-                break
-            except OSError:
-                time.sleep(0.2)
-        else:
-            return
-        topics: dict[int, str] = {}
-        with ws:
-            try:
-                while True:
-                    frame = ws.recv()
-                    if isinstance(frame, str):
-                        message = json.loads(frame)
-                        if message["op"] == "advertise":
-                            new = [{"id": len(topics) + k, "channelId": c["id"]}
-                                   for k, c in enumerate(message["channels"])]  # fmt: skip
-                            for sub, channel in zip(new, message["channels"], strict=True):
-                                topics[sub["id"]] = channel["topic"]
-                            ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
-                    else:
-                        topic = topics[int.from_bytes(frame[1:5], "little")]
-                        self.counts[topic] = self.counts.get(topic, 0) + 1
-                        self.received_bytes += len(frame)
-            except ConnectionClosed:
-                return
+        try:
+            client = collect(f"ws://127.0.0.1:{self.port}", seconds=600.0,
+                             connect_timeout_s=120.0, decode=False)  # fmt: skip
+        except SnapshotError:
+            return  # no server or nothing sent: no counts
+        self.counts = client.counts
 
 
 def main() -> None:
@@ -115,7 +90,7 @@ def main() -> None:
                 if view:
                     port = free_port()
                     extra += ("--view", "--view-port", str(port))
-                    client = ViewClient(port)
+                    client = CountingClient(port)
                     client.start()
                 latencies, cpu, up_s = probe_run(session, PROFILE, random.randint(1, 100),
                                            bringup_args=extra,

@@ -3,8 +3,11 @@
 `ViewClient(ws)` on an open `websockets` connection (subprotocol `foxglove.sdk.v1`)
 subscribes to every channel the server advertises and decodes each message with the
 schema the server sent with it (protobuf descriptors or JSON), independently of the
-Foxglove SDK that serves them: `messages[topic]` holds them in arrival order. Used by
-`biomech_pipeline.view_snapshot` and by the live view's tests.
+Foxglove SDK that serves them: `messages[topic]` holds them in arrival order, `counts`
+and `received_bytes` what came per topic and in all (with `decode=False` only those,
+every channel subscribed: what a benchmark needs without the client's decoding cost).
+Used by `biomech_pipeline.view_snapshot`, the live view's tests and
+`benchmarks/bench_viewer.py`.
 """
 
 from __future__ import annotations
@@ -32,9 +35,12 @@ def protobuf_class(channel: dict) -> type:
 class ViewClient:
     """Subscribes to every channel as it is advertised; `read()` takes one server frame."""
 
-    def __init__(self, ws: Any) -> None:
+    def __init__(self, ws: Any, decode: bool = True) -> None:
         self.ws = ws
+        self.decode = decode
         self.closed = False
+        self.counts: dict[str, int] = {}  # messages received per topic
+        self.received_bytes = 0  # binary frames, headers included
         self.server_info: dict = {}
         self.channels: dict[int, dict] = {}
         self.subscribed: dict[int, dict] = {}  # subscription id -> channel
@@ -57,9 +63,12 @@ class ViewClient:
             self._on_json(json.loads(frame))
         elif frame[0] == MESSAGE_DATA:
             subscription, _log_time_ns = struct.unpack_from("<IQ", frame, 1)
-            channel = self.subscribed[subscription]
-            decode = self._decoders[channel["id"]]
-            self.messages.setdefault(channel["topic"], []).append(decode(frame[13:]))
+            topic = self.subscribed[subscription]["topic"]
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+            self.received_bytes += len(frame)
+            if self.decode:
+                decode = self._decoders[self.subscribed[subscription]["id"]]
+                self.messages.setdefault(topic, []).append(decode(frame[13:]))
         return True
 
     def _on_json(self, message: dict) -> None:
@@ -69,7 +78,9 @@ class ViewClient:
             new = []
             for channel in message["channels"]:
                 self.channels[channel["id"]] = channel
-                if channel["encoding"] == "protobuf":
+                if not self.decode:
+                    pass  # counted only: every channel
+                elif channel["encoding"] == "protobuf":
                     self._decoders[channel["id"]] = protobuf_class(channel).FromString
                 elif channel["encoding"] == "json":
                     self._decoders[channel["id"]] = json.loads

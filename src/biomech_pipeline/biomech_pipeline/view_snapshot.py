@@ -24,10 +24,12 @@ class SnapshotError(RuntimeError):
     """No viewer to connect to, or nothing received from it."""
 
 
-def collect(url: str, seconds: float, connect_timeout_s: float = 10.0) -> ViewClient:
+def collect(
+    url: str, seconds: float, connect_timeout_s: float = 10.0, decode: bool = True
+) -> ViewClient:
     """The client after `seconds` connected to the viewer at `url` (less if the server
-    closes the connection): its `messages` {topic: decoded messages}, the server's
-    `server_info` and `channels`."""
+    closes the connection): its `messages` {topic: decoded messages} (with `decode`),
+    `counts`, the server's `server_info` and `channels`."""
     from websockets.sync.client import connect
 
     deadline = time.monotonic() + connect_timeout_s
@@ -42,11 +44,11 @@ def collect(url: str, seconds: float, connect_timeout_s: float = 10.0) -> ViewCl
                                     ) from err  # fmt: skip
             time.sleep(0.2)
     with ws:
-        client = ViewClient(ws)
+        client = ViewClient(ws, decode=decode)
         end = time.monotonic() + seconds
         while not client.closed and (left := end - time.monotonic()) > 0:
             client.read(min(left, 0.5))
-    if not client.messages:
+    if not client.counts:
         raise SnapshotError(f"{url} sent nothing in {seconds:g} s (is a session running?)")
     return client
 

@@ -9,10 +9,8 @@
   then assigned to distinct blobs of their areas jointly, the assignment of least
   total squared distance from each marker's nearer prediction to its blob within
   the gate (a marker without a blob costs the squared gate; `_assign`), so a
-  marker whose optical flow slid onto a neighbour's blob does not take it from the
-  neighbour whose own prediction is near it (with frames dropped at random, up to
-  3 in a row, on a 4 s session: 3-90 label swaps per pattern with the former
-  nearest-claim rule, none now; `benchmarks/bench_dropped_frames.py`). A marker
+  marker whose optical flow slid onto a neighbour's blob (over dropped frames, most
+  often) does not take it from the neighbour whose own prediction is near it. A marker
   on a blob is DETECTED; otherwise its prediction is kept (the flow's, else the
   Kalman's: PREDICTED, a pixel and no 3D position, since the depth at a predicted
   pixel is whatever covers the marker) until it has been unseen for `lost_after`
@@ -29,7 +27,7 @@
   frame numbers: camera gaps, a loaded tracker taking the newest frame) the Kalman
   filters advance as many frames and every count — frames unseen, the age of a
   depth, `lost_after`, `confirm_after_unseen` — is in frames, not steps; the gate
-  stays (measured: growing it with the gap detected more and swapped more).
+  stays (growing it with the gap swapped more: docs/tracker.md, Dropped frames).
 
 With rigid groups (`marker_tracker.rigidity`): a detection that breaks its
 group's 3D distances is refused, and a marker unseen for
