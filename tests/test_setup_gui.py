@@ -11,8 +11,9 @@ import yaml
 
 from biomech_pipeline.simulate import SessionSettings, write_session
 from marker_tracker.config import TrackerConfig
+from marker_tracker.labels import read_labels
 from marker_tracker.setup_gui import load_app, make_server
-from marker_tracker.track import read_labels, track_bag
+from marker_tracker.track import track_bag
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 # root in CI: no sandbox; the closed network: no background connections

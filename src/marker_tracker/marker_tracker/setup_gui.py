@@ -65,7 +65,7 @@ import yaml
 from marker_tracker.autolabel import DEFAULT_LAYOUT_M, AutoLabelError, auto_label
 from marker_tracker.config import Area, AreaFilters, ConfigError, TrackerConfig, areas_as_dicts
 from marker_tracker.detection import area_mask, detect_blobs
-from marker_tracker.track import read_labels
+from marker_tracker.labels import read_labels
 from marker_tracker.tracker import TrackingError
 from marker_tracker.tuning import FOLLOWING_FRAMES, tune_filters
 
@@ -217,7 +217,7 @@ def save(out: Path, config: dict, labels: dict, with_frame_number: bool = True) 
     if with_frame_number:
         marks = {"frame_number": int(labels["frame_number"]), **marks}
     # the labels name the configuration they belong to: a save interrupted between the two
-    # renames leaves labels that readers refuse (`track.read_labels`), never a silent mix
+    # renames leaves labels that readers refuse (`labels.read_labels`), never a silent mix
     marks["config_sha256"] = hashlib.sha256(text.encode("utf-8")).hexdigest()
     files = {out / "tracker.yaml": text,
              out / "labels.yaml": yaml.safe_dump(marks, sort_keys=False)}  # fmt: skip

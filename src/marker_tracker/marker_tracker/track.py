@@ -22,17 +22,15 @@ it, before tracking; the tuned configuration goes to OUT.tracker.yaml.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from marker_tracker.annotate import annotate_frame
-from marker_tracker.autolabel import AutoLabelError, auto_label
 from marker_tracker.config import ConfigError, TrackerConfig, areas_as_dicts
+from marker_tracker.labels import Labels, labels_for, read_labels
 from marker_tracker.tracker import MarkerTracker, TrackingError
 from marker_tracker.tuning import FOLLOWING_FRAMES, tune_filters
 
@@ -42,45 +40,6 @@ OUTPUT_TOPICS = {
     "/markers": "rgbd_msgs/msg/MarkerArray",
     "/tracker/timing": "rgbd_msgs/msg/StageTimings",
 }
-
-
-@dataclass(frozen=True)
-class Labels:
-    """Marker pixel positions (u, v) and the frame they were given on (None: the first)."""
-
-    positions: dict[str, tuple[float, float]]
-    frame_number: int | None = None
-
-
-def config_digest(path: Path) -> str:
-    """SHA-256 (hex) of a tracker configuration file's bytes: the set-up page writes it
-    into the labels it saves with that file (`config_sha256`)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def read_labels(path: Path, config: Path | None = None) -> Labels:
-    """A labels YAML (`markers: {name: [u, v]}`, optional `frame_number`). With the
-    configuration file they are used with: labels saved with another one (their
-    `config_sha256` is not its digest: a save interrupted between its two files, or files
-    of two saves) are refused; labels without the key (hand-written, simulated) are not."""
-    try:
-        content = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-        positions = {str(k): (float(v[0]), float(v[1])) for k, v in content["markers"].items()}
-        frame = content.get("frame_number")
-        saved_with = content.get("config_sha256")
-    except (OSError, yaml.YAMLError, KeyError, TypeError, IndexError, ValueError,
-            AttributeError) as err:  # fmt: skip
-        raise TrackingError(f"cannot read labels {path}: {err!r}") from err
-    if config is not None and saved_with is not None:
-        try:
-            digest = config_digest(config)
-        except OSError as err:
-            raise TrackingError(f"cannot read {config}: {err}") from err
-        if digest != saved_with:
-            raise TrackingError(f"{path} was saved with another {Path(config).name} than"
-                                f" {config} (a save interrupted between the two files, or"
-                                " files of two saves): save both again")  # fmt: skip
-    return Labels(positions, None if frame is None else int(frame))
 
 
 def track_bag(
@@ -189,7 +148,7 @@ def track_bag(
                     if len(tuning[0]) > FOLLOWING_FRAMES:
                         start(*tuning)
                     continue
-                positions, confidence, refusal = _labels_for(frame, config, labels)
+                positions, confidence, refusal = labels_for(frame, config, labels)
                 if positions is None:
                     counts["frames_before_labels"] += 1
                     continue
@@ -219,21 +178,6 @@ def summary(counts: dict[str, int | float]) -> str:
         line += (f"; 3D model {'calibrated' if counts['model_calibrated'] else 'not calibrated'},"
                  f" {counts['model_resets']} restarts")  # fmt: skip
     return line
-
-
-def _labels_for(
-    frame: object, config: TrackerConfig, labels: Labels | None
-) -> tuple[dict[str, tuple[float, float]] | None, float, str]:
-    """Labels to start from on this frame, their confidence, and why not when None."""
-    if labels is not None:
-        if labels.frame_number is not None and frame.frame_number < labels.frame_number:
-            return None, 0.0, f"the labels are for frame {labels.frame_number}"
-        return labels.positions, 1.0, ""
-    try:
-        result = auto_label(frame, config)
-    except AutoLabelError as err:
-        return None, 0.0, f"automatic labelling of the last frame: {err}"
-    return result.positions, result.confidence, ""
 
 
 def main(argv: list[str] | None = None) -> int:

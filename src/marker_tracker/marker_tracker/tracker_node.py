@@ -38,7 +38,7 @@ from rclpy.serialization import deserialize_message
 from marker_tracker.annotate import annotate_frame
 from marker_tracker.autolabel import AutoLabelError, auto_label
 from marker_tracker.config import ConfigError, TrackerConfig
-from marker_tracker.track import Labels, read_labels
+from marker_tracker.labels import Labels, labels_for, read_labels
 from marker_tracker.tracker import MarkerTracker, TrackingError
 from rgbd_camera import conversions as conv
 from rgbd_camera.frames import FrameError, RgbdFrame, StageTiming
@@ -229,20 +229,18 @@ class TrackerNode(Node):
             return
         if not self.tracker.labelled:
             self.counts["before_labels"] += 1
-            if self.labels is not None and (
-                self.labels.frame_number is None or frame.frame_number >= self.labels.frame_number
-            ):
-                self.tracker.label(frame, self.labels.positions)
-            elif self.labels is None and self._auto_label_due():
-                try:
-                    result = auto_label(frame, self.config)
-                except AutoLabelError as err:
-                    self.problems.report("not_labelled", f"automatic labelling: {err}")
+            if self.labels is not None or self._auto_label_due():
+                positions, confidence, refusal = labels_for(frame, self.config, self.labels)
+                if positions is None:
+                    if self.labels is None:  # given labels for a later frame: no problem
+                        self.problems.report("not_labelled", refusal)
                     return
-                self.tracker.label(frame, result.positions)
-                self.labels = Labels(result.positions, frame.frame_number)
-                self.get_logger().info(f"labelled automatically on frame {frame.frame_number}"
-                                       f" (confidence {result.confidence:.2f})")  # fmt: skip
+                self.tracker.label(frame, positions)
+                if self.labels is None:
+                    self.labels = Labels(positions, frame.frame_number)
+                    self.get_logger().info(f"labelled automatically on frame"
+                                           f" {frame.frame_number} (confidence"
+                                           f" {confidence:.2f})")  # fmt: skip
             if self.tracker.labelled:
                 self.counts["before_labels"] -= 1
                 self.counts["labelled"] += 1

@@ -6,7 +6,7 @@ import os
 import pytest
 
 from marker_tracker import setup_gui
-from marker_tracker.track import read_labels
+from marker_tracker.labels import read_labels
 from marker_tracker.tracker import TrackingError
 
 
