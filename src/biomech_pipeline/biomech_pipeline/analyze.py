@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from biomech_pipeline.c3d import C3dError, read_c3d_file
 from biomech_pipeline.dynamics import WrenchResampler
 from biomech_pipeline.emg import EmgProcessor, EnvelopeSettings, mvc_from_trials
 from biomech_pipeline.kinematics import ik_summary, ik_summary_text
@@ -81,33 +82,21 @@ class Session:
 # ----------------------------------------------------------------- C3D input
 
 
-def _c3d_scale_to_m(c3d: dict) -> float:
-    units = c3d["parameters"]["POINT"]["UNITS"]["value"]
-    unit = (units[0] if len(units) else "mm").strip().lower()
-    scales = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
-    if unit not in scales:
-        raise SessionError(f"C3D POINT:UNITS is {unit!r}; expected mm, cm or m")
-    return scales[unit]
-
-
 def read_c3d(
     path: Path, mapping: SessionMapping, force_channels: tuple[str, ...], start_ns: int = 0
 ) -> Session:
     """Frames of a C3D file (frame i at start_ns + i / rate); EMG/force from analogs."""
-    import ezc3d
-
-    c3d = ezc3d.c3d(str(path))
-    labels = [str(x) for x in c3d["parameters"]["POINT"]["LABELS"]["value"]]
-    rate = float(c3d["parameters"]["POINT"]["RATE"]["value"][0])
-    points = c3d["data"]["points"][:3] * _c3d_scale_to_m(c3d)  # (3, n_markers, n_frames)
+    try:
+        c3d = read_c3d_file(path)
+    except C3dError as err:
+        raise SessionError(str(err)) from err
+    labels, rate, points = c3d.labels, c3d.rate_hz, c3d.points_m
     index = mapping.marker_index(labels)
     if (index < 0).all():
         raise SessionError(
             f"no marker of {path} matches the mapping; C3D labels: {', '.join(labels)}"
         )
-    analog_labels = [str(x) for x in c3d["parameters"]["ANALOG"]["LABELS"]["value"]]
-    analogs = c3d["data"]["analogs"][0] if c3d["data"]["analogs"].size else np.zeros((0, 0))
-    analog_rate = float(c3d["parameters"]["ANALOG"]["RATE"]["value"][0]) if analogs.size else 0.0
+    analog_labels, analogs, analog_rate = c3d.analog_labels, c3d.analogs, c3d.analog_rate_hz
     emg_rows = None
     if mapping.emg and analogs.size:
         try:
@@ -121,12 +110,11 @@ def read_c3d(
             raise SessionError(f"force channels {missing} are not analogs of {path}")
         force_rows = [analog_labels.index(c) for c in force_channels]
     per_frame = round(analog_rate / rate) if analogs.size else 0
-    n_frames = points.shape[2]
+    n_frames = points.shape[0]
 
     def frames() -> Iterator[SessionFrame]:
         for i in range(n_frames):
-            markers = mapping.model_markers(points[:, :, i].T, index)
-            markers[np.all(markers == 0.0, axis=1)] = np.nan  # C3D gaps are zeros
+            markers = mapping.model_markers(points[i], index)  # C3D gaps: NaN
             span = slice(i * per_frame, (i + 1) * per_frame)
             force = None
             if force_rows is not None:
@@ -391,15 +379,9 @@ def analyze(
 def _mvc(args: argparse.Namespace, mapping: SessionMapping) -> np.ndarray | None:
     """MVC per mapped channel: from --mvc-c3d trials, else the mapping's mvc_v, else None."""
     if args.mvc_c3d:
-        import ezc3d
-
-        trials = []
-        for path in args.mvc_c3d:
-            c3d = ezc3d.c3d(str(path))
-            labels = [str(x) for x in c3d["parameters"]["ANALOG"]["LABELS"]["value"]]
-            trials.append(c3d["data"]["analogs"][0][mapping.emg_index(labels)])
-        rate = float(ezc3d.c3d(str(args.mvc_c3d[0]))["parameters"]["ANALOG"]["RATE"]["value"][0])
-        return mvc_from_trials(trials, EnvelopeSettings(rate_hz=rate))
+        trials = [read_c3d_file(path) for path in args.mvc_c3d]
+        emg = [t.analogs[mapping.emg_index(t.analog_labels)] for t in trials]
+        return mvc_from_trials(emg, EnvelopeSettings(rate_hz=trials[0].analog_rate_hz))
     if mapping.mvc_v and set(mapping.mvc_v) == set(mapping.emg):
         return np.array([mapping.mvc_v[c] for c in mapping.emg])
     return None
@@ -461,7 +443,7 @@ def main(argv: list[str] | None = None) -> int:
         timing = analyze(
             session, mapping, args.out, settings, _mvc(args, mapping), progress=not args.quiet
         )
-    except (SessionError, MappingError, OSError) as err:
+    except (SessionError, MappingError, C3dError, OSError) as err:
         print(f"analyze: {err}", file=sys.stderr)
         return 2
     print(

@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from biomech_pipeline.c3d import write_c3d_file
 from biomech_pipeline.dynamics import HandForce
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.model_builder import HAND_GRIP_MARKER, ModelOptions, SegmentScales
@@ -645,33 +646,6 @@ def _tracker_config(names: tuple[str, ...], pixels: np.ndarray) -> dict:
     }
 
 
-def write_points_c3d(
-    path: Path,
-    names: list[str],
-    points_m: np.ndarray,
-    rate: float,
-    analog_names: tuple[str, ...] = (),
-    analogs: np.ndarray | None = None,
-    analog_rate: float = 2160.0,
-) -> None:
-    """A C3D of marker trajectories (n_frames, n_markers, 3) m, stored in mm, at `rate` Hz,
-    with optional analog channels (n_channels, n_samples) at `analog_rate`."""
-    import ezc3d
-
-    c3d = ezc3d.c3d()
-    c3d["parameters"]["POINT"]["RATE"]["value"] = [rate]
-    c3d["parameters"]["POINT"]["LABELS"]["value"] = tuple(names)
-    c3d["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
-    data = np.ones((4, len(names), points_m.shape[0]))
-    data[:3] = np.transpose(points_m, (2, 1, 0)) * 1000.0
-    c3d["data"]["points"] = data
-    if analogs is not None:
-        c3d["parameters"]["ANALOG"]["RATE"]["value"] = [analog_rate]
-        c3d["parameters"]["ANALOG"]["LABELS"]["value"] = tuple(analog_names)
-        c3d["data"]["analogs"] = analogs[None]
-    c3d.write(str(path))
-
-
 def _write_reference_c3d(
     path: Path,
     model: BiomechModel,
@@ -697,7 +671,7 @@ def _write_reference_c3d(
     analog_t = np.arange(emg.shape[1]) / 2160.0
     reading = np.array([hand.sensor_reading(f) for f in motion.hand_force(analog_t)]).T
     analogs = np.vstack([emg, reading])
-    write_points_c3d(
+    write_c3d_file(
         path, names, points, REFERENCE_RATE_HZ, (*RECORDED_MUSCLES, "Fx", "Fy", "Fz"), analogs
     )
 
@@ -707,11 +681,11 @@ def _write_static_c3d(path: Path, model: BiomechModel, rng: np.random.Generator)
     q[model.names.dofs.index("ulna_RotZ")] = 0.2
     names = list(model.names.markers)
     points = model.markers(q)[None] + rng.normal(0.0, 0.0005, (240, len(names), 3))
-    write_points_c3d(path, names, points, REFERENCE_RATE_HZ)
+    write_c3d_file(path, names, points, REFERENCE_RATE_HZ)
 
 
 def _write_analog_c3d(path: Path, channels: tuple[str, ...], emg: np.ndarray, rate: float) -> None:
-    write_points_c3d(
+    write_c3d_file(
         path,
         ["none"],
         np.zeros((emg.shape[1] // 18, 1, 3)),

@@ -21,11 +21,13 @@ Every random part is drawn from the given seed.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from scipy import signal
 from scipy.optimize import least_squares
 
+from biomech_pipeline.c3d import C3dError, read_c3d_file
 from biomech_pipeline.dynamics import HandForce, InverseDynamics
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.model_builder import DOF_NAMES_ARM, HAND_GRIP_MARKER, REFERENCE_POSE_ARM
@@ -320,20 +322,15 @@ def recorded_motion(
     model: BiomechModel, c3d_path: str, cadence_rpm: float = 60.0
 ) -> RecordedMotion:
     """Read a C3D (markers named as the model's) and reconstruct its motion."""
-    import ezc3d
     from scipy.interpolate import CubicSpline
 
     from biomech_pipeline.kinematics import MarkerIK
 
-    c3d = ezc3d.c3d(str(c3d_path))
-    labels = [str(x) for x in c3d["parameters"]["POINT"]["LABELS"]["value"]]
-    rate = float(c3d["parameters"]["POINT"]["RATE"]["value"][0])
-    units = c3d["parameters"]["POINT"]["UNITS"]["value"]
-    scale = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}.get((units[0] if len(units) else "mm").lower())
-    if scale is None:
-        raise SynthesisError(f"{c3d_path}: POINT:UNITS {units[0]!r}; expected mm, cm or m")
-    points = c3d["data"]["points"][:3].transpose(2, 1, 0) * scale  # (frames, markers, 3)
-    points[np.all(points == 0.0, axis=2)] = np.nan
+    try:
+        c3d = read_c3d_file(Path(c3d_path))
+    except C3dError as err:
+        raise SynthesisError(str(err)) from err
+    labels, rate, points = c3d.labels, c3d.rate_hz, c3d.points_m  # (frames, markers, 3)
     names = model.names.technical_markers
     missing = [n for n in names if n not in labels]
     if len(missing) > len(names) - 6:

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from biomech_pipeline.c3d import C3dError, read_c3d_file
 from biomech_pipeline.validation import (
     ValidationError,
     apply,
@@ -93,20 +94,6 @@ def _stats(values: list[float] | np.ndarray) -> dict[str, float]:
     if not v.size:
         return {"median": float("nan"), "p95": float("nan"), "n": 0}
     return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "n": int(v.size)}
-
-
-def read_c3d_markers(path: Path) -> tuple[list[str], np.ndarray, float]:
-    """Labels, points (n_frames, n_markers, 3) in metres (gaps NaN) and rate (Hz) of a C3D."""
-    import ezc3d
-
-    c3d = ezc3d.c3d(str(path))
-    labels = [str(x) for x in c3d["parameters"]["POINT"]["LABELS"]["value"]]
-    rate = float(c3d["parameters"]["POINT"]["RATE"]["value"][0])
-    units = c3d["parameters"]["POINT"]["UNITS"]["value"]
-    scale = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}.get((units[0] if len(units) else "mm").strip(), 1e-3)
-    points = np.transpose(c3d["data"]["points"][:3], (2, 1, 0)) * scale
-    points[np.all(points == 0.0, axis=2)] = np.nan
-    return labels, points, rate
 
 
 class RunData:
@@ -288,7 +275,8 @@ def recovery_frames(run: RunData) -> dict:
 
 def reference_comparison(run: RunData, session: Path, frames: int, offset: str) -> dict:
     """RGBD markers vs the reference C3D: registration, resampling, errors in the camera frame."""
-    labels, reference, rate = read_c3d_markers(session / "reference.c3d")
+    c3d = read_c3d_file(session / "reference.c3d")
+    labels, reference, rate = c3d.labels, c3d.points_m, c3d.rate_hz
     info = json.loads((session / "session.json").read_text(encoding="utf-8"))
     names = next(iter(run.markers.values()))[1].names
     common = [n for n in names if n in labels]
@@ -1021,7 +1009,7 @@ def main(argv: list[str] | None = None) -> int:
             args.time_offset,
             _named_folders(args.scaling, "--scaling"),
         )
-    except (ValidationError, OSError, KeyError) as err:
+    except (ValidationError, C3dError, OSError, KeyError) as err:
         print(f"validate: {err}", file=sys.stderr)
         return 2
     if args.summary:

@@ -20,8 +20,8 @@ opensim = pytest.importorskip(
 )
 
 from biomech_pipeline import osim, scale  # noqa: E402
+from biomech_pipeline.c3d import write_c3d_file  # noqa: E402
 from biomech_pipeline.model import BiomechModel, ModelError  # noqa: E402
-from biomech_pipeline.simulate import write_points_c3d  # noqa: E402
 
 BODIES = {  # name -> (mass kg, centre of mass m)
     "thorax": (20.0, (0, -0.2, 0)), "clavicle": (0.2, (0, 0, 0.07)),
@@ -209,7 +209,7 @@ def test_a_mapping_names_the_biomod_and_scale_converts_the_osim(model_file, tmp_
     names = sorted(truth)
     rng = np.random.default_rng(2)
     markers = np.array([truth[n] for n in names])[None] + rng.normal(0, 2e-4, (40, len(names), 3))
-    write_points_c3d(tmp_path / "static.c3d", names, markers, 100.0)
+    write_c3d_file(tmp_path / "static.c3d", names, markers, 100.0)
     mapping = {"model": str(model_file), "markers": {n: n for n in names},
                "unactuated_dofs": [], "force_sensor": {"marker": "radius_0"}}  # fmt: skip
     (tmp_path / "mapping.yaml").write_text(yaml.safe_dump(mapping), encoding="utf-8")

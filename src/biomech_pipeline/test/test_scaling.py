@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from biomech_pipeline import model_data as data
+from biomech_pipeline.c3d import write_c3d_file
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.model_builder import ModelBuildError, ModelOptions, SegmentScales
 from biomech_pipeline.scaling import (
@@ -17,7 +18,6 @@ from biomech_pipeline.scaling import (
     solve_factors,
     write_model,
 )
-from biomech_pipeline.simulate import write_points_c3d
 
 TRUE = SegmentScales(
     thorax=1.06, thorax_depth=0.95, clavicle=1.10, scapula=1.21, humerus=0.97, forearm=1.03
@@ -179,7 +179,7 @@ def test_scale_tool_writes_a_mapping_the_pipeline_loads(static_trial, tmp_path, 
 
     _, markers, names = static_trial
     keep = [i for i, n in enumerate(names) if n != "hand_grip"]
-    write_points_c3d(tmp_path / "static.c3d", [names[i] for i in keep], markers[:, keep], 120.0)
+    write_c3d_file(tmp_path / "static.c3d", [names[i] for i in keep], markers[:, keep], 120.0)
     mapping = {
         "model": "default",
         "model_options": {"height_m": 1.72, "mass_kg": 65.0, "technical_reference_markers": True},

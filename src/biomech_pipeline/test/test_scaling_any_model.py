@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from biomech_pipeline import scale
+from biomech_pipeline.c3d import write_c3d_file
 from biomech_pipeline.mapping import SessionMapping
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.scaling import (
@@ -26,7 +27,6 @@ from biomech_pipeline.scaling import (
     solve_factors,
     write_model,
 )
-from biomech_pipeline.simulate import write_points_c3d
 
 SEGMENTS = ("trunk", "collar", "blade", "upperarm", "lowerarm")
 TRUNK_BOX_M = (0.20, 0.50, 0.30)  # x, y, z extent of the trunk's uniform box
@@ -269,7 +269,7 @@ def test_scale_command_on_a_user_model(models, tmp_path, capsys):
 
     _, generic, subject = models
     markers, names = trial(subject)
-    write_points_c3d(tmp_path / "static.c3d", names, markers, 100.0)
+    write_c3d_file(tmp_path / "static.c3d", names, markers, 100.0)
     (tmp_path / "generic.bioMod").write_text(generic.path.read_text(encoding="utf-8"),
                                              encoding="utf-8")  # fmt: skip
     mapping = {"model": "generic.bioMod", "markers": {n: n for n in names},
