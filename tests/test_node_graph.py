@@ -487,7 +487,9 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     template = deserialize_message(frames[0][1], rgbd_class)
     for msg in bad_rgbd_messages(template):
         pubs["/camera/rgbd"].publish(msg)
-        spin_until(executor, lambda: False, 0.1)
+        # apart enough that a tracker starved for a moment (a VM's host taking its CPU)
+        # does not take the next one as the newest and drop this one behind (0.1 s did)
+        spin_until(executor, lambda: False, 0.5)
     labelled = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))["frame_number"]
     good = [raw for _, raw, msg in frames if msg.frame_number >= labelled][:6]
     for raw in [*good, good[-1]]:  # the last one twice: out of order
