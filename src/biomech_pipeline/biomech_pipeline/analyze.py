@@ -215,24 +215,18 @@ class OutputWriter:
     """The biomech bag, CSV tables and timing summary of one analysis."""
 
     def __init__(self, out_dir: Path, mapping: SessionMapping) -> None:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-
         from rgbd_camera.conversions import RosbagsBackend
-        from rgbd_camera.typestore import rgbd_typestore
+        from rgbd_camera.recording import BagRecorder
 
         self.out_dir = out_dir
         out_dir.mkdir(parents=True, exist_ok=True)
         bag_path = out_dir / "biomech"
         if bag_path.exists():
             raise SessionError(f"{bag_path} exists; choose another --out or remove it")
-        self.typestore = rgbd_typestore()
-        self.backend = RosbagsBackend(self.typestore)
-        self.writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
-        self.connections = {
-            topic: self.writer.add_connection(topic, kind, typestore=self.typestore)
-            for topic, kind in OUTPUT_TOPICS.items()
-        }
+        self.bag = BagRecorder(bag_path)
+        for topic, kind in OUTPUT_TOPICS.items():
+            self.bag.add_topic(topic, kind)
+        self.backend = RosbagsBackend(self.bag.typestore)
         self.mapping = mapping
         self.origin_ns: int | None = None  # time_s counts from the first written frame
         self.rows: dict[str, list[list[float]]] = {
@@ -247,8 +241,7 @@ class OutputWriter:
         stamp, frame = result.stamp_ns, result.frame_number
         messages = result_messages(result, names.dofs, names.muscles, "lab", self.backend)
         for topic, msg in messages.items():
-            raw = self.typestore.serialize_cdr(msg, OUTPUT_TOPICS[topic])
-            self.writer.write(self.connections[topic], stamp, raw)
+            self.bag.write_message(topic, msg, stamp)
         if self.origin_ns is None:
             self.origin_ns = stamp
         time_s = (stamp - self.origin_ns) / 1e9
@@ -269,7 +262,7 @@ class OutputWriter:
 
     def close(self, timing: dict) -> None:
         """Finish the bag and write the CSV and timing files."""
-        self.writer.close()
+        self.bag.close()
         names = self.mapping.model.names
         headers = {"activation": names.muscles, "muscle_force": names.muscles, "ik": IK_COLUMNS}
         for key, rows in self.rows.items():

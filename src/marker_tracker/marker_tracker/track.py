@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from contextlib import closing
 from pathlib import Path
 
 import numpy as np
@@ -60,11 +61,11 @@ def track_bag(
     (`marker_tracker.tuning`) on the labelled frame and the FOLLOWING_FRAMES after it
     (counts `tuning_<area>`: its labelled markers found, of `tuning_<area>_labelled`)."""
     from rosbags.highlevel import AnyReader
-    from rosbags.rosbag2 import StoragePlugin, Writer
     from tqdm import tqdm
 
     from rgbd_camera import conversions as conv
     from rgbd_camera.frames import StageTiming
+    from rgbd_camera.recording import BagRecorder
     from rgbd_camera.typestore import rgbd_typestore
 
     if Path(out).exists():
@@ -83,12 +84,9 @@ def track_bag(
         if not connections:
             raise TrackingError(f"{bag} has no {topic} topic")
         total = sum(c.msgcount for c in connections)
-        with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            outputs = {t: writer.add_connection(t, k, typestore=typestore)
-                       for t, k in topics.items()}  # fmt: skip
-
-            def write(name: str, stamp: int, msg: object) -> None:
-                writer.write(outputs[name], stamp, typestore.serialize_cdr(msg, topics[name]))
+        with closing(BagRecorder(out)) as recorder:
+            for name, msgtype in topics.items():
+                recorder.add_topic(name, msgtype)
 
             tracker = None
             tuning: list = []  # the labelled frame, its labels, the frames read after it
@@ -96,17 +94,19 @@ def track_bag(
             def write_frame(frame: object, markers: object, timings: dict) -> None:
                 nonlocal statuses
                 stamp = markers.stamp_ns
-                write("/markers", stamp, conv.markers_to_msg(markers, backend))
-                write("/tracker/timing", stamp, conv.timing_to_msg(StageTiming(
-                    stamp, markers.frame_number, tuple(timings),
-                    np.array(list(timings.values())), markers.frame_id), backend))  # fmt: skip
+                recorder.write_message("/markers", conv.markers_to_msg(markers, backend), stamp)
+                timing = StageTiming(stamp, markers.frame_number, tuple(timings),
+                                     np.array(list(timings.values())),
+                                     markers.frame_id)  # fmt: skip
+                recorder.write_message("/tracker/timing", conv.timing_to_msg(timing, backend),
+                                       stamp)  # fmt: skip
                 counts["frames_tracked"] += 1
                 statuses += np.bincount(markers.status, minlength=len(STATUS_NAMES))
                 if annotate_every > 0 and (counts["frames_tracked"] - 1) % annotate_every == 0:
                     image = annotate_frame(frame, markers, config.areas)
                     msg = conv.image_to_msg(image, "bgr8", backend, stamp_ns=stamp,
                                             frame_id=markers.frame_id)  # fmt: skip
-                    write("/tracker/annotated_image", stamp, msg)
+                    recorder.write_message("/tracker/annotated_image", msg, stamp)
 
             def start(frames: list, positions: dict) -> None:
                 nonlocal tracker, config

@@ -4,9 +4,10 @@
 `add_topic(topic, msgtype, qos)` declares a connection with the
 publishers' QoS as offered_qos_profiles (Jazzy metadata, readable by
 `ros2 bag play`); `write(topic, raw, time_ns)` stores the bytes exactly as
-received (no re-serialization); `flush()` puts them on disk (a killed
-recorder's bag is then repairable with everything written before);
-`close()` finishes the bag. Message types
+received (no re-serialization), `write_message(topic, msg, time_ns)` a rosbags
+message (serialized with `typestore`: what the offline commands write); `flush()`
+puts them on disk (a killed recorder's bag is then repairable with everything
+written before); `close()` finishes the bag. Message types
 come from `rgbd_camera.typestore.rgbd_typestore()` (the Jazzy standard
 types plus rgbd_msgs); a type it does not know raises `RecordingError`.
 """
@@ -37,7 +38,8 @@ class BagRecorder:
         if self.path.exists():
             raise RecordingError(f"{self.path} exists; choose another output")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._typestore = rgbd_typestore()
+        self.typestore = rgbd_typestore()
+        self._msgtypes: dict[str, str] = {}
         self._writer = Writer(self.path, version=9, storage_plugin=plugins[storage])
         self._writer.open()
         self._connections: dict[str, object] = {}
@@ -53,12 +55,13 @@ class BagRecorder:
         """Declare a topic before writing to it."""
         if topic in self._connections:
             return
-        if msgtype not in self._typestore.fielddefs:
+        if msgtype not in self.typestore.fielddefs:
             raise RecordingError(f"{topic}: message type {msgtype} is unknown to the typestore")
         self._connections[topic] = self._writer.add_connection(
-            topic, msgtype, typestore=self._typestore,
+            topic, msgtype, typestore=self.typestore,
             offered_qos_profiles=[q.to_rosbags() for q in qos],
         )  # fmt: skip
+        self._msgtypes[topic] = msgtype
         self.counts[topic] = 0
 
     def write(self, topic: str, raw: bytes, time_ns: int) -> None:
@@ -67,6 +70,10 @@ class BagRecorder:
             raise RecordingError(f"{self.path} is closed")
         self._writer.write(self._connections[topic], int(time_ns), bytes(raw))
         self.counts[topic] += 1
+
+    def write_message(self, topic: str, msg: object, time_ns: int) -> None:
+        """Store one rosbags message (of the topic's type) at bag time `time_ns`."""
+        self.write(topic, self.typestore.serialize_cdr(msg, self._msgtypes[topic]), time_ns)
 
     def flush(self) -> None:
         """Put what was written on disk: the MCAP chunk being filled is closed and the file
