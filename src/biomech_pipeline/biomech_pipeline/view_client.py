@@ -78,14 +78,13 @@ class ViewClient:
             new = []
             for channel in message["channels"]:
                 self.channels[channel["id"]] = channel
-                if not self.decode:
-                    pass  # counted only: every channel
-                elif channel["encoding"] == "protobuf":
-                    self._decoders[channel["id"]] = protobuf_class(channel).FromString
-                elif channel["encoding"] == "json":
-                    self._decoders[channel["id"]] = json.loads
-                else:
-                    continue  # an encoding this client does not read: not subscribed
+                if self.decode:
+                    if channel["encoding"] == "protobuf":
+                        self._decoders[channel["id"]] = protobuf_class(channel).FromString
+                    elif channel["encoding"] == "json":
+                        self._decoders[channel["id"]] = json.loads
+                    else:
+                        continue  # an encoding this client does not read: not subscribed
                 sub = len(self.subscribed)
                 self.subscribed[sub] = channel
                 new.append({"id": sub, "channelId": channel["id"]})
