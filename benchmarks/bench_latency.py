@@ -1,7 +1,7 @@
 """Benchmark: end-to-end latency through the real node graph, with and without the Fast DDS
 shared-memory profile.
 
-Synthesizes a session, brings the graph up (`biomech_pipeline.bringup`:
+Synthesizes a session, brings the graph up (`rgbd_bringup.bringup`:
 player -> tracker -> biomech, emg) with the player restamping every message
 with its playback time, and measures in a probe node (this process) the
 delay from a frame's stamp to the arrival of: the frame itself
@@ -39,9 +39,8 @@ from machine import describe
 
 WORKSPACE = Path(__file__).resolve().parents[1]
 PROFILES = {
-    "shared memory (config/fastdds_shm_localhost.xml)": WORKSPACE
-    / "config"
-    / "fastdds_shm_localhost.xml",
+    "shared memory (rgbd_bringup's config/fastdds_shm_localhost.xml)": WORKSPACE
+    / "src/rgbd_bringup/config/fastdds_shm_localhost.xml",
     "Fast DDS defaults": None,
 }
 TOPICS = {
@@ -72,7 +71,7 @@ def probe_run(session: Path, profile: Path | None, domain: int, load: int = 0,
         probe = subprocess.Popen([sys.executable, __file__, "--probe", str(out), *probe_args],
                                  env=env)  # fmt: skip
         time.sleep(2.0)  # the probe subscribes before the player starts
-        bringup = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
+        bringup = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
                    "--restamp", "--quiet", *bringup_args]  # fmt: skip
         bringup += ["--fastdds-profile", str(profile)] if profile else ["--no-fastdds-profile"]
         hogs = busy_processes(load)

@@ -1,7 +1,7 @@
 """Soak benchmark: the live graph recording everything for minutes, messages sent against
 written, and the memory of every node at the start and at the end.
 
-Brings the live graph up (`biomech_pipeline.bringup --live`: the camera node as a
+Brings the live graph up (`rgbd_bringup.bringup --live`: the camera node as a
 synthetic camera looping a recorded session's frames at 60 Hz, the tracker, biomech, EMG
 and recorder nodes) with a player looping the session's EMG and force topics, for
 --minutes, then stops it with SIGINT as Ctrl-C does. Messages sent per topic come from
@@ -31,6 +31,7 @@ from pathlib import Path
 from machine import describe
 
 WORKSPACE = Path(__file__).resolve().parents[1]
+LOCAL_PROFILE = WORKSPACE / "src" / "rgbd_bringup" / "config" / "fastdds_shm_localhost.xml"
 PER_FRAME_TOPICS = ("/biomech/joint_states", "/biomech/kinematics", "/biomech/joint_torques",
                     "/biomech/muscle_forces", "/biomech/timing")  # fmt: skip
 
@@ -78,10 +79,9 @@ def main() -> None:
         record = Path(folder) / "soak"
         env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                    ROS_DOMAIN_ID=str(random.randint(101, 200)), PYTHONUNBUFFERED="1",
-                   FASTRTPS_DEFAULT_PROFILES_FILE=str(WORKSPACE / "config"
-                                                      / "fastdds_shm_localhost.xml"))  # fmt: skip
+                   FASTRTPS_DEFAULT_PROFILES_FILE=str(LOCAL_PROFILE))  # fmt: skip
         bringup = subprocess.Popen(
-            [sys.executable, "-m", "biomech_pipeline.bringup", "--live", "--tracker-config",
+            [sys.executable, "-m", "rgbd_bringup.bringup", "--live", "--tracker-config",
              str(session / "tracker.yaml"), "--labels", str(session / "labels.yaml"),
              "--mapping", str(session / "mapping.yaml"), "--camera-source", "synthetic",
              "--camera-path", str(session / "session"), "--record", str(record)],

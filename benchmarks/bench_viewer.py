@@ -1,6 +1,6 @@
 """Benchmark: what the live view and the 3D scene cost the pipeline, and the viewer itself.
 
-The same session through the real node graph (`biomech_pipeline.bringup --session
+The same session through the real node graph (`rgbd_bringup.bringup --session
 --restamp`, shared-memory profile), in turn with neither, either or both of: `--view`
 (the viewer node) with a Foxglove WebSocket client on loopback subscribed to every channel
 (as the Foxglove app with an image, a 3D and two plot panels open); a ROS subscriber on

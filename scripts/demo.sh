@@ -56,8 +56,8 @@ for ((k = 0; k < LOAD; k++)); do
 done
 echo "[demo] 3/5 replaying it through the node graph (player, tracker, biomech, emg, recorder)" \
     "$( ((LOAD)) && echo "beside $LOAD busy processes")"
-python -m biomech_pipeline.bringup --session "$S" --mapping "$R/scaling/rgbd/mapping.yaml" \
-    --record "$R/graph" --restamp --fastdds-profile config/fastdds_shm_localhost.xml --quiet
+python -m rgbd_bringup.bringup --session "$S" --mapping "$R/scaling/rgbd/mapping.yaml" \
+    --record "$R/graph" --restamp --fastdds-profile src/rgbd_bringup/config/fastdds_shm_localhost.xml --quiet
 stop_hogs
 echo "[demo] 4/5 the same pipeline on the reference C3D markers (120 Hz, EMG-informed)"
 for SET in minimal redundant; do

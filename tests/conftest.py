@@ -37,7 +37,7 @@ sys.path.insert(0, str(TESTS_DIR))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # The shipped shared-memory Fast DDS profile (UDP restricted to loopback) for every
 # participant of the run, this process's included: 1.2 MB frames need it.
-LOCAL_FASTDDS_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
+LOCAL_FASTDDS_PROFILE = WORKSPACE / "src" / "rgbd_bringup" / "config" / "fastdds_shm_localhost.xml"
 os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LOCAL_FASTDDS_PROFILE)
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
 # Domains 1..100 are safe with Fast DDS's default port mapping. Each test claims one
@@ -261,3 +261,19 @@ class Server(OutputProcess):
             ) from err
         self._reader.join(timeout=5.0)
         return self.process.returncode
+
+
+def read_markers(bag: Path, topic: str) -> dict[int, object]:
+    """{frame number: LabelledMarkers} of a marker topic of a bag."""
+    from rosbags.highlevel import AnyReader
+
+    from rgbd_camera import conversions as conv
+    from rgbd_camera.typestore import rgbd_typestore
+
+    out = {}
+    with AnyReader([bag], default_typestore=rgbd_typestore()) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        for connection, _, raw in reader.messages(connections=connections):
+            markers = conv.markers_from_msg(reader.deserialize(raw, connection.msgtype))
+            out[markers.frame_number] = markers
+    return out

@@ -15,11 +15,10 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import WORKSPACE, claimed_domain
+from conftest import LOCAL_FASTDDS_PROFILE, claimed_domain, read_markers
 from rosbags.highlevel import AnyReader
 
 from biomech_pipeline.simulate import SessionSettings, write_session
-from rgbd_camera import conversions as conv
 from rgbd_camera.frames import MARKER_DETECTED
 from rgbd_camera.typestore import rgbd_typestore
 
@@ -41,8 +40,8 @@ def loaded_run(tmp_path_factory):
     write_session(session, SessionSettings(duration_s=6.0, preset="easy", seed=11,
                                            camera_topics=False), progress=False)  # fmt: skip
     record = tmp_path_factory.mktemp("loaded_out") / "results"
-    command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
-               "--fastdds-profile", str(WORKSPACE / "config" / "fastdds_shm_localhost.xml"),
+    command = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+               "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE),
                "--record", str(record)]  # fmt: skip
     hogs = [subprocess.Popen([sys.executable, "-c", "while 1: pass"])
             for _ in range(BUSY_PROCESSES)]  # fmt: skip
@@ -58,17 +57,6 @@ def loaded_run(tmp_path_factory):
             hog.wait()
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return session, record, result.stdout + result.stderr
-
-
-def read_markers(bag, topic):
-    """{frame number: LabelledMarkers} of a marker topic."""
-    out = {}
-    with AnyReader([bag], default_typestore=rgbd_typestore()) as reader:
-        connections = [c for c in reader.connections if c.topic == topic]
-        for connection, _, raw in reader.messages(connections=connections):
-            markers = conv.markers_from_msg(reader.deserialize(raw, connection.msgtype))
-            out[markers.frame_number] = markers
-    return out
 
 
 def final_counts(output, node):

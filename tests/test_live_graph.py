@@ -1,6 +1,6 @@
 """The live system for a minute: the camera test double -> tracker -> biomech, emg -> recorder.
 
-`python -m biomech_pipeline.bringup --live` with the camera node as a camera
+`python -m rgbd_bringup.bringup --live` with the camera node as a camera
 test double (`--camera-source synthetic --camera-path SESSION_BAG`: a recorded
 session's frames looped at 60 Hz, stamped when published), and the lab's EMG
 and force-sensor drivers played by `rgbd_camera player` (the session's
@@ -17,11 +17,18 @@ import sys
 import time
 
 import pytest
-from conftest import WORKSPACE, Server, claimed_domain, installed_executable, ros_processes
+from conftest import (
+    LOCAL_FASTDDS_PROFILE,
+    WORKSPACE,
+    Server,
+    claimed_domain,
+    installed_executable,
+    ros_processes,
+)
 from rosbags.highlevel import AnyReader
 
-from biomech_pipeline.bringup import OUTPUT_TOPICS
 from biomech_pipeline.simulate import SessionSettings, write_session
+from rgbd_camera.topics import SESSION_OUTPUTS, in_root
 from rgbd_camera.typestore import rgbd_typestore
 
 RUN_S = 60.0
@@ -29,7 +36,6 @@ RUN_S = 60.0
 # checks what the live graph does, not how fast (at 60 Hz one VM with 20 % of its CPU taken
 # by its host tracked 29 % of the frames; speed is bench_latency's, docs/performance.md)
 CAMERA_HZ = 15.0
-LOCAL_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
 # The camera double must hold its rate (a 2-core machine running five nodes beside it)...
 MIN_RATE_SHARE = 0.9
 # ...and the tracker must track this share of its frames after the labelled one.
@@ -66,10 +72,10 @@ def one_minute(session, tmp_path_factory, domain):
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_PYTHON_CHECK_FIELDS="1", PYTHONUNBUFFERED="1",
-               FASTRTPS_DEFAULT_PROFILES_FILE=str(LOCAL_PROFILE))  # fmt: skip
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(LOCAL_FASTDDS_PROFILE))  # fmt: skip
     record = tmp_path_factory.mktemp("live_out") / "results"
     bringup = Server("exec " + shlex.join([
-        sys.executable, "-m", "biomech_pipeline.bringup", "--live",
+        sys.executable, "-m", "rgbd_bringup.bringup", "--live",
         "--tracker-config", str(session / "tracker.yaml"), "--labels", str(session / "labels.yaml"),
         "--mapping", str(session / "mapping.yaml"), "--camera-source", "synthetic",
         "--camera-path", str(session / "session"), "--camera-rate", str(CAMERA_HZ),
@@ -122,7 +128,7 @@ def test_every_tracked_frame_is_recorded_and_counts_add_up(live_run):
     _, output, record, labelled, _ = live_run
     camera, tracker = final_counts(output, "camera"), final_counts(output, "tracker")
     outputs = recorded(record)
-    assert set(outputs) == set(OUTPUT_TOPICS), sorted(outputs)
+    assert set(outputs) == {in_root(t) for t in SESSION_OUTPUTS}, sorted(outputs)
     markers = outputs["/markers"]
     # the tracker received what the camera published, but for frames lost in transit
     assert tracker["received"] + tracker["camera_gaps"] >= camera["published"] - 5
@@ -174,7 +180,7 @@ def test_live_arguments_are_checked_before_any_node_starts(session, arguments, m
     import subprocess
 
     arguments = [a.format(tracker=session / "tracker.yaml") for a in arguments]
-    result = subprocess.run([sys.executable, "-m", "biomech_pipeline.bringup", "--live",
+    result = subprocess.run([sys.executable, "-m", "rgbd_bringup.bringup", "--live",
                              *arguments], env=ros_env, capture_output=True, text=True,
                             timeout=60)  # fmt: skip
     assert result.returncode == 2, result.stderr
@@ -183,7 +189,7 @@ def test_live_arguments_are_checked_before_any_node_starts(session, arguments, m
 
 
 def test_parameter_values_reach_rcl_as_typed_and_unset_ones_not_at_all():
-    from biomech_pipeline.bringup import NodeSpec, ros_value
+    from rgbd_bringup.graph import NodeSpec, ros_value
 
     assert ros_value("") == "''" and ros_value("true") == "'true'" and ros_value("1") == "'1'"
     assert ros_value("it's") == "'it''s'"  # YAML's quote escape

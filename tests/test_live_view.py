@@ -16,7 +16,7 @@ import sys
 import cv2
 import numpy as np
 import pytest
-from conftest import WORKSPACE, Server
+from conftest import LOCAL_FASTDDS_PROFILE, WORKSPACE, Server
 
 from biomech_pipeline.mapping import SessionMapping
 from biomech_pipeline.scene import STATUS_COLOURS
@@ -28,7 +28,6 @@ pytest.importorskip("google.protobuf", reason="the test client decodes protobuf"
 from biomech_pipeline import view_snapshot
 from biomech_pipeline.view_client import SUBPROTOCOL
 
-LOCAL_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
 CHANNELS = {"/view/image", "/view/scene", "/view/joint_angles", "/view/muscle_forces"}
 
 
@@ -53,8 +52,8 @@ def test_the_live_view_streams_what_the_session_computes(session, ros_env, tmp_p
     path per muscle, joint angles per DoF in degrees and forces per muscle; at most the
     view's rate, fewer than the camera's frames."""
     port = free_port()
-    command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
-               "--fastdds-profile", str(LOCAL_PROFILE), "--rate", "0.5", "--view",
+    command = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+               "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", "0.5", "--view",
                "--view-port", str(port)]  # fmt: skip
     bringup = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
     try:
@@ -140,8 +139,8 @@ def test_the_biomech_node_publishes_the_scene_for_ros_tools(session, ros_env, ro
                              "/biomech/joint_states", joints.append, 1000)  # fmt: skip
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
-               "--fastdds-profile", str(LOCAL_PROFILE), "--rate", "0.5"]  # fmt: skip
+    command = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+               "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", "0.5"]  # fmt: skip
     bringup = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
     try:
         while bringup.process.poll() is None:

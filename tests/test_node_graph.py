@@ -2,7 +2,7 @@
 
 Every node runs as its own process from install/ (as `ros2 run` starts it),
 on this test's ROS domain with loopback discovery; the graph is brought up
-by `python -m biomech_pipeline.bringup`, as users do without `ros2 launch`.
+by `python -m rgbd_bringup.bringup`, as users do without `ros2 launch`.
 Expected values come from the input bag (frame numbers, stamps, counts).
 """
 
@@ -15,20 +15,18 @@ import time
 import numpy as np
 import pytest
 import yaml
-from conftest import WORKSPACE, spin_until
+from conftest import LOCAL_FASTDDS_PROFILE, WORKSPACE, spin_until
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
 
-from biomech_pipeline.bringup import OUTPUT_TOPICS
 from biomech_pipeline.model_builder import SegmentScales
 from biomech_pipeline.simulate import SessionSettings, write_session
 from rgbd_camera import conversions as conv
 from rgbd_camera.typestore import rgbd_typestore
 
-LOCAL_PROFILE = WORKSPACE / "config" / "fastdds_shm_localhost.xml"
 # a quarter speed: every frame is tracked on a slow 2-core VM too (at half speed one with
 # 20 % of its CPU stolen by the host tracked 56-66 of 74)
 RATE = 0.25
@@ -37,7 +35,7 @@ SUBJECT = SegmentScales(thorax=1.05, thorax_depth=0.96, clavicle=1.08, scapula=1
 # The tracker must track at least this share of the frames after the labelled one
 # at half speed (a frame is dropped only when tracking falls behind).
 MIN_TRACKED_SHARE = 0.9
-TYPES = {
+TYPES = {  # what the graph records: ARCHITECTURE.md §3's names in the root namespace
     "/markers": "rgbd_msgs/msg/MarkerArray",
     "/tracker/timing": "rgbd_msgs/msg/StageTimings",
     "/emg/activation": "rgbd_msgs/msg/MuscleActivation",
@@ -69,8 +67,9 @@ def read_bag(path, topics=None):
 
 
 def bringup(session, ros_env, *extra, timeout_s=240):
-    command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
-               "--fastdds-profile", str(LOCAL_PROFILE), "--rate", str(RATE), *extra]  # fmt: skip
+    command = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+               "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", str(RATE),
+               *extra]  # fmt: skip
     return subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=timeout_s)
 
 
@@ -111,8 +110,8 @@ def test_every_output_topic_arrives_with_its_type(graph_run):
     with Reader(record) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert types == {t: TYPES[t] for t in OUTPUT_TOPICS}
-    assert all(counts[t] > 0 for t in OUTPUT_TOPICS), counts
+    assert types == TYPES
+    assert all(counts[t] > 0 for t in TYPES), counts
 
 
 def test_markers_carry_the_camera_frames_stamps_and_numbers(session, graph_run):
@@ -345,8 +344,8 @@ def start_bringup_mid_session(session, record, ros_env):
     from conftest import Server, wait_for_message
     from sensor_msgs.msg import JointState
 
-    command = [sys.executable, "-m", "biomech_pipeline.bringup", "--session", str(session),
-               "--fastdds-profile", str(LOCAL_PROFILE), "--rate", "0.25", "--record",
+    command = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+               "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", "0.25", "--record",
                str(record)]  # fmt: skip
     server = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
     server.wait_for(r"\[player\]: publishing", 120.0)

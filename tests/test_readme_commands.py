@@ -310,9 +310,9 @@ RUN_WAYS: tuple[RunWay, ...] = (
     RunWay(r"make (setup|demo)$", in_workspace=True),
     RunWay(r"ros2 run biomech_pipeline viewer", True, check_viewer),
     RunWay(r"source env\.sh$"),
-    RunWay(r"ros2 launch biomech_pipeline live\.launch\.py .*camera_source:=synthetic", True,
+    RunWay(r"ros2 launch rgbd_bringup live\.launch\.py .*camera_source:=synthetic", True,
            check_live_test_double, after_live_test_double),
-    RunWay(r"ros2 launch biomech_pipeline live\.launch\.py", True,  # realsense, the default
+    RunWay(r"ros2 launch rgbd_bringup live\.launch\.py", True,  # realsense, the default
            check_live_without_camera, after_live_without_camera),
     RunWay(r"(python -m [a-z_]+|ros2 (run|launch|bag) )"),
 )  # fmt: skip
@@ -376,7 +376,7 @@ BLOCKS = documented_blocks()
 def test_the_readme_shows_commands_and_they_are_read():
     texts = [c.text for block in BLOCKS for c in block]
     assert "make demo" in texts and "make test" in texts
-    assert any(t.startswith("ros2 launch biomech_pipeline live.launch.py") for t in texts)
+    assert any(t.startswith("ros2 launch rgbd_bringup live.launch.py") for t in texts)
     # continuation lines are joined into one command
     assert any("camera_source:=realsense" in t and "tracker_config:=" in t for t in texts)
 

@@ -86,9 +86,9 @@ def test_run_and_bag_info(ros_env, markers_bag):
 def test_launch_refuses_what_it_cannot_run(ros_env):
     result = ros2(ros_env, "launch", "biomech_pipeline", "other.launch.py")
     assert result.returncode == 2 and "session_replay.launch.py" in result.stderr
-    result = ros2(ros_env, "launch", "biomech_pipeline", "session_replay.launch.py")
+    result = ros2(ros_env, "launch", "rgbd_bringup", "session_replay.launch.py")
     assert result.returncode == 2 and "needs session:=" in result.stderr
-    result = ros2(ros_env, "launch", "biomech_pipeline", "session_replay.launch.py", "speed:=2")
+    result = ros2(ros_env, "launch", "rgbd_bringup", "session_replay.launch.py", "speed:=2")
     assert result.returncode == 2 and "no argument ['speed']" in result.stderr
     result = ros2(ros_env, "bag", "record", "-o", "x")
     assert result.returncode == 2 and "give topics or -a" in result.stderr

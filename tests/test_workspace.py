@@ -21,7 +21,8 @@ WORKSPACE = Path(__file__).resolve().parents[1]
 SRC = WORKSPACE / "src"
 PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / "package.xml").exists())
 PYTHON_PACKAGES = [p for p in PACKAGES if (SRC / p / "setup.py").exists()]
-DESIGN_PACKAGES = {"rgbd_msgs", "rgbd_camera", "marker_tracker", "biomech_pipeline"}
+DESIGN_PACKAGES = {"rgbd_msgs", "rgbd_camera", "marker_tracker", "biomech_pipeline",
+                   "rgbd_bringup"}  # fmt: skip
 
 # Top-level Python module -> rosdep key that provides it (Ubuntu 24.04 / rosdistro).
 # A module missing here fails the dependency test: add it here and to package.xml.
@@ -32,6 +33,7 @@ MODULE_KEYS = {
     "rgbd_camera": "rgbd_camera",
     "marker_tracker": "marker_tracker",
     "biomech_pipeline": "biomech_pipeline",
+    "rgbd_bringup": "rgbd_bringup",
     "builtin_interfaces": "builtin_interfaces",
     "std_msgs": "std_msgs",
     "sensor_msgs": "sensor_msgs",
@@ -73,6 +75,7 @@ ALLOWED_INTERNAL = {
     "rgbd_camera": {"rgbd_msgs"},
     "marker_tracker": {"rgbd_msgs", "rgbd_camera"},
     "biomech_pipeline": {"rgbd_msgs", "rgbd_camera", "marker_tracker"},
+    "rgbd_bringup": {"rgbd_msgs", "rgbd_camera", "marker_tracker", "biomech_pipeline"},
 }
 
 
@@ -260,9 +263,27 @@ def test_a_claimed_ros_domain_is_nobody_elses():
 
 
 LAUNCH_FILES = sorted(SRC.glob("*/launch/*.launch.py"))
+# the graphs' launch files build their nodes from rgbd_bringup.graph (checked in its tests)
+NODE_LAUNCH_FILES = [p for p in LAUNCH_FILES if p.parts[-3] != "rgbd_bringup"]
 
 
-@pytest.mark.parametrize("path", LAUNCH_FILES, ids=lambda p: p.name)
+def test_the_graph_launch_files_are_the_ones_the_pip_only_ros2_runs():
+    from rgbd_bringup.graph import COMMON_LAUNCH_ARGUMENTS
+    from rgbd_camera.ros2_cli import GRAPHS, NODES
+
+    graphs = {(p.parts[-3], p.name) for p in LAUNCH_FILES if p not in NODE_LAUNCH_FILES}
+    assert graphs == set(GRAPHS)
+    assert {(p.parts[-3], p.name) for p in NODE_LAUNCH_FILES} == set(NODES)
+    for package, file in GRAPHS:
+        text = (SRC / package / "launch" / file).read_text(encoding="utf-8")
+        ast.parse(text)
+        declared_arguments = set(re.findall(r'DeclareLaunchArgument\(\s*"(\w+)"', text))
+        if "graph.COMMON_LAUNCH_ARGUMENTS" in text:
+            declared_arguments |= {name for name, _, _ in COMMON_LAUNCH_ARGUMENTS}
+        assert declared_arguments == set(GRAPHS[(package, file)][1]), file
+
+
+@pytest.mark.parametrize("path", NODE_LAUNCH_FILES, ids=lambda p: p.name)
 def test_launch_files_start_existing_executables_with_shipped_parameters(path):
     """Launch files (full Jazzy only) name executables and parameter files that exist."""
     text = path.read_text(encoding="utf-8")

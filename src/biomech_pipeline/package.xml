@@ -9,11 +9,9 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>launch</exec_depend>
-  <exec_depend>launch_ros</exec_depend>
   <exec_depend>rgbd_msgs</exec_depend>
   <exec_depend>rgbd_camera</exec_depend>
-  <exec_depend>marker_tracker</exec_depend>  <!-- its bring-up and launch files start the tracker -->
+  <exec_depend>marker_tracker</exec_depend>  <!-- annotate: the viewer and scene colours -->
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

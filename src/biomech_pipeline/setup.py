@@ -14,7 +14,6 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.json")),
     ],
     install_requires=["setuptools"],
@@ -31,7 +30,6 @@ setup(
             "biomech = biomech_pipeline.biomech_node:main",
             "emg = biomech_pipeline.emg_node:main",
             "viewer = biomech_pipeline.viewer_node:main",
-            "bringup = biomech_pipeline.bringup:main",
             "scale = biomech_pipeline.scale:main",
             "validate = biomech_pipeline.validate:main",
         ],

@@ -39,7 +39,6 @@ from biomech_pipeline.emg import EmgProcessor, EnvelopeSettings, mvc_from_trials
 from biomech_pipeline.kinematics import ik_summary, ik_summary_text
 from biomech_pipeline.mapping import MappingError, SessionMapping
 from biomech_pipeline.pipeline import (
-    OUTPUT_TOPICS,
     BiomechPipeline,
     FrameResult,
     PipelineInputError,
@@ -48,6 +47,7 @@ from biomech_pipeline.pipeline import (
 )
 from biomech_pipeline.static_optimization import SoSettings
 from rgbd_camera import atomic
+from rgbd_camera.topics import BIOMECH_OUTPUTS, EMG_RAW, MARKERS, TYPES, WRENCH, in_root
 
 
 class SessionError(ValueError):
@@ -204,7 +204,7 @@ def open_session(
         raise SessionError(f"{path} does not exist")
     if path.suffix.lower() == ".c3d":
         return read_c3d(path, mapping, force_channels, start_ns)
-    roles = {"markers": "/markers", "wrench": "/pedal/wrench", "emg": "/emg/raw"}
+    roles = {"markers": in_root(MARKERS), "wrench": in_root(WRENCH), "emg": in_root(EMG_RAW)}
     return read_bag(path, mapping, {**roles, **(topics or {})})
 
 
@@ -224,8 +224,8 @@ class OutputWriter:
         if bag_path.exists():
             raise SessionError(f"{bag_path} exists; choose another --out or remove it")
         self.bag = BagRecorder(bag_path)
-        for topic, kind in OUTPUT_TOPICS.items():
-            self.bag.add_topic(topic, kind)
+        for topic in BIOMECH_OUTPUTS:  # named as a root graph's bag names them
+            self.bag.add_topic(in_root(topic), TYPES[topic])
         self.backend = RosbagsBackend(self.bag.typestore)
         self.mapping = mapping
         self.origin_ns: int | None = None  # time_s counts from the first written frame
@@ -241,7 +241,7 @@ class OutputWriter:
         stamp, frame = result.stamp_ns, result.frame_number
         messages = result_messages(result, names.dofs, names.muscles, "lab", self.backend)
         for topic, msg in messages.items():
-            self.bag.write_message(topic, msg, stamp)
+            self.bag.write_message(in_root(topic), msg, stamp)
         if self.origin_ns is None:
             self.origin_ns = stamp
         time_s = (stamp - self.origin_ns) / 1e9
@@ -414,9 +414,9 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help="time of the C3D's first frame (ns), e.g. a session.json start_ns",
     )
-    parser.add_argument("--markers-topic", default="/markers")
-    parser.add_argument("--wrench-topic", default="/pedal/wrench")
-    parser.add_argument("--emg-topic", default="/emg/raw")
+    parser.add_argument("--markers-topic", default=in_root(MARKERS))
+    parser.add_argument("--wrench-topic", default=in_root(WRENCH))
+    parser.add_argument("--emg-topic", default=in_root(EMG_RAW))
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:

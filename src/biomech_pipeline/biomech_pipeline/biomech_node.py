@@ -1,23 +1,24 @@
 """`biomech_pipeline biomech`: joint angles, torques and muscle forces from the live markers.
 
-Subscribes to `/markers` (rgbd_msgs/MarkerArray, camera frame),
-`/pedal/wrench` (geometry_msgs/WrenchStamped in the sensor frame, resampled
-to each marker frame's stamp) and `/emg/activation`
+Subscribes to `markers` (rgbd_msgs/MarkerArray, camera frame),
+`pedal/wrench` (geometry_msgs/WrenchStamped in the sensor frame, resampled
+to each marker frame's stamp) and `emg/activation`
 (rgbd_msgs/MuscleActivation, named by model muscle; the latest is used).
 Per marker frame it runs `biomech_pipeline.pipeline.BiomechPipeline` and
-publishes, stamped with the camera frame's stamp: `/biomech/joint_states`
-(sensor_msgs/JointState: q, qdot, tau), `/biomech/kinematics`,
-`/biomech/joint_torques`, `/biomech/muscle_forces`, `/biomech/timing`,
+publishes, stamped with the camera frame's stamp: `biomech/joint_states`
+(sensor_msgs/JointState: q, qdot, tau), `biomech/kinematics`,
+`biomech/joint_torques`, `biomech/muscle_forces`, `biomech/timing`,
 and for robots the lab-frame pose of each segment in `pose_segments` on
-`/biomech/pose/<segment>` (geometry_msgs/PoseStamped) and on `/tf` where
+`biomech/pose/<segment>` (geometry_msgs/PoseStamped) and on `tf` where
 tf2_msgs is installed (a full Jazzy install; not on PyPI). The model as a
 robot (`biomech_pipeline.urdf`, joints named as the joint states) is on
 `robot_description` (std_msgs/String, transient local): robot_state_publisher
 and RViz show the arm with no other set-up. At `scene_rate_hz` (15 Hz), after a
-frame's results are out, and only while someone subscribes, the 3D scene on `/biomech/scene`
+frame's results are out, and only while someone subscribes, the 3D scene on `biomech/scene`
 (visualization_msgs/MarkerArray, lab frame; `biomech_pipeline.scene`): the
 tracked markers coloured by status, the model's markers, the skeleton and every
-muscle's path coloured and widened by its force.
+muscle's path coloured and widened by its force. All names are relative
+(`rgbd_camera.topics`): in the root namespace /markers, /biomech/joint_states, /tf, ...
 
 The model, marker/EMG names, force sensor and camera-to-lab transform come
 from `mapping_file` (biomech_pipeline.mapping); `camera_to_lab` (16 values,
@@ -52,7 +53,6 @@ from biomech_pipeline.kinematics import ResidualHistogram, ik_summary, ik_summar
 from biomech_pipeline.mapping import MappingError, SessionMapping
 from biomech_pipeline.model import ModelError
 from biomech_pipeline.pipeline import (
-    OUTPUT_TOPICS,
     BiomechPipeline,
     PipelineInputError,
     PipelineSettings,
@@ -62,6 +62,7 @@ from biomech_pipeline.scene import SceneBuilder, scene_to_cdr
 from biomech_pipeline.static_optimization import OptimizationError, SoSettings
 from biomech_pipeline.urdf import urdf_text
 from rgbd_camera import conversions as conv
+from rgbd_camera import topics
 from rgbd_camera.frames import (
     MEASURED_MARKER_STATUS,
     StageTiming,
@@ -95,9 +96,9 @@ class BiomechNodeSettings:
     smoothing: str = setting("kalman", "marker smoothing: kalman, moving_average or none")
     solver: str = setting("daqp", "static-optimization solver: daqp or osqp")
     rate_hz: float = setting(60.0, "camera frame rate (Hz) for smoothing and IK")
-    markers_topic: str = setting("/markers", "input rgbd_msgs/MarkerArray topic")
-    wrench_topic: str = setting("/pedal/wrench", "input geometry_msgs/WrenchStamped topic")
-    activation_topic: str = setting("/emg/activation", "input rgbd_msgs/MuscleActivation topic")
+    markers_topic: str = setting(topics.MARKERS, "input rgbd_msgs/MarkerArray topic")
+    wrench_topic: str = setting(topics.WRENCH, "input geometry_msgs/WrenchStamped topic")
+    activation_topic: str = setting(topics.EMG_ACTIVATION, "input rgbd_msgs/MuscleActivation topic")
     pose_segments: tuple[str, ...] = setting(
         ("thorax", "humerus", "radius"), "segments whose lab-frame pose is published"
     )
@@ -107,7 +108,7 @@ class BiomechNodeSettings:
         30, "marker frames waiting for the pipeline at most; beyond, the oldest is dropped"
     )
     scene_rate_hz: float = setting(
-        15.0, "rate of the 3D scene on /biomech/scene (visualization_msgs/MarkerArray); 0: none"
+        15.0, "rate of the 3D scene on biomech/scene (visualization_msgs/MarkerArray); 0: none"
     )
 
 
@@ -158,30 +159,32 @@ class BiomechNode(Node):
             self.create_timer(s.ik_log_period_s, self._log_ik)
         reliable = qos_profile(QosSpec.named("DEFAULT"))
         sensor = qos_profile(QosSpec.named("SENSOR_DATA"))
-        topics = {**OUTPUT_TOPICS, "/biomech/timing": "rgbd_msgs/msg/StageTimings"}
-        self.pubs = {name: self.create_publisher(message_class(kind), name, reliable)
-                     for name, kind in topics.items()}  # fmt: skip
+        self.pubs = {name: self.create_publisher(message_class(topics.TYPES[name]), name,
+                                                 reliable)
+                     for name in (*topics.BIOMECH_OUTPUTS, topics.BIOMECH_TIMING)}  # fmt: skip
         pose_class = message_class("geometry_msgs/msg/PoseStamped")
-        self.pose_pubs = {n: self.create_publisher(pose_class, f"/biomech/pose/{n}", reliable)
-                          for n, _ in self.pose_segments}  # fmt: skip
+        self.pose_pubs = {
+            n: self.create_publisher(pose_class, f"{topics.POSE_PREFIX}/{n}", reliable)
+            for n, _ in self.pose_segments
+        }
         # the model as a robot (biomech_pipeline.urdf): robot_state_publisher and RViz show
         # the arm from /biomech/joint_states; latched, so a late subscriber gets it
         description = message_class("std_msgs/msg/String")
         latched = qos_profile(QosSpec.named("LATCHED"))
-        self.description_pub = self.create_publisher(description, "robot_description", latched)
+        self.description_pub = self.create_publisher(description, topics.ROBOT_DESCRIPTION, latched)
         robot = urdf_text(mapping.model, lab_frame=s.lab_frame)
         self.description_pub.publish(description(data=robot))
         self.tf_pub = None
         try:
             from tf2_msgs.msg import TFMessage
 
-            self.tf_pub = self.create_publisher(TFMessage, "/tf", 100)
+            self.tf_pub = self.create_publisher(TFMessage, topics.TF, 100)
             self._tf_class = TFMessage
         except ImportError:
-            self.get_logger().info("tf2_msgs is not installed: segment poses on /biomech/pose only")
+            self.get_logger().info("tf2_msgs is not installed: segment poses on biomech/pose only")
         self.scene = SceneBuilder(mapping.model, camera_to_lab) if s.scene_rate_hz > 0 else None
         self.scene_pub = self.create_publisher(
-            message_class("visualization_msgs/msg/MarkerArray"), "/biomech/scene", reliable
+            message_class("visualization_msgs/msg/MarkerArray"), topics.SCENE, reliable
         )
         self._scene_due = 0.0  # perf_counter time of the next scene
         self.inbox = Inbox(self, self._work, s.max_backlog_frames, "pipeline")
@@ -287,7 +290,7 @@ class BiomechNode(Node):
         self._publish_poses(k.q, stamp)
         stages = (*result.timings_ms, "queued", "total")
         durations = np.array([*result.timings_ms.values(), queued_ms, total_ms])
-        self.pubs["/biomech/timing"].publish(conv.timing_to_msg(
+        self.pubs[topics.BIOMECH_TIMING].publish(conv.timing_to_msg(
             StageTiming(stamp, frame, stages, durations, camera_frame), b))  # fmt: skip
 
     def _publish_scene(self, result: object, markers: object) -> None:

@@ -1,16 +1,16 @@
 """`biomech_pipeline emg`: raw EMG blocks to normalized muscle activations.
 
-Subscribes to `/emg/raw` (rgbd_msgs/EmgSamples blocks at the device rate),
+Subscribes to `emg/raw` (rgbd_msgs/EmgSamples blocks at the device rate),
 keeps the mapped channels (`mapping_file`: channel -> model muscle),
 filters causally with state across blocks (band-pass 10-425 Hz, rectify,
 low-pass 5 Hz; `biomech_pipeline.emg.EmgProcessor`), divides by the MVC and
-publishes the last sample of each block on `/emg/activation`
+publishes the last sample of each block on `emg/activation`
 (rgbd_msgs/MuscleActivation, named by model muscle, stamp of the block's
 last sample). MVC values come from the mapping's `mvc_v` or from the
-service `/emg/mvc_calibration` (rgbd_msgs/MvcCalibration: START collects
+service `~/mvc_calibration` (rgbd_msgs/MvcCalibration: START collects
 raw EMG, STOP computes the MVC per channel as the mean of the highest
 envelope values over `mvc_window_s`, CANCEL discards). Without MVC values
-nothing is published (logged once).
+nothing is published (logged once). Names are relative (`rgbd_camera.topics`).
 
 Channels are taken by name in every block: a block whose channels come in
 another order, or with channels more, is mapped by its own names (a changed
@@ -31,6 +31,7 @@ from biomech_pipeline.emg import EmgError, EmgProcessor, EnvelopeSettings, mvc_f
 from biomech_pipeline.mapping import MappingError, SessionMapping
 from biomech_pipeline.model import ModelError
 from rgbd_camera import conversions as conv
+from rgbd_camera import topics
 from rgbd_camera.frames import ActivationSample
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.ros_node import (
@@ -52,7 +53,7 @@ class EmgNodeSettings:
     """Parameters of the EMG node."""
 
     mapping_file: str = setting("", "session mapping YAML (EMG channels, MVC); empty: default")
-    raw_topic: str = setting("/emg/raw", "input rgbd_msgs/EmgSamples topic")
+    raw_topic: str = setting(topics.EMG_RAW, "input rgbd_msgs/EmgSamples topic")
     mvc_window_s: float = setting(1.0, "MVC: length of the highest-envelope window (s)")
 
 
@@ -86,14 +87,20 @@ class EmgNode(Node):
         self.backend = conv.RclpyBackend()
         reliable = qos_profile(QosSpec.named("DEFAULT"))
         self.pub = self.create_publisher(message_class("rgbd_msgs/msg/MuscleActivation"),
-                                         "/emg/activation", reliable)  # fmt: skip
+                                         topics.EMG_ACTIVATION, reliable)  # fmt: skip
         self.create_subscription(message_class("rgbd_msgs/msg/EmgSamples"), s.raw_topic,
                                  self._on_block, reliable)  # fmt: skip
-        self.create_service(message_class("rgbd_msgs/srv/MvcCalibration"), "/emg/mvc_calibration",
+        self.create_service(message_class("rgbd_msgs/srv/MvcCalibration"), topics.MVC_CALIBRATION,
                             self._on_mvc)  # fmt: skip
-        self.get_logger().info(f"processing {list(self.channels)} from {s.raw_topic}")
+        self.get_logger().info(
+            f"processing {list(self.channels)} from {self.resolve_topic_name(s.raw_topic)}"
+        )
         if self.mvc_v is None:
-            self.get_logger().warning("no MVC values yet: call /emg/mvc_calibration (START, STOP)")
+            self.get_logger().warning(
+                "no MVC values yet: call"
+                f" {self.resolve_service_name(topics.MVC_CALIBRATION)}"
+                " (START, STOP)"
+            )
 
     def _on_block(self, msg: object) -> None:
         self.counts["blocks"] += 1

@@ -58,34 +58,27 @@ class FrameResult:
     timings_ms: dict[str, float]
 
 
-# The biomech topics of ARCHITECTURE.md §3 and their types (live node and offline bags)
-OUTPUT_TOPICS = {
-    "/biomech/joint_states": "sensor_msgs/msg/JointState",
-    "/biomech/kinematics": "rgbd_msgs/msg/JointKinematics",
-    "/biomech/joint_torques": "rgbd_msgs/msg/JointTorques",
-    "/biomech/muscle_forces": "rgbd_msgs/msg/MuscleForces",
-}
-
-
 def result_messages(
     result: FrameResult, dofs: tuple[str, ...], muscles: tuple[str, ...], frame_id: str,
     backend: object,
 ) -> dict[str, object]:  # fmt: skip
-    """{topic: message} of one frame's results, stamped with the camera frame's stamp;
-    `backend` is an `rgbd_camera.conversions` message backend (rclpy or rosbags)."""
+    """{topic: message} of one frame's results (topics.BIOMECH_OUTPUTS: relative names),
+    stamped with the camera frame's stamp; `backend` is an `rgbd_camera.conversions`
+    message backend (rclpy or rosbags)."""
     from rgbd_camera import conversions as conv
+    from rgbd_camera import topics
     from rgbd_camera.frames import JointSample, KinematicsSample, MuscleSample, TorqueSample
 
     k, m = result.kinematics, result.muscles
     stamp, frame = result.stamp_ns, result.frame_number
     return {
-        "/biomech/joint_states": conv.joint_state_to_msg(
+        topics.JOINT_STATES: conv.joint_state_to_msg(
             JointSample(stamp, dofs, k.q, k.qdot, result.torques, frame_id), backend),
-        "/biomech/kinematics": conv.kinematics_to_msg(
+        topics.KINEMATICS: conv.kinematics_to_msg(
             KinematicsSample(stamp, frame, dofs, k.q, k.qdot, k.qddot, frame_id), backend),
-        "/biomech/joint_torques": conv.torques_to_msg(
+        topics.JOINT_TORQUES: conv.torques_to_msg(
             TorqueSample(stamp, frame, dofs, result.torques, m.residual, frame_id), backend),
-        "/biomech/muscle_forces": conv.muscles_to_msg(
+        topics.MUSCLE_FORCES: conv.muscles_to_msg(
             MuscleSample(stamp, frame, muscles, m.activation, m.force_n, dofs, m.residual,
                          m.status, m.cost, m.iterations, frame_id), backend),
     }  # fmt: skip

@@ -15,9 +15,9 @@ up to twice that):
   per muscle, N): for the Plot panel.
 
 In the Foxglove app (desktop or web): Open connection > Foxglove WebSocket >
-`ws://localhost:8765`. The frames come from `/camera/rgbd_throttle`, the copy of 15
+`ws://localhost:8765`. The frames come from `camera/rgbd_throttle`, the copy of 15
 frames per second that the camera and player nodes send only while someone subscribes
-(`camera_topic:=/camera/rgbd` beside a source without it: DDS then hands the viewer
+(`camera_topic:=camera/rgbd` beside a source without it: DDS then hands the viewer
 every 2 MB frame, more CPU). The inputs are read at each send, not as they come: the
 frames with a queue of one (only the newest is copied out of DDS, only its colour image
 read, from the bytes, and none while no client shows the image), the others with short
@@ -46,6 +46,7 @@ from biomech_pipeline.model import ModelError
 from biomech_pipeline.scene import SceneBuilder
 from marker_tracker.annotate import annotate
 from rgbd_camera import conversions as conv
+from rgbd_camera import topics
 from rgbd_camera.frames import LabelledMarkers
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.ros_node import (
@@ -90,11 +91,11 @@ class ViewerSettings:
     image_scale: float = setting(0.5, "size of the image sent, of the camera's (0-1]: half"
                                  " (424x240 of a D455's 848x480) costs a quarter")  # fmt: skip
     mapping_file: str = setting("", "session mapping YAML of the model shown (empty: default)")
-    camera_topic: str = setting("/camera/rgbd_throttle", "input rgbd_msgs/RGBD topic (the"
-                                " camera's copy for live views; /camera/rgbd: all)")  # fmt: skip
-    markers_topic: str = setting("/markers", "input rgbd_msgs/MarkerArray topic")
-    joint_states_topic: str = setting("/biomech/joint_states", "input sensor_msgs/JointState")
-    muscle_forces_topic: str = setting("/biomech/muscle_forces", "input rgbd_msgs/MuscleForces")
+    camera_topic: str = setting(topics.RGBD_THROTTLE, "input rgbd_msgs/RGBD topic (the"
+                                " camera's copy for live views; camera/rgbd: all)")  # fmt: skip
+    markers_topic: str = setting(topics.MARKERS, "input rgbd_msgs/MarkerArray topic")
+    joint_states_topic: str = setting(topics.JOINT_STATES, "input sensor_msgs/JointState")
+    muscle_forces_topic: str = setting(topics.MUSCLE_FORCES, "input rgbd_msgs/MuscleForces")
     lab_frame: str = setting("lab", "frame id of the scene")
 
 

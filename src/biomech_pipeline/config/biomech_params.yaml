@@ -7,8 +7,8 @@ biomech:
     smoothing: kalman  # marker smoothing: kalman, moving_average or none
     solver: daqp  # static-optimization solver: daqp or osqp
     rate_hz: 60.0  # camera frame rate (Hz) for smoothing and IK
-    markers_topic: /markers  # input rgbd_msgs/MarkerArray topic
-    wrench_topic: /pedal/wrench  # input geometry_msgs/WrenchStamped topic
-    activation_topic: /emg/activation  # input rgbd_msgs/MuscleActivation topic
+    markers_topic: markers  # input rgbd_msgs/MarkerArray topic
+    wrench_topic: pedal/wrench  # input geometry_msgs/WrenchStamped topic
+    activation_topic: emg/activation  # input rgbd_msgs/MuscleActivation topic
     pose_segments: [thorax, humerus, radius]  # segments whose lab-frame pose is published
     lab_frame: lab  # frame id of the lab frame

@@ -3,5 +3,5 @@
 emg:
   ros__parameters:
     # mapping_file: session mapping YAML (EMG channels, MVC); empty: default
-    raw_topic: /emg/raw  # input rgbd_msgs/EmgSamples topic
+    raw_topic: emg/raw  # input rgbd_msgs/EmgSamples topic
     mvc_window_s: 1.0  # MVC: length of the highest-envelope window (s)

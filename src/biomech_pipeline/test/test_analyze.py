@@ -17,6 +17,7 @@ from biomech_pipeline.mapping import SessionMapping
 from biomech_pipeline.model_builder import HAND_GRIP_MARKER
 from biomech_pipeline.model_data import RECORDED_MUSCLES
 from rgbd_camera import conversions as conv
+from rgbd_camera import topics
 from rgbd_camera.frames import EmgBlock, LabelledMarkers, Wrench
 from rgbd_camera.typestore import rgbd_typestore
 
@@ -108,7 +109,7 @@ def test_c3d_session(tmp_path, mapping):
     assert ((activation[:, 3:] >= 0) & (activation[:, 3:] <= 1)).all()
     with AnyReader([out / "biomech"], default_typestore=rgbd_typestore()) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        assert counts == {topic: n for topic in analyze.OUTPUT_TOPICS}
+        assert counts == {topics.in_root(topic): n for topic in topics.BIOMECH_OUTPUTS}
         connection = next(c for c in reader.connections if c.topic == "/biomech/muscle_forces")
         _, _, raw = next(reader.messages(connections=[connection]))
         first = conv.muscles_from_msg(reader.deserialize(raw, connection.msgtype))

@@ -7,10 +7,10 @@ tracker:
     auto_label: false  # without labels_file: label automatically when possible
     auto_label_every: 10  # auto_label: try every n-th frame until labelled
     input_mode: rgbd  # rgbd (one RGBD topic) or separate (color/depth/info)
-    rgbd_topic: /camera/rgbd  # input rgbd_msgs/RGBD topic
-    color_topic: /camera/camera/color/image_raw  # separate: color image
-    depth_topic: /camera/camera/aligned_depth_to_color/image_raw  # separate: depth aligned to color
-    camera_info_topic: /camera/camera/color/camera_info  # separate: color info
+    rgbd_topic: camera/rgbd  # input rgbd_msgs/RGBD topic
+    color_topic: camera/camera/color/image_raw  # separate: color image
+    depth_topic: camera/camera/aligned_depth_to_color/image_raw  # separate: depth aligned to color
+    camera_info_topic: camera/camera/color/camera_info  # separate: color info
     depth_scale_m: 0.001  # separate: metres per depth unit (16UC1 in mm)
     input_qos: SENSOR_DATA  # QoS profile of the input: SENSOR_DATA or DEFAULT
     publish_annotated: true  # publish /tracker/annotated_image

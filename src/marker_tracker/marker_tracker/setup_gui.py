@@ -68,6 +68,7 @@ from marker_tracker.detection import area_mask, detect_blobs
 from marker_tracker.labels import read_labels
 from marker_tracker.tracker import TrackingError
 from marker_tracker.tuning import FOLLOWING_FRAMES, tune_filters
+from rgbd_camera.topics import RGBD, in_root
 
 MAX_BODY_BYTES = 1 << 20  # a configuration with its labels is a few kB
 TOKEN_HEADER = "X-Setup-Token"
@@ -88,7 +89,7 @@ class SetupError(ValueError):
 class SessionFrames:
     """Random access to the RGBD frames of a bag (frame number -> decoded frame)."""
 
-    def __init__(self, bag: Path, topic: str = "/camera/rgbd") -> None:
+    def __init__(self, bag: Path, topic: str = in_root(RGBD)) -> None:
         from rosbags.highlevel import AnyReader
 
         from rgbd_camera.typestore import rgbd_typestore
@@ -408,7 +409,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="setup_gui", description=__doc__.splitlines()[0])
     parser.add_argument("bag", type=Path, nargs="?", help="rosbag2 with /camera/rgbd")
     parser.add_argument("--live", action="store_true", help="frames of a running camera")
-    parser.add_argument("--topic", default="/camera/rgbd", help="--live: the RGBD topic")
+    parser.add_argument(
+        "--topic",
+        default=in_root(RGBD),
+        help="--live: the RGBD topic (a station's: /station1/camera/rgbd)",
+    )
     parser.add_argument("--out", type=Path, required=True, help="folder for the saved files")
     parser.add_argument("--config", type=Path, help="tracker YAML to start from")
     parser.add_argument("--labels", type=Path, help="labels YAML to start from")

@@ -22,13 +22,14 @@ from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from rgbd_camera import conversions as conv
+from rgbd_camera import topics
 from rgbd_camera.ros_node import message_class
 
 
 class LiveFrames:
     """The newest frames of a topic, by frame number."""
 
-    def __init__(self, topic: str = "/camera/rgbd", keep: int = 30) -> None:
+    def __init__(self, topic: str = topics.in_root(topics.RGBD), keep: int = 30) -> None:
         self._context = rclpy.Context()
         # the page's server handles Ctrl-C itself (KeyboardInterrupt, then close()); rclpy's
         # own signal handling thread, left running at exit, aborted the process

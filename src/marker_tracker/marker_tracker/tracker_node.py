@@ -1,20 +1,21 @@
 """`marker_tracker tracker`: labelled 2D/3D markers from the RGBD stream.
 
-Subscribes to `/camera/rgbd` (rgbd_msgs/RGBD) — or, with `input_mode:
+Subscribes to `camera/rgbd` (rgbd_msgs/RGBD) — or, with `input_mode:
 separate`, to realsense2_camera's color, aligned-depth and camera-info
 topics, paired by stamp — tracks with
 `marker_tracker.tracker.MarkerTracker` configured by `config_file`, and
-publishes `/markers` (rgbd_msgs/MarkerArray, the camera frame's stamp and
-frame number), `/tracker/annotated_image` (sensor_msgs/Image, every
-`annotated_every`-th frame) and `/tracker/timing` (rgbd_msgs/StageTimings).
+publishes `markers` (rgbd_msgs/MarkerArray, the camera frame's stamp and
+frame number), `tracker/annotated_image` (sensor_msgs/Image, every
+`annotated_every`-th frame) and `tracker/timing` (rgbd_msgs/StageTimings); the names
+are relative (`rgbd_camera.topics`), so they follow the node's namespace.
 
 Labelling: from `labels_file` on the first frame at or after its
 `frame_number`; with `auto_label`, by `marker_tracker.autolabel` on the
 first frame it labels unambiguously (tried every `auto_label_every`-th
-frame until then); or through the service `/tracker/label_markers`
+frame until then); or through the service `~/label_markers`
 (rgbd_msgs/LabelMarkers on the latest frame: pixel positions, or
 `automatic`, which answers with the labels and their confidence or the
-reason of the refusal). `/tracker/reset`
+reason of the refusal). `~/reset`
 (rgbd_msgs/ResetTracker) restarts tracking, keeping the labels (from the
 last positions) or not, on the next frame (labels and resets are applied by
 the tracking thread, between two frames). Frames are tracked on a worker
@@ -41,6 +42,7 @@ from marker_tracker.config import ConfigError, TrackerConfig
 from marker_tracker.labels import Labels, labels_for, read_labels
 from marker_tracker.tracker import MarkerTracker, TrackingError
 from rgbd_camera import conversions as conv
+from rgbd_camera import topics
 from rgbd_camera.frames import FrameError, RgbdFrame, StageTiming
 from rgbd_camera.pairing import StampPairer
 from rgbd_camera.qos import QosError, QosSpec
@@ -68,15 +70,13 @@ class TrackerNodeSettings:
     auto_label: bool = setting(False, "without labels_file: label automatically when possible")
     auto_label_every: int = setting(10, "auto_label: try every n-th frame until labelled")
     input_mode: str = setting("rgbd", "rgbd (one RGBD topic) or separate (color/depth/info)")
-    rgbd_topic: str = setting("/camera/rgbd", "input rgbd_msgs/RGBD topic")
-    color_topic: str = setting("/camera/camera/color/image_raw", "separate: color image")
-    depth_topic: str = setting(
-        "/camera/camera/aligned_depth_to_color/image_raw", "separate: depth aligned to color"
-    )
-    camera_info_topic: str = setting("/camera/camera/color/camera_info", "separate: color info")
+    rgbd_topic: str = setting(topics.RGBD, "input rgbd_msgs/RGBD topic")
+    color_topic: str = setting(topics.COLOR_IMAGE, "separate: color image")
+    depth_topic: str = setting(topics.DEPTH_IMAGE, "separate: depth aligned to color")
+    camera_info_topic: str = setting(topics.COLOR_INFO, "separate: color info")
     depth_scale_m: float = setting(0.001, "separate: metres per depth unit (16UC1 in mm)")
     input_qos: str = setting("SENSOR_DATA", "QoS profile of the input: SENSOR_DATA or DEFAULT")
-    publish_annotated: bool = setting(True, "publish /tracker/annotated_image")
+    publish_annotated: bool = setting(True, "publish tracker/annotated_image")
     annotated_every: int = setting(6, "publish the annotated image every n-th frame")
 
 
@@ -113,13 +113,15 @@ class TrackerNode(Node):
         reliable = QosSpec.named("DEFAULT")
         sensor = QosSpec.named("SENSOR_DATA")
         self.markers_pub = self.create_publisher(
-            message_class("rgbd_msgs/msg/MarkerArray"), "/markers", qos_profile(reliable)
+            message_class("rgbd_msgs/msg/MarkerArray"), topics.MARKERS, qos_profile(reliable)
         )
         self.timing_pub = self.create_publisher(
-            message_class("rgbd_msgs/msg/StageTimings"), "/tracker/timing", qos_profile(reliable)
+            message_class("rgbd_msgs/msg/StageTimings"),
+            topics.TRACKER_TIMING,
+            qos_profile(reliable),
         )
         self.image_pub = self.create_publisher(
-            message_class("sensor_msgs/msg/Image"), "/tracker/annotated_image", qos_profile(sensor)
+            message_class("sensor_msgs/msg/Image"), topics.ANNOTATED_IMAGE, qos_profile(sensor)
         )
         if s.input_mode == "rgbd":  # serialized: only the frame that is tracked is decoded
             self._rgbd_class = message_class("rgbd_msgs/msg/RGBD")
@@ -138,13 +140,14 @@ class TrackerNode(Node):
         else:
             raise NodeConfigError(f"input_mode {s.input_mode!r}; expected rgbd or separate")
         self.create_service(message_class("rgbd_msgs/srv/LabelMarkers"),
-                            "/tracker/label_markers", self._on_label)  # fmt: skip
-        self.create_service(message_class("rgbd_msgs/srv/ResetTracker"), "/tracker/reset",
+                            topics.LABEL_MARKERS, self._on_label)  # fmt: skip
+        self.create_service(message_class("rgbd_msgs/srv/ResetTracker"), topics.RESET_TRACKER,
                             self._on_reset)  # fmt: skip
         self.inbox = Inbox(self, self._work, 1, "tracking")
         self.workers, self.inboxes = [self.inbox.thread], [self.inbox]
         self.get_logger().info(
-            f"tracking {len(self.config.marker_names)} markers from {s.rgbd_topic}"
+            f"tracking {len(self.config.marker_names)} markers from"
+            f" {self.resolve_topic_name(s.rgbd_topic)}"
             + (f", labels from {s.labels_file}" if self.labels else ", waiting for labels")
         )
 

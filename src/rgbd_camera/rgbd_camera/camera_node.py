@@ -11,8 +11,9 @@ depth scale, color CameraInfo, the source's frame number), `/camera/rgbd_throttl
 either driver can be swapped in. realsense2_camera's parameters
 `rgb_camera.color_profile` / `depth_module.depth_profile` ("848,480,60"),
 `align_depth.enable` and `color_qos` / `depth_qos` (SENSOR_DATA, DEFAULT)
-are understood. With no device connected the node logs it and retries every
-`retry_period_s`; a finite source ends with a summary and exit code 0.
+are understood. Names are relative (`rgbd_camera.topics`): in a namespace they follow it.
+With no device connected the node logs it and retries every `retry_period_s`; a finite
+source ends with a summary and exit code 0.
 Counts: frames published and source frame-number gaps (drops).
 """
 
@@ -24,6 +25,7 @@ import time
 from rclpy.node import Node
 
 from rgbd_camera import conversions as conv
+from rgbd_camera import topics
 from rgbd_camera.camera_sources import (
     CameraSettings,
     SourceError,
@@ -46,12 +48,11 @@ from rgbd_camera.ros_node import (
     run_node,
 )
 
-COMPAT_PREFIX = "/camera/camera"
 REALSENSE_PARAMETERS = (
     ("rgb_camera.color_profile", "848,480,60", "color stream W,H,FPS"),
     ("depth_module.depth_profile", "848,480,60", "depth stream W,H,FPS"),
     ("align_depth.enable", True, "align depth to color"),
-    ("color_qos", "SENSOR_DATA", "QoS of the color topics and /camera/rgbd"),
+    ("color_qos", "SENSOR_DATA", "QoS of the color topics and camera/rgbd"),
     ("depth_qos", "SENSOR_DATA", "QoS of the depth topics"),
     ("publish_compat_topics", True, "also publish realsense2_camera's topics"),
 )
@@ -83,30 +84,34 @@ class CameraNode(Node):
             message_class("sensor_msgs/msg/Image"),
             message_class("sensor_msgs/msg/CameraInfo"),
         )
-        self.rgbd_pub = self.create_publisher(message_class("rgbd_msgs/msg/RGBD"), "/camera/rgbd",
+        self.rgbd_pub = self.create_publisher(message_class("rgbd_msgs/msg/RGBD"), topics.RGBD,
                                               color_qos)  # fmt: skip
         self.throttled = None
         if self.settings.throttle_rate_hz > 0:
             self.throttled = ThrottledCopy(self, message_class("rgbd_msgs/msg/RGBD"),
-                                           "/camera/rgbd", color_qos,
+                                           topics.RGBD, color_qos,
                                            self.settings.throttle_rate_hz)  # fmt: skip
         self.compat_pubs = {}
         if self.compat:
             self.compat_pubs = {
-                "color": self.create_publisher(image, f"{COMPAT_PREFIX}/color/image_raw",
+                "color": self.create_publisher(image, topics.COLOR_IMAGE,
                                                color_qos),
-                "color_info": self.create_publisher(info, f"{COMPAT_PREFIX}/color/camera_info",
+                "color_info": self.create_publisher(info, topics.COLOR_INFO,
                                                     color_qos),
                 "depth": self.create_publisher(
-                    image, f"{COMPAT_PREFIX}/aligned_depth_to_color/image_raw", depth_qos),
+                    image, topics.DEPTH_IMAGE, depth_qos),
                 "depth_info": self.create_publisher(
-                    info, f"{COMPAT_PREFIX}/aligned_depth_to_color/camera_info", depth_qos),
+                    info, topics.DEPTH_INFO, depth_qos),
             }  # fmt: skip
         outputs = {p.topic_name: p for p in (self.rgbd_pub, *self.compat_pubs.values())}
-        if self.settings.wait_for_topic not in outputs:
+        try:
+            watched = self.resolve_topic_name(self.settings.wait_for_topic)
+        except RuntimeError as err:  # rcl's RCLError: the rule the name breaks
+            raise NodeConfigError(f"wait_for_topic: {err}") from err
+        if watched not in outputs:
             raise NodeConfigError(f"wait_for_topic {self.settings.wait_for_topic!r} is not an"
                                   f" output; outputs: {', '.join(outputs)}")  # fmt: skip
-        self._watched = outputs[self.settings.wait_for_topic]
+        self._watched = outputs[watched]
         self.backend = conv.RclpyBackend()
         self.problems = ProblemLog(self)
         self.counts = {"published": 0, "source_gaps": 0, "connection_attempts": 0}

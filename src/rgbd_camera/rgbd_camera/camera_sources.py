@@ -28,6 +28,7 @@ from typing import Protocol
 
 import numpy as np
 
+from rgbd_camera import topics
 from rgbd_camera.frames import RgbdFrame
 from rgbd_camera.settings import setting
 
@@ -55,9 +56,9 @@ class CameraSettings:
     wait_for_subscriber_s: float = setting(
         0.0, "wait up to this long for wait_for_count subscribers of wait_for_topic (s)"
     )
-    wait_for_topic: str = setting("/camera/rgbd", "the output topic wait_for_subscriber_s watches")
+    wait_for_topic: str = setting(topics.RGBD, "the output topic wait_for_subscriber_s watches")
     wait_for_count: int = setting(1, "subscribers of wait_for_topic to wait for")
-    throttle_rate_hz: float = setting(15.0, "rate of /camera/rgbd_throttle, a copy of some"
+    throttle_rate_hz: float = setting(15.0, "rate of camera/rgbd_throttle, a copy of some"
                                       " frames for live views, sent only while subscribed"
                                       " (Hz; 0: no such topic)")  # fmt: skip
 
@@ -162,7 +163,7 @@ class RealSenseFileOrDevice:
 class SessionLoopSource:
     """A camera test double: a recorded session's RGBD frames, looped (see module doc)."""
 
-    TOPIC = "/camera/rgbd"
+    TOPIC = topics.in_root(topics.RGBD)  # in the bag
 
     def __init__(self, settings: CameraSettings, profile: StreamProfile) -> None:
         from rgbd_camera.playback import BagPlayback, PlaybackError, PlaybackSettings

@@ -7,6 +7,9 @@ the camera node does), optionally looping,
 from a start offset, for a topic selection, with `/clock` (bag time). It
 can wait for subscribers on chosen topics first, so a freshly started graph
 misses nothing. At the end of the bag (no loop) it logs the counts and exits 0.
+A recorded topic is published relative to the node's namespace (`/camera/rgbd` of a bag
+goes to /station1/camera/rgbd under `__ns:=/station1`, to /camera/rgbd in the root), so a
+session replays into a namespaced graph; settings name topics as the bag does.
 """
 
 from __future__ import annotations
@@ -23,7 +26,6 @@ from rgbd_camera.playback import (
     set_header_stamp,
 )
 from rgbd_camera.ros_node import (
-    THROTTLE_SUFFIX,
     GuardedThread,
     NodeConfigError,
     ThrottledCopy,
@@ -34,6 +36,7 @@ from rgbd_camera.ros_node import (
     qos_profile,
     run_node,
 )
+from rgbd_camera.topics import THROTTLE_SUFFIX, relative
 
 RGBD_TYPE = "rgbd_msgs/msg/RGBD"
 
@@ -49,11 +52,14 @@ class PlayerNode(Node):
         except PlaybackError as err:
             raise NodeConfigError(str(err)) from err
         self.publishers_by_topic = {
-            t.name: self.create_publisher(message_class(t.msgtype), t.name, qos_profile(t.qos))
+            t.name: self.create_publisher(
+                message_class(t.msgtype), relative(t.name), qos_profile(t.qos)
+            )
             for t in self.playback.topics
         }
         self.throttled = {
-            t.name: ThrottledCopy(self, message_class(t.msgtype), t.name, qos_profile(t.qos),
+            t.name: ThrottledCopy(self, message_class(t.msgtype), relative(t.name),
+                                  qos_profile(t.qos),
                                   self.settings.throttle_rate_hz)
             for t in self.playback.topics
             if t.msgtype == RGBD_TYPE and self.settings.throttle_rate_hz > 0

@@ -10,20 +10,21 @@ delivered and the executor not yet taken (`rgbd_camera.ros_node.finish`):
 nothing received is lost. Every `flush_period_s` what was written goes to
 disk, so a recorder killed hard (SIGKILL, power loss) leaves a bag that
 `python -m rgbd_camera.bag_info BAG --repair` makes readable with every
-message written up to that period before the kill.
+message written up to that period before the kill. Relative names in `topics` follow
+the node's namespace (`markers` under `__ns:=/station1` records /station1/markers); the
+bag keeps the full names.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from rclpy.node import Node
 
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.recording import BagRecorder, RecordingError
 from rgbd_camera.ros_node import (
-    THROTTLE_SUFFIX,
     NodeConfigError,
     dataclass_parameters,
     declare_parameters,
@@ -33,6 +34,7 @@ from rgbd_camera.ros_node import (
     run_node,
 )
 from rgbd_camera.settings import setting
+from rgbd_camera.topics import THROTTLE_SUFFIX
 
 # topics of every node, not of the session: left out of `all_topics`
 GRAPH_TOPICS = ("/rosout", "/parameter_events")
@@ -43,7 +45,7 @@ class RecorderSettings:
     """What to record, where."""
 
     output: str = setting("", "rosbag2 folder to create")
-    topics: tuple[str, ...] = setting((), "topics to record")
+    topics: tuple[str, ...] = setting((), "topics to record (relative: in the namespace)")
     all_topics: bool = setting(
         False,
         "record every topic that appears (but /rosout, /parameter_events and the"
@@ -71,7 +73,12 @@ class RecorderNode(Node):
 
     def __init__(self) -> None:
         super().__init__("recorder")
-        self.settings: RecorderSettings = declare_parameters(self, RecorderSettings())
+        settings: RecorderSettings = declare_parameters(self, RecorderSettings())
+        try:  # rcl's RCLError (a RuntimeError) names the rule a topic name breaks
+            resolved = tuple(map(self.resolve_topic_name, settings.topics))
+        except RuntimeError as err:
+            raise NodeConfigError(f"topics {list(settings.topics)}: {err}") from err
+        self.settings = replace(settings, topics=resolved)
         if not self.settings.output or not (self.settings.topics or self.settings.all_topics):
             raise NodeConfigError(
                 "set 'output' (a new bag folder) and 'topics' (a list) or 'all_topics'"

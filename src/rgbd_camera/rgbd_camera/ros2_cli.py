@@ -15,7 +15,7 @@ overlap:
     ros2 service call SERVICE TYPE [YAML]
 
 The verbs run this workspace's own executables (player, recorder, bag_info,
-`biomech_pipeline.bringup`) or a short-lived rclpy node (topic, node,
+`rgbd_bringup.bringup`) or a short-lived rclpy node (topic, node,
 service: `rgbd_camera.graph_node`). Any other verb is refused with the list
 of these.
 """
@@ -32,16 +32,18 @@ from typing import Any
 SUBSET = ("run", "launch", "bag play|record|info", "topic list|echo|hz|info", "node list",
           "service call")  # fmt: skip
 # launch files this project ships -> how the pip-only environment runs them: the graphs
-# through `biomech_pipeline.bringup` (launch argument -> option), single nodes as their
+# through `rgbd_bringup.bringup` (launch argument -> option), single nodes as their
 # executable with the package's parameter file (launch argument -> parameter)
-VIEW = {"view": "--view", "view_port": "--view-port"}  # view:=true is the flag --view
+# view:=true is the flag --view
+COMMON = {"view": "--view", "view_port": "--view-port", "namespace": "--namespace",
+          "mapping": "--mapping", "record": "--record"}  # fmt: skip
 GRAPHS = {
-    ("biomech_pipeline", "session_replay.launch.py"): (
-        ["--session"], {"session": "--session", "record": "--record", "rate": "--rate", **VIEW}),
-    ("biomech_pipeline", "live.launch.py"): (
+    ("rgbd_bringup", "session_replay.launch.py"): (
+        ["--session"], {"session": "--session", "rate": "--rate", **COMMON}),
+    ("rgbd_bringup", "live.launch.py"): (
         ["--live"], {"tracker_config": "--tracker-config", "labels": "--labels",
-                     "mapping": "--mapping", "camera_source": "--camera-source",
-                     "camera_path": "--camera-path", "record": "--record", **VIEW}),
+                     "camera_source": "--camera-source", "camera_path": "--camera-path",
+                     **COMMON}),
 }  # fmt: skip
 NODES = {
     ("marker_tracker", "tracker.launch.py"): ("tracker", {"config": "config_file",
@@ -114,7 +116,7 @@ def launch(package: str, file: str, arguments: list[str]) -> None:
         raise CliError(f"{file} needs {REQUIRED[file]}:=...")
     if key in GRAPHS:
         first, options = GRAPHS[key]
-        command = [sys.executable, "-m", "biomech_pipeline.bringup"]
+        command = [sys.executable, "-m", "rgbd_bringup.bringup"]
         if first == ["--live"]:
             command.append("--live")
         for name, value in values.items():

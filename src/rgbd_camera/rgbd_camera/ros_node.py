@@ -55,6 +55,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 from rgbd_camera.qos import DURABILITY, HISTORY, RELIABILITY, QosSpec
+from rgbd_camera.topics import THROTTLE_SUFFIX
 
 SPIN_PERIOD_S = 0.1  # longest time between two checks for a stop request
 DRAIN_QUIET_S = 0.1  # a stopping node takes inputs until none has come for this long
@@ -343,9 +344,6 @@ def finish(node: Node) -> None:
         inbox.finish()
     if not flush_outputs(node):
         node.get_logger().warning("stopping before every reader acknowledged the outputs")
-
-
-THROTTLE_SUFFIX = "_throttle"  # /camera/rgbd -> /camera/rgbd_throttle
 
 
 class ThrottledCopy:

@@ -1,14 +1,15 @@
 """Bring up the node graph without `ros2 launch` (pip-only Jazzy has no launch).
 
-    python -m biomech_pipeline.bringup --session DIR [--record OUT] [--rate 1.0] [--restamp]
-        [--mapping YAML] [--fastdds-profile XML | --no-fastdds-profile] [--quiet]
-    python -m biomech_pipeline.bringup --live [--tracker-config YAML --labels YAML
+    python -m rgbd_bringup.bringup --session DIR [--record OUT] [--rate 1.0] [--restamp]
+        [--mapping YAML] [--namespace NS] [--fastdds-profile XML | --no-fastdds-profile]
+        [--quiet]
+    python -m rgbd_bringup.bringup --live [--tracker-config YAML --labels YAML
         --mapping YAML] [--camera-source synthetic|folder|realsense|realsense_file ...]
     either with [--view [--view-port 8765]]: the live view for the Foxglove app
 
-Starts the same executables, parameters and topics as the launch files of a
-full Jazzy install, each as its own process (`install/<pkg>/lib/<pkg>/<exe>
---ros-args --params-file share/<pkg>/config/<exe>_params.yaml -p ...`):
+Starts the graph of `rgbd_bringup.graph` (the one the launch files of a full Jazzy
+install start too), each node as its own process (`install/<pkg>/lib/<pkg>/<exe>
+--ros-args --params-file share/<pkg>/config/<exe>_params.yaml -p ... [-r __ns:=/NS]`):
 `marker_tracker tracker`, `biomech_pipeline biomech`, `biomech_pipeline emg`,
 optionally `rgbd_camera recorder` (the output topics into OUT) and
 `biomech_pipeline viewer` (--view: ws://127.0.0.1:PORT for the Foxglove app), then the
@@ -32,8 +33,12 @@ printed, split at the moment the whole graph was up: `bringup: CPU s per node
 to the last node's exit: `bringup: graph up for 10.21 s` (a node's share of a core is
 its running CPU time over that).
 
+With --namespace station1 every node runs in /station1 (/station1/markers,
+/station1/tracker/reset, ...; the session bag replayed into it, the recorded bag holding
+/station1/... names): several graphs share one DDS domain side by side.
+
 The Fast DDS profile is --fastdds-profile, else the one FASTRTPS_DEFAULT_PROFILES_FILE
-already names, else `config/fastdds_shm.xml` of the workspace (shared memory with a
+already names, else rgbd_bringup's `config/fastdds_shm.xml` (shared memory with a
 32 MB segment, for 2 MB frames).
 The ROS environment (ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE) is
 passed on unchanged.
@@ -43,92 +48,46 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import signal
 import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
-OUTPUT_TOPICS = (
-    "/markers", "/tracker/timing", "/emg/activation", "/biomech/joint_states",
-    "/biomech/kinematics", "/biomech/joint_torques", "/biomech/muscle_forces", "/biomech/timing",
-)  # fmt: skip
-SESSION_INPUTS = ("/camera/rgbd", "/pedal/wrench", "/emg/raw")
+from rgbd_bringup.graph import (
+    BringupError,
+    NodeSpec,
+    full_namespace,
+    live_specs,
+    session_specs,
+    stop_order,
+    with_viewer,
+)
+
 # Ctrl-C, a supervisor's or `kill`'s SIGTERM, a closed terminal's SIGHUP: each stops the graph.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-# The live camera waits this long (s) for the tracker's subscription before its first frame, so
-# the first frames (the one a labels file was made for) are not lost to DDS discovery.
-CAMERA_WAITS_FOR_TRACKER_S = 15.0
 PROFILE_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
-
-
-class BringupError(RuntimeError):
-    """A graph that could not be brought up (missing files, a node that did not start)."""
-
-
-@dataclass
-class NodeSpec:
-    """One node process: executable, parameters, and the log line that says it is ready."""
-
-    package: str
-    executable: str
-    parameters: dict[str, object] = field(default_factory=dict)
-    ready: str = ""
-    ready_count: int = 1
-
-    def command(self) -> list[str]:
-        """The command line (installed executable, package params file, overrides)."""
-        from ament_index_python.packages import (
-            PackageNotFoundError,
-            get_package_prefix,
-            get_package_share_directory,
-        )
-
-        try:
-            prefix = Path(get_package_prefix(self.package))
-            share = Path(get_package_share_directory(self.package))
-        except PackageNotFoundError as err:
-            raise BringupError(f"package {self.package} is not built/sourced: {err}") from err
-        exe = prefix / "lib" / self.package / self.executable
-        if not exe.exists():
-            raise BringupError(f"{exe} does not exist; rebuild the workspace (make setup)")
-        command = [str(exe), "--ros-args"]
-        params_file = share / "config" / f"{self.executable}_params.yaml"
-        if params_file.exists():
-            command += ["--params-file", str(params_file)]
-        for name, value in self.parameters.items():
-            if value is not None:  # unset: the node's parameter file or default holds
-                command += ["-p", f"{name}:={ros_value(value)}"]
-        return command
-
-
-def ros_value(value: object) -> str:
-    """A parameter value as rcl's `-p name:=VALUE` parses it (YAML): strings quoted, so an
-    empty string, `true` or `1` stay strings."""
-    if isinstance(value, (list, tuple)):
-        return "[" + ",".join(ros_value(v) for v in value) + "]"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return "'" + value.replace("'", "''") + "'"
-    return str(value)
 
 
 class NodeProcess:
     """A started node: its output is echoed with a prefix and kept for readiness checks;
     once it has exited, `cpu_s` is the CPU time (s, user + system) it used."""
 
-    def __init__(self, spec: NodeSpec, env: dict[str, str], quiet: bool) -> None:
+    def __init__(self, spec: NodeSpec, env: dict[str, str], quiet: bool,
+                 namespace: str = "") -> None:  # fmt: skip
         self.spec = spec
         self.name = f"{spec.package}/{spec.executable}"
         self.lines: list[str] = []
         self.process = subprocess.Popen(
-            spec.command(), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            bufsize=1, start_new_session=True,
-        )  # fmt: skip
+            spec.command(namespace),
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            start_new_session=True,
+        )
         self._reader = threading.Thread(target=self._read, args=(quiet,), daemon=True)
         self._reader.start()
         self.cpu_s: float | None = None
@@ -167,7 +126,7 @@ class NodeProcess:
         """Wait for the spec's ready line(s); BringupError if the node dies or times out."""
         if not self.spec.ready:
             return
-        pattern = re.compile(self.spec.ready)
+        pattern = self.spec.ready_pattern()
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if (
@@ -199,112 +158,6 @@ class NodeProcess:
         return self.process.returncode
 
 
-def processing_specs(
-    tracker_config: Path, labels: Path | None, mapping: Path | None
-) -> list[NodeSpec]:
-    """The nodes between the source and the recorder: biomech, emg, tracker (in start order)."""
-    model = {"mapping_file": None if mapping is None else str(mapping)}
-    tracker = {"config_file": str(tracker_config),
-               "labels_file": None if labels is None else str(labels)}  # fmt: skip
-    return [
-        NodeSpec("biomech_pipeline", "biomech", model, r"\[biomech\]: model "),
-        NodeSpec("biomech_pipeline", "emg", model, r"\[emg\]: processing "),
-        NodeSpec("marker_tracker", "tracker", tracker, r"\[tracker\]: tracking "),
-    ]
-
-
-def recorder_spec(record: Path) -> NodeSpec:
-    """The recorder of every output topic into the bag `record` (ready once it has them all)."""
-    parameters = {"output": str(record), "topics": list(OUTPUT_TOPICS)}
-    return NodeSpec("rgbd_camera", "recorder", parameters, r"\[recorder\]: recording /",
-                    len(OUTPUT_TOPICS))  # fmt: skip
-
-
-def viewer_spec(port: int, mapping: Path | None) -> NodeSpec:
-    """The live view for the Foxglove app on ws://127.0.0.1:`port`, of the model of
-    `mapping` (None: the default model), ready once serving."""
-    parameters = {"port": port, "mapping_file": None if mapping is None else str(mapping)}
-    return NodeSpec("biomech_pipeline", "viewer", parameters, r"\[viewer\]: live view on ")
-
-
-def _require_files(files: dict[str, Path | None]) -> None:
-    """BringupError naming every given file (by its option) that does not exist."""
-    missing = [f"{option} {path}" for option, path in files.items()
-               if path is not None and not Path(path).exists()]  # fmt: skip
-    if missing:
-        raise BringupError("not found: " + ", ".join(missing))
-
-
-def session_specs(
-    session: Path,
-    record: Path | None,
-    rate: float,
-    restamp: bool = False,
-    mapping_file: Path | None = None,
-) -> list[NodeSpec]:
-    """Nodes replaying a session folder (session/, tracker.yaml, labels.yaml, mapping.yaml
-    unless `mapping_file` is given)."""
-    needed = {n: session / n for n in ("session", "tracker.yaml", "labels.yaml", "mapping.yaml")}
-    if mapping_file is not None:
-        needed["mapping.yaml"] = mapping_file
-    missing = [str(p) for p in needed.values() if not p.exists()]
-    if missing:
-        raise BringupError(f"the session folder lacks {missing}")
-    if not rate > 0:
-        raise BringupError(f"--rate {rate}; expected > 0")
-    specs = processing_specs(needed["tracker.yaml"], needed["labels.yaml"], needed["mapping.yaml"])
-    if record is not None:
-        specs.append(recorder_spec(record))
-    from rosbags.rosbag2 import Reader
-
-    with Reader(needed["session"]) as reader:
-        inputs = [t for t in SESSION_INPUTS if t in reader.topics]
-    if "/camera/rgbd" not in inputs:
-        raise BringupError(f"{needed['session']} has no /camera/rgbd topic to replay")
-    specs.append(NodeSpec("rgbd_camera", "player", {
-        "bag": str(needed["session"]), "rate": float(rate), "topics": inputs, "restamp": restamp,
-        "wait_for_topics": ["/camera/rgbd", "/emg/raw"]}, r"\[player\]: playing "))  # fmt: skip
-    return specs
-
-
-def live_specs(
-    tracker_config: Path | None,
-    labels: Path | None,
-    mapping: Path | None,
-    record: Path | None,
-    camera_source: str,
-    camera_path: Path | None = None,
-    camera_rate_hz: float = 0.0,
-) -> list[NodeSpec]:
-    """Nodes of the live system: the processing nodes, the recorder, the camera node last.
-
-    Checked before anything starts: the files exist, the camera source is known and has the
-    path it needs (`rgbd_camera.camera_sources.CameraSettings`); `camera_rate_hz` (0: the
-    source's own) is for the file, folder and synthetic sources."""
-    from rgbd_camera.camera_sources import CameraSettings, SourceError
-
-    if tracker_config is None:
-        raise BringupError("--live needs --tracker-config (and usually --labels)")
-    _require_files({"--tracker-config": tracker_config, "--labels": labels, "--mapping": mapping,
-                    "--camera-path": camera_path})  # fmt: skip
-    if camera_rate_hz and camera_source == "realsense":
-        raise BringupError("--camera-rate: a RealSense streams at its profile's rate"
-                           " (rgb_camera.color_profile, e.g. 848,480,30)")  # fmt: skip
-    try:
-        CameraSettings(source=camera_source, path="" if camera_path is None else str(camera_path),
-                       rate_hz=camera_rate_hz)  # fmt: skip
-    except SourceError as err:
-        raise BringupError(f"camera: {err}") from err
-    specs = processing_specs(tracker_config, labels, mapping)
-    if record is not None:
-        specs.append(recorder_spec(record))
-    camera = {"source": camera_source, "path": None if camera_path is None else str(camera_path),
-              "wait_for_subscriber_s": CAMERA_WAITS_FOR_TRACKER_S,
-              "rate_hz": float(camera_rate_hz)}  # fmt: skip
-    specs.append(NodeSpec("rgbd_camera", "camera", camera, r"\[camera\]: camera source "))
-    return specs
-
-
 def run(
     specs: list[NodeSpec],
     env: dict[str, str],
@@ -312,8 +165,10 @@ def run(
     ready_timeout_s: float = 60.0,
     stop_timeout_s: float = 20.0,
     source_ends: bool = True,
+    namespace: str = "",
 ) -> int:
-    """Start `specs` in order; when the last (the source) exits, stop the others; exit code."""
+    """Start `specs` in order in `namespace` (full, '' the root); when the last (the source)
+    exits, stop the others (`graph.stop_order`); the exit code."""
     started: list[NodeProcess] = []
     interrupted = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in STOP_SIGNALS}
@@ -323,7 +178,7 @@ def run(
         for spec in specs:
             if interrupted.is_set():
                 break
-            node = NodeProcess(spec, env, quiet)
+            node = NodeProcess(spec, env, quiet, namespace)
             started.append(node)
             node.wait_ready(ready_timeout_s)
         source = started[-1] if started and source_ends else None
@@ -345,11 +200,10 @@ def run(
         print(f"bringup: {err}", file=sys.stderr)
         code = 2
     finally:
-        # the source first, the recorder last: each node takes what it was sent, works it
-        # and waits for its outputs' acknowledgements before it goes (ros_node.finish), so
-        # nothing in flight is lost
-        order = [n for n in reversed(started) if n.spec.executable != "recorder"]
-        order += [n for n in started if n.spec.executable == "recorder"]
+        # each node takes what it was sent, works it and waits for its outputs'
+        # acknowledgements before it goes (ros_node.finish), so nothing in flight is lost
+        by_spec = {id(n.spec): n for n in started}
+        order = [by_spec[id(s)] for s in stop_order([n.spec for n in started])]
         for node in order:
             exit_code = node.stop(stop_timeout_s)
             if exit_code not in (0, -signal.SIGINT) and code == 0:
@@ -367,13 +221,15 @@ def run(
     return code
 
 
-def workspace_profile() -> Path | None:
-    """config/fastdds_shm.xml of the workspace this module was built from, if found."""
-    candidates = [os.environ.get("RGBD_WORKSPACE", ""), *map(str, Path(__file__).parents)]
-    for root in candidates:
-        if root and (Path(root) / "config" / "fastdds_shm.xml").exists():
-            return Path(root) / "config" / "fastdds_shm.xml"
-    return None
+def shipped_profile() -> Path | None:
+    """rgbd_bringup's config/fastdds_shm.xml (installed), if found."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+    try:
+        path = Path(get_package_share_directory("rgbd_bringup")) / "config" / "fastdds_shm.xml"
+    except PackageNotFoundError:
+        return None
+    return path if path.exists() else None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -422,14 +278,20 @@ def main(argv: list[str] | None = None) -> int:
         default=8765,
         help="its port on 127.0.0.1 (default 8765, the app's default)",
     )
+    parser.add_argument(
+        "--namespace",
+        default="",
+        help="run the whole graph in this namespace (e.g. station1: /station1/markers, ...)",
+    )
     parser.add_argument("--quiet", action="store_true", help="do not echo node output")
     args = parser.parse_args(argv)
     env = dict(os.environ)
     if not args.no_fastdds_profile:
-        xml = args.fastdds_profile or env.get(PROFILE_VARIABLE) or workspace_profile()
+        xml = args.fastdds_profile or env.get(PROFILE_VARIABLE) or shipped_profile()
         if xml:
             env[PROFILE_VARIABLE] = str(Path(xml).resolve())
     try:
+        namespace = full_namespace(args.namespace)
         if args.session:
             specs = session_specs(args.session, args.record, args.rate, args.restamp, args.mapping)
         else:
@@ -440,8 +302,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.view:
         mapping = args.mapping or (args.session / "mapping.yaml" if args.session else None)
-        specs.insert(len(specs) - 1, viewer_spec(args.view_port, mapping))  # before the source
-    return run(specs, env, quiet=args.quiet, source_ends=bool(args.session))
+        specs = with_viewer(specs, args.view_port, mapping)
+    return run(specs, env, quiet=args.quiet, source_ends=bool(args.session), namespace=namespace)
 
 
 if __name__ == "__main__":
