@@ -5,7 +5,8 @@ and seeds) are replayed at the same time, each through its own graph
 (`rgbd_bringup.bringup --session S --namespace stationK --record R --restamp`), on one ROS
 domain over loopback. From every station's recorded bag: the latency of its markers and
 muscle forces (the recorder's receive time minus the frame's stamp, which the player set to
-its playback time) and the share of the session's frames it tracked. Several runs; median
+its playback time) and the share of the session's frames after the labelled one that it
+tracked. Several runs; median
 and p95 ms over every frame of every station. One station is the baseline the others are
 read against: on a machine with fewer cores than stations x 2, the graphs share the CPU.
 
@@ -24,6 +25,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import yaml
 from machine import describe
 
 WORKSPACE = Path(__file__).resolve().parents[1]
@@ -104,14 +106,17 @@ def main() -> None:
                           progress=False)  # fmt: skip
             sessions.append(session)
         frames = round(args.duration * RATE_HZ)
+        labelled = [yaml.safe_load((s / "labels.yaml").read_text(encoding="utf-8"))["frame_number"]
+                    for s in sessions]  # fmt: skip
         for count in counts:
             merged: dict[str, list[np.ndarray]] = {t: [] for t in MEASURED}
             worst = 1.0
             for _ in range(args.runs):
-                for station in run_stations(sessions[:count], args.rate, random.randint(1, 100)):
+                stations = run_stations(sessions[:count], args.rate, random.randint(1, 100))
+                for station, first in zip(stations, labelled, strict=False):
                     for topic, values in station.items():
                         merged[topic].append(values)
-                    worst = min(worst, station["markers"].size / frames)
+                    worst = min(worst, station["markers"].size / (frames - first - 1))
             for topic, parts in merged.items():
                 v = np.concatenate(parts)
                 print(f"{count:8d} {topic:24s} {v.size:6d} {np.median(v):10.2f}"

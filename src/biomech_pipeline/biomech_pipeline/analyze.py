@@ -46,6 +46,7 @@ from biomech_pipeline.pipeline import (
     result_messages,
 )
 from biomech_pipeline.static_optimization import SoSettings
+from biomech_pipeline.validation import distribution
 from rgbd_camera import atomic
 from rgbd_camera.topics import BIOMECH_OUTPUTS, EMG_RAW, MARKERS, TYPES, WRENCH, in_root
 
@@ -279,17 +280,6 @@ IK_COLUMNS = ("residual_m", "markers_used", "outliers", "held_dofs", "restarted"
               "at_bound_dofs")  # fmt: skip
 
 
-def _stats(values: list[float]) -> dict[str, float]:
-    if not values:
-        return {"median_ms": float("nan"), "p95_ms": float("nan"), "mean_ms": float("nan")}
-    array = np.asarray(values)
-    return {
-        "median_ms": float(np.median(array)),
-        "p95_ms": float(np.percentile(array, 95)),
-        "mean_ms": float(array.mean()),
-    }
-
-
 def _with_sources(per_marker: dict[str, float], mapping: SessionMapping) -> dict[str, float]:
     """Model marker name -> "name (the session's marker feeding it)" where one does."""
     source = {model: trial for trial, model in mapping.markers.items() if model}
@@ -357,7 +347,7 @@ def analyze(
         timing = {
             **counts,
             "emg_informed": bool(informed),
-            "stages": {stage: _stats(values) for stage, values in stages.items()},
+            "stages": {stage: distribution(values, "_ms") for stage, values in stages.items()},
             "ik": ik_summary(
                 pipeline.ik.counters(),
                 [row[3] for row in writer.rows["ik"]],

@@ -53,9 +53,10 @@ from biomech_pipeline.scaling import (
     write_model,
 )
 from rgbd_camera import atomic
+from rgbd_camera.topics import MARKERS, in_root
 
 
-def trial_markers(path: Path, mapping: SessionMapping, topic: str = "/markers") -> np.ndarray:
+def trial_markers(path: Path, mapping: SessionMapping, topic: str = in_root(MARKERS)) -> np.ndarray:
     """Markers (n_frames, n_technical, 3) m of a trial, in the mapping model's technical order."""
     session = open_session(path, mapping, {"markers": topic, "wrench": "", "emg": ""})
     markers = np.array([frame.markers_m for frame in session.frames])
@@ -85,7 +86,7 @@ def scale_mapping(
     scaling_path: Path | None = None,
     distances_m: dict[tuple[str, str], float] | None = None,
     static_frames: str | None = None,
-    topic: str = "/markers",
+    topic: str = in_root(MARKERS),
 ) -> tuple[FactorResult, Placement | None]:
     """Scale the model of a mapping from a trial and write DIR's three files."""
     content = yaml.safe_load(mapping_path.read_text(encoding="utf-8"))
@@ -187,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--distance", type=_distance, action="append", default=[],
                         help="caliper distance of a marker pair, A-B=METRES")  # fmt: skip
     parser.add_argument("--c7-manubrium", type=float, default=None, help="caliper distance (m)")
-    parser.add_argument("--markers-topic", default="/markers")
+    parser.add_argument("--markers-topic", default=in_root(MARKERS))
     parser.add_argument("--quiet", action="store_true", help="no factor table")
     args = parser.parse_args(argv)
     distances = dict(args.distance)

@@ -83,6 +83,21 @@ from rgbd_camera.synthetic import (
     SyntheticCamera,
     d455_color_intrinsics,
 )
+from rgbd_camera.topics import (
+    COLOR_IMAGE,
+    COLOR_INFO,
+    DEPTH_IMAGE,
+    EMG_RAW,
+    GROUND_TRUTH_JOINT_STATES,
+    GROUND_TRUTH_JOINT_TORQUES,
+    GROUND_TRUTH_KINEMATICS,
+    GROUND_TRUTH_MARKERS,
+    RGBD,
+    SESSION_INPUTS,
+    TYPES,
+    WRENCH,
+    in_root,
+)
 
 CAMERA_RATE_HZ = 60.0
 REFERENCE_RATE_HZ = 120.0
@@ -306,10 +321,9 @@ def _marker_visible(patch: MarkerPatch, pixel: np.ndarray, true_depth_m: np.ndar
 
 def write_session(out_dir: Path, settings: SessionSettings, progress: bool = True) -> dict:
     """Synthesize and write every file of a session; returns the session.json content."""
-    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from tqdm import tqdm
 
-    from rgbd_camera.typestore import rgbd_typestore
+    from rgbd_camera.recording import BagRecorder
 
     out_dir = Path(out_dir)
     bag_path = out_dir / "session"
@@ -335,8 +349,6 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
     intrinsics = d455_color_intrinsics()
     effects = EFFECT_PRESETS[settings.preset]
     camera = SyntheticCamera(intrinsics, effects, seed=settings.seed)
-    typestore = rgbd_typestore()
-    backend = conv.RosbagsBackend(typestore)
     emg_settings = EmgSettings()
     center = np.asarray(settings.cycling.crank_center_m) if motion.has_crank else None
     sta_axes = rng.normal(size=(len(RGBD_MARKERS), 3))
@@ -350,36 +362,24 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
     force_hand = motion.hand_force(frame_times)
     torques = ground_truth_torques(model, hand, q, qdot, qddot, force_hand)
 
-    writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
-    if settings.compress:
-        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    writer.open()
-    topics = {
-        "/camera/rgbd": "rgbd_msgs/msg/RGBD",
-        "/pedal/wrench": "geometry_msgs/msg/WrenchStamped",
-        "/emg/raw": "rgbd_msgs/msg/EmgSamples",
-        "/ground_truth/markers": "rgbd_msgs/msg/MarkerArray",
-        "/ground_truth/joint_states": "sensor_msgs/msg/JointState",
-        "/ground_truth/kinematics": "rgbd_msgs/msg/JointKinematics",
-        "/ground_truth/joint_torques": "rgbd_msgs/msg/JointTorques",
-    }
+    bag = BagRecorder(bag_path, compress=settings.compress)
+    backend = conv.RosbagsBackend(bag.typestore)
+    names = [*SESSION_INPUTS, GROUND_TRUTH_MARKERS, GROUND_TRUTH_JOINT_STATES,
+             GROUND_TRUTH_KINEMATICS, GROUND_TRUTH_JOINT_TORQUES]  # fmt: skip
     if settings.camera_topics:
-        topics |= {
-            "/camera/camera/color/image_raw": "sensor_msgs/msg/Image",
-            "/camera/camera/color/camera_info": "sensor_msgs/msg/CameraInfo",
-            "/camera/camera/aligned_depth_to_color/image_raw": "sensor_msgs/msg/Image",
-        }
-    connections = {t: writer.add_connection(t, k, typestore=typestore) for t, k in topics.items()}
+        names += [COLOR_IMAGE, COLOR_INFO, DEPTH_IMAGE]
+    for name in names:  # as a root graph's bag names them
+        bag.add_topic(in_root(name), TYPES[name])
 
     def write(topic: str, stamp: int, msg: object) -> None:
-        writer.write(connections[topic], stamp, typestore.serialize_cdr(msg, topics[topic]))
+        bag.write_message(topic, msg, stamp)
 
     # --- sensor streams (known in advance: written first, bag readers sort by time)
     wrench_times = np.arange(int(settings.duration_s * WRENCH_RATE_HZ)) / WRENCH_RATE_HZ
     for t_s, force in zip(wrench_times, motion.hand_force(wrench_times), strict=True):
         stamp = START_NS + round(t_s * 1e9)
         reading = Wrench(stamp, hand.sensor_reading(force), np.zeros(3), "pedal_sensor")
-        write("/pedal/wrench", stamp, conv.wrench_to_msg(reading, backend))
+        write(in_root(WRENCH), stamp, conv.wrench_to_msg(reading, backend))
     n_emg = int(settings.duration_s * emg_settings.rate_hz)
     emg_t = np.arange(n_emg) / emg_settings.rate_hz
     activation = activation_pattern(motion.crank_angle(emg_t), settings.cycling.power_w)
@@ -388,7 +388,7 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
     for start in range(0, n_emg - EMG_BLOCK + 1, EMG_BLOCK):
         stamp = START_NS + round(start / emg_settings.rate_hz * 1e9)
         block = EmgBlock(stamp, emg_settings.rate_hz, channels, emg[:, start : start + EMG_BLOCK])
-        write("/emg/raw", stamp, conv.emg_to_msg(block, backend))
+        write(in_root(EMG_RAW), stamp, conv.emg_to_msg(block, backend))
 
     # --- camera frames
     labels: dict[str, list[float]] = {}
@@ -430,16 +430,16 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
         truth = LabelledMarkers(
             stamp, i, names, pixels, centers, status, np.ones(len(names), np.float32)
         )
-        write("/ground_truth/markers", stamp, conv.markers_to_msg(truth, backend))
+        write(in_root(GROUND_TRUTH_MARKERS), stamp, conv.markers_to_msg(truth, backend))
         write(
-            "/ground_truth/joint_states",
+            in_root(GROUND_TRUTH_JOINT_STATES),
             stamp,
             conv.joint_state_to_msg(
                 JointSample(stamp, model.names.dofs, q[i], qdot[i], torques[i], "lab"), backend
             ),
         )
         write(
-            "/ground_truth/kinematics",
+            in_root(GROUND_TRUTH_KINEMATICS),
             stamp,
             conv.kinematics_to_msg(
                 KinematicsSample(stamp, i, model.names.dofs, q[i], qdot[i], qddot[i], "lab"),
@@ -447,7 +447,7 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
             ),
         )
         write(
-            "/ground_truth/joint_torques",
+            in_root(GROUND_TRUTH_JOINT_TORQUES),
             stamp,
             conv.torques_to_msg(
                 TorqueSample(stamp, i, model.names.dofs, torques[i], np.zeros(model.nq), "lab"),
@@ -457,25 +457,25 @@ def write_session(out_dir: Path, settings: SessionSettings, progress: bool = Tru
         if i in dropped:
             continue
         frame = RgbdFrame(stamp, i, color, depth, 0.001, intrinsics)
-        write("/camera/rgbd", stamp, conv.rgbd_to_msg(frame, backend))
+        write(in_root(RGBD), stamp, conv.rgbd_to_msg(frame, backend))
         if settings.camera_topics:
             fid = "camera_color_optical_frame"
             write(
-                "/camera/camera/color/image_raw",
+                in_root(COLOR_IMAGE),
                 stamp,
                 conv.image_to_msg(color, "bgr8", backend, stamp_ns=stamp, frame_id=fid),
             )
             write(
-                "/camera/camera/color/camera_info",
+                in_root(COLOR_INFO),
                 stamp,
                 conv.camera_info_to_msg(intrinsics, backend, stamp_ns=stamp, frame_id=fid),
             )
             write(
-                "/camera/camera/aligned_depth_to_color/image_raw",
+                in_root(DEPTH_IMAGE),
                 stamp,
                 conv.image_to_msg(depth, "16UC1", backend, stamp_ns=stamp, frame_id=fid),
             )
-    writer.close()
+    bag.close()
     _write_static_rgbd(
         out_dir, camera, motion.state(frame_times[label_frame : label_frame + 1])[0][0],
         lambda qs: body_scene(model, qs, lab_to_cam, center,
@@ -558,7 +558,7 @@ def read_tracking_inputs(out_dir: Path) -> tuple[list[RgbdFrame], dict[int, Labe
 
     frames, truth = [], {}
     with AnyReader([Path(out_dir) / "session"], default_typestore=rgbd_typestore()) as reader:
-        wanted = ("/camera/rgbd", "/ground_truth/markers")
+        wanted = (in_root(RGBD), in_root(GROUND_TRUTH_MARKERS))
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection, _, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, connection.msgtype)
@@ -582,25 +582,19 @@ def _write_static_rgbd(
     t0_s: float,
 ) -> None:
     """`static_rgbd/` (the subject holding pose q, camera noise per frame) and its labels."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rgbd_camera.recording import BagRecorder
 
-    from rgbd_camera.typestore import rgbd_typestore
-
-    typestore = rgbd_typestore()
-    backend = conv.RosbagsBackend(typestore)
+    bag = BagRecorder(out_dir / "static_rgbd")
+    backend = conv.RosbagsBackend(bag.typestore)
     capsules, patches, _ = scene(q)
-    writer = Writer(out_dir / "static_rgbd", version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.open()
-    kind = "rgbd_msgs/msg/RGBD"
-    connection = writer.add_connection("/camera/rgbd", kind, typestore=typestore)
+    bag.add_topic(in_root(RGBD), TYPES[RGBD])
     start = START_NS - round(60e9)  # recorded a minute before the session
     for i in range(STATIC_RGBD_FRAMES):
         stamp = start + round(i * 1e9 / CAMERA_RATE_HZ)
         color, depth = camera.render([(capsules, patches)], t0_s + 1.0 + i / CAMERA_RATE_HZ)
         frame = RgbdFrame(stamp, i, color, depth, 0.001, camera.intrinsics)
-        writer.write(connection, stamp, typestore.serialize_cdr(
-            conv.rgbd_to_msg(frame, backend), kind))  # fmt: skip
-    writer.close()
+        bag.write_message(in_root(RGBD), conv.rgbd_to_msg(frame, backend), stamp)
+    bag.close()
     (out_dir / "static_labels.yaml").write_text(
         yaml.safe_dump({"frame_number": 0, "markers": labels}, sort_keys=False), encoding="utf-8"
     )

@@ -53,6 +53,7 @@ from biomech_pipeline.validation import (
     bland_altman,
     cycle_profiles,
     cycles,
+    distribution,
     fill_frame_gaps,
     resample,
     rigid_registration,
@@ -60,6 +61,19 @@ from biomech_pipeline.validation import (
     time_offset,
 )
 from rgbd_camera import atomic
+from rgbd_camera.topics import (
+    BIOMECH_TIMING,
+    GROUND_TRUTH_JOINT_TORQUES,
+    GROUND_TRUTH_KINEMATICS,
+    GROUND_TRUTH_MARKERS,
+    JOINT_TORQUES,
+    KINEMATICS,
+    MARKERS,
+    MUSCLE_FORCES,
+    RGBD,
+    TRACKER_TIMING,
+    in_root,
+)
 
 CAMERA_RATE_HZ = 60.0
 SETTLE_S = 0.5  # IK / filter start-up left out of the joint statistics
@@ -73,27 +87,23 @@ PAPER = {  # Ceglia et al.: RGBD vs Vicon on real data, for scale
 }
 
 
-def _read(bag: Path, topics: set[str]) -> dict[str, list[tuple[int, object]]]:
-    """{topic: [(bag time ns, message)]} (messages deserialized with the project's typestore)."""
+def _read(bag: Path, names: tuple[str, ...]) -> dict[str, list[tuple[int, object]]]:
+    """{name: [(bag time ns, message)]} of the topics `names` (rgbd_camera.topics, as a root
+    graph's bag holds them: `markers` is /markers); deserialized with the project's
+    typestore."""
     from rosbags.highlevel import AnyReader
 
     from rgbd_camera.typestore import rgbd_typestore
 
-    out: dict[str, list[tuple[int, object]]] = {t: [] for t in topics}
+    by_topic = {in_root(name): name for name in names}
+    out: dict[str, list[tuple[int, object]]] = {name: [] for name in names}
     with AnyReader([bag], default_typestore=rgbd_typestore()) as reader:
-        connections = [c for c in reader.connections if c.topic in topics]
+        connections = [c for c in reader.connections if c.topic in by_topic]
         if connections:
             for connection, time_ns, raw in reader.messages(connections=connections):
-                out[connection.topic].append((time_ns, reader.deserialize(raw, connection.msgtype)))
+                message = reader.deserialize(raw, connection.msgtype)
+                out[by_topic[connection.topic]].append((time_ns, message))
     return out
-
-
-def _stats(values: list[float] | np.ndarray) -> dict[str, float]:
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
-    if not v.size:
-        return {"median": float("nan"), "p95": float("nan"), "n": 0}
-    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "n": int(v.size)}
 
 
 class RunData:
@@ -102,65 +112,47 @@ class RunData:
     def __init__(self, results: Path, session_bag: Path) -> None:
         from rgbd_camera import conversions as conv
 
-        topics = {
-            "/markers",
-            "/biomech/kinematics",
-            "/biomech/joint_torques",
-            "/biomech/muscle_forces",
-            "/tracker/timing",
-            "/biomech/timing",
-        }
-        data = _read(results, topics)
+        data = _read(results, (MARKERS, KINEMATICS, JOINT_TORQUES, MUSCLE_FORCES,
+                               TRACKER_TIMING, BIOMECH_TIMING))  # fmt: skip
         self.markers = {
             m.frame_number: (t, m)
-            for t, m in ((t, conv.markers_from_msg(msg)) for t, msg in data["/markers"])
+            for t, m in ((t, conv.markers_from_msg(msg)) for t, msg in data[MARKERS])
         }
         self.kinematics = {
-            k.frame_number: k
-            for k in (conv.kinematics_from_msg(m) for _, m in data["/biomech/kinematics"])
+            k.frame_number: k for k in (conv.kinematics_from_msg(m) for _, m in data[KINEMATICS])
         }
         self.torques = {
-            k.frame_number: k
-            for k in (conv.torques_from_msg(m) for _, m in data["/biomech/joint_torques"])
+            k.frame_number: k for k in (conv.torques_from_msg(m) for _, m in data[JOINT_TORQUES])
         }
         self.muscles = {}
         self.latency_ms: dict[str, list[float]] = {"markers": [], "muscle_forces": []}
-        for time_ns, msg in data["/biomech/muscle_forces"]:
+        for time_ns, msg in data[MUSCLE_FORCES]:
             sample = conv.muscles_from_msg(msg)
             self.muscles[sample.frame_number] = sample
             self.latency_ms["muscle_forces"].append((time_ns - sample.stamp_ns) / 1e6)
         for time_ns, markers in self.markers.values():
             self.latency_ms["markers"].append((time_ns - markers.stamp_ns) / 1e6)
         self.timings: dict[str, list[float]] = {}
-        for topic, prefix in (("/tracker/timing", "tracker"), ("/biomech/timing", "biomech")):
+        for topic, prefix in ((TRACKER_TIMING, "tracker"), (BIOMECH_TIMING, "biomech")):
             for _, msg in data[topic]:
                 timing = conv.timing_from_msg(msg)
                 for stage, ms in zip(timing.stages, timing.duration_ms, strict=True):
                     self.timings.setdefault(f"{prefix}.{stage}", []).append(float(ms))
-        inputs = _read(
-            session_bag,
-            {
-                "/camera/rgbd",
-                "/ground_truth/markers",
-                "/ground_truth/kinematics",
-                "/ground_truth/joint_torques",
-            },
-        )
+        inputs = _read(session_bag, (RGBD, GROUND_TRUTH_MARKERS, GROUND_TRUTH_KINEMATICS,
+                                     GROUND_TRUTH_JOINT_TORQUES))  # fmt: skip
         # frame number -> the session's own stamp (a live-stamped run changes the stamps)
-        self.frame_stamps = {
-            int(m.frame_number): conv.stamp_from_msg(m) for _, m in inputs["/camera/rgbd"]
-        }
+        self.frame_stamps = {int(m.frame_number): conv.stamp_from_msg(m) for _, m in inputs[RGBD]}
         self.truth_markers = {
             k.frame_number: k
-            for k in (conv.markers_from_msg(m) for _, m in inputs["/ground_truth/markers"])
+            for k in (conv.markers_from_msg(m) for _, m in inputs[GROUND_TRUTH_MARKERS])
         }
         self.truth_kinematics = {
             k.frame_number: k
-            for k in (conv.kinematics_from_msg(m) for _, m in inputs["/ground_truth/kinematics"])
+            for k in (conv.kinematics_from_msg(m) for _, m in inputs[GROUND_TRUTH_KINEMATICS])
         }
         self.truth_torques = {
             k.frame_number: k
-            for k in (conv.torques_from_msg(m) for _, m in inputs["/ground_truth/joint_torques"])
+            for k in (conv.torques_from_msg(m) for _, m in inputs[GROUND_TRUTH_JOINT_TORQUES])
         }
 
 
@@ -226,7 +218,7 @@ def marker_truth_metrics(run: RunData) -> tuple[dict, list[dict]]:
             if swap_free.size
             else float("nan"),
         },
-        "pixel_error_px": _stats(pixel_errors),
+        "pixel_error_px": distribution(pixel_errors),
         "bland_altman_mm": {
             axis: bland_altman(e[:, k], np.zeros(len(e))).as_dict(1000)
             for k, axis in enumerate("xyz")
@@ -632,7 +624,7 @@ def validate(
     ]
     truth_run = truth_series(run, start_ns)
     methods = method_comparison(series, truth_run)
-    stage = {name: _stats(values) for name, values in sorted(run.timings.items())}
+    stage = {name: distribution(values) for name, values in sorted(run.timings.items())}
     pick = {
         "tracking_2d": "tracker.total",
         "correction_3d": "tracker.model_3d",
@@ -640,7 +632,7 @@ def validate(
         "id": "biomech.id",
         "so": "biomech.so",
     }
-    latency = {k: _stats(v) for k, v in run.latency_ms.items()}
+    latency = {k: distribution(v) for k, v in run.latency_ms.items()}
     live = all(0 < s["median"] < 10_000 for s in latency.values() if s["n"])
     metrics = {
         "frames": {
@@ -655,7 +647,7 @@ def validate(
         "method_comparison": methods,
         "scaling_factors": scaling_table(scalings or {}, info),
         "ik_of_runs": ik_of_runs(runs or {}),
-        "timing_ms": {k: stage.get(v, _stats([])) for k, v in pick.items()},
+        "timing_ms": {k: stage.get(v, distribution([])) for k, v in pick.items()},
         "stage_timing_ms": stage,
         "latency_ms": latency if live else None,
         "paper": PAPER,

@@ -16,6 +16,8 @@ missing value everywhere and is left out of every statistic.
   signals by normalized cross-correlation (when no trigger is shared).
 - `bland_altman(a, b)`: bias, SD and 95 % limits of agreement of a - b.
 - `rmse(a, b)`: root mean square of a - b.
+- `distribution(values, unit)`: median, p95, mean and count of the finite values (the one
+  summary of timings, latencies and errors that `analyze` and `validate` write).
 - `cycles(signal, rate_hz)`: cycle starts from the upward mean crossings of a
   periodic signal; `cycle_profiles` resamples each cycle to 0..100 %.
 """
@@ -157,6 +159,17 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
     d = (np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)).reshape(-1)
     d = d[np.isfinite(d)]
     return float(np.sqrt(np.mean(d**2))) if d.size else float("nan")
+
+
+def distribution(values: list[float] | np.ndarray, unit: str = "") -> dict[str, float]:
+    """{median, p95, mean}`unit` (e.g. `median_ms` with unit "_ms") and `n` of the finite
+    values; NaN (and n 0) when there is none."""
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    v = v[np.isfinite(v)]
+    nan = float("nan")
+    median, p95, mean = ((float(np.median(v)), float(np.percentile(v, 95)), float(v.mean()))
+                         if v.size else (nan, nan, nan))  # fmt: skip
+    return {f"median{unit}": median, f"p95{unit}": p95, f"mean{unit}": mean, "n": int(v.size)}
 
 
 def cycles(signal: np.ndarray, rate_hz: float, min_period_s: float = 0.3) -> np.ndarray:

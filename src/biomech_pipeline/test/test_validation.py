@@ -11,12 +11,23 @@ from biomech_pipeline.validation import (
     bland_altman,
     cycle_profiles,
     cycles,
+    distribution,
     fill_frame_gaps,
     resample,
     rigid_registration,
     rmse,
     time_offset,
 )
+
+
+def test_distribution_by_hand_leaves_non_finite_values_out():
+    # 1..20 with NaN and inf: median 10.5, p95 (linear) 19.05, mean 10.5, n 20
+    values = [*range(20, 0, -1), float("nan"), float("inf")]
+    assert distribution(values, "_ms") == pytest.approx(
+        {"median_ms": 10.5, "p95_ms": 19.05, "mean_ms": 10.5, "n": 20}
+    )
+    empty = distribution([float("nan")])
+    assert empty["n"] == 0 and np.isnan([empty["median"], empty["p95"], empty["mean"]]).all()
 
 
 def test_bland_altman_by_hand():

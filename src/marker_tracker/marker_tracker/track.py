@@ -34,13 +34,18 @@ from marker_tracker.config import ConfigError, TrackerConfig, areas_as_dicts
 from marker_tracker.labels import Labels, labels_for, read_labels
 from marker_tracker.tracker import MarkerTracker, TrackingError
 from marker_tracker.tuning import FOLLOWING_FRAMES, tune_filters
+from rgbd_camera.topics import (
+    ANNOTATED_IMAGE,
+    MARKERS,
+    RGBD,
+    TRACKER_TIMING,
+    TYPES,
+    in_root,
+)
 
 # marker statuses in rgbd_camera.frames order (LOST, DETECTED, PREDICTED, MODEL_CORRECTED)
 STATUS_NAMES = ("lost", "detected", "predicted", "model_corrected")
-OUTPUT_TOPICS = {
-    "/markers": "rgbd_msgs/msg/MarkerArray",
-    "/tracker/timing": "rgbd_msgs/msg/StageTimings",
-}
+OUTPUT_TOPICS = {in_root(name): TYPES[name] for name in (MARKERS, TRACKER_TIMING)}
 
 
 def track_bag(
@@ -48,7 +53,7 @@ def track_bag(
     config: TrackerConfig,
     labels: Labels | None,
     out: Path,
-    topic: str = "/camera/rgbd",
+    topic: str = in_root(RGBD),
     progress: bool = True,
     annotate_every: int = 0,
     auto_filters: bool = False,
@@ -76,7 +81,7 @@ def track_bag(
                                       "frames_before_labels": 0}  # fmt: skip
     topics = dict(OUTPUT_TOPICS)
     if annotate_every > 0:
-        topics["/tracker/annotated_image"] = "sensor_msgs/msg/Image"
+        topics[in_root(ANNOTATED_IMAGE)] = TYPES[ANNOTATED_IMAGE]
     refusal = "no frame"
     statuses = np.zeros(len(STATUS_NAMES), dtype=np.int64)
     with AnyReader([Path(bag)], default_typestore=typestore) as reader:
@@ -94,11 +99,13 @@ def track_bag(
             def write_frame(frame: object, markers: object, timings: dict) -> None:
                 nonlocal statuses
                 stamp = markers.stamp_ns
-                recorder.write_message("/markers", conv.markers_to_msg(markers, backend), stamp)
+                recorder.write_message(
+                    in_root(MARKERS), conv.markers_to_msg(markers, backend), stamp
+                )
                 timing = StageTiming(stamp, markers.frame_number, tuple(timings),
                                      np.array(list(timings.values())),
                                      markers.frame_id)  # fmt: skip
-                recorder.write_message("/tracker/timing", conv.timing_to_msg(timing, backend),
+                recorder.write_message(in_root(TRACKER_TIMING), conv.timing_to_msg(timing, backend),
                                        stamp)  # fmt: skip
                 counts["frames_tracked"] += 1
                 statuses += np.bincount(markers.status, minlength=len(STATUS_NAMES))
@@ -106,7 +113,7 @@ def track_bag(
                     image = annotate_frame(frame, markers, config.areas)
                     msg = conv.image_to_msg(image, "bgr8", backend, stamp_ns=stamp,
                                             frame_id=markers.frame_id)  # fmt: skip
-                    recorder.write_message("/tracker/annotated_image", msg, stamp)
+                    recorder.write_message(in_root(ANNOTATED_IMAGE), msg, stamp)
 
             def start(frames: list, positions: dict) -> None:
                 nonlocal tracker, config
@@ -195,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="tune each area's filters on the labelled frame and the"
                         f" {FOLLOWING_FRAMES} after it; the tuned configuration is written to"
                         " OUT.tracker.yaml")  # fmt: skip
-    parser.add_argument("--rgbd-topic", default="/camera/rgbd")
+    parser.add_argument("--rgbd-topic", default=in_root(RGBD))
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     try:

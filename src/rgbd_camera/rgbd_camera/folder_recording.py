@@ -24,6 +24,14 @@ import cv2
 import numpy as np
 
 from rgbd_camera.frames import CameraIntrinsics, RgbdFrame
+from rgbd_camera.topics import (
+    COLOR_IMAGE,
+    COLOR_INFO,
+    DEPTH_IMAGE,
+    RGBD,
+    TYPES,
+    in_root,
+)
 
 _COLOR_NAME = re.compile(r"color_(\d+)\.png$")
 # RealSense SDK distortion names (as the original tool stores them) -> CameraInfo names.
@@ -124,43 +132,36 @@ class FolderRecording:
 
 def write_bag(recording: FolderRecording, bag: Path, progress: bool = True) -> int:
     """Write `/camera/rgbd` and the realsense2_camera topics; returns the frame count."""
-    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from tqdm import tqdm
 
     from rgbd_camera import conversions as conv
-    from rgbd_camera.typestore import rgbd_typestore
+    from rgbd_camera.recording import BagRecorder
 
     if Path(bag).exists():
         raise RecordingError(f"{bag} exists; choose another output")
-    typestore = rgbd_typestore()
-    backend = conv.RosbagsBackend(typestore)
-    topics = {
-        "/camera/rgbd": "rgbd_msgs/msg/RGBD",
-        "/camera/camera/color/image_raw": "sensor_msgs/msg/Image",
-        "/camera/camera/color/camera_info": "sensor_msgs/msg/CameraInfo",
-        "/camera/camera/aligned_depth_to_color/image_raw": "sensor_msgs/msg/Image",
-    }
+    recorder = BagRecorder(bag, compress=True)
+    backend = conv.RosbagsBackend(recorder.typestore)
+    for name in (RGBD, COLOR_IMAGE, COLOR_INFO, DEPTH_IMAGE):
+        recorder.add_topic(in_root(name), TYPES[name])
     count = 0
-    writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    with writer:
-        connections = {t: writer.add_connection(t, k, typestore=typestore)
-                       for t, k in topics.items()}  # fmt: skip
+    try:
         for frame in tqdm(recording.frames(), total=len(recording.frame_numbers),
                           disable=not progress, unit="frame", mininterval=2.0):  # fmt: skip
             fid, stamp = frame.frame_id, frame.stamp_ns
             messages = {
-                "/camera/rgbd": conv.rgbd_to_msg(frame, backend),
-                "/camera/camera/color/image_raw": conv.image_to_msg(
+                in_root(RGBD): conv.rgbd_to_msg(frame, backend),
+                in_root(COLOR_IMAGE): conv.image_to_msg(
                     frame.color, frame.color_encoding, backend, stamp_ns=stamp, frame_id=fid),
-                "/camera/camera/color/camera_info": conv.camera_info_to_msg(
+                in_root(COLOR_INFO): conv.camera_info_to_msg(
                     frame.intrinsics, backend, stamp_ns=stamp, frame_id=fid),
-                "/camera/camera/aligned_depth_to_color/image_raw": conv.image_to_msg(
+                in_root(DEPTH_IMAGE): conv.image_to_msg(
                     frame.depth, "16UC1", backend, stamp_ns=stamp, frame_id=fid),
             }  # fmt: skip
             for topic, msg in messages.items():
-                writer.write(connections[topic], stamp, typestore.serialize_cdr(msg, topics[topic]))
+                recorder.write_message(topic, msg, stamp)
             count += 1
+    finally:
+        recorder.close()
     return count
 
 

@@ -1,6 +1,7 @@
 """Session recording without ROS: received CDR bytes into a rosbag2 (rosbags Writer).
 
-`BagRecorder(path, storage)` creates the bag (mcap default, or sqlite3);
+`BagRecorder(path, storage, compress)` creates the bag (mcap default, or sqlite3;
+`compress`: zstd-compressed MCAP chunks, what the offline writers use for big frames);
 `add_topic(topic, msgtype, qos)` declares a connection with the
 publishers' QoS as offered_qos_profiles (Jazzy metadata, readable by
 `ros2 bag play`); `write(topic, raw, time_ns)` stores the bytes exactly as
@@ -26,14 +27,16 @@ class RecordingError(ValueError):
 class BagRecorder:
     """One rosbag2 being written."""
 
-    def __init__(self, path: Path | str, storage: str = "mcap") -> None:
-        from rosbags.rosbag2 import StoragePlugin, Writer
+    def __init__(self, path: Path | str, storage: str = "mcap", compress: bool = False) -> None:
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
         from rgbd_camera.typestore import rgbd_typestore
 
         plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
         if storage not in plugins:
             raise RecordingError(f"storage {storage!r}; expected mcap or sqlite3")
+        if compress and storage != "mcap":
+            raise RecordingError("compression is for mcap storage")
         self.path = Path(path)
         if self.path.exists():
             raise RecordingError(f"{self.path} exists; choose another output")
@@ -41,6 +44,8 @@ class BagRecorder:
         self.typestore = rgbd_typestore()
         self._msgtypes: dict[str, str] = {}
         self._writer = Writer(self.path, version=9, storage_plugin=plugins[storage])
+        if compress:
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
         self._connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}

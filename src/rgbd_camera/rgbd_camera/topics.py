@@ -35,6 +35,11 @@ SCENE = "biomech/scene"
 POSE_PREFIX = "biomech/pose"  # one geometry_msgs/PoseStamped per segment: biomech/pose/<segment>
 TF = "tf"  # /tf in the root namespace, where RViz and tf2 listen
 ROBOT_DESCRIPTION = "robot_description"
+# a synthetic session's exact truth, beside its inputs (biomech_pipeline.simulate)
+GROUND_TRUTH_MARKERS = "ground_truth/markers"
+GROUND_TRUTH_JOINT_STATES = "ground_truth/joint_states"
+GROUND_TRUTH_KINEMATICS = "ground_truth/kinematics"
+GROUND_TRUTH_JOINT_TORQUES = "ground_truth/joint_torques"
 
 # services, private to the node that offers them
 LABEL_MARKERS = "~/label_markers"  # tracker
@@ -58,6 +63,10 @@ TYPES = {  # message type by topic (the scene, visualization_msgs, is the biomec
     JOINT_TORQUES: "rgbd_msgs/msg/JointTorques",
     MUSCLE_FORCES: "rgbd_msgs/msg/MuscleForces",
     BIOMECH_TIMING: "rgbd_msgs/msg/StageTimings",
+    GROUND_TRUTH_MARKERS: "rgbd_msgs/msg/MarkerArray",
+    GROUND_TRUTH_JOINT_STATES: "sensor_msgs/msg/JointState",
+    GROUND_TRUTH_KINEMATICS: "rgbd_msgs/msg/JointKinematics",
+    GROUND_TRUTH_JOINT_TORQUES: "rgbd_msgs/msg/JointTorques",
 }
 
 # the biomech node's per-frame results (live and in `analyze`'s bag)
