@@ -668,6 +668,16 @@ class MarkerTracker:
             predicted = np.full((len(self.names), 2), np.nan)
             predicted[order] = project_points(self._model.predicted_markers(), self.intrinsics)
             far = np.linalg.norm(self._pixels - predicted, axis=1) > s.model_reject_px
+            if self._rigid is not None:  # a detection that keeps its rigid groups is the
+                # marker, and the model the one off: refused, it would stay refused (the
+                # filters then follow the model) while the marker is in plain view
+                with_depth = detected & np.isfinite(positions).all(axis=1)
+                far &= ~np.array([
+                    bool(with_depth[i]) and self._rigid.deviation(i, positions[i], positions,
+                                                                  with_depth)
+                    <= self._rigid.tolerance_m
+                    for i in range(len(self.names))
+                ])  # fmt: skip
             for members in self._segment_members:
                 refused = members[detected[members] & far[members]]
                 if refused.size == 0 or not (detected[members] & ~far[members]).any():
