@@ -48,10 +48,13 @@ class _Graph:
         self, seconds: float = DISCOVERY_S, until: str | None = None, nodes: bool = False
     ) -> None:
         """Let discovery run (no ros2 daemon here): at least `seconds`, then on while the
-        graph still changes, `until` (a topic) is not seen or, with `nodes`, no other node
-        is, at most DISCOVERY_MAX_S."""
+        graph still changes, `until` (a topic) is not seen, with `nodes` no other node is,
+        or no other node's topic is (a node's topics are discovered after the node: a
+        listing of only the node's own topics was seen here), at most DISCOVERY_MAX_S:
+        an empty graph is reported only after that."""
         start = time.monotonic()
         seen, changed = self._snapshot(), start
+        own = set(seen[0])  # this node's topics (it is the only node at first)
         while True:
             self.spin(0.05)
             now = time.monotonic()
@@ -60,6 +63,7 @@ class _Graph:
                 seen, changed = current, now
             settled = now - start >= seconds and now - changed >= 0.3
             found = until is None or until in self.topics()
+            found = found and bool(set(current[0]) - own)
             if nodes:
                 found = found and len(current[1]) > 1  # this node and another
             if (settled and found) or now - start >= DISCOVERY_MAX_S:
