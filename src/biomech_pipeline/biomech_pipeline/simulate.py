@@ -319,234 +319,267 @@ def _marker_visible(patch: MarkerPatch, pixel: np.ndarray, true_depth_m: np.ndar
     return abs(float(true_depth_m[v, u]) - patch.center[2]) < 0.015
 
 
-def write_session(out_dir: Path, settings: SessionSettings, progress: bool = True) -> dict:
-    """Synthesize and write every file of a session; returns the session.json content."""
-    from tqdm import tqdm
+SENSOR_TO_LAB = np.array([[0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0],
+                          [0.0, 0.0, 0.0, 1.0]])  # the force sensor, pitched 90 deg  # fmt: skip
+EXPOSURE_S = 0.008  # a frame's exposure, over which motion blur samples the motion
 
-    from rgbd_camera.recording import BagRecorder
 
-    out_dir = Path(out_dir)
-    bag_path = out_dir / "session"
-    if bag_path.exists():
-        raise SimulationError(f"{bag_path} exists; choose another --out or remove it")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(settings.seed)
-    model = BiomechModel.default(ModelOptions(side="right", scales=settings.subject_scales))
-    if settings.motion_c3d is not None:
-        motion = recorded_motion(model, str(settings.motion_c3d), settings.cycling.cadence_rpm)
-        if motion.duration_s < settings.duration_s:
-            raise SimulationError(
-                f"{settings.motion_c3d} lasts {motion.duration_s:.2f} s; --duration asks for"
-                f" {settings.duration_s} s"
-            )
-    else:
-        motion = cycling_motion(model, settings.cycling)
-    sensor_to_lab = np.eye(4)
-    sensor_to_lab[:3, :3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]  # pitched 90 deg
-    hand = HandForce.at_marker(model, HAND_GRIP_MARKER, sensor_to_lab)
-    cam_to_lab = camera_to_lab(settings)
-    lab_to_cam = np.linalg.inv(cam_to_lab)
-    intrinsics = d455_color_intrinsics()
-    effects = EFFECT_PRESETS[settings.preset]
-    camera = SyntheticCamera(intrinsics, effects, seed=settings.seed)
-    emg_settings = EmgSettings()
-    center = np.asarray(settings.cycling.crank_center_m) if motion.has_crank else None
-    sta_axes = rng.normal(size=(len(RGBD_MARKERS), 3))
-    sta_axes /= np.linalg.norm(sta_axes, axis=1, keepdims=True)
+@dataclass
+class RenderedFrames:
+    """What the camera frames of a session showed: the labelled frame (the first showing
+    every marker) and its pixels, every frame's true pixels (n_frames, n_markers, 2) and
+    visibility (n_frames, n_markers), the marker names."""
 
-    n_frames = round(settings.duration_s * CAMERA_RATE_HZ)
-    dropped = set(np.nonzero(rng.random(n_frames) < settings.frame_drop_rate)[0].tolist())
-    dropped.discard(0)
-    frame_times = np.arange(n_frames) / CAMERA_RATE_HZ
-    q, qdot, qddot = motion.state(frame_times)
-    force_hand = motion.hand_force(frame_times)
-    torques = ground_truth_torques(model, hand, q, qdot, qddot, force_hand)
+    label_frame: int = 0
+    labels: dict[str, list[float]] = field(default_factory=dict)
+    pixels: list[np.ndarray] = field(default_factory=list)
+    visibility: list[np.ndarray] = field(default_factory=list)
+    names: tuple[str, ...] = ()
 
-    bag = BagRecorder(bag_path, compress=settings.compress)
-    backend = conv.RosbagsBackend(bag.typestore)
-    names = [*SESSION_INPUTS, GROUND_TRUTH_MARKERS, GROUND_TRUTH_JOINT_STATES,
-             GROUND_TRUTH_KINEMATICS, GROUND_TRUTH_JOINT_TORQUES]  # fmt: skip
-    if settings.camera_topics:
-        names += [COLOR_IMAGE, COLOR_INFO, DEPTH_IMAGE]
-    for name in names:  # as a root graph's bag names them
-        bag.add_topic(in_root(name), TYPES[name])
 
-    def write(topic: str, stamp: int, msg: object) -> None:
-        bag.write_message(topic, msg, stamp)
+class SessionWriter:
+    """One synthetic session (module docstring), written in steps: the sensor streams, the
+    camera frames with their truth, the trials, the set-up files, `session.json`. The
+    random draws keep one order (the subject's skin axes, dropped frames, EMG, the static
+    trial, MVC trials, the caliper), so a seed gives the same session."""
 
-    # --- sensor streams (known in advance: written first, bag readers sort by time)
-    wrench_times = np.arange(int(settings.duration_s * WRENCH_RATE_HZ)) / WRENCH_RATE_HZ
-    for t_s, force in zip(wrench_times, motion.hand_force(wrench_times), strict=True):
-        stamp = START_NS + round(t_s * 1e9)
-        reading = Wrench(stamp, hand.sensor_reading(force), np.zeros(3), "pedal_sensor")
-        write(in_root(WRENCH), stamp, conv.wrench_to_msg(reading, backend))
-    n_emg = int(settings.duration_s * emg_settings.rate_hz)
-    emg_t = np.arange(n_emg) / emg_settings.rate_hz
-    activation = activation_pattern(motion.crank_angle(emg_t), settings.cycling.power_w)
-    emg = synthesize_emg(activation, emg_settings, rng)
-    channels = tuple(RECORDED_MUSCLES)
-    for start in range(0, n_emg - EMG_BLOCK + 1, EMG_BLOCK):
-        stamp = START_NS + round(start / emg_settings.rate_hz * 1e9)
-        block = EmgBlock(stamp, emg_settings.rate_hz, channels, emg[:, start : start + EMG_BLOCK])
-        write(in_root(EMG_RAW), stamp, conv.emg_to_msg(block, backend))
+    def __init__(self, out_dir: Path, settings: SessionSettings, progress: bool = True) -> None:
+        self.out_dir = Path(out_dir)
+        if (self.out_dir / "session").exists():
+            raise SimulationError(f"{self.out_dir / 'session'} exists; choose another --out"
+                                  " or remove it")  # fmt: skip
+        self.settings, self.progress = settings, progress
+        self.rng = np.random.default_rng(settings.seed)
+        self.model = BiomechModel.default(ModelOptions(side="right",
+                                                       scales=settings.subject_scales))  # fmt: skip
+        self.motion = self._motion()
+        self.hand = HandForce.at_marker(self.model, HAND_GRIP_MARKER, SENSOR_TO_LAB)
+        self.cam_to_lab = camera_to_lab(settings)
+        self.lab_to_cam = np.linalg.inv(self.cam_to_lab)
+        self.intrinsics = d455_color_intrinsics()
+        self.effects = EFFECT_PRESETS[settings.preset]
+        self.camera = SyntheticCamera(self.intrinsics, self.effects, seed=settings.seed)
+        self.emg_settings = EmgSettings()
+        self.channels = tuple(RECORDED_MUSCLES)
+        self.center = (np.asarray(settings.cycling.crank_center_m) if self.motion.has_crank
+                       else None)  # fmt: skip
+        axes = self.rng.normal(size=(len(RGBD_MARKERS), 3))
+        self.sta_axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+        n_frames = round(settings.duration_s * CAMERA_RATE_HZ)
+        drops = self.rng.random(n_frames) < settings.frame_drop_rate
+        self.dropped = set(np.nonzero(drops)[0].tolist()) - {0}
+        self.frame_times = np.arange(n_frames) / CAMERA_RATE_HZ
 
-    # --- camera frames
-    labels: dict[str, list[float]] = {}
-    all_pixels: list[np.ndarray] = []
-    visibility = np.zeros((n_frames, len(RGBD_MARKERS)), dtype=bool)
-    blur = effects.motion_blur_samples
-    exposure_s = 0.008
-    for i in tqdm(
-        range(n_frames), disable=not progress, unit="frame", desc="render", mininterval=2.0
-    ):
-        t_s = frame_times[i]
-        stamp = START_NS + round(t_s * 1e9)
-        offsets = np.linspace(-exposure_s / 2, exposure_s / 2, blur) if blur > 1 else [0.0]
+    def write(self) -> dict:
+        """Every file of the session; the session.json content."""
+        from rgbd_camera.recording import BagRecorder
+
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        bag = BagRecorder(self.out_dir / "session", compress=self.settings.compress)
+        self.backend = conv.RosbagsBackend(bag.typestore)
+        names = [*SESSION_INPUTS, GROUND_TRUTH_MARKERS, GROUND_TRUTH_JOINT_STATES,
+                 GROUND_TRUTH_KINEMATICS, GROUND_TRUTH_JOINT_TORQUES]  # fmt: skip
+        if self.settings.camera_topics:
+            names += [COLOR_IMAGE, COLOR_INFO, DEPTH_IMAGE]
+        for name in names:  # as a root graph's bag names them
+            bag.add_topic(in_root(name), TYPES[name])
+        # sensor streams first (known in advance; bag readers sort by time)
+        emg = self._write_sensor_streams(bag)
+        frames = self._write_camera_frames(bag)
+        bag.close()
+        self._write_trials(emg, frames)
+        self._write_set_up_files(frames)
+        return self._write_info(frames)
+
+    def _motion(self) -> object:
+        """The cycling motion, or the recorded one of `motion_c3d` (long enough)."""
+        s = self.settings
+        if s.motion_c3d is None:
+            return cycling_motion(self.model, s.cycling)
+        motion = recorded_motion(self.model, str(s.motion_c3d), s.cycling.cadence_rpm)
+        if motion.duration_s < s.duration_s:
+            raise SimulationError(f"{s.motion_c3d} lasts {motion.duration_s:.2f} s; --duration"
+                                  f" asks for {s.duration_s} s")  # fmt: skip
+        return motion
+
+    def _write_sensor_streams(self, bag: object) -> np.ndarray:
+        """The force sensor at 100 Hz and the EMG in blocks; the EMG (channels, samples)."""
+        s, b = self.settings, self.backend
+        wrench_times = np.arange(int(s.duration_s * WRENCH_RATE_HZ)) / WRENCH_RATE_HZ
+        for t_s, force in zip(wrench_times, self.motion.hand_force(wrench_times), strict=True):
+            stamp = START_NS + round(t_s * 1e9)
+            reading = Wrench(stamp, self.hand.sensor_reading(force), np.zeros(3), "pedal_sensor")
+            bag.write_message(in_root(WRENCH), conv.wrench_to_msg(reading, b), stamp)
+        rate = self.emg_settings.rate_hz
+        n_emg = int(s.duration_s * rate)
+        times = np.arange(n_emg) / rate
+        activation = activation_pattern(self.motion.crank_angle(times), s.cycling.power_w)
+        emg = synthesize_emg(activation, self.emg_settings, self.rng)
+        for start in range(0, n_emg - EMG_BLOCK + 1, EMG_BLOCK):
+            stamp = START_NS + round(start / rate * 1e9)
+            block = EmgBlock(stamp, rate, self.channels, emg[:, start : start + EMG_BLOCK])
+            bag.write_message(in_root(EMG_RAW), conv.emg_to_msg(block, b), stamp)
+        return emg
+
+    def _write_camera_frames(self, bag: object) -> RenderedFrames:
+        """Every camera frame (but the dropped ones) and its truth."""
+        from tqdm import tqdm
+
+        q, qdot, qddot = self.motion.state(self.frame_times)
+        force_hand = self.motion.hand_force(self.frame_times)
+        torques = ground_truth_torques(self.model, self.hand, q, qdot, qddot, force_hand)
+        rendered = RenderedFrames()
+        for i in tqdm(range(len(self.frame_times)), disable=not self.progress, unit="frame",
+                      desc="render", mininterval=2.0):  # fmt: skip
+            stamp = START_NS + round(self.frame_times[i] * 1e9)
+            color, depth, patches = self._render(self.frame_times[i])
+            centers = np.array([p.center for p in patches])
+            pixels = project_points(centers, self.intrinsics)
+            seen = np.array([_marker_visible(p, px, self.camera.true_depth_m)
+                             for p, px in zip(patches, pixels, strict=True)])  # fmt: skip
+            rendered.names = tuple(p.name for p in patches)
+            rendered.pixels.append(pixels)
+            rendered.visibility.append(seen)
+            if not rendered.labels and (seen.all() or i == len(self.frame_times) - 1):
+                rendered.label_frame = i  # the first frame showing every marker
+                rendered.labels = {
+                    n: [round(float(u), 2), round(float(v), 2)]
+                    for n, (u, v) in zip(rendered.names, pixels, strict=True)
+                }
+            status = np.where(seen, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
+            truth = LabelledMarkers(stamp, i, rendered.names, pixels, centers, status,
+                                    np.ones(len(patches), np.float32))  # fmt: skip
+            self._write_truth(bag, truth, q[i], qdot[i], qddot[i], torques[i])
+            if i not in self.dropped:
+                self._write_frame(bag, RgbdFrame(stamp, i, color, depth, 0.001, self.intrinsics))
+        return rendered
+
+    def _render(self, t_s: float) -> tuple[np.ndarray, np.ndarray, list[MarkerPatch]]:
+        """Color, depth and the marker patches (at mid-exposure) of the frame at `t_s`,
+        motion-blurred over the exposure by the preset's samples."""
+        blur = self.effects.motion_blur_samples
+        offsets = np.linspace(-EXPOSURE_S / 2, EXPOSURE_S / 2, blur) if blur > 1 else [0.0]
         scenes = []
         for dt in offsets:
-            qs = motion.state(np.array([t_s + dt]))[0][0]
-            handle = motion.hand_target(np.array([t_s + dt]))[0]
-            skin = soft_tissue(settings, motion.crank_angle(np.array([t_s + dt]))[0], sta_axes)
-            capsules, patches, centers = body_scene(model, qs, lab_to_cam, center, handle, skin)
+            t = np.array([t_s + dt])
+            pose = self.motion.state(t)[0][0]
+            skin = soft_tissue(self.settings, self.motion.crank_angle(t)[0], self.sta_axes)
+            capsules, patches, _ = body_scene(self.model, pose, self.lab_to_cam, self.center,
+                                              self.motion.hand_target(t)[0], skin)  # fmt: skip
             scenes.append((capsules, patches))
-        capsules, patches = scenes[len(scenes) // 2]
-        centers = np.array([p.center for p in patches])
-        color, depth = camera.render(scenes, t_s)
-        pixels = project_points(centers, intrinsics)
-        truth_depth = camera.true_depth_m
-        seen = np.array(
-            [_marker_visible(p, px, truth_depth) for p, px in zip(patches, pixels, strict=True)]
-        )
-        visibility[i] = seen
-        all_pixels.append(pixels)
-        names = tuple(p.name for p in patches)
-        if not labels and (seen.all() or i == n_frames - 1):  # a frame showing every marker
-            label_frame = i
-            labels = {
-                n: [round(float(u), 2), round(float(v), 2)]
-                for n, (u, v) in zip(names, pixels, strict=True)
-            }
-        status = np.where(seen, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
-        truth = LabelledMarkers(
-            stamp, i, names, pixels, centers, status, np.ones(len(names), np.float32)
-        )
-        write(in_root(GROUND_TRUTH_MARKERS), stamp, conv.markers_to_msg(truth, backend))
-        write(
-            in_root(GROUND_TRUTH_JOINT_STATES),
-            stamp,
-            conv.joint_state_to_msg(
-                JointSample(stamp, model.names.dofs, q[i], qdot[i], torques[i], "lab"), backend
-            ),
-        )
-        write(
-            in_root(GROUND_TRUTH_KINEMATICS),
-            stamp,
-            conv.kinematics_to_msg(
-                KinematicsSample(stamp, i, model.names.dofs, q[i], qdot[i], qddot[i], "lab"),
-                backend,
-            ),
-        )
-        write(
-            in_root(GROUND_TRUTH_JOINT_TORQUES),
-            stamp,
-            conv.torques_to_msg(
-                TorqueSample(stamp, i, model.names.dofs, torques[i], np.zeros(model.nq), "lab"),
-                backend,
-            ),
-        )
-        if i in dropped:
-            continue
-        frame = RgbdFrame(stamp, i, color, depth, 0.001, intrinsics)
-        write(in_root(RGBD), stamp, conv.rgbd_to_msg(frame, backend))
-        if settings.camera_topics:
-            fid = "camera_color_optical_frame"
-            write(
-                in_root(COLOR_IMAGE),
-                stamp,
-                conv.image_to_msg(color, "bgr8", backend, stamp_ns=stamp, frame_id=fid),
-            )
-            write(
-                in_root(COLOR_INFO),
-                stamp,
-                conv.camera_info_to_msg(intrinsics, backend, stamp_ns=stamp, frame_id=fid),
-            )
-            write(
-                in_root(DEPTH_IMAGE),
-                stamp,
-                conv.image_to_msg(depth, "16UC1", backend, stamp_ns=stamp, frame_id=fid),
-            )
-    bag.close()
-    _write_static_rgbd(
-        out_dir, camera, motion.state(frame_times[label_frame : label_frame + 1])[0][0],
-        lambda qs: body_scene(model, qs, lab_to_cam, center,
-                              motion.hand_target(frame_times[label_frame : label_frame + 1])[0]),
-        labels, settings.duration_s,
-    )  # fmt: skip
-    _write_reference_c3d(out_dir / "reference.c3d", model, motion, settings, emg, hand, sta_axes)
-    _write_static_c3d(out_dir / "static.c3d", model, rng)
-    mvc = np.array([emg_settings.mvc_v[c] for c in channels])
-    for k in (1, 2):
-        sprint = np.clip(0.8 + 0.2 * np.abs(np.sin(np.arange(5 * 2160) / 2160 * np.pi * 2)), 0, 1)
-        trial = synthesize_emg(np.tile(sprint, (8, 1)), emg_settings, rng)
-        _write_analog_c3d(out_dir / f"mvc_{k}.c3d", channels, trial, emg_settings.rate_hz)
-    (out_dir / "labels.yaml").write_text(
-        yaml.safe_dump({"frame_number": label_frame, "markers": labels}, sort_keys=False),
-        encoding="utf-8",
-    )
-    (out_dir / "tracker.yaml").write_text(
-        yaml.safe_dump(_tracker_config(names, np.array(all_pixels)), sort_keys=False),
-        encoding="utf-8",
-    )
-    mapping = {
-        "model": "default",
-        "model_options": {"side": "right"},
-        "markers": {m.name: m.name for m in RGBD_MARKERS},
-        "emg": dict(RECORDED_MUSCLES),
-        "mvc_v": {c: float(v) for c, v in zip(channels, mvc, strict=True)},
-        "force_sensor": {
-            "marker": HAND_GRIP_MARKER,
-            "sensor_to_lab": sensor_to_lab.tolist(),
-            "measures": "hand_on_sensor",
-        },
-        "camera_to_lab": cam_to_lab.tolist(),
-    }
-    (out_dir / "mapping.yaml").write_text(
-        yaml.safe_dump(mapping, sort_keys=False), encoding="utf-8"
-    )
-    redundant = {
-        **mapping,
-        "model_options": {"side": "right", "technical_reference_markers": True},
-        "markers": {m.name: m.name for m in RGBD_MARKERS + REFERENCE_MARKERS},
-    }
-    (out_dir / "mapping_redundant.yaml").write_text(
-        yaml.safe_dump(redundant, sort_keys=False), encoding="utf-8"
-    )
-    positions = dict(zip(model.names.markers, model.markers(np.zeros(model.nq)), strict=True))
-    caliper = float(np.linalg.norm(positions["C7"] - positions["ster"]) + rng.normal(0, 0.001))
-    info = {
-        "start_ns": START_NS,
-        "camera_rate_hz": CAMERA_RATE_HZ,
-        "reference_rate_hz": REFERENCE_RATE_HZ,
-        "frames": n_frames,
-        "dropped_frames": sorted(dropped),
-        "camera_to_lab": cam_to_lab.tolist(),
-        "sensor_to_lab": sensor_to_lab.tolist(),
-        "intrinsics": asdict(intrinsics),
-        "depth_scale_m": 0.001,
-        "preset": settings.preset,
-        "effects": asdict(effects),
-        "seed": settings.seed,
-        "cadence_rpm": settings.cycling.cadence_rpm,
-        "power_w": settings.cycling.power_w,
-        "mvc_v": dict(zip(channels, mvc.tolist(), strict=True)),
-        "subject_scales": asdict(settings.subject_scales),
-        "caliper_c7_manubrium_m": round(caliper, 4),
-        "marker_visibility": {
-            p.name: float(visibility[:, j].mean()) for j, p in enumerate(patches)
-        },
-    }
-    (out_dir / "session.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
-    return info
+        color, depth = self.camera.render(scenes, t_s)
+        return color, depth, scenes[len(scenes) // 2][1]
+
+    def _write_truth(self, bag: object, truth: LabelledMarkers, q: np.ndarray,
+                     qdot: np.ndarray, qddot: np.ndarray, torques: np.ndarray) -> None:  # fmt: skip
+        """One frame's true markers, joint states, kinematics and torques (lab frame)."""
+        stamp, i, dofs, b = truth.stamp_ns, truth.frame_number, self.model.names.dofs, self.backend
+        zeros = np.zeros(self.model.nq)
+        bag.write_message(in_root(GROUND_TRUTH_MARKERS), conv.markers_to_msg(truth, b), stamp)
+        bag.write_message(in_root(GROUND_TRUTH_JOINT_STATES), conv.joint_state_to_msg(
+            JointSample(stamp, dofs, q, qdot, torques, "lab"), b), stamp)  # fmt: skip
+        bag.write_message(in_root(GROUND_TRUTH_KINEMATICS), conv.kinematics_to_msg(
+            KinematicsSample(stamp, i, dofs, q, qdot, qddot, "lab"), b), stamp)  # fmt: skip
+        bag.write_message(in_root(GROUND_TRUTH_JOINT_TORQUES), conv.torques_to_msg(
+            TorqueSample(stamp, i, dofs, torques, zeros, "lab"), b), stamp)  # fmt: skip
+
+    def _write_frame(self, bag: object, frame: RgbdFrame) -> None:
+        """One camera frame on camera/rgbd and, with `camera_topics`, realsense2_camera's."""
+        stamp, b = frame.stamp_ns, self.backend
+        bag.write_message(in_root(RGBD), conv.rgbd_to_msg(frame, b), stamp)
+        if not self.settings.camera_topics:
+            return
+        fid = "camera_color_optical_frame"
+        bag.write_message(in_root(COLOR_IMAGE), conv.image_to_msg(
+            frame.color, "bgr8", b, stamp_ns=stamp, frame_id=fid), stamp)  # fmt: skip
+        bag.write_message(in_root(COLOR_INFO), conv.camera_info_to_msg(
+            self.intrinsics, b, stamp_ns=stamp, frame_id=fid), stamp)  # fmt: skip
+        bag.write_message(in_root(DEPTH_IMAGE), conv.image_to_msg(
+            frame.depth, "16UC1", b, stamp_ns=stamp, frame_id=fid), stamp)  # fmt: skip
+
+    def _write_trials(self, emg: np.ndarray, frames: RenderedFrames) -> None:
+        """The RGBD static trial, the reference, static and MVC C3D trials."""
+        times = self.frame_times[frames.label_frame : frames.label_frame + 1]
+        handle = self.motion.hand_target(times)[0]
+        _write_static_rgbd(
+            self.out_dir, self.camera, self.motion.state(times)[0][0],
+            lambda qs: body_scene(self.model, qs, self.lab_to_cam, self.center, handle),
+            frames.labels, self.settings.duration_s,
+        )  # fmt: skip
+        _write_reference_c3d(self.out_dir / "reference.c3d", self.model, self.motion,
+                             self.settings, emg, self.hand, self.sta_axes)  # fmt: skip
+        _write_static_c3d(self.out_dir / "static.c3d", self.model, self.rng)
+        for k in (1, 2):
+            sprint = np.clip(0.8 + 0.2 * np.abs(np.sin(np.arange(5 * 2160) / 2160 * np.pi * 2)),
+                             0, 1)  # fmt: skip
+            trial = synthesize_emg(np.tile(sprint, (8, 1)), self.emg_settings, self.rng)
+            _write_analog_c3d(self.out_dir / f"mvc_{k}.c3d", self.channels, trial,
+                              self.emg_settings.rate_hz)  # fmt: skip
+
+    def _write_set_up_files(self, frames: RenderedFrames) -> None:
+        """labels.yaml, tracker.yaml, mapping.yaml and mapping_redundant.yaml."""
+
+        def dump(name: str, content: dict) -> None:
+            (self.out_dir / name).write_text(yaml.safe_dump(content, sort_keys=False),
+                                             encoding="utf-8")  # fmt: skip
+
+        dump("labels.yaml", {"frame_number": frames.label_frame, "markers": frames.labels})
+        dump("tracker.yaml", _tracker_config(frames.names, np.array(frames.pixels)))
+        mapping = {
+            "model": "default",
+            "model_options": {"side": "right"},
+            "markers": {m.name: m.name for m in RGBD_MARKERS},
+            "emg": dict(RECORDED_MUSCLES),
+            "mvc_v": {c: float(self.emg_settings.mvc_v[c]) for c in self.channels},
+            "force_sensor": {"marker": HAND_GRIP_MARKER, "sensor_to_lab": SENSOR_TO_LAB.tolist(),
+                             "measures": "hand_on_sensor"},
+            "camera_to_lab": self.cam_to_lab.tolist(),
+        }  # fmt: skip
+        dump("mapping.yaml", mapping)
+        dump("mapping_redundant.yaml", {
+            **mapping,
+            "model_options": {"side": "right", "technical_reference_markers": True},
+            "markers": {m.name: m.name for m in RGBD_MARKERS + REFERENCE_MARKERS},
+        })  # fmt: skip
+
+    def _write_info(self, frames: RenderedFrames) -> dict:
+        """session.json: time base, transforms, intrinsics, settings, MVC values, the true
+        segment scales, a caliper C7 - manubrium distance, each marker's visible share."""
+        s, model = self.settings, self.model
+        positions = dict(zip(model.names.markers, model.markers(np.zeros(model.nq)), strict=True))
+        caliper = float(np.linalg.norm(positions["C7"] - positions["ster"])
+                        + self.rng.normal(0, 0.001))  # fmt: skip
+        visibility = np.array(frames.visibility)
+        info = {
+            "start_ns": START_NS,
+            "camera_rate_hz": CAMERA_RATE_HZ,
+            "reference_rate_hz": REFERENCE_RATE_HZ,
+            "frames": len(self.frame_times),
+            "dropped_frames": sorted(self.dropped),
+            "camera_to_lab": self.cam_to_lab.tolist(),
+            "sensor_to_lab": SENSOR_TO_LAB.tolist(),
+            "intrinsics": asdict(self.intrinsics),
+            "depth_scale_m": 0.001,
+            "preset": s.preset,
+            "effects": asdict(self.effects),
+            "seed": s.seed,
+            "cadence_rpm": s.cycling.cadence_rpm,
+            "power_w": s.cycling.power_w,
+            "mvc_v": {c: float(self.emg_settings.mvc_v[c]) for c in self.channels},
+            "subject_scales": asdict(s.subject_scales),
+            "caliper_c7_manubrium_m": round(caliper, 4),
+            "marker_visibility": {n: float(visibility[:, j].mean())
+                                  for j, n in enumerate(frames.names)},
+        }  # fmt: skip
+        (self.out_dir / "session.json").write_text(json.dumps(info, indent=2) + "\n",
+                                                   encoding="utf-8")  # fmt: skip
+        return info
+
+
+def write_session(out_dir: Path, settings: SessionSettings, progress: bool = True) -> dict:
+    """Synthesize and write every file of a session (`SessionWriter`); returns the
+    session.json content."""
+    return SessionWriter(out_dir, settings, progress).write()
 
 
 def read_tracking_inputs(out_dir: Path) -> tuple[list[RgbdFrame], dict[int, LabelledMarkers]]:
