@@ -672,12 +672,9 @@ class MarkerTracker:
                 # marker, and the model the one off: refused, it would stay refused (the
                 # filters then follow the model) while the marker is in plain view
                 with_depth = detected & np.isfinite(positions).all(axis=1)
-                far &= ~np.array([
-                    bool(with_depth[i]) and self._rigid.deviation(i, positions[i], positions,
-                                                                  with_depth)
-                    <= self._rigid.tolerance_m
-                    for i in range(len(self.names))
-                ])  # fmt: skip
+                for i in np.flatnonzero(far & with_depth):
+                    deviation = self._rigid.deviation(int(i), positions[i], positions, with_depth)
+                    far[i] = deviation > self._rigid.tolerance_m
             for members in self._segment_members:
                 refused = members[detected[members] & far[members]]
                 if refused.size == 0 or not (detected[members] & ~far[members]).any():
