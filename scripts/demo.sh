@@ -66,7 +66,7 @@ for SET in minimal redundant; do
         --mvc-c3d "$S/mvc_1.c3d" "$S/mvc_2.c3d" --quiet
 done
 echo "[demo] 5/5 validation against the reference, the other runs and the ground truth"
-python -m biomech_pipeline.validate "$R/graph" --session "$S" --out "$OUT/report" \
+python -m biomech_pipeline.commands.validate "$R/graph" --session "$S" --out "$OUT/report" \
     --run minimal="$R/minimal" --run redundant="$R/redundant" \
     --scaling rgbd="$R/scaling/rgbd" --scaling minimal="$R/scaling/minimal" \
     --scaling redundant="$R/scaling/redundant" --summary

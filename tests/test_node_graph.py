@@ -765,11 +765,11 @@ def test_a_dead_publisher_and_a_restarted_source(session, ros_context, start_exe
 def test_validation_of_the_recorded_run_agrees_with_an_independent_recount(
     session, graph_run, tmp_path
 ):
-    """`biomech_pipeline.validate` on the graph's recording: metrics.json against values
+    """`biomech_pipeline validate` on the graph's recording: metrics.json against values
     recomputed here from the bags (frame counts, marker errors vs ground truth, latency off)."""
     import json
 
-    from biomech_pipeline import validate
+    from biomech_pipeline.commands import validate
 
     _, record = graph_run
     assert validate.main([str(record), "--session", str(session), "--out", str(tmp_path)]) == 0
@@ -819,7 +819,8 @@ def test_three_methods_scaling_and_comparison(session, graph_run, tmp_path):
     import csv
     import json
 
-    from biomech_pipeline import analyze, scale, validate
+    from biomech_pipeline import analyze, scale
+    from biomech_pipeline.commands import validate
     from marker_tracker import track
 
     _, record = graph_run

@@ -324,15 +324,15 @@ def test_markers_are_found_again_within_frames_of_reappearing(easy_session):
     a frame or two; bounded at a median of 1 and 10 frames (1/6 s), none unrecovered."""
     from types import SimpleNamespace
 
-    from biomech_pipeline.validate import recovery_frames
+    from biomech_pipeline.validation.metrics import recovery_frames
 
     out, (frames, truth) = easy_session
     _, results = track(out, frames, truth, TrackerConfig.load(out / "tracker.yaml"))
     markers = {m.frame_number: (m.stamp_ns, m) for m, _ in results}
     recovery = recovery_frames(SimpleNamespace(markers=markers, truth_markers=truth))
-    assert recovery["episodes"] >= 10  # the forearm and hand hide markers every cycle
-    assert recovery["unrecovered"] == 0
-    assert recovery["median"] <= 1 and recovery["max"] <= 10, recovery
+    assert recovery.episodes >= 10  # the forearm and hand hide markers every cycle
+    assert recovery.unrecovered == 0
+    assert recovery.median <= 1 and recovery.max <= 10, recovery
 
 
 def test_frames_dropped_at_random_cost_no_identity(easy_session):

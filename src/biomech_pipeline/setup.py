@@ -31,7 +31,7 @@ setup(
             "emg = biomech_pipeline.emg_node:main",
             "viewer = biomech_pipeline.viewer_node:main",
             "scale = biomech_pipeline.scale:main",
-            "validate = biomech_pipeline.validate:main",
+            "validate = biomech_pipeline.commands.validate:main",
         ],
     },
 )

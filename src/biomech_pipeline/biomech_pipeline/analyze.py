@@ -46,7 +46,7 @@ from biomech_pipeline.pipeline import (
     result_messages,
 )
 from biomech_pipeline.static_optimization import SoSettings
-from biomech_pipeline.validation import distribution
+from biomech_pipeline.validation.agreement import distribution
 from rgbd_camera import atomic
 from rgbd_camera.topics import BIOMECH_OUTPUTS, EMG_RAW, MARKERS, TYPES, WRENCH, in_root
 

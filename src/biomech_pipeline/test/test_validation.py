@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from biomech_pipeline.validation import (
+from biomech_pipeline.validation.agreement import (
     ValidationError,
     apply,
     apply_inverse,
@@ -109,7 +109,7 @@ def test_cycles_of_a_sine():
 
 
 def _series(name, t, offset_deg=0.0, turn=0.0):
-    from biomech_pipeline.validate import Series
+    from biomech_pipeline.validation.reading import Series
 
     dofs = ("humerus_RotZ", "ulna_RotZ")
     q = np.column_stack([0.5 * np.sin(2 * np.pi * t), 1.2 + 0.6 * np.sin(2 * np.pi * t)])
@@ -122,34 +122,29 @@ def _series(name, t, offset_deg=0.0, turn=0.0):
 def test_run_comparison_by_hand():
     """A constant 2 deg offset (and a whole turn on top, which is not an error) gives RMSD 2,
     bias 2, zero spread; the second run is interpolated at the first's times."""
-    from biomech_pipeline.validate import compare_series
+    from biomech_pipeline.validation.metrics import compare_series
 
     t = np.arange(0, 4, 1 / 60)
     a = _series("a", t, offset_deg=2.0, turn=2 * np.pi)
     b = _series("b", np.arange(0, 4, 1 / 120))
     c = compare_series(a, b)
-    assert c["q"]["rmsd"] == pytest.approx(2.0, abs=1e-3)
-    assert c["q"]["bias"] == pytest.approx(2.0, abs=1e-3) and c["q"]["sd"] < 1e-2
-    assert c["q"]["rmsd_sd"] == pytest.approx(0.0, abs=1e-3)  # both DoFs 2 deg off
-    assert c["force"]["rmsd"] < 0.05 and c["force"]["frames"] == t.size
+    assert c["q"].rmsd == pytest.approx(2.0, abs=1e-3)
+    assert c["q"].bias == pytest.approx(2.0, abs=1e-3) and c["q"].sd < 1e-2
+    assert c["q"].rmsd_sd == pytest.approx(0.0, abs=1e-3)  # both DoFs 2 deg off
+    assert c["force"].rmsd < 0.05 and c["force"].frames == t.size
 
 
 def test_cycle_figures_of_every_run(tmp_path):
     """Mean ± SD cycle plots: one PNG per quantity, every run drawn."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from biomech_pipeline.validate import _cycle_figures
+    from biomech_pipeline.validation.figures import cycle_figures
 
     t = np.arange(0, 6, 1 / 60)
-    written = _cycle_figures(plt, tmp_path, [_series("rgbd", t), _series("minimal", t, 1.0)],
-                             _series("ground truth", t))  # fmt: skip
+    written = cycle_figures(tmp_path, [_series("rgbd", t), _series("minimal", t, 1.0)],
+                            _series("ground truth", t))  # fmt: skip
     assert written == ["joint_angle_cycles.png", "joint_torque_cycles.png",
                        "muscle_force_cycles.png"]  # fmt: skip
     assert all((tmp_path / f).stat().st_size > 10_000 for f in written)
-    assert _cycle_figures(plt, tmp_path, [_series("rgbd", t[:60])], None) == []  # < 2 cycles
+    assert cycle_figures(tmp_path, [_series("rgbd", t[:60])], None) == []  # < 2 cycles
 
 
 def test_recovery_frames_by_hand():
@@ -157,7 +152,7 @@ def test_recovery_frames_by_hand():
     10 (2 frames); marker b: hidden at 3-4, back at 5 but never found before the end."""
     from types import SimpleNamespace
 
-    from biomech_pipeline.validate import recovery_frames
+    from biomech_pipeline.validation.metrics import recovery_frames
     from rgbd_camera.frames import LabelledMarkers
 
     def markers(number, pixels, status):
@@ -173,4 +168,60 @@ def test_recovery_frames_by_hand():
         b_status = 1 if n <= 2 else 2
         tracked[n] = (0, markers(n, [[10, 10], [50, 50]], [a_status, b_status]))
     result = recovery_frames(SimpleNamespace(markers=tracked, truth_markers=truth))
-    assert result == {"episodes": 2, "median": 2.0, "p95": 2.0, "max": 2, "unrecovered": 1}
+    assert result.as_dict() == {
+        "episodes": 2,
+        "median": 2.0,
+        "p95": 2.0,
+        "max": 2,
+        "unrecovered": 1,
+    }
+
+
+def test_each_comparison_sits_beside_the_papers_figure_of_the_same_comparison():
+    """The summary and report.md take the paper's figures from one table keyed by what the
+    paper compared: the rgbd vs redundant row shows Table 2's RGBD vs redundant figure, a
+    pair the paper does not have shows none, and metrics.json leaves out the CSV rows and
+    the error array."""
+    from biomech_pipeline.validation.metrics import (
+        FrameCounts,
+        JointTruth,
+        Metrics,
+        ReferenceComparison,
+        compare_series,
+        method_comparison,
+    )
+    from biomech_pipeline.validation.report import PAPER, paper_table, report, summary
+
+    t = np.arange(0, 4, 1 / 60)
+    runs = [_series("rgbd", t, 1.0), _series("redundant", t), _series("mine", t, 3.0)]
+    methods = method_comparison(runs, None)
+    assert set(methods.pairs) == {"rgbd vs redundant", "rgbd vs mine", "redundant vs mine"}
+    nan = float("nan")
+    stage = {"median": 1.0, "p95": 2.0, "mean": 1.0, "n": 3}
+    reference = ReferenceComparison(
+        markers=("a", "b", "c"), time_offset_s=0.0, registration_frames=60,
+        registration_residual_mm=0.1, rmse_mm={"all": 1.0, "image_plane": 0.5, "depth": 0.5},
+        bland_altman_mm={a: {"bias": 0.0, "sd": 1.0, "loa_lower": -2.0, "loa_upper": 2.0}
+                         for a in "xyz"},
+        rmse_by_depth_mm={}, errors_m=np.zeros((5, 3, 3)),
+    )  # fmt: skip
+    joints = JointTruth(10, 2.0, nan, {"bias": 0.0}, rows=({"dof": "a"},))
+    metrics = Metrics(FrameCounts(10, 9, 8), None, reference, joints, methods, {}, {},
+                      {"tracker.total": stage, "biomech.ik": stage}, None)  # fmt: skip
+    text = summary(metrics)
+    rgbd_vs_redundant = PAPER["rgbd vs redundant"]["q"]
+    line = next(x for x in text.splitlines() if "joint angles: rgbd vs redundant" in x)
+    assert line.rstrip().endswith(f"{rgbd_vs_redundant.value:.2f} deg (RGBD vs redundant)")
+    line = next(x for x in text.splitlines() if "joint angles: rgbd vs mine" in x)
+    assert "(" not in line.split("deg", 1)[1]  # no paper figure for that pair
+    assert "| joint angles RMSD, rgbd vs redundant run | 1.00 deg | 4.50 deg (RGBD vs" in (
+        report(metrics, [])
+    )
+    assert compare_series(runs[0], runs[1])["q"].rmsd == pytest.approx(1.0, abs=1e-3)
+    content = metrics.as_dict(paper_table())
+    assert content["frames"] == {"in": 10, "tracked": 9, "processed": 8, "dropped": 1}
+    assert "rows" not in content["joints_vs_ground_truth"]
+    assert content["markers_vs_ground_truth"] == {} and content["latency_ms"] is None
+    assert "errors_m" not in content["markers_vs_reference"]
+    assert content["markers_vs_reference"]["markers"] == ["a", "b", "c"]
+    assert content["paper"]["rgbd vs minimal"]["q"]["value"] == 2.34

@@ -1,4 +1,4 @@
-"""Validation statistics against an optoelectronic reference (paper §2.3, §2.6), ROS-free.
+"""Agreement statistics against an optoelectronic reference (paper §2.3, §2.6), ROS-free.
 
 Shapes: marker trajectories are (n_frames, n_markers, 3) in metres; NaN is a
 missing value everywhere and is left out of every statistic.
