@@ -53,7 +53,7 @@ def main() -> None:
     args = parser.parse_args()
     from rosbags.highlevel import AnyReader
 
-    from biomech_pipeline.simulate import SessionSettings, write_session
+    from biomech_pipeline.synthetic_session import SessionSettings, write_session
     from rgbd_camera import conversions as conv
     from rgbd_camera.typestore import rgbd_typestore
 

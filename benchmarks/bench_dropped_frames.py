@@ -2,7 +2,7 @@
 
 A busy machine makes the tracker node skip to the newest frame: it then sees the session
 with gaps of one to a few frames. This script tracks a synthetic session (written here,
-or --session DIR from biomech_pipeline.simulate) from its labels file with frames dropped
+or --session DIR from biomech_pipeline simulate) from its labels file with frames dropped
 at random — each step advances 1 to --max-gap frames, uniformly, several patterns per
 value — and prints per largest gap, over the patterns (median and worst):
 
@@ -27,7 +27,7 @@ import numpy as np
 import yaml
 from machine import describe
 
-from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, read_tracking_inputs, write_session
 from marker_tracker.config import TrackerConfig
 from marker_tracker.tracker import MarkerTracker
 from rgbd_camera.frames import MARKER_DETECTED

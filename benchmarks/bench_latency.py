@@ -1,7 +1,7 @@
 """Benchmark: end-to-end latency through the real node graph, with and without the Fast DDS
 shared-memory profile.
 
-Synthesizes a session, brings the graph up (`rgbd_bringup.bringup`:
+Synthesizes a session, brings the graph up (`rgbd_bringup.commands.bringup`:
 player -> tracker -> biomech, emg) with the player restamping every message
 with its playback time, and measures in a probe node (this process) the
 delay from a frame's stamp to the arrival of: the frame itself
@@ -71,7 +71,7 @@ def probe_run(session: Path, profile: Path | None, domain: int, load: int = 0,
         probe = subprocess.Popen([sys.executable, __file__, "--probe", str(out), *probe_args],
                                  env=env)  # fmt: skip
         time.sleep(2.0)  # the probe subscribes before the player starts
-        bringup = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+        bringup = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
                    "--restamp", "--quiet", *bringup_args]  # fmt: skip
         bringup += ["--fastdds-profile", str(profile)] if profile else ["--no-fastdds-profile"]
         hogs = busy_processes(load)
@@ -148,7 +148,7 @@ def main() -> None:
     if args.probe:
         probe(args.probe, args.scene)
         return
-    from biomech_pipeline.simulate import SessionSettings, write_session
+    from biomech_pipeline.synthetic_session import SessionSettings, write_session
 
     print(describe())
     with tempfile.TemporaryDirectory() as folder:

@@ -42,7 +42,7 @@ from biomech_pipeline.kinematics import IkSettings, MarkerIK, fit_pose
 from biomech_pipeline.mapping import SessionMapping
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.osim import check_conversion, write_osim
-from biomech_pipeline.scale import scale_mapping, trial_markers
+from biomech_pipeline.static_scaling import scale_mapping, trial_markers
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
 TRIAL = DATA / "markers_analogs.c3d"

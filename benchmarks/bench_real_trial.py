@@ -1,9 +1,9 @@
 """Benchmark: the musculoskeletal pipeline on the real trial (tests/data/markers_analogs.c3d).
 
-`biomech_pipeline.analyze` (the offline tool's core, writing its bag and CSVs)
+`biomech_pipeline.offline_analysis` (the offline tool's core, writing its bag and CSVs)
 on the real 100 Hz trial with the default model through
 tests/data/markers_analogs_default_mapping.yaml, EMG-informed with MVCs from
-the trial itself: unscaled and scaled (`biomech_pipeline.scale` on the same
+the trial itself: unscaled and scaled (`biomech_pipeline.static_scaling` on the same
 trial with tests/data/markers_analogs_scaling.yaml: factors and marker
 placement on the first 30 frames), with 34 muscles and the 31-muscle
 variant. Prints, per variant, the ranges over the runs of the per-stage
@@ -28,13 +28,13 @@ import numpy as np
 import yaml
 from machine import describe
 
-from biomech_pipeline.analyze import analyze, open_session
 from biomech_pipeline.emg import EnvelopeSettings, mvc_from_trials
 from biomech_pipeline.kinematics import IkSettings
 from biomech_pipeline.mapping import SessionMapping
 from biomech_pipeline.model_data import EXCLUDED_FOR_31_MUSCLES
+from biomech_pipeline.offline_analysis import analyze, open_session
 from biomech_pipeline.pipeline import PipelineSettings
-from biomech_pipeline.scale import scale_mapping
+from biomech_pipeline.static_scaling import scale_mapping
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
 TRIAL = DATA / "markers_analogs.c3d"

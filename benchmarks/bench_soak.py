@@ -1,7 +1,7 @@
 """Soak benchmark: the live graph recording everything for minutes, messages sent against
 written, and the memory of every node at the start and at the end.
 
-Brings the live graph up (`rgbd_bringup.bringup --live`: the camera node as a
+Brings the live graph up (`rgbd_bringup.commands.bringup --live`: the camera node as a
 synthetic camera looping a recorded session's frames at 60 Hz, the tracker, biomech, EMG
 and recorder nodes) with a player looping the session's EMG and force topics, for
 --minutes, then stops it with SIGINT as Ctrl-C does. Messages sent per topic come from
@@ -68,7 +68,7 @@ def main() -> None:
     args = parser.parse_args()
     from rosbags.highlevel import AnyReader
 
-    from biomech_pipeline.simulate import SessionSettings, write_session
+    from biomech_pipeline.synthetic_session import SessionSettings, write_session
     from rgbd_camera.typestore import rgbd_typestore
 
     print(describe())
@@ -81,7 +81,7 @@ def main() -> None:
                    ROS_DOMAIN_ID=str(random.randint(101, 200)), PYTHONUNBUFFERED="1",
                    FASTRTPS_DEFAULT_PROFILES_FILE=str(LOCAL_PROFILE))  # fmt: skip
         bringup = subprocess.Popen(
-            [sys.executable, "-m", "rgbd_bringup.bringup", "--live", "--tracker-config",
+            [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--live", "--tracker-config",
              str(session / "tracker.yaml"), "--labels", str(session / "labels.yaml"),
              "--mapping", str(session / "mapping.yaml"), "--camera-source", "synthetic",
              "--camera-path", str(session / "session"), "--record", str(record)],

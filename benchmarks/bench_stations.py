@@ -2,7 +2,7 @@
 
 For each station count (default 1, then 2), as many synthetic sessions (different subjects
 and seeds) are replayed at the same time, each through its own graph
-(`rgbd_bringup.bringup --session S --namespace stationK --record R --restamp`), on one ROS
+(`rgbd_bringup.commands.bringup --session S --namespace stationK --record R --restamp`), on one ROS
 domain over loopback. From every station's recorded bag: the latency of its markers and
 muscle forces (the recorder's receive time minus the frame's stamp, which the player set to
 its playback time) and the share of the session's frames after the labelled one that it
@@ -65,7 +65,7 @@ def run_stations(sessions: list[Path], rate: float, domain: int) -> list[dict[st
     with tempfile.TemporaryDirectory() as folder:
         records = [Path(folder) / f"station{k + 1}" for k in range(len(sessions))]
         processes = [
-            subprocess.Popen([sys.executable, "-m", "rgbd_bringup.bringup", "--session",
+            subprocess.Popen([sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session",
                               str(session), "--namespace", record.name, "--record", str(record),
                               "--restamp", "--rate", str(rate), "--quiet",
                               "--fastdds-profile", str(LOCAL_PROFILE)],
@@ -89,7 +89,7 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=1.0, help="replay speed factor")
     args = parser.parse_args()
     counts = [int(n) for n in args.stations.split(",")]
-    from biomech_pipeline.simulate import SessionSettings, write_session
+    from biomech_pipeline.synthetic_session import SessionSettings, write_session
 
     print(describe())
     print(f"sessions: {args.duration} s easy, 848x480 @ 60 Hz, replayed at {args.rate}x;"

@@ -23,7 +23,7 @@ import numpy as np
 import yaml
 from machine import describe
 
-from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, read_tracking_inputs, write_session
 from marker_tracker.config import Area, TrackerConfig
 from marker_tracker.detection import area_mask, detect_blobs
 from marker_tracker.tracker import MarkerTracker

@@ -1,6 +1,6 @@
 """Benchmark: what the live view and the 3D scene cost the pipeline, and the viewer itself.
 
-The same session through the real node graph (`rgbd_bringup.bringup --session
+The same session through the real node graph (`rgbd_bringup.commands.bringup --session
 --restamp`, shared-memory profile), in turn with neither, either or both of: `--view`
 (the viewer node) with a Foxglove WebSocket client on loopback subscribed to every channel
 (as the Foxglove app with an image, a 3D and two plot panels open); a ROS subscriber on
@@ -70,7 +70,7 @@ def main() -> None:
                         help="replay speed (0.5: 30 frames/s, for a machine where the graph"
                         " cannot keep up with 60)")  # fmt: skip
     args = parser.parse_args()
-    from biomech_pipeline.simulate import SessionSettings, write_session
+    from biomech_pipeline.synthetic_session import SessionSettings, write_session
 
     print(describe())
     # label -> (the viewer and its client, a ROS subscriber on /biomech/scene)

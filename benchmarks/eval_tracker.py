@@ -1,6 +1,6 @@
 """Accuracy report: the marker tracker with and without its 3D model, against ground truth.
 
-Synthesizes a session (or reuses --session DIR written by biomech_pipeline.simulate),
+Synthesizes a session (or reuses --session DIR written by biomech_pipeline simulate),
 tracks it from its labels file with three configurations — no 3D model, the 3D model
 (defaults: calibrated joint centres, estimates as outputs only), and the 3D model with
 the paper's choices (its reprojections seed the Kalman filters and the optical flow,
@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 from machine import describe
 
-from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, read_tracking_inputs, write_session
 from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.tracker import MarkerTracker
 from marker_tracker.tracking_model import TrackingModelSettings

@@ -31,20 +31,20 @@ mkdir -p "$OUT/results"
 S="$OUT/session"
 R="$OUT/results"
 echo "[demo] 1/5 synthesizing a ${DURATION} s hand-cycling session (60 RPM, 30 W, easy preset)"
-python -m biomech_pipeline.simulate --out "$S" --duration "$DURATION" --preset easy \
+python -m biomech_pipeline.commands.simulate --out "$S" --duration "$DURATION" --preset easy \
     --seed 1 --no-camera-topics \
     --subject-scales thorax=1.04,thorax_depth=0.97,clavicle=1.07,scapula=1.05,humerus=0.96,forearm=1.03
 json_field() { python -c "import json, sys; print(json.load(open(sys.argv[1]))[sys.argv[2]])" "$@"; }
 START_NS=$(json_field "$S/session.json" start_ns)
 CALIPER=$(json_field "$S/session.json" caliper_c7_manubrium_m)
 echo "[demo] 2/5 scaling: RGBD static trial (tracked), minimal and redundant reference sets"
-python -m marker_tracker.track "$S/static_rgbd" --config "$S/tracker.yaml" \
+python -m marker_tracker.commands.track "$S/static_rgbd" --config "$S/tracker.yaml" \
     --labels "$S/static_labels.yaml" --out "$R/static_rgbd_markers" --quiet
-python -m biomech_pipeline.scale "$R/static_rgbd_markers" --mapping "$S/mapping.yaml" \
+python -m biomech_pipeline.commands.scale "$R/static_rgbd_markers" --mapping "$S/mapping.yaml" \
     --c7-manubrium "$CALIPER" --out "$R/scaling/rgbd" --quiet
-python -m biomech_pipeline.scale "$S/static.c3d" --mapping "$S/mapping.yaml" \
+python -m biomech_pipeline.commands.scale "$S/static.c3d" --mapping "$S/mapping.yaml" \
     --c7-manubrium "$CALIPER" --out "$R/scaling/minimal" --quiet
-python -m biomech_pipeline.scale "$S/static.c3d" --mapping "$S/mapping_redundant.yaml" \
+python -m biomech_pipeline.commands.scale "$S/static.c3d" --mapping "$S/mapping_redundant.yaml" \
     --out "$R/scaling/redundant" --quiet
 LOAD=${DEMO_LOAD:-0}
 HOGS=()
@@ -56,12 +56,12 @@ for ((k = 0; k < LOAD; k++)); do
 done
 echo "[demo] 3/5 replaying it through the node graph (player, tracker, biomech, emg, recorder)" \
     "$( ((LOAD)) && echo "beside $LOAD busy processes")"
-python -m rgbd_bringup.bringup --session "$S" --mapping "$R/scaling/rgbd/mapping.yaml" \
+python -m rgbd_bringup.commands.bringup --session "$S" --mapping "$R/scaling/rgbd/mapping.yaml" \
     --record "$R/graph" --restamp --fastdds-profile src/rgbd_bringup/config/fastdds_shm_localhost.xml --quiet
 stop_hogs
 echo "[demo] 4/5 the same pipeline on the reference C3D markers (120 Hz, EMG-informed)"
 for SET in minimal redundant; do
-    python -m biomech_pipeline.analyze "$S/reference.c3d" --out "$R/$SET" \
+    python -m biomech_pipeline.commands.analyze "$S/reference.c3d" --out "$R/$SET" \
         --start-ns "$START_NS" --mapping "$R/scaling/$SET/mapping.yaml" --force-channels Fx,Fy,Fz \
         --mvc-c3d "$S/mvc_1.c3d" "$S/mvc_2.c3d" --quiet
 done

@@ -9,9 +9,10 @@ from rosbags.highlevel import AnyReader
 
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.model_builder import REFERENCE_POSE_ARM
-from biomech_pipeline.simulate import SessionSettings, write_session
-from marker_tracker import track
+from biomech_pipeline.synthetic_session import SessionSettings, write_session
+from marker_tracker import offline_tracking
 from marker_tracker.autolabel import DEFAULT_LAYOUT_M, AutoLabelError, auto_label
+from marker_tracker.commands import track
 from marker_tracker.config import TrackerConfig
 from rgbd_camera import conversions as conv
 from rgbd_camera.typestore import rgbd_typestore
@@ -119,5 +120,9 @@ def test_track_tool_labels_automatically_and_writes_annotated_images(sessions, t
             assert is_right(name, first.pixels[i], gt), name
     partial = dataclasses.replace(TrackerConfig.load(folder / "tracker.yaml"),
                                   marker_layout_m={"xiph": (0.0, 0.0, 0.0)})  # fmt: skip
-    with pytest.raises(track.TrackingError, match=r"no frame was labelled.*no position for"):
-        track.track_bag(folder / "session", partial, None, tmp_path / "never", progress=False)
+    with pytest.raises(
+        offline_tracking.TrackingError, match=r"no frame was labelled.*no position for"
+    ):
+        offline_tracking.track_bag(
+            folder / "session", partial, None, tmp_path / "never", progress=False
+        )

@@ -182,7 +182,7 @@ def test_tracker_on_realsense_topics_from_an_sdk_recording(tmp_path, collector, 
     import yaml
     from rosbags.highlevel import AnyReader
 
-    from biomech_pipeline.simulate import SessionSettings, write_session
+    from biomech_pipeline.synthetic_session import SessionSettings, write_session
     from rgbd_camera.typestore import rgbd_typestore
 
     out = tmp_path / "session"

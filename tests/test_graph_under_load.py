@@ -18,7 +18,7 @@ import pytest
 from conftest import LOCAL_FASTDDS_PROFILE, claimed_domain, read_markers
 from rosbags.highlevel import AnyReader
 
-from biomech_pipeline.simulate import SessionSettings, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, write_session
 from rgbd_camera.frames import MARKER_DETECTED
 from rgbd_camera.typestore import rgbd_typestore
 
@@ -40,7 +40,7 @@ def loaded_run(tmp_path_factory):
     write_session(session, SessionSettings(duration_s=6.0, preset="easy", seed=11,
                                            camera_topics=False), progress=False)  # fmt: skip
     record = tmp_path_factory.mktemp("loaded_out") / "results"
-    command = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+    command = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
                "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE),
                "--record", str(record)]  # fmt: skip
     hogs = [subprocess.Popen([sys.executable, "-c", "while 1: pass"])
@@ -118,7 +118,7 @@ def offline_far_positions(session):
     of `session` from its labels, puts farther than FAR_M from the truth."""
     import yaml
 
-    from biomech_pipeline.simulate import read_tracking_inputs
+    from biomech_pipeline.synthetic_session import read_tracking_inputs
     from marker_tracker.config import TrackerConfig
     from marker_tracker.tracker import MarkerTracker
 

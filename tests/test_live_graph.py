@@ -1,6 +1,6 @@
 """The live system for a minute: the camera test double -> tracker -> biomech, emg -> recorder.
 
-`python -m rgbd_bringup.bringup --live` with the camera node as a camera
+`python -m rgbd_bringup.commands.bringup --live` with the camera node as a camera
 test double (`--camera-source synthetic --camera-path SESSION_BAG`: a recorded
 session's frames looped at 60 Hz, stamped when published), and the lab's EMG
 and force-sensor drivers played by `rgbd_camera player` (the session's
@@ -27,7 +27,7 @@ from conftest import (
 )
 from rosbags.highlevel import AnyReader
 
-from biomech_pipeline.simulate import SessionSettings, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, write_session
 from rgbd_camera.topics import SESSION_OUTPUTS, in_root
 from rgbd_camera.typestore import rgbd_typestore
 
@@ -75,7 +75,7 @@ def one_minute(session, tmp_path_factory, domain):
                FASTRTPS_DEFAULT_PROFILES_FILE=str(LOCAL_FASTDDS_PROFILE))  # fmt: skip
     record = tmp_path_factory.mktemp("live_out") / "results"
     bringup = Server("exec " + shlex.join([
-        sys.executable, "-m", "rgbd_bringup.bringup", "--live",
+        sys.executable, "-m", "rgbd_bringup.commands.bringup", "--live",
         "--tracker-config", str(session / "tracker.yaml"), "--labels", str(session / "labels.yaml"),
         "--mapping", str(session / "mapping.yaml"), "--camera-source", "synthetic",
         "--camera-path", str(session / "session"), "--camera-rate", str(CAMERA_HZ),
@@ -180,7 +180,7 @@ def test_live_arguments_are_checked_before_any_node_starts(session, arguments, m
     import subprocess
 
     arguments = [a.format(tracker=session / "tracker.yaml") for a in arguments]
-    result = subprocess.run([sys.executable, "-m", "rgbd_bringup.bringup", "--live",
+    result = subprocess.run([sys.executable, "-m", "rgbd_bringup.commands.bringup", "--live",
                              *arguments], env=ros_env, capture_output=True, text=True,
                             timeout=60)  # fmt: skip
     assert result.returncode == 2, result.stderr

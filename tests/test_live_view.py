@@ -20,12 +20,13 @@ from conftest import LOCAL_FASTDDS_PROFILE, WORKSPACE, Server
 
 from biomech_pipeline.mapping import SessionMapping
 from biomech_pipeline.scene import STATUS_COLOURS
-from biomech_pipeline.simulate import SessionSettings, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, write_session
 
 pytest.importorskip("foxglove", reason="the viewer needs foxglove-sdk (requirements.txt)")
 pytest.importorskip("websockets.sync.client", reason="the snapshot client: websockets")
 pytest.importorskip("google.protobuf", reason="the test client decodes protobuf")
 from biomech_pipeline import view_snapshot
+from biomech_pipeline.commands import view_snapshot as view_snapshot_command
 from biomech_pipeline.view_client import SUBPROTOCOL
 
 CHANNELS = {"/view/image", "/view/scene", "/view/joint_angles", "/view/muscle_forces"}
@@ -52,7 +53,7 @@ def test_the_live_view_streams_what_the_session_computes(session, ros_env, tmp_p
     path per muscle, joint angles per DoF in degrees and forces per muscle; at most the
     view's rate, fewer than the camera's frames."""
     port = free_port()
-    command = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+    command = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
                "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", "0.5", "--view",
                "--view-port", str(port)]  # fmt: skip
     bringup = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
@@ -117,7 +118,7 @@ def test_the_live_view_streams_what_the_session_computes(session, ros_env, tmp_p
 def test_the_snapshot_says_when_no_viewer_runs(capsys):
     """No server at the address: exit code 2 and what to start, no picture."""
     url = f"ws://127.0.0.1:{free_port()}"
-    assert view_snapshot.main(["--url", url, "--wait", "0.5", "--out", "never.png"]) == 2
+    assert view_snapshot_command.main(["--url", url, "--wait", "0.5", "--out", "never.png"]) == 2
     assert "no live view at" in capsys.readouterr().err
 
 
@@ -139,7 +140,7 @@ def test_the_biomech_node_publishes_the_scene_for_ros_tools(session, ros_env, ro
                              "/biomech/joint_states", joints.append, 1000)  # fmt: skip
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    command = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+    command = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
                "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", "0.5"]  # fmt: skip
     bringup = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
     try:

@@ -6,8 +6,8 @@ import pytest
 import yaml
 from rosbags.highlevel import AnyReader
 
-from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
-from marker_tracker import track
+from biomech_pipeline.synthetic_session import SessionSettings, read_tracking_inputs, write_session
+from marker_tracker.commands import track
 from marker_tracker.config import TrackerConfig
 from rgbd_camera import conversions as conv
 from rgbd_camera.frames import MARKER_DETECTED

@@ -19,7 +19,7 @@ from conftest import LOCAL_FASTDDS_PROFILE, claimed_domain, read_markers
 from rosbags.highlevel import AnyReader
 
 from biomech_pipeline.model_builder import SegmentScales
-from biomech_pipeline.simulate import SessionSettings, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, write_session
 from rgbd_camera.frames import MARKER_DETECTED
 from rgbd_camera.typestore import rgbd_typestore
 
@@ -58,7 +58,7 @@ def stations(tmp_path_factory):
                    ROS_PYTHON_CHECK_FIELDS="1", PYTHONUNBUFFERED="1")  # fmt: skip
         processes = {
             station: subprocess.Popen(
-                [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+                [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
                  "--namespace", station, "--record", str(record), "--rate", str(RATE),
                  "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE)],
                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -2,7 +2,7 @@
 
 Every node runs as its own process from install/ (as `ros2 run` starts it),
 on this test's ROS domain with loopback discovery; the graph is brought up
-by `python -m rgbd_bringup.bringup`, as users do without `ros2 launch`.
+by `python -m rgbd_bringup.commands.bringup`, as users do without `ros2 launch`.
 Expected values come from the input bag (frame numbers, stamps, counts).
 """
 
@@ -23,7 +23,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
 
 from biomech_pipeline.model_builder import SegmentScales
-from biomech_pipeline.simulate import SessionSettings, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, write_session
 from rgbd_camera import conversions as conv
 from rgbd_camera.typestore import rgbd_typestore
 
@@ -67,7 +67,7 @@ def read_bag(path, topics=None):
 
 
 def bringup(session, ros_env, *extra, timeout_s=240):
-    command = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+    command = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
                "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", str(RATE),
                *extra]  # fmt: skip
     return subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=timeout_s)
@@ -292,7 +292,7 @@ def test_a_killed_recorders_bag_is_repaired_with_everything_written_before(
     recorder.process.kill()
     recorder.process.wait()
     assert needs_repair(record)
-    command = [sys.executable, "-m", "rgbd_camera.bag_info", str(record)]
+    command = [sys.executable, "-m", "rgbd_camera.commands.bag_info", str(record)]
     refused = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=60)
     assert refused.returncode == 2 and "--repair" in refused.stderr, refused.stderr
     repaired = subprocess.run([*command, "--repair"], env=ros_env, capture_output=True,
@@ -344,7 +344,7 @@ def start_bringup_mid_session(session, record, ros_env):
     from conftest import Server, wait_for_message
     from sensor_msgs.msg import JointState
 
-    command = [sys.executable, "-m", "rgbd_bringup.bringup", "--session", str(session),
+    command = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
                "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", "0.25", "--record",
                str(record)]  # fmt: skip
     server = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
@@ -819,9 +819,8 @@ def test_three_methods_scaling_and_comparison(session, graph_run, tmp_path):
     import csv
     import json
 
-    from biomech_pipeline import analyze, scale
-    from biomech_pipeline.commands import validate
-    from marker_tracker import track
+    from biomech_pipeline.commands import analyze, scale, validate
+    from marker_tracker.commands import track
 
     _, record = graph_run
     info = json.loads((session / "session.json").read_text(encoding="utf-8"))

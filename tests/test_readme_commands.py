@@ -41,7 +41,7 @@ import pytest
 from conftest import WORKSPACE, Server, installed_executable, ros_processes
 from rosbags.rosbag2 import Reader
 
-from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, read_tracking_inputs, write_session
 
 DOCUMENTS = (WORKSPACE / "README.md", *sorted((WORKSPACE / "docs").glob("**/*.md")))
 SHELL_FENCES = ("bash", "sh", "shell", "console")
@@ -155,7 +155,7 @@ def world(tmp_path_factory) -> dict[str, Path]:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     for bag, labels, out in (("static_rgbd", "static_labels.yaml", "tracked_static"),
                              ("session", "labels.yaml", "tracked_session")):  # fmt: skip
-        subprocess.run([sys.executable, "-m", "marker_tracker.track", str(session / bag),
+        subprocess.run([sys.executable, "-m", "marker_tracker.commands.track", str(session / bag),
                         "--config", str(session / "tracker.yaml"), "--labels",
                         str(session / labels), "--out", str(root / out), "--quiet"],
                        env=env, check=True, capture_output=True, timeout=300)  # fmt: skip
@@ -212,7 +212,7 @@ def prepared(text: str, world: dict[str, Path]) -> str:
     text = re.sub(r"^source env\.sh\b", f"source {WORKSPACE}/env.sh", text)
     start_ns = json.loads((world["session"] / "session.json").read_text())["start_ns"]
     text = text.replace("START_NS", str(start_ns))
-    if text.startswith("python -m biomech_pipeline.simulate"):
+    if text.startswith("python -m biomech_pipeline.commands.simulate"):
         text = text.replace("--duration 30", "--duration 1")
     return text
 
@@ -305,8 +305,9 @@ class RunWay:
 
 
 RUN_WAYS: tuple[RunWay, ...] = (
-    RunWay(r"python -m marker_tracker\.setup_gui --live", True, check_page, needs_camera=True),
-    RunWay(r"python -m marker_tracker\.setup_gui ", True, check_page),
+    RunWay(r"python -m marker_tracker\.commands\.setup_gui --live", True, check_page,
+           needs_camera=True),
+    RunWay(r"python -m marker_tracker\.commands\.setup_gui ", True, check_page),
     RunWay(r"make (setup|demo)$", in_workspace=True),
     RunWay(r"ros2 run biomech_pipeline viewer", True, check_viewer),
     RunWay(r"source env\.sh$"),

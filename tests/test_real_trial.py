@@ -40,8 +40,8 @@ def table(path):
 
 
 def run(module: str, *args) -> subprocess.CompletedProcess:
-    """`python -m biomech_pipeline.MODULE ARGS`, which must succeed."""
-    result = subprocess.run([sys.executable, "-m", f"biomech_pipeline.{module}",
+    """`python -m biomech_pipeline.commands.MODULE ARGS`, which must succeed."""
+    result = subprocess.run([sys.executable, "-m", f"biomech_pipeline.commands.{module}",
                              *map(str, args)], capture_output=True, text=True,
                             timeout=300)  # fmt: skip
     assert result.returncode == 0, result.stderr

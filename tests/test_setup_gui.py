@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import yaml
 
-from biomech_pipeline.simulate import SessionSettings, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, write_session
 from marker_tracker.config import TrackerConfig
 from marker_tracker.labels import read_labels
-from marker_tracker.setup_gui import load_app, make_server
-from marker_tracker.track import track_bag
+from marker_tracker.offline_tracking import track_bag
+from marker_tracker.setup_app import load_app, make_server
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 # root in CI: no sandbox; the closed network: no background connections

@@ -10,12 +10,12 @@ import yaml
 from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 
-from biomech_pipeline import analyze
+from biomech_pipeline.commands import analyze
 from biomech_pipeline.dynamics import InverseDynamics
 from biomech_pipeline.mapping import SessionMapping
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.model_builder import ModelOptions
-from biomech_pipeline.simulate import SessionSettings, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, write_session
 from rgbd_camera import conversions as conv
 from rgbd_camera.camera_model import project_points
 from rgbd_camera.frames import CameraIntrinsics
@@ -235,7 +235,7 @@ def test_recorded_markers_drive_a_new_session(session, tmp_path):
     moved = tmp_path / "moved.c3d"
     c3d.write(str(moved))
     replay = tmp_path / "replay"
-    from biomech_pipeline.simulate import main as simulate
+    from biomech_pipeline.commands.simulate import main as simulate
 
     assert simulate(["--out", str(replay), "--duration", "0.5", "--motion", str(moved),
                      "--no-camera-topics", "--quiet"]) == 0  # fmt: skip
@@ -253,7 +253,7 @@ def test_recorded_markers_drive_a_new_session(session, tmp_path):
 
 
 def test_soft_tissue_moves_skin_markers_relative_to_bone(tmp_path):
-    from biomech_pipeline.simulate import main as simulate
+    from biomech_pipeline.commands.simulate import main as simulate
 
     out = tmp_path / "sta"
     assert simulate(["--out", str(out), "--duration", "0.3", "--soft-tissue", "0.006",
@@ -284,7 +284,7 @@ def test_scaling_inputs_static_rgbd_trial_redundant_mapping_and_caliper(session)
     """What the three scaling methods need: an RGBD static trial in the labelled pose, a
     mapping of every reference marker, and a caliper C7 - manubrium near the true one."""
     from biomech_pipeline.mapping import SessionMapping
-    from biomech_pipeline.simulate import STATIC_RGBD_FRAMES
+    from biomech_pipeline.synthetic_session import STATIC_RGBD_FRAMES
 
     out, info = session
     frames = [conv.rgbd_from_msg(m) for m, _, _ in read_topic(out / "static_rgbd", "/camera/rgbd")]

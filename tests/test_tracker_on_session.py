@@ -14,7 +14,7 @@ import pytest
 import yaml
 from rosbags.highlevel import AnyReader
 
-from biomech_pipeline.simulate import SessionSettings, read_tracking_inputs, write_session
+from biomech_pipeline.synthetic_session import SessionSettings, read_tracking_inputs, write_session
 from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.tracker import DEPTH_EDGE_M, MarkerTracker, TrackingError
 from marker_tracker.tracking_model import TrackingModelSettings
@@ -134,8 +134,8 @@ def test_tracker_refuses_unlabelled_use_and_incomplete_labels(tracked):
 
 
 def test_offline_tool_writes_markers_the_analysis_can_use(tmp_path, capsys):
-    from biomech_pipeline import analyze
-    from marker_tracker import track
+    from biomech_pipeline.commands import analyze
+    from marker_tracker.commands import track
     from rgbd_camera import conversions as conv
 
     out = tmp_path / "session"
@@ -176,7 +176,7 @@ def test_offline_tool_writes_markers_the_analysis_can_use(tmp_path, capsys):
 
 
 def test_offline_tool_errors(tmp_path, capsys):
-    from marker_tracker import track
+    from marker_tracker.commands import track
 
     assert track.main([str(tmp_path), "--config", str(tmp_path / "none.yaml"), "--labels",
                        str(tmp_path / "l.yaml"), "--out", str(tmp_path / "o")]) == 2  # fmt: skip

@@ -215,6 +215,44 @@ def test_executable_runs_both_ways(package, executable, module, function):
         assert "usage:" in result.stdout
 
 
+# The one command-line module outside commands/: the pip-only `ros2` verbs (scripts/pip_ros2).
+CLI_OUTSIDE_COMMANDS = {"rgbd_camera.ros2_cli"}
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_command_lines_live_in_commands(package):
+    """The core/CLI split shows in the tree: an executable is a node (`*_node`) or a module
+    of `<package>.commands`, and a module with an argument parser and `main` is one of
+    those; no core or node module imports from `commands`."""
+    for executable, module, _ in console_scripts(package):
+        assert module.endswith("_node") or module.startswith(f"{package}.commands."), (
+            f"{executable} = {module}: put the command line into {package}/commands/"
+        )
+    for path in python_sources(package):
+        module = ".".join(path.relative_to(SRC / package).with_suffix("").parts)
+        text = path.read_text(encoding="utf-8")
+        in_commands = f"{package}.commands." in module + "."
+        is_cli = "argparse.ArgumentParser(" in text and "\ndef main(" in text
+        if is_cli and not module.endswith("_node") and module not in CLI_OUTSIDE_COMMANDS:
+            assert in_commands, f"{module} parses a command line: move it to {package}/commands/"
+        if not in_commands:
+            assert ".commands" not in " ".join(
+                sorted(n for n in _imported_names(path) if n.startswith(package))
+            ), f"{module} imports a command module"
+
+
+def _imported_names(path):
+    """Full module names of every `import x.y` / `from x.y import` in a file."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module)
+    return names
+
+
 def test_colcon_meta_names_existing_packages():
     meta = json.loads((WORKSPACE / "colcon.meta").read_text(encoding="utf-8"))
     assert set(meta["names"]) <= set(PACKAGES)

@@ -25,12 +25,12 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            "analyze = biomech_pipeline.analyze:main",
-            "simulate = biomech_pipeline.simulate:main",
+            "analyze = biomech_pipeline.commands.analyze:main",
+            "simulate = biomech_pipeline.commands.simulate:main",
             "biomech = biomech_pipeline.biomech_node:main",
             "emg = biomech_pipeline.emg_node:main",
             "viewer = biomech_pipeline.viewer_node:main",
-            "scale = biomech_pipeline.scale:main",
+            "scale = biomech_pipeline.commands.scale:main",
             "validate = biomech_pipeline.commands.validate:main",
         ],
     },

@@ -26,8 +26,8 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            "setup_gui = marker_tracker.setup_gui:main",
-            "track = marker_tracker.track:main",
+            "setup_gui = marker_tracker.commands.setup_gui:main",
+            "track = marker_tracker.commands.track:main",
             "tracker = marker_tracker.tracker_node:main",
         ],
     },

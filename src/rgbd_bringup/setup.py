@@ -25,7 +25,7 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            "bringup = rgbd_bringup.bringup:main",
+            "bringup = rgbd_bringup.commands.bringup:main",
         ],
     },
 )

@@ -25,8 +25,8 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            "bag_info = rgbd_camera.bag_info:main",
-            "folder_recording = rgbd_camera.folder_recording:main",
+            "bag_info = rgbd_camera.commands.bag_info:main",
+            "folder_recording = rgbd_camera.commands.folder_recording:main",
             "player = rgbd_camera.player_node:main",
             "camera = rgbd_camera.camera_node:main",
             "recorder = rgbd_camera.recorder_node:main",

@@ -140,7 +140,8 @@ class BiomechModel:
         if path.suffix.lower() == ".osim":
             raise ModelError(
                 f"{path} is an OpenSim model: convert it once, checked against OpenSim, with"
-                f" `python -m biomech_pipeline.osim {path} --out {path.with_suffix('.bioMod')}`"
+                f" `python -m biomech_pipeline.commands.osim {path} --out"
+                f" {path.with_suffix('.bioMod')}`"
                 " and name the bioMod in the mapping (`scale` converts a .osim itself)"
             )
         try:

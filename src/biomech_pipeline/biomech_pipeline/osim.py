@@ -1,6 +1,6 @@
 """OpenSim models in: a `.osim` converted to a bioMod by biobuddy, checked against OpenSim.
 
-    python -m biomech_pipeline.osim MODEL.osim --out MODEL.bioMod [--tolerance-mm 0.1]
+The command: `python -m biomech_pipeline.commands.osim MODEL.osim --out MODEL.bioMod`.
 
 biobuddy reads the `.osim` and writes the bioMod; OpenSim itself (the `opensim`
 package from PyPI, needed for the check only, never by the nodes) then moves
@@ -33,9 +33,7 @@ ranges; no muscles), for OpenSim's tools on the same model (the IK benchmark);
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import tempfile
 import xml.etree.ElementTree as ElementTree
 from dataclasses import asdict, dataclass
@@ -407,35 +405,3 @@ def write_osim(model: Any, path: Path | str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text, encoding="utf-8")
     return path
-
-
-def main(argv: list[str] | None = None) -> int:
-    """The command line (see the module docstring)."""
-    parser = argparse.ArgumentParser(
-        prog="python -m biomech_pipeline.osim",
-        description="Convert an OpenSim .osim model to a bioMod (biobuddy), checked by OpenSim.",
-    )
-    parser.add_argument("osim", type=Path, help="the OpenSim model")
-    parser.add_argument("--out", type=Path, required=True, help="the bioMod to write")
-    parser.add_argument("--tolerance-mm", type=float, default=0.1,
-                        help="largest marker distance allowed between the two (mm)")  # fmt: skip
-    args = parser.parse_args(argv)
-    try:
-        report = convert_osim(args.osim, args.out, args.tolerance_mm * 1e-3)
-    except OsimError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    worst = max((c.max_marker_error_m for c in report.coordinates), default=0.0)
-    print(f"wrote {args.out}: {len(report.coordinates)} coordinates, markers within"
-          f" {worst * 1e3:.4f} mm of OpenSim's")  # fmt: skip
-    if report.tilted_joints:
-        print(f"  left-handed rotation axes worked around in {list(report.tilted_joints)}")
-    for name, error in report.muscle_length_errors_m.items():
-        print(f"  warning: muscle {name}: length up to {error * 1e3:.1f} mm from OpenSim's"
-              " (its forces are not OpenSim's)")  # fmt: skip
-    print(f"  report: {args.out.with_suffix('.conversion.json')}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

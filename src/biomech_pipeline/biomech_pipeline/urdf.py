@@ -1,6 +1,6 @@
 """A bioMod as a URDF robot, for RViz and robot_state_publisher next to a lab's robots.
 
-    python -m biomech_pipeline.urdf model.bioMod --out arm.urdf [--name arm] [--lab-frame lab]
+The command: `python -m biomech_pipeline.commands.urdf model.bioMod --out arm.urdf`.
 
 Each segment is a link (its mass, centre of mass and inertia about it, a
 cylinder to its first child's joint as a mesh-free shape); each DoF is a joint
@@ -18,16 +18,12 @@ node's `lab_frame`). The biomech node publishes the text on
 
 from __future__ import annotations
 
-import argparse
-import sys
 import warnings
 import xml.etree.ElementTree as ElementTree
-from pathlib import Path
 
 import numpy as np
 
-from biomech_pipeline.model import BiomechModel, ModelError
-from rgbd_camera import atomic
+from biomech_pipeline.model import BiomechModel
 
 UNIT_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 TRANSLATION_LIMIT_M = 10.0  # URDF prismatic joints need limits; a free root's is this
@@ -133,26 +129,3 @@ def urdf_text(model: BiomechModel, name: str = "arm", lab_frame: str = "lab") ->
         dof += len(axes)
     ElementTree.indent(robot)
     return '<?xml version="1.0"?>\n' + ElementTree.tostring(robot, encoding="unicode") + "\n"
-
-
-def main(argv: list[str] | None = None) -> int:
-    """The command line (see the module docstring)."""
-    parser = argparse.ArgumentParser(prog="python -m biomech_pipeline.urdf",
-                                     description=__doc__.splitlines()[0])  # fmt: skip
-    parser.add_argument("model", type=Path, help="the bioMod (e.g. a scale command's model.bioMod)")
-    parser.add_argument("--out", type=Path, required=True, help="the URDF to write")
-    parser.add_argument("--name", default="arm", help="the robot's name")
-    parser.add_argument("--lab-frame", default="lab", help="the link the root hangs on")
-    args = parser.parse_args(argv)
-    try:
-        model = BiomechModel.load(args.model)
-    except ModelError as err:
-        print(f"urdf: {err}", file=sys.stderr)
-        return 2
-    atomic.write_text(args.out, urdf_text(model, args.name, args.lab_frame))
-    print(f"urdf: {args.out}: {model.biorbd.nbSegment()} segments, {model.nq} joints")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,17 +1,17 @@
-"""`python -m biomech_pipeline.view_snapshot`: a picture (PNG) of a running live view, headless.
+"""A picture (PNG) of a running live view, headless (the command:
+`python -m biomech_pipeline.commands.view_snapshot`).
 
-Connects to a viewer (`biomech_pipeline viewer`, ws://127.0.0.1:8765 by default) as a
-client of the Foxglove WebSocket protocol (`biomech_pipeline.view_client`), collects
-`--seconds` of its channels and draws what they carried as the Foxglove app's panels
-show it: the newest image with its tracked markers, the newest 3D scene (lab frame),
-and the joint angles and muscle forces over the time collected. For a report, a remote
-check of a running session, or a computer without the app.
+`collect(url, seconds)` connects to a viewer (`biomech_pipeline viewer`,
+ws://127.0.0.1:8765 by default) as a client of the Foxglove WebSocket protocol
+(`biomech_pipeline.view_client`) and collects `seconds` of its channels;
+`draw(messages, out)` draws what they carried as the Foxglove app's panels show it: the
+newest image with its tracked markers, the newest 3D scene (lab frame), and the joint
+angles and muscle forces over the time collected. For a report, a remote check of a
+running session, or a computer without the app.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -132,27 +132,3 @@ def draw(messages: dict[str, list], out: Path, title: str = "") -> Path:
     figure.savefig(out)
     plt.close(figure)
     return out
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Collect, draw, say where; exit code 2 when there is nothing to draw."""
-    parser = argparse.ArgumentParser(prog="python -m biomech_pipeline.view_snapshot",
-                                     description=__doc__.splitlines()[0])  # fmt: skip
-    parser.add_argument("--url", default="ws://127.0.0.1:8765", help="the viewer's address")
-    parser.add_argument("--seconds", type=float, default=3.0, help="how long to collect (s)")
-    parser.add_argument("--out", type=Path, default=Path("live_view.png"), help="PNG to write")
-    parser.add_argument("--wait", type=float, default=10.0,
-                        help="how long to wait for the viewer to accept (s)")  # fmt: skip
-    args = parser.parse_args(argv)
-    try:
-        messages = collect(args.url, args.seconds, args.wait).messages
-    except SnapshotError as err:
-        print(f"view_snapshot: {err}", file=sys.stderr)
-        return 2
-    counts = ", ".join(f"{topic} {len(m)}" for topic, m in sorted(messages.items()))
-    print(f"view_snapshot: {draw(messages, args.out, f'{args.url}: {counts}')} ({counts})")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -2,6 +2,7 @@
 
 import csv
 import json
+from pathlib import Path
 
 import ezc3d
 import numpy as np
@@ -11,7 +12,7 @@ from biomech_motion import known_motion
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from biomech_pipeline import analyze
+from biomech_pipeline.commands import analyze
 from biomech_pipeline.dynamics import HandForce, InverseDynamics
 from biomech_pipeline.mapping import SessionMapping
 from biomech_pipeline.model_builder import HAND_GRIP_MARKER
@@ -65,7 +66,7 @@ def test_c3d_session(tmp_path, mapping):
     c3d.write(str(session))
     mapping_file = tmp_path / "mapping.yaml"
     content = yaml.safe_load(
-        (analyze.Path(__file__).resolve().parents[1] / "config" / "default_mapping.yaml").read_text(
+        (Path(__file__).resolve().parents[1] / "config" / "default_mapping.yaml").read_text(
             encoding="utf-8"
         )
     )

@@ -19,8 +19,9 @@ opensim = pytest.importorskip(
     "opensim", reason="OpenSim's Python package is not installed (numpy < 2.1 cannot have it)"
 )
 
-from biomech_pipeline import osim, scale  # noqa: E402
+from biomech_pipeline import osim  # noqa: E402
 from biomech_pipeline.c3d import write_c3d_file  # noqa: E402
+from biomech_pipeline.commands import scale  # noqa: E402
 from biomech_pipeline.model import BiomechModel, ModelError  # noqa: E402
 
 BODIES = {  # name -> (mass kg, centre of mass m)
@@ -202,7 +203,7 @@ def test_a_wrong_marker_is_refused_and_a_wrong_muscle_path_is_listed(model_file,
 
 
 def test_a_mapping_names_the_biomod_and_scale_converts_the_osim(model_file, tmp_path, capsys):
-    with pytest.raises(ModelError, match=r"python -m biomech_pipeline\.osim"):
+    with pytest.raises(ModelError, match=r"python -m biomech_pipeline\.commands\.osim"):
         BiomechModel.load(model_file)
     pose = {"sc_y": 0.1, "ac_x": -0.1, "plane": 0.3, "elev": 0.5, "flex": 1.0}
     truth = opensim_markers(model_file, pose)

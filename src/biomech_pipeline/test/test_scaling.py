@@ -168,13 +168,13 @@ def test_errors():
 
 
 def test_scale_tool_writes_a_mapping_the_pipeline_loads(static_trial, tmp_path, capsys):
-    """`python -m biomech_pipeline.scale` on a C3D with the redundant marker set: the written
+    """`biomech_pipeline scale` on a C3D with the redundant marker set: the written
     mapping runs on the written model.bioMod, scaling.json records the factors."""
     import json
 
     import yaml
 
-    from biomech_pipeline import scale
+    from biomech_pipeline.commands import scale
     from biomech_pipeline.mapping import SessionMapping
 
     _, markers, names = static_trial

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import yaml
 
-from biomech_pipeline import scale
 from biomech_pipeline.c3d import write_c3d_file
+from biomech_pipeline.commands import scale
 from biomech_pipeline.mapping import SessionMapping
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.scaling import (
@@ -263,7 +263,7 @@ def test_marker_placement_finds_markers_the_subject_carries_elsewhere(models, tm
 
 
 def test_scale_command_on_a_user_model(models, tmp_path, capsys):
-    """`python -m biomech_pipeline.scale` with a user bioMod: --scaling required, the written
+    """`biomech_pipeline scale` with a user bioMod: --scaling required, the written
     mapping runs on the written model, scaling.json says what was measured."""
     import json
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from biomech_pipeline import urdf
+from biomech_pipeline.commands import urdf as urdf_command
 from biomech_pipeline.model import BiomechModel
 from biomech_pipeline.model_builder import ModelOptions
 from biomech_pipeline.scaling import read_model, write_model
@@ -109,7 +110,7 @@ def test_joints_are_named_as_the_joint_states_with_the_ranges_as_limits(model):
 
 def test_the_command_writes_the_urdf(tmp_path, capsys):
     model = BiomechModel.default(ModelOptions(muscles=False))
-    assert urdf.main([str(model.path), "--out", str(tmp_path / "arm.urdf")]) == 0
+    assert urdf_command.main([str(model.path), "--out", str(tmp_path / "arm.urdf")]) == 0
     assert "10 joints" in capsys.readouterr().out
     assert (tmp_path / "arm.urdf").read_text(encoding="utf-8") == urdf.urdf_text(model)
-    assert urdf.main([str(tmp_path / "missing.bioMod"), "--out", str(tmp_path / "x")]) == 2
+    assert urdf_command.main([str(tmp_path / "missing.bioMod"), "--out", str(tmp_path / "x")]) == 2

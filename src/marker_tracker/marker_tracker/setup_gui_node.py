@@ -4,7 +4,7 @@
 decoded only when the page asks for it), keeps the newest `keep` frames
 (their frame numbers read from the bytes), and
 offers the page the same interface as a bag (`numbers`, `frame(n)`,
-`close()`); `python -m marker_tracker.setup_gui --live` uses it. A message
+`close()`); `python -m marker_tracker.commands.setup_gui --live` uses it. A message
 too short to hold a frame number is skipped and counted (`skipped`); if the
 subscription's thread fails all the same, the page is told why (`numbers`
 raises) instead of showing old frames as if the camera had stopped.
@@ -71,7 +71,7 @@ class LiveFrames:
     def numbers(self) -> list[int]:
         """Frame numbers held, oldest first (empty until the first frame arrives)."""
         if self.error is not None:
-            from marker_tracker.setup_gui import SetupError
+            from marker_tracker.setup_app import SetupError
 
             raise SetupError(f"live frames stopped: {self.error!r}")
         with self._lock:

@@ -5,7 +5,7 @@
   through shared memory (measured: ~3 ms instead of ~13 ms over UDP), plus
   UDPv4 for everything else (other machines, robots).
   Use: export FASTRTPS_DEFAULT_PROFILES_FILE=$PWD/src/rgbd_bringup/config/fastdds_shm.xml
-  (the bring-up, python -m rgbd_bringup.bringup, sets it by itself)
+  (the bring-up, python -m rgbd_bringup.commands.bringup, sets it by itself)
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>

@@ -5,7 +5,7 @@
         [namespace:=station1] [view:=true [view_port:=8765]]
 
 The nodes and parameters of `rgbd_bringup.graph.live_specs`, the ones
-`python -m rgbd_bringup.bringup --live` starts (here all at once; the camera waits for
+`python -m rgbd_bringup.commands.bringup --live` starts (here all at once; the camera waits for
 the tracker's subscription). A force-sensor driver publishing pedal/wrench and an EMG
 driver publishing emg/raw (in the same namespace) are the lab's own.
 """

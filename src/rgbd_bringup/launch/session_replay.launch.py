@@ -4,7 +4,7 @@
         [rate:=1.0] [mapping:=YAML] [namespace:=station1] [view:=true [view_port:=8765]]
 
 The nodes and parameters of `rgbd_bringup.graph.session_specs`, the ones the pip-only
-`python -m rgbd_bringup.bringup --session DIR` starts (here all at once; the player
+`python -m rgbd_bringup.commands.bringup --session DIR` starts (here all at once; the player
 waits for the tracker's and EMG node's subscriptions).
 """
 

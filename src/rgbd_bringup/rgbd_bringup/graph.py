@@ -2,7 +2,7 @@
 parameters, the order they start in, the log line each reports ready with, the order
 they stop in.
 
-Both ways of starting it read this module: the pip-only bring-up (`rgbd_bringup.bringup`,
+Both ways of starting it read this module: the pip-only bring-up (`rgbd_bringup.commands.bringup`,
 one process per node, each started once the previous one is ready) and the launch files of
 a full Jazzy install (`launch_node_arguments`, for `launch_ros.actions.Node`). Every node
 takes the graph's namespace (`--namespace station1`, `namespace:=station1`): the nodes use

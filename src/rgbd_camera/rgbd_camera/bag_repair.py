@@ -10,7 +10,7 @@ unchanged); the original folder is kept beside it as `BAG.killed`. The
 recorder closes a chunk every `flush_period_s`, so what is lost is at most
 that period's messages (`rgbd_camera.recorder_node`).
 
-    python -m rgbd_camera.bag_info BAG --repair
+    python -m rgbd_camera.commands.bag_info BAG --repair
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 - `realsense_file`: a RealSense SDK `.bag` played through pyrealsense2;
 - `folder`: the original tool's PNG folder (`rgbd_camera.folder_recording`);
 - `synthetic`: a test double for a camera. With `path`, the `/camera/rgbd`
-  frames of a recorded session (e.g. from `biomech_pipeline.simulate`: a
+  frames of a recorded session (e.g. from `biomech_pipeline simulate`: a
   whole subject with its 13 markers), read from the bag as they are due and
   replayed as a live camera at the camera rate, looping; frame numbers keep
   counting across loops (loop k adds k x (last number + 1)), so the first

@@ -6,17 +6,14 @@ camera JSON (keys `depth_scale`, `color_fx_fy`, `color_ppx_ppy`,
 `dist_coeffs_color`, `model_color`, `size_color`, `color_rate`, ...; see
 ../shared/reference/original-implementation.md). Because the depth is aligned
 to color, the frames carry the *color* intrinsics. Frames have no clock: the
-stamp of frame n is start_ns + n / color_rate.
-
-    python -m rgbd_camera.folder_recording FOLDER --out BAG [--camera-json FILE]
+stamp of frame n is start_ns + n / color_rate. `write_bag(FolderRecording(...), bag)`
+converts one (the command: `python -m rgbd_camera.commands.folder_recording`).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -163,26 +160,3 @@ def write_bag(recording: FolderRecording, bag: Path, progress: bool = True) -> i
     finally:
         recorder.close()
     return count
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point: folder -> bag."""
-    parser = argparse.ArgumentParser(prog="folder_recording", description=__doc__.splitlines()[0])
-    parser.add_argument("folder", type=Path)
-    parser.add_argument("--out", type=Path, required=True, help="rosbag2 folder to create")
-    parser.add_argument("--camera-json", type=Path)
-    parser.add_argument("--start-ns", type=int, default=0)
-    parser.add_argument("--quiet", action="store_true")
-    args = parser.parse_args(argv)
-    try:
-        recording = FolderRecording(args.folder, args.camera_json, args.start_ns)
-        count = write_bag(recording, args.out, progress=not args.quiet)
-    except (RecordingError, ValueError, OSError) as err:
-        print(f"folder_recording: {err}", file=sys.stderr)
-        return 2
-    print(f"folder_recording: {count} frames ({len(recording.dropped)} dropped) -> {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

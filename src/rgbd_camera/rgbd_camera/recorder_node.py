@@ -9,7 +9,7 @@ Ctrl-C or SIGTERM closes the bag properly, after writing what DDS had
 delivered and the executor not yet taken (`rgbd_camera.ros_node.finish`):
 nothing received is lost. Every `flush_period_s` what was written goes to
 disk, so a recorder killed hard (SIGKILL, power loss) leaves a bag that
-`python -m rgbd_camera.bag_info BAG --repair` makes readable with every
+`python -m rgbd_camera.commands.bag_info BAG --repair` makes readable with every
 message written up to that period before the kill. Relative names in `topics` follow
 the node's namespace (`markers` under `__ns:=/station1` records /station1/markers); the
 bag keeps the full names.

@@ -15,7 +15,7 @@ overlap:
     ros2 service call SERVICE TYPE [YAML]
 
 The verbs run this workspace's own executables (player, recorder, bag_info,
-`rgbd_bringup.bringup`) or a short-lived rclpy node (topic, node,
+`rgbd_bringup.commands.bringup`) or a short-lived rclpy node (topic, node,
 service: `rgbd_camera.graph_node`). Any other verb is refused with the list
 of these.
 """
@@ -32,7 +32,7 @@ from typing import Any
 SUBSET = ("run", "launch", "bag play|record|info", "topic list|echo|hz|info", "node list",
           "service call")  # fmt: skip
 # launch files this project ships -> how the pip-only environment runs them: the graphs
-# through `rgbd_bringup.bringup` (launch argument -> option), single nodes as their
+# through `rgbd_bringup.commands.bringup` (launch argument -> option), single nodes as their
 # executable with the package's parameter file (launch argument -> parameter)
 # view:=true is the flag --view
 COMMON = {"view": "--view", "view_port": "--view-port", "namespace": "--namespace",
@@ -116,7 +116,7 @@ def launch(package: str, file: str, arguments: list[str]) -> None:
         raise CliError(f"{file} needs {REQUIRED[file]}:=...")
     if key in GRAPHS:
         first, options = GRAPHS[key]
-        command = [sys.executable, "-m", "rgbd_bringup.bringup"]
+        command = [sys.executable, "-m", "rgbd_bringup.commands.bringup"]
         if first == ["--live"]:
             command.append("--live")
         for name, value in values.items():
@@ -157,7 +157,7 @@ def bag(argv: list[str]) -> None:
     info.add_argument("bag")
     args = parser.parse_args(argv)
     if args.verb == "info":
-        from rgbd_camera.bag_info import format_ros2cli, summarize
+        from rgbd_camera.bag_summary import format_ros2cli, summarize
 
         if not Path(args.bag).exists():
             raise CliError(f"bag {args.bag} does not exist")

@@ -35,7 +35,7 @@ SCENE = "biomech/scene"
 POSE_PREFIX = "biomech/pose"  # one geometry_msgs/PoseStamped per segment: biomech/pose/<segment>
 TF = "tf"  # /tf in the root namespace, where RViz and tf2 listen
 ROBOT_DESCRIPTION = "robot_description"
-# a synthetic session's exact truth, beside its inputs (biomech_pipeline.simulate)
+# a synthetic session's exact truth, beside its inputs (biomech_pipeline simulate)
 GROUND_TRUTH_MARKERS = "ground_truth/markers"
 GROUND_TRUTH_JOINT_STATES = "ground_truth/joint_states"
 GROUND_TRUTH_KINEMATICS = "ground_truth/kinematics"

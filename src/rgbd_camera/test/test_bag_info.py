@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from rgbd_camera import bag_info
+from rgbd_camera import bag_summary
 from rgbd_camera import conversions as conv
+from rgbd_camera.commands import bag_info
 from rgbd_camera.frames import CameraIntrinsics, RgbdFrame, Wrench
 from rgbd_camera.typestore import rgbd_typestore
 
@@ -50,7 +51,7 @@ def write_bag(path, storage, corrupt_last_wrench=False):
 @pytest.mark.parametrize("storage", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
 def test_summary_counts_and_rates(tmp_path, storage):
     write_bag(tmp_path / "bag", storage)
-    summary = bag_info.summarize(tmp_path / "bag", decode=True)
+    summary = bag_summary.summarize(tmp_path / "bag", decode=True)
     by_topic = {t.topic: t for t in summary.topics}
     assert set(by_topic) == set(CONTENT)
     for topic, (msgtype, count, period) in CONTENT.items():

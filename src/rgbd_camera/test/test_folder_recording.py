@@ -10,12 +10,8 @@ from rosbags.highlevel import AnyReader
 
 from rgbd_camera import conversions as conv
 from rgbd_camera.camera_sources import CameraSettings, SourceError, StreamProfile, open_source
-from rgbd_camera.folder_recording import (
-    FolderRecording,
-    RecordingError,
-    main,
-    read_camera_json,
-)
+from rgbd_camera.commands.folder_recording import main
+from rgbd_camera.folder_recording import FolderRecording, RecordingError, read_camera_json
 from rgbd_camera.typestore import rgbd_typestore
 
 # Example values of the original tool's camera JSON (original-implementation.md).

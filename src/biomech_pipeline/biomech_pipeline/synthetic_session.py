@@ -1,10 +1,8 @@
-"""Synthesize a recorded hand-cycling session with ground truth.
+"""A synthetic hand-cycling session with ground truth, written to a folder
+(`write_session(out_dir, SessionSettings(...))`; the command is
+`biomech_pipeline.commands.simulate`).
 
-    python -m biomech_pipeline.simulate --out DIR [--duration S] [--preset easy|hard]
-        [--seed N] [--cadence RPM] [--power W] [--no-camera-topics] [--compress]
-        [--motion FILE.c3d] [--subject-scales thorax=1.04,...]
-
-Writes DIR/
+DIR/ holds
 - `session/`: rosbag2 (mcap; zstd chunks with --compress) with `/camera/rgbd` (rgbd_msgs/RGBD),
   the realsense2_camera topics (`/camera/camera/color/image_raw`,
   `.../color/camera_info`, `.../aligned_depth_to_color/image_raw`),
@@ -22,14 +20,14 @@ Writes DIR/
 - `labels.yaml` (pixel positions on the first frame showing every marker, and
   that frame's number: what a user clicks),
   `tracker.yaml` (areas around thorax / shoulder / arm with filter settings),
-  `mapping.yaml` (the 13 RGBD markers, for the nodes and `biomech_pipeline.analyze`),
+  `mapping.yaml` (the 13 RGBD markers, for the nodes and `biomech_pipeline analyze`),
   `mapping_redundant.yaml` (every reference marker, for the reference C3D),
   `session.json` (time base, camera-to-lab transform, intrinsics, settings,
   MVC values, the subject's true segment scales and a caliper C7 - manubrium
   distance).
 
 The subject is the default model scaled by `--subject-scales` (the ground
-truth of `biomech_pipeline.scale`).
+truth of `biomech_pipeline scale`).
 
 Time base: every stream is stamped from `start_ns` (in `session.json`); the
 C3D frame i is at start_ns + i / 120 s. Dropped camera frames leave gaps in
@@ -40,9 +38,7 @@ hand force, the ground truth is the motion reconstructed from the file.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -721,72 +717,3 @@ def _write_analog_c3d(path: Path, channels: tuple[str, ...], emg: np.ndarray, ra
         emg[:, : (emg.shape[1] // 18) * 18],
         rate,
     )
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point."""
-    parser = argparse.ArgumentParser(prog="simulate", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--duration", type=float, default=10.0, help="seconds")
-    parser.add_argument("--preset", default="easy", choices=sorted(EFFECT_PRESETS))
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--cadence", type=float, default=60.0, help="RPM")
-    parser.add_argument("--power", type=float, default=30.0, help="W")
-    parser.add_argument(
-        "--no-camera-topics",
-        action="store_true",
-        help="only /camera/rgbd, not the realsense2_camera image topics",
-    )
-    parser.add_argument(
-        "--compress", action="store_true", help="zstd-compress the bag (slower to replay)"
-    )
-    parser.add_argument(
-        "--motion",
-        type=Path,
-        default=None,
-        help="C3D whose marker trajectories drive the body (default: hand cycling)",
-    )
-    parser.add_argument(
-        "--soft-tissue",
-        type=float,
-        default=0.0,
-        help="skin-marker motion amplitude (m), e.g. 0.005",
-    )
-    parser.add_argument(
-        "--subject-scales",
-        default="",
-        help="the subject's segment factors, e.g. thorax=1.04,clavicle=1.06,humerus=0.97"
-        f" (segments: {', '.join(SegmentScales().__dict__)})",
-    )
-    parser.add_argument("--quiet", action="store_true")
-    args = parser.parse_args(argv)
-    try:
-        scales = {}
-        for item in filter(None, args.subject_scales.split(",")):
-            name, _, value = item.partition("=")
-            if name.strip() not in SegmentScales().__dict__:
-                raise SimulationError(f"--subject-scales: unknown segment {name.strip()!r}")
-            scales[name.strip()] = float(value)
-        settings = SessionSettings(
-            motion_c3d=args.motion,
-            soft_tissue_m=args.soft_tissue,
-            duration_s=args.duration,
-            preset=args.preset,
-            seed=args.seed,
-            cycling=CyclingSettings(cadence_rpm=args.cadence, power_w=args.power),
-            camera_topics=not args.no_camera_topics,
-            compress=args.compress,
-            subject_scales=SegmentScales(**scales),
-        )
-        info = write_session(args.out, settings, progress=not args.quiet)
-    except (SimulationError, ValueError, OSError) as err:
-        print(f"simulate: {err}", file=sys.stderr)
-        return 2
-    print(
-        f"simulate: {info['frames']} frames ({len(info['dropped_frames'])} dropped) in {args.out}"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,26 +1,19 @@
-"""Summarize a rosbag2 (mcap or sqlite3) bag, like `ros2 bag info`, without ROS.
+"""A rosbag2 (mcap or sqlite3) summarized like `ros2 bag info`, without ROS (the command:
+`python -m rgbd_camera.commands.bag_info`).
 
-Usage: `python -m rgbd_camera.bag_info BAG [--decode] [--repair]`
-(or `ros2 run rgbd_camera bag_info BAG`).
-
-Prints duration, start/end and, per topic, type, message count and mean rate.
-`--decode` also deserializes every message with the project's typestore
-(rgbd_msgs included) and reports the messages that fail to decode; the exit
-status is then 1 if any failed. `--repair` first makes the bag of a recorder
-killed hard readable again (`rgbd_camera.bag_repair`; the original folder is
-kept as BAG.killed); a bag that needs it is named in the error otherwise.
+`summarize(path, decode=...)`: duration, start/end and, per topic, type, message count
+and mean rate; with `decode`, every message deserialized with the project's typestore
+(rgbd_msgs included) and the ones that fail counted. `format_summary` prints it,
+`format_ros2cli` as `ros2 bag info` does.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from rosbags.highlevel import AnyReader
 
-from rgbd_camera.bag_repair import RepairError, needs_repair, repair_bag
 from rgbd_camera.typestore import rgbd_typestore
 
 
@@ -128,37 +121,3 @@ def format_summary(summary: BagSummary) -> str:
             f"{t.topic:40s} {t.msgtype:36s} {t.count:7d} {t.rate_hz:8.2f} {t.decode_failures:4d}"
         )
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point."""
-    parser = argparse.ArgumentParser(prog="bag_info", description=__doc__.splitlines()[0])
-    parser.add_argument("bag", type=Path, help="rosbag2 folder (or .mcap / .db3 file)")
-    parser.add_argument("--decode", action="store_true", help="deserialize every message")
-    parser.add_argument("--repair", action="store_true",
-                        help="make the bag of a recorder killed hard readable first")  # fmt: skip
-    args = parser.parse_args(argv)
-    if not args.bag.exists():
-        print(f"bag_info: {args.bag} does not exist", file=sys.stderr)
-        return 2
-    broken = args.bag.is_dir() and needs_repair(args.bag)
-    if broken and args.repair:
-        try:
-            report = repair_bag(args.bag)
-        except (RepairError, OSError) as err:
-            print(f"bag_info: cannot repair {args.bag}: {err}", file=sys.stderr)
-            return 2
-        print(f"bag_info: repaired {report.bag} ({report.cut_bytes} bytes of a cut record"
-              f" dropped; the original is {report.original})")  # fmt: skip
-    try:
-        summary = summarize(args.bag, decode=args.decode)
-    except Exception as err:  # unreadable bag: report it, no traceback
-        hint = " (a recorder killed hard? --repair)" if broken and not args.repair else ""
-        print(f"bag_info: cannot read {args.bag}: {err}{hint}", file=sys.stderr)
-        return 2
-    print(format_summary(summary))
-    return 1 if any(t.decode_failures for t in summary.topics) else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

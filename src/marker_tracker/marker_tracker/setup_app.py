@@ -1,10 +1,8 @@
-"""Session set-up in the browser: areas, filters with a live blob preview, labels.
+"""Session set-up in the browser: areas, filters with a live blob preview, labels (the
+command: `python -m marker_tracker.commands.setup_gui`).
 
-    python -m marker_tracker.setup_gui (BAG | --live [--topic /camera/rgbd]) --out DIR
-        [--config tracker.yaml] [--labels labels.yaml] [--host 127.0.0.1] [--port 8765]
-
-Serves a page (loopback only by default) showing the frames of BAG
-(`/camera/rgbd`, rgbd_msgs/RGBD) or, with --live, the newest frames of a
+`make_server(load_app(...), host, port)` serves a page (loopback only by default)
+showing the frames of a bag (`/camera/rgbd`, rgbd_msgs/RGBD) or, live, the newest frames of a
 running camera (`setup_gui_node.LiveFrames`; the page's "newest frames"
 button refreshes them, and the labels are saved without a frame number, so
 the tracker applies them to its first frame): draw and resize the areas, tune each
@@ -12,8 +10,8 @@ area's filters while its filtered image and detected blobs update, place,
 drag, rename and delete the markers (each belongs to the area it is placed
 in), label automatically (`marker_tracker.autolabel`) and review, and save
 DIR/tracker.yaml and DIR/labels.yaml (the labels' `frame_number` is the
-frame shown) — the files the tracker node and `marker_tracker.track` take.
-An existing configuration and labels load with --config / --labels. Every
+frame shown) — the files the tracker node and `marker_tracker track` take.
+An existing configuration and labels load first (`load_app`). Every
 edit is checked: errors (an invalid number, a marker without a position, a
 marker in no area, two markers with one name) block saving and nothing is
 written; warnings (a marker outside its area's rectangle, overlapping areas)
@@ -42,14 +40,12 @@ Refusals are 403, 413 or 415 with the reason, and change nothing.
 
 from __future__ import annotations
 
-import argparse
 import base64
 import hashlib
 import hmac
 import json
 import os
 import secrets
-import sys
 import threading
 from dataclasses import asdict
 from http import HTTPStatus
@@ -402,43 +398,3 @@ def load_app(
 
         return SetupApp(LiveFrames(live_topic), out, content, marks, live=True)
     return SetupApp(SessionFrames(bag), out, content, marks)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point."""
-    parser = argparse.ArgumentParser(prog="setup_gui", description=__doc__.splitlines()[0])
-    parser.add_argument("bag", type=Path, nargs="?", help="rosbag2 with /camera/rgbd")
-    parser.add_argument("--live", action="store_true", help="frames of a running camera")
-    parser.add_argument(
-        "--topic",
-        default=in_root(RGBD),
-        help="--live: the RGBD topic (a station's: /station1/camera/rgbd)",
-    )
-    parser.add_argument("--out", type=Path, required=True, help="folder for the saved files")
-    parser.add_argument("--config", type=Path, help="tracker YAML to start from")
-    parser.add_argument("--labels", type=Path, help="labels YAML to start from")
-    parser.add_argument("--host", default="127.0.0.1", help="address to serve on (loopback)")
-    parser.add_argument("--port", type=int, default=8765)
-    args = parser.parse_args(argv)
-    if (args.bag is None) == (not args.live):
-        parser.error("give a BAG or --live (one of them)")
-    try:
-        app = load_app(args.bag, args.out, args.config, args.labels,
-                       args.topic if args.live else None)  # fmt: skip
-        server = make_server(app, args.host, args.port)
-    except (SetupError, ConfigError, TrackingError, OSError) as err:
-        print(f"setup_gui: {err}", file=sys.stderr)
-        return 2
-    print(f"setup_gui: open {server.url} (Ctrl-C to stop); saves into {args.out}")
-    try:
-        server.serve_forever()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.server_close()
-        app.frames.close()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
