@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from marker_tracker.config import TrackerConfig
+from marker_tracker.depth import blob_positions
 from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids
-from marker_tracker.tracker import blob_positions
 from rgbd_camera.frames import RgbdFrame
 
 DEFAULT_LAYOUT_M = {

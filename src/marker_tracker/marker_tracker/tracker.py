@@ -17,13 +17,9 @@
   frames (LOST, NaN). A blob that two markers' predictions find nearest and whose
   area is `merged_blob_ratio` times their usual ones is their two blobs merged: its
   centroid is neither marker's and its depth a mix of both surfaces, so both keep
-  their predictions. Depth is the median of the valid
-  aligned-depth pixels around the marker, those of the marker's own surface
-  when the window straddles a depth edge (`depth_at`; the window grows from
-  3x3 until it holds valid pixels); a depth more than `max_depth_jump_m` per
-  frame away from the marker's last detected depth is refused (only detections
-  renew that depth: a predicted pixel may sit on an occluder); 3D positions
-  come from deprojection with the color intrinsics. After dropped frames (a jump in
+  their predictions. Depth comes from `marker_tracker.depth` (the marker's own surface
+  around its pixel, checked against its last detected depth); 3D positions from
+  deprojection with the color intrinsics. After dropped frames (a jump in
   frame numbers: camera gaps, a loaded tracker taking the newest frame) the Kalman
   filters advance as many frames and every count — frames unseen, the age of a
   depth, `lost_after`, `confirm_after_unseen` — is in frames, not steps; the gate
@@ -47,11 +43,9 @@ keeps its rigid-group distances to the detected markers within twice the
 tolerance is MODEL_CORRECTED: the model's 3D position and its reprojection.
 Those estimates are outputs only by default: the Kalman filters and the optical
 flow go on from blobs and 2D predictions, as a model estimate a centimetre or two
-off can pull a marker onto a neighbour's blob (measured in an earlier version: 13
-label swaps in 8 s instead of 1; with merged blobs left to nobody, seeding alone
-changes neither swaps nor availability on the 8 s sessions of the README, and stays
-an option, `model_seeds_filters`). The paper's two model gatings are options, off by
-default because with the rigid groups they cost availability (measured, README):
+off can pull a marker onto a neighbour's blob (seeding is an option,
+`model_seeds_filters`; docs/tracker.md). The paper's two model gatings are options, off
+by default (docs/tracker.md):
 `model_reject_px` refuses a detection farther than that from the model's
 prediction while another detected marker of its segment agrees with the model;
 `model_gate_px` snaps the reprojection of a hidden marker to a free blob within that
@@ -69,12 +63,14 @@ from __future__ import annotations
 import itertools
 import statistics
 import time
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from marker_tracker.config import TrackerConfig, TrackingSettings
+from marker_tracker.depth import DepthMemory, blob_positions
 from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids
 from marker_tracker.rigidity import RigidGroups
 from marker_tracker.tracking_model import DETERMINED_MARKERS, TrackingModel
@@ -89,30 +85,9 @@ from rgbd_camera.frames import (
     RgbdFrame,
 )
 
-# confidence reported per status (LOST, DETECTED, PREDICTED, MODEL_CORRECTED): the share
-# of that status's pixels within 10 px of the marker's true pixel, measured on the 2 s
-# synthetic sessions of tests/test_tracker_on_session.py (default settings): a blob this
-# frame 1.00; the articulated model's estimate 0.66; a 2D prediction only 0.38-0.48 (the
-# demo: 0.23). 3D positions: DETECTED within 1 cm of the truth 99 %, MODEL_CORRECTED
-# 46 %; PREDICTED has none (NaN).
+# confidence reported per status (LOST, DETECTED, PREDICTED, MODEL_CORRECTED): about the
+# share of that status's pixels within 10 px of the truth (docs/tracker.md, Confidence)
 CONFIDENCE = np.array([0.0, 1.0, 0.4, 0.6], dtype=np.float32)
-# depth spread (m) within a depth window above which the window straddles an edge
-DEPTH_EDGE_M = 0.03
-# pixels beyond the depth window of the ring whose surface a marker in a depth hole takes
-# (a 2 cm marker is 8-14 px wide at 0.6-1 m, its hole a pixel wider)
-HOLE_RING_PX = 8
-# largest RMS distance (m) of those pixels from their plane for one surface (skin on a
-# 4-13 cm radius limb over ~5 cm: a few mm; skin and a wall behind: tens of cm)
-HOLE_SURFACE_RMS_M = 0.006
-# largest distance (m) of that plane from the marker's expected depth (its last detected
-# depth at most DEPTH_EXPECTATION_FRAMES old): motion since then and a thin marker's
-# standoff
-HOLE_AGREEMENT_M = 0.01
-# frames after which a marker's last detected depth no longer tells its surface at an
-# edge (a 60 rpm arm moves up to ~1.5 cm in depth per frame; measured on 12 synthetic
-# sessions: 2 leaves markers back from a merged blob, 3 frames unseen, 6 cm off, 4 and 8
-# give the same detections)
-DEPTH_EXPECTATION_FRAMES = 4
 # weight of a new blob area in a marker's running mean of its own blob's area
 BLOB_AREA_SMOOTHING = 0.2
 # largest number of marker-to-blob assignments tried per rigid group and frame
@@ -121,91 +96,31 @@ MAX_ASSIGNMENTS = 256
 UNASSIGNABLE = 1e12
 
 
+class BlobCandidate(NamedTuple):
+    """A free blob a lost marker may be found again on: its global id, centre (px), 3D
+    point (m, camera frame) and depth (m)."""
+
+    blob_id: int
+    pixel: np.ndarray
+    point_m: np.ndarray
+    depth_m: float
+
+
+class _StageClock:
+    """Wall time per stage (ms) from one lap to the next; a stage timed twice adds up."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.ms[stage] = self.ms.get(stage, 0.0) + (now - self._last) * 1e3
+        self._last = now
+
+
 class TrackingError(ValueError):
     """Labelling or frames that the tracker cannot use."""
-
-
-def depth_at(
-    frame: RgbdFrame,
-    u: float,
-    v: float,
-    window_px: int,
-    expected_m: float = float("nan"),
-    in_hole: bool = False,
-) -> float:
-    """Median of the valid depth pixels (m) around (u, v), the window growing from 3x3
-    up to (2 window_px + 1)^2; NaN outside the image or without valid pixels.
-
-    With an expected depth (m, e.g. the marker's last one): a window straddling a depth
-    edge (valid depths spread over more than DEPTH_EDGE_M — an occluder's rim, a
-    neighbour marker in front) keeps only the pixels within DEPTH_EDGE_M of it, when
-    there are any, so the median is the marker's surface and not a mix of two.
-
-    With `in_hole` (a marker's own blob is at (u, v): a hole there is the marker's), a
-    window without any valid pixel (a depth hole over the marker: reflective or dark
-    patches return nothing to active stereo) takes the surface around the hole, with an
-    expected depth only: a plane fitted to the valid pixels within DEPTH_EDGE_M of the
-    expected depth in the ring up to HOLE_RING_PX beyond the window (the skin the flat
-    marker is stuck on, seen obliquely), at the marker's pixel, when they lie on it
-    within HOLE_SURFACE_RMS_M and it is within HOLE_AGREEMENT_M of the expected depth
-    (a marker standing off the skin, a cluster's, has a surface centimetres behind it:
-    NaN); otherwise NaN, never the background behind a limb's edge.
-    """
-    h, w = frame.depth.shape
-    cu, cv = int(np.rint(u)), int(np.rint(v))
-    if not (0 <= cu < w and 0 <= cv < h):
-        return float("nan")
-    edge = DEPTH_EDGE_M / frame.depth_scale_m
-    for r in range(1, window_px + 1):
-        window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
-        valid = np.sort(window[window > 0])  # the median of a few values: sort beats np.median
-        if valid.size:
-            if float(valid[-1]) - float(valid[0]) > edge and np.isfinite(expected_m):
-                near = valid[np.abs(valid - expected_m / frame.depth_scale_m) <= edge]
-                valid = near if near.size else valid
-            return _middle(valid) * frame.depth_scale_m
-    if not in_hole:
-        return float("nan")
-    return _surface_around(frame, u, v, window_px + HOLE_RING_PX, expected_m)
-
-
-def _surface_around(frame: RgbdFrame, u: float, v: float, r: int, expected_m: float) -> float:
-    """Depth (m) at (u, v) of the plane through the valid depth pixels within r pixels
-    (see `depth_at`); NaN without one surface."""
-    if not np.isfinite(expected_m):
-        return float("nan")  # nothing to tell the marker's surface from another
-    cu, cv = int(np.rint(u)), int(np.rint(v))
-    v0, u0 = max(cv - r, 0), max(cu - r, 0)
-    ring = frame.depth[v0 : cv + r + 1, u0 : cu + r + 1]
-    rows, cols = np.nonzero(ring)
-    z = ring[rows, cols].astype(np.float64) * frame.depth_scale_m
-    keep = np.abs(z - expected_m) <= DEPTH_EDGE_M
-    rows, cols, z = rows[keep], cols[keep], z[keep]
-    if z.size < 12:
-        return float("nan")
-    design = np.column_stack([cols + u0 - u, rows + v0 - v, np.ones(z.size)])
-    plane, *_ = np.linalg.lstsq(design, z, rcond=None)
-    misfit = np.sqrt(np.mean((design @ plane - z) ** 2))
-    depth = float(plane[2])
-    if misfit > HOLE_SURFACE_RMS_M or abs(depth - expected_m) > HOLE_AGREEMENT_M:
-        return float("nan")
-    return depth
-
-
-def _middle(values: np.ndarray) -> float:
-    """The median of sorted values (a few: indexing beats np.median)."""
-    return (float(values[(values.size - 1) // 2]) + float(values[values.size // 2])) / 2
-
-
-def blob_positions(
-    frame: RgbdFrame, centers: np.ndarray, intrinsics: CameraIntrinsics, window_px: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Depth (n,) m and 3D position (n, 3) m, camera frame, of blob centres (n, 2) px:
-    `depth_at` each, deprojected with the color intrinsics; NaN without depth."""
-    depth = np.array([depth_at(frame, u, v, window_px) for u, v in centers])
-    if not depth.size:
-        return np.zeros(0), np.zeros((0, 3))
-    return depth, deproject_pixels(centers, depth, intrinsics).reshape(-1, 3)
 
 
 class _PixelKalman:
@@ -278,13 +193,9 @@ class MarkerTracker:
         self._kalman = _PixelKalman(n, config.kalman.process_noise,
                                     config.kalman.measurement_noise)  # fmt: skip
         self._pixels = np.full((n, 2), np.nan)
-        self._depth = np.full(n, np.nan)  # m, each marker's last detected depth
-        self._depth_age = np.zeros(n, dtype=int)  # frames since it was measured
-        self._depth_before = self._depth.copy()  # both as they were before this frame
-        self._age_before = self._depth_age.copy()
+        self._depth = DepthMemory(n, self.settings)
         self._unseen = np.zeros(n, dtype=int)  # frames since each marker's last blob
         self._elapsed = 1  # frames between the last two steps (more after dropped ones)
-        self._rejected = np.zeros(n, dtype=int)
         self._gray: np.ndarray | None = None
         self.labelled = False
         spec = config.tracking_model
@@ -372,8 +283,7 @@ class MarkerTracker:
             self._pixels[i] = pixel
             self._kalman.reset(i, pixel)
             self._unseen[i] = 0 if index >= 0 else 1
-        self._depth[:] = np.nan
-        self._depth_age[:] = 0
+        self._depth.forget()
         self._blob_area[:] = np.nan
         self._gray = gray
         self._model = None
@@ -382,8 +292,8 @@ class MarkerTracker:
         self.labelled = True
         if self._model_order is not None:  # the tracking model from this frame, if complete
             status = np.where(self._unseen == 0, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
-            positions = deproject_pixels(self._pixels, self._lookup_depth(frame, status),
-                                         self.intrinsics)  # fmt: skip
+            depth_m = self._depth.lookup(frame, self._pixels, status)
+            positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
             if np.isfinite(positions[self._model_order]).all():
                 self._model = TrackingModel(self.config.tracking_model,
                                             positions[self._model_order])  # fmt: skip
@@ -431,16 +341,42 @@ class MarkerTracker:
         if not self.labelled:
             raise TrackingError("the tracker has no labels yet: call label() first")
         self._check(frame)
-        s = self.settings
-        t0 = time.perf_counter()
+        clock = _StageClock()
         gray = self._gray_image(frame)
         blobs = self._blobs(frame, gray)
-        t1 = time.perf_counter()
-        # dropped frames (a jump in frame numbers): the filters advance as many frames
-        gap = frame.frame_number - self._frame_number if self._frame_number is not None else 1
-        self._elapsed = min(max(gap, 1), s.lost_after + 1)  # frames since the last step
-        kalman = self._kalman.predict(self._elapsed)
-        self._frame_number = frame.frame_number
+        clock.lap("detection")
+        kalman = self._advance(frame.frame_number)
+        flow = self._optical_flow(gray)
+        clock.lap("prediction")
+        # blobs of overlapping areas are the same physical blob: one global list of ids
+        global_id = global_blob_ids(blobs)
+        unseen_before = self._unseen.copy()
+        status = self._correct_2d(blobs, global_id, flow, kalman)
+        self._gray = gray
+        clock.lap("correction")
+        positions = self._positions_3d(frame, blobs, global_id, status, flow, kalman,
+                                       unseen_before)  # fmt: skip
+        clock.lap("depth_3d")
+        pixels = self._pixels.copy()
+        if self._model_order is not None:
+            positions = self._correct_3d(frame, blobs, global_id, status, positions, pixels)
+            clock.lap("model_3d")
+        self._update_filters(status)
+        clock.lap("correction")
+        return self._output(frame, pixels, positions, status), clock.ms
+
+    def _advance(self, frame_number: int) -> np.ndarray:
+        """Frames elapsed since the last step (a jump in frame numbers after dropped frames,
+        at most `lost_after + 1`); the Kalman filters advanced as many: their pixels (n, 2)."""
+        gap = frame_number - self._frame_number if self._frame_number is not None else 1
+        self._elapsed = min(max(gap, 1), self.settings.lost_after + 1)
+        self._frame_number = frame_number
+        return self._kalman.predict(self._elapsed)
+
+    def _optical_flow(self, gray: np.ndarray) -> np.ndarray:
+        """Pyramidal Lucas-Kanade from the previous frame's grey image: each known marker's
+        pixel now (n, 2), NaN where LK's status fails or its error is large."""
+        s = self.settings
         flow = np.full_like(self._pixels, np.nan)
         known = ~np.isnan(self._pixels).any(axis=1)
         if known.any() and self._gray is not None:
@@ -455,64 +391,75 @@ class MarkerTracker:
             values = moved.reshape(-1, 2).astype(np.float64) + origin
             values[~good] = np.nan
             flow[known] = values
-        t2 = time.perf_counter()
-        n = len(self.names)
-        # blobs of overlapping areas are the same physical blob: one global list of ids
-        global_id = global_blob_ids(blobs)
+        return flow
+
+    def _correct_2d(
+        self,
+        blobs: list[Blobs],
+        global_id: list[np.ndarray],
+        flow: np.ndarray,
+        kalman: np.ndarray,
+    ) -> np.ndarray:
+        """Markers on their assigned blobs (DETECTED), else on their prediction (the flow's,
+        else the Kalman's: PREDICTED) until unseen for more than `lost_after` frames
+        (LOST); the status (n,), the tracker's pixels and unseen counts updated."""
         detected, estimate = self._assign(blobs, global_id, flow, kalman,
                                           self.config.gating_radius_px)  # fmt: skip
-        status = np.full(n, MARKER_LOST, dtype=np.uint8)
-        unseen_before = self._unseen.copy()
-        for i in range(n):
+        status = np.full(len(self.names), MARKER_LOST, dtype=np.uint8)
+        for i in range(len(self.names)):
             if detected[i]:
                 self._pixels[i] = estimate[i]
                 self._unseen[i] = 0
                 status[i] = MARKER_DETECTED
                 continue
             self._unseen[i] += self._elapsed
-            if self._unseen[i] > s.lost_after:
+            if self._unseen[i] > self.settings.lost_after:
                 self._pixels[i] = np.nan
                 continue
-            prediction = flow[i] if not np.isnan(flow[i]).any() else kalman[i]
-            self._pixels[i] = prediction
+            self._pixels[i] = flow[i] if not np.isnan(flow[i]).any() else kalman[i]
             status[i] = MARKER_PREDICTED
-        self._gray = gray
-        t3 = time.perf_counter()
-        self._depth_age += self._elapsed
-        self._depth_before, self._age_before = self._depth.copy(), self._depth_age.copy()
-        depth_m = self._lookup_depth(frame, status)
+        return status
+
+    def _positions_3d(
+        self,
+        frame: RgbdFrame,
+        blobs: list[Blobs],
+        global_id: list[np.ndarray],
+        status: np.ndarray,
+        flow: np.ndarray,
+        kalman: np.ndarray,
+        unseen_before: np.ndarray,
+    ) -> np.ndarray:
+        """3D positions (n, 3) m of the markers' pixels from their depth, checked by the
+        rigid groups, with markers found again among the free blobs (updates status)."""
+        self._depth.advance(self._elapsed)
+        depth_m = self._depth.lookup(frame, self._pixels, status)
         positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
         if self._rigid is not None:
             positions = self._check_rigidity(frame, status, positions, flow, kalman,
                                              unseen_before)  # fmt: skip
             positions = self._reacquire(frame, blobs, global_id, status, positions)
-        t4 = time.perf_counter()
-        pixels = self._pixels.copy()
-        if self._model_order is not None:
-            positions = self._correct_3d(frame, blobs, global_id, status, positions, pixels)
-        t5 = time.perf_counter()
-        seeding = (MARKER_DETECTED, MARKER_MODEL_CORRECTED if s.model_seeds_filters else -1)
-        corrected = np.flatnonzero(np.isin(status, seeding))  # these pixels correct the Kalman
+        return positions
+
+    def _update_filters(self, status: np.ndarray) -> None:
+        """The Kalman filters corrected with the detected pixels (and the model's, with
+        `model_seeds_filters`)."""
+        seeding = (MARKER_DETECTED,
+                   MARKER_MODEL_CORRECTED if self.settings.model_seeds_filters else -1)  # fmt: skip
+        corrected = np.flatnonzero(np.isin(status, seeding))
         self._kalman.update(corrected, self._pixels[corrected])
-        t6 = time.perf_counter()
-        confidence = CONFIDENCE[status]
-        # a predicted pixel's depth is whatever covers the marker there (measured on the
-        # demo: 233 mm RMSE from the truth): such a marker has a pixel, no 3D position
+
+    def _output(
+        self, frame: RgbdFrame, pixels: np.ndarray, positions: np.ndarray, status: np.ndarray
+    ) -> LabelledMarkers:
+        """The frame's markers; a PREDICTED marker has a pixel and no 3D position (the depth
+        at a predicted pixel is whatever covers the marker there)."""
         positions[status == MARKER_PREDICTED] = np.nan
-        markers = LabelledMarkers(
+        return LabelledMarkers(
             stamp_ns=frame.stamp_ns, frame_number=frame.frame_number, names=self.names,
             pixels=pixels, positions_m=positions, status=status,
-            confidence=confidence, frame_id=frame.frame_id,
+            confidence=CONFIDENCE[status], frame_id=frame.frame_id,
         )  # fmt: skip
-        timings = {
-            "detection": (t1 - t0) * 1e3,
-            "prediction": (t2 - t1) * 1e3,
-            "correction": (t3 - t2 + t6 - t5) * 1e3,
-            "depth_3d": (t4 - t3) * 1e3,
-        }
-        if self._model_order is not None:
-            timings["model_3d"] = (t5 - t4) * 1e3
-        return markers, timings
 
     def _assign(
         self,
@@ -625,9 +572,8 @@ class MarkerTracker:
         if refused or unconfirmed:
             which = np.array(refused + unconfirmed)
             # a refused detection's depth is no reference: back to the previous one
-            self._depth[which] = self._depth_before[which]
-            self._depth_age[which] = self._age_before[which]
-            depth = self._lookup_depth(frame, status, which)
+            self._depth.restore(which)
+            depth = self._depth.lookup(frame, self._pixels, status, which)
             positions[which] = deproject_pixels(self._pixels[which], depth[which],
                                                 self.intrinsics)  # fmt: skip
         self._last_positions[kept] = positions[kept]
@@ -733,7 +679,7 @@ class MarkerTracker:
                 status[i] = MARKER_MODEL_CORRECTED
                 positions[i] = fk[i]
         if refound:
-            depth_m = self._lookup_depth(frame, status, np.array(refound))
+            depth_m = self._depth.lookup(frame, self._pixels, status, np.array(refound))
             positions[refound] = deproject_pixels(self._pixels[refound], depth_m[refound],
                                                   self.intrinsics)  # fmt: skip
         # detected markers without a usable depth: the model's depth along their ray
@@ -741,39 +687,6 @@ class MarkerTracker:
             positions[no_depth] = deproject_pixels(self._pixels[no_depth], fk[no_depth, 2],
                                                    self.intrinsics)  # fmt: skip
         return positions
-
-    def _lookup_depth(
-        self, frame: RgbdFrame, status: np.ndarray, which: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Depth (m) around markers (`which`, default all; `depth_at`, expecting the
-        marker's last detected depth while it is at most DEPTH_EXPECTATION_FRAMES old);
-        NaN without one or after a jump of more than `max_depth_jump_m` per frame since
-        that depth. Only DETECTED markers renew their reference depth: a predicted pixel
-        may sit on an occluder or the background."""
-        s = self.settings
-        out = np.full(len(self.names), np.nan)
-        for i in range(len(self.names)) if which is None else which:
-            u, v = self._pixels[i]
-            if status[i] == MARKER_LOST or np.isnan(u):
-                continue
-            last, age = self._depth[i], max(int(self._depth_age[i]), 1)
-            expected = last if age <= DEPTH_EXPECTATION_FRAMES else float("nan")
-            detected = status[i] == MARKER_DETECTED
-            # a hole under a marker's own blob only: at a predicted pixel, the surface
-            # around may be an occluder's or a neighbour's
-            depth = depth_at(frame, u, v, s.depth_window_px, expected, in_hole=detected)
-            if np.isnan(depth):
-                continue
-            jump = not np.isnan(last) and abs(depth - last) > s.max_depth_jump_m * age
-            if jump and self._rejected[i] < s.max_rejected_depths:
-                if detected:  # a jump: probably the background or an occluder
-                    self._rejected[i] += 1
-                continue
-            out[i] = depth
-            if detected:
-                self._rejected[i] = 0
-                self._depth[i], self._depth_age[i] = depth, 0
-        return out
 
     def _reacquire(
         self,
@@ -805,18 +718,17 @@ class MarkerTracker:
             candidates = self._free_blobs(frame, blobs, global_id, claimed, group, missing,
                                           area_points)  # fmt: skip
             best = self._best_assignment(reference, positions[group], found, missing, candidates)
-            for b, (gid, center, point, depth) in best.items():
+            for b, candidate in best.items():
                 i = group[b]
-                claimed.add(gid)
-                self._blob_id[i] = gid
+                claimed.add(candidate.blob_id)
+                self._blob_id[i] = candidate.blob_id
                 status[i] = MARKER_DETECTED
-                self._pixels[i] = center
-                self._kalman.reset(i, center)
+                self._pixels[i] = candidate.pixel
+                self._kalman.reset(i, candidate.pixel)
                 self._unseen[i] = 0
-                self._depth[i], self._depth_age[i] = depth, 0
-                self._rejected[i] = 0
-                positions[i] = point
-                self._last_positions[i] = point
+                self._depth.renew(i, candidate.depth_m)
+                positions[i] = candidate.point_m
+                self._last_positions[i] = candidate.point_m
                 self.reacquired += 1
         return positions
 
@@ -829,17 +741,18 @@ class MarkerTracker:
         group: np.ndarray,
         missing: list[int],
         area_points: dict[int, tuple[np.ndarray, np.ndarray]],
-    ) -> dict[int, list[tuple]]:
-        """For each missing marker, (global id, pixel, 3D point, depth) of its area's free
-        blobs; each area's blob depths and points are computed once per frame (area_points)."""
-        out: dict[int, list[tuple]] = {}
+    ) -> dict[int, list[BlobCandidate]]:
+        """For each missing marker, its area's free blobs with a depth; each area's blob
+        depths and points are computed once per frame (area_points)."""
+        out: dict[int, list[BlobCandidate]] = {}
         for b in missing:
             area = self._area_of[group[b]]
             if area not in area_points:
                 area_points[area] = blob_positions(frame, blobs[area].centers, self.intrinsics,
                                                    self.settings.depth_window_px)  # fmt: skip
             depth, points = area_points[area]
-            out[b] = [(int(global_id[area][index]), center, points[index], depth[index])
+            out[b] = [BlobCandidate(int(global_id[area][index]), center, points[index],
+                                    depth[index])
                       for index, center in enumerate(blobs[area].centers)
                       if int(global_id[area][index]) not in claimed
                       and np.isfinite(depth[index])]  # fmt: skip
@@ -851,29 +764,31 @@ class MarkerTracker:
         group_positions: np.ndarray,
         found: list[int],
         missing: list[int],
-        candidates: dict[int, list[tuple]],
-    ) -> dict[int, tuple]:
+        candidates: dict[int, list[BlobCandidate]],
+    ) -> dict[int, BlobCandidate]:
         """The consistent assignment of missing markers to candidate blobs (see _reacquire)."""
         tolerance = self._rigid.tolerance_m
 
-        def fits_found(b: int, candidate: tuple) -> bool:
-            return all(abs(np.linalg.norm(candidate[2] - group_positions[o]) - reference[b, o])
+        def fits_found(b: int, candidate: BlobCandidate) -> bool:
+            return all(abs(np.linalg.norm(candidate.point_m - group_positions[o]) - reference[b, o])
                        <= tolerance for o in found)  # fmt: skip
 
         # candidates must already keep the distances to the detected markers
         options = {b: [None, *(c for c in candidates[b] if fits_found(b, c))] for b in missing}
         if np.prod([len(o) for o in options.values()]) > MAX_ASSIGNMENTS:
             return {}  # too ambiguous this frame: leave the markers as they are
-        best: dict[int, tuple] = {}
+        best: dict[int, BlobCandidate] = {}
         best_key = (0, 0.0)
         for choice in itertools.product(*(options[b] for b in missing)):
             picked = {b: c for b, c in zip(missing, choice, strict=True) if c is not None}
             if len(picked) < best_key[0]:
                 continue
-            ids = [c[0] for c in picked.values()]
+            ids = [c.blob_id for c in picked.values()]
             if not picked or len(set(ids)) != len(ids):
                 continue
-            points = {b: group_positions[b] for b in found} | {b: c[2] for b, c in picked.items()}
+            points = {b: group_positions[b] for b in found} | {
+                b: c.point_m for b, c in picked.items()
+            }
             errors, consistent = [], True
             for b in picked:
                 anchors = [abs(np.linalg.norm(points[b] - points[o]) - reference[b, o])

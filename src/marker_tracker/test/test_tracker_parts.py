@@ -1,11 +1,14 @@
 """Parts of the tracker: the pixel Kalman filters against the textbook update, the
-optical-flow window, depth at a depth edge, two markers whose blobs merge."""
+optical-flow window, depth at a depth edge, the depth memory, two markers whose blobs
+merge."""
 
 import numpy as np
+import pytest
 
 from marker_tracker.config import Area, AreaFilters, TrackerConfig, TrackingSettings
+from marker_tracker.depth import DepthMemory, depth_at
 from marker_tracker.detection import detect_blobs
-from marker_tracker.tracker import MarkerTracker, _PixelKalman, depth_at, flow_window
+from marker_tracker.tracker import MarkerTracker, _PixelKalman, flow_window
 from rgbd_camera.camera_model import project_points
 from rgbd_camera.frames import MARKER_DETECTED, MARKER_PREDICTED, RgbdFrame
 from rgbd_camera.synthetic import (
@@ -100,6 +103,39 @@ def test_a_marker_in_a_depth_hole_takes_its_skin_or_nan_never_the_background():
             assert np.isnan(found)
         else:
             assert abs(found - center[2]) < 0.003, (name, found, center[2])
+
+
+def test_depth_memory_renews_on_detections_and_refuses_jumps():
+    """Two markers on a flat 0.98 m surface: detected, they remember 0.98 m; the surface
+    then jumps to 0.70 m (an occluder): refused (NaN) for `max_rejected_depths` frames in
+    a row and then taken; a PREDICTED marker measures but never renews; `restore` puts a
+    marker back to its depth before the frame."""
+    settings = TrackingSettings(max_depth_jump_m=0.05, max_rejected_depths=2)
+    memory = DepthMemory(2, settings)
+    pixels = np.array([[200.0, 240.0], [300.0, 240.0]])
+    black = np.zeros((480, 848, 3), np.uint8)
+    near, far = (np.full((480, 848), mm, np.uint16) for mm in (980, 700))
+    detected = np.array([MARKER_DETECTED, MARKER_DETECTED], np.uint8)
+    memory.advance(1)
+    np.testing.assert_allclose(memory.lookup(frame_of(black, near), pixels, detected), 0.98)
+    np.testing.assert_allclose(memory.depth, 0.98)
+    np.testing.assert_array_equal(memory.age, 0)
+    mixed = np.array([MARKER_DETECTED, MARKER_PREDICTED], np.uint8)
+    for _ in range(2):  # 28 cm in a frame: refused twice (max_rejected_depths)
+        memory.advance(1)
+        assert np.isnan(memory.lookup(frame_of(black, far), pixels, mixed)).all()
+    memory.advance(1)
+    found = memory.lookup(frame_of(black, far), pixels, mixed)
+    assert found[0] == pytest.approx(0.70) and np.isnan(found[1])  # the detection's third: taken
+    assert (
+        memory.depth[0] == pytest.approx(0.70)
+        and memory.depth[1] == pytest.approx(0.98)
+        and memory.age[1] == 3
+    )
+    memory.advance(1)
+    memory.renew(1, 0.71)
+    memory.restore(np.array([1]))
+    assert memory.depth[1] == pytest.approx(0.98) and memory.age[1] == 4
 
 
 def test_depth_at_a_depth_edge_is_the_expected_surface():
