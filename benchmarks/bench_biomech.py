@@ -79,8 +79,10 @@ def main() -> None:
     }
     for label, options in variants.items():
         model = BiomechModel.default(options)
-        print(f"model: {label}, {model.nq} DoF, {model.n_muscles} muscles, 13 markers;"
-              f" {args.runs} runs x {args.frames} frames\n")  # fmt: skip
+        print(
+            f"model: {label}, {model.nq} DoF, {model.n_muscles} muscles, 13 markers;"
+            f" {args.runs} runs x {args.frames} frames\n"
+        )
         report(model, stream(model, args.frames, seed=0), args.runs)
 
 
@@ -100,8 +102,11 @@ def report(model: BiomechModel, frames: list[tuple], runs: int) -> None:
         if solver == "daqp":
             exact = activations
         else:
-            gaps = [np.abs(a - b).max() for a, b in zip(exact, activations, strict=True)
-                    if a is not None and b is not None]  # fmt: skip
+            gaps = [
+                np.abs(a - b).max()
+                for a, b in zip(exact, activations, strict=True)
+                if a is not None and b is not None
+            ]
             print(f"  activation gap to daqp: median {np.median(gaps):.2e}, max {np.max(gaps):.2e}")
         print()
 

@@ -59,9 +59,13 @@ def run(frames: list[RgbdFrame], timings: dict[str, list[float]]) -> None:
         t4 = time.perf_counter()
         typestore.serialize_cdr(rgbd_to_msg(frame, rosbags_backend), "rgbd_msgs/msg/RGBD")
         t5 = time.perf_counter()
-        for stage, seconds in (("build", t1 - t0), ("serialize", t2 - t1),
-                               ("deserialize", t3 - t2), ("read", t4 - t3),
-                               ("rosbags", t5 - t4)):  # fmt: skip
+        for stage, seconds in (
+            ("build", t1 - t0),
+            ("serialize", t2 - t1),
+            ("deserialize", t3 - t2),
+            ("read", t4 - t3),
+            ("rosbags", t5 - t4),
+        ):
             timings[stage].append(seconds * 1e3)
 
 

@@ -60,14 +60,21 @@ def main() -> None:
     print(describe())
     with tempfile.TemporaryDirectory() as folder:
         session = Path(folder) / "s"
-        write_session(session, SessionSettings(duration_s=args.frames / 60, preset="easy", seed=3,
-                                               camera_topics=False), progress=False)  # fmt: skip
+        write_session(
+            session,
+            SessionSettings(
+                duration_s=args.frames / 60, preset="easy", seed=3, camera_topics=False
+            ),
+            progress=False,
+        )
         config_path = str(session / "tracker.yaml")
         areas = TrackerConfig.load(config_path).areas
         with AnyReader([session / "session"], default_typestore=rgbd_typestore()) as reader:
             connections = [c for c in reader.connections if c.topic == "/camera/rgbd"]
-            frames = [conv.rgbd_from_msg(reader.deserialize(raw, c.msgtype), copy=True)
-                      for c, _, raw in reader.messages(connections=connections)]  # fmt: skip
+            frames = [
+                conv.rgbd_from_msg(reader.deserialize(raw, c.msgtype), copy=True)
+                for c, _, raw in reader.messages(connections=connections)
+            ]
         color_shape, depth_shape = frames[0].color.shape, frames[0].depth.shape
         size = frames[0].color.nbytes + frames[0].depth.nbytes
         memory = shared_memory.SharedMemory(create=True, size=size)
@@ -75,17 +82,17 @@ def main() -> None:
         shared_depth = np.ndarray(depth_shape, np.uint16, memory.buf[frames[0].color.nbytes :])
         threads = ThreadPoolExecutor(max_workers=len(areas))
         processes = ProcessPoolExecutor(
-            max_workers=len(areas), initializer=_attach,
+            max_workers=len(areas),
+            initializer=_attach,
             initargs=(memory.name, color_shape, depth_shape, config_path),
-        )  # fmt: skip
+        )
         list(processes.map(_detect_shared, range(len(areas))))  # start the workers
 
         def sequential(frame: object) -> list:
             return [detect_blobs(frame.color, frame.depth, 0.001, a).centers for a in areas]
 
         def threaded(frame: object) -> list:
-            jobs = [threads.submit(detect_blobs, frame.color, frame.depth, 0.001, a)
-                    for a in areas]  # fmt: skip
+            jobs = [threads.submit(detect_blobs, frame.color, frame.depth, 0.001, a) for a in areas]
             return [j.result().centers for j in jobs]
 
         def in_processes(frame: object) -> list:

@@ -64,8 +64,9 @@ def track_with_gaps(session: Path, max_gap: int, seed: int) -> dict[str, float]:
             on_own_blob += int(own)
             swaps += int(not own)
         placed = np.isfinite(markers.positions_m).all(axis=1)
-        far += int((np.linalg.norm(markers.positions_m[placed] - points[placed], axis=1)
-                    > FAR_M).sum())  # fmt: skip
+        far += int(
+            (np.linalg.norm(markers.positions_m[placed] - points[placed], axis=1) > FAR_M).sum()
+        )
     return {
         "steps": steps,
         "swaps": swaps,
@@ -91,14 +92,17 @@ def main() -> None:
         if session is None:
             session = Path(folder)
             print(f"writing a {args.duration} s {args.preset} session (seed {args.seed})...")
-            settings = SessionSettings(duration_s=args.duration, preset=args.preset,
-                                       seed=args.seed, camera_topics=False)  # fmt: skip
+            settings = SessionSettings(
+                duration_s=args.duration, preset=args.preset, seed=args.seed, camera_topics=False
+            )
             write_session(session, settings)
         print(describe())
         print(f"session: {session}")
-        print("| largest gap | patterns | steps | label swaps, median / worst | availability,"
-              " median / worst | positions > 3 cm off, median / worst | ms per frame,"
-              " median / p95 |")  # fmt: skip
+        print(
+            "| largest gap | patterns | steps | label swaps, median / worst | availability,"
+            " median / worst | positions > 3 cm off, median / worst | ms per frame,"
+            " median / p95 |"
+        )
         print("|---|---|---|---|---|---|---|")
         for max_gap in args.max_gap:
             patterns = 1 if max_gap == 1 else args.patterns
@@ -106,12 +110,14 @@ def main() -> None:
             swaps = [r["swaps"] for r in runs]
             availability = [r["availability"] for r in runs]
             far = [r["far"] for r in runs]
-            print(f"| {max_gap} | {patterns} | {int(np.median([r['steps'] for r in runs]))} |"
-                  f" {np.median(swaps):.0f} / {max(swaps)} |"
-                  f" {np.median(availability):.3f} / {min(availability):.3f} |"
-                  f" {np.median(far):.0f} / {max(far)} |"
-                  f" {np.median([r['median_ms'] for r in runs]):.2f} /"
-                  f" {np.median([r['p95_ms'] for r in runs]):.2f} |")  # fmt: skip
+            print(
+                f"| {max_gap} | {patterns} | {int(np.median([r['steps'] for r in runs]))} |"
+                f" {np.median(swaps):.0f} / {max(swaps)} |"
+                f" {np.median(availability):.3f} / {min(availability):.3f} |"
+                f" {np.median(far):.0f} / {max(far)} |"
+                f" {np.median([r['median_ms'] for r in runs]):.2f} /"
+                f" {np.median([r['p95_ms'] for r in runs]):.2f} |"
+            )
 
 
 if __name__ == "__main__":

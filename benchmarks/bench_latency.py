@@ -55,9 +55,14 @@ def busy_processes(count: int) -> list[subprocess.Popen]:
     return [subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(count)]
 
 
-def probe_run(session: Path, profile: Path | None, domain: int, load: int = 0,
-              bringup_args: tuple[str, ...] = (), probe_args: tuple[str, ...] = (),
-              ) -> tuple[dict[str, list[float]], dict[str, float], float]:  # fmt: skip
+def probe_run(
+    session: Path,
+    profile: Path | None,
+    domain: int,
+    load: int = 0,
+    bringup_args: tuple[str, ...] = (),
+    probe_args: tuple[str, ...] = (),
+) -> tuple[dict[str, list[float]], dict[str, float], float]:
     """One bring-up (beside `load` busy processes, with `bringup_args`): latencies (ms) per
     topic measured in a child probe process (`probe_args`: `--scene` also subscribes to the
     3D scene, as RViz would), CPU s per node once the graph was up, and how long it was up
@@ -68,16 +73,24 @@ def probe_run(session: Path, profile: Path | None, domain: int, load: int = 0,
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "latency.npz"
-        probe = subprocess.Popen([sys.executable, __file__, "--probe", str(out), *probe_args],
-                                 env=env)  # fmt: skip
+        probe = subprocess.Popen(
+            [sys.executable, __file__, "--probe", str(out), *probe_args], env=env
+        )
         time.sleep(2.0)  # the probe subscribes before the player starts
-        bringup = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
-                   "--restamp", "--quiet", *bringup_args]  # fmt: skip
+        bringup = [
+            sys.executable,
+            "-m",
+            "rgbd_bringup.commands.bringup",
+            "--session",
+            str(session),
+            "--restamp",
+            "--quiet",
+            *bringup_args,
+        ]
         bringup += ["--fastdds-profile", str(profile)] if profile else ["--no-fastdds-profile"]
         hogs = busy_processes(load)
         try:
-            result = subprocess.run(bringup, env=env, capture_output=True, text=True,
-                                    timeout=600)  # fmt: skip
+            result = subprocess.run(bringup, env=env, capture_output=True, text=True, timeout=600)
         finally:
             for hog in hogs:
                 hog.kill()
@@ -120,12 +133,16 @@ def probe(out: Path, scene: bool = False) -> None:
         return record
 
     if scene:
-        node.create_subscription(backend.message_class("visualization_msgs/msg/MarkerArray"),
-                                 "/biomech/scene", lambda _: None, 10, raw=True)  # fmt: skip
+        node.create_subscription(
+            backend.message_class("visualization_msgs/msg/MarkerArray"),
+            "/biomech/scene",
+            lambda _: None,
+            10,
+            raw=True,
+        )
     for topic, kind in TOPICS.items():  # serialized: the probe does not slow the graph down
         qos = qos_profile_sensor_data if topic == "/camera/rgbd" else 100
-        node.create_subscription(backend.message_class(kind), topic, recorder(topic), qos,
-                                 raw=True)  # fmt: skip
+        node.create_subscription(backend.message_class(kind), topic, recorder(topic), qos, raw=True)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -153,8 +170,11 @@ def main() -> None:
     print(describe())
     with tempfile.TemporaryDirectory() as folder:
         session = Path(folder)
-        write_session(session, SessionSettings(duration_s=args.duration, preset="easy", seed=5,
-                                               camera_topics=False), progress=False)  # fmt: skip
+        write_session(
+            session,
+            SessionSettings(duration_s=args.duration, preset="easy", seed=5, camera_topics=False),
+            progress=False,
+        )
         print(
             f"session: {args.duration} s easy, 848x480 @ 60 Hz; {args.runs} runs per setting;"
             f" {args.load} busy processes beside the graph\n"
@@ -172,8 +192,10 @@ def main() -> None:
                     cpu.setdefault(label, {}).setdefault(node, []).append(seconds)
             for topic, values in merged.items():
                 v = np.array(values)
-                print(f"{label:48s} {topic:24s} {v.size:5d} {np.median(v):10.2f}"
-                      f" {np.percentile(v, 95):8.2f}")  # fmt: skip
+                print(
+                    f"{label:48s} {topic:24s} {v.size:5d} {np.median(v):10.2f}"
+                    f" {np.percentile(v, 95):8.2f}"
+                )
         print(f"\nCPU ms per camera frame ({frames} frames), median over the runs:")
         for label, nodes in cpu.items():
             per_frame = {n: 1000.0 * float(np.median(s)) / frames for n, s in nodes.items()}

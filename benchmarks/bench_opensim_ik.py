@@ -69,8 +69,9 @@ def marker_table(names: list[str], markers: np.ndarray) -> object:
     return table
 
 
-def opensim_ik(osim_path: Path, names: list[str], markers: np.ndarray,
-               dofs: list[str]) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def opensim_ik(
+    osim_path: Path, names: list[str], markers: np.ndarray, dofs: list[str]
+) -> tuple[np.ndarray, np.ndarray]:
     """OpenSim's IK of `markers` (frames, n, 3) m named `names` (NaN: missing): q per frame
     (frames, nq) of the coordinates named `dofs` (`write_osim` names them as the bioMod's
     DoFs), and the solve time per frame (s)."""
@@ -83,8 +84,9 @@ def opensim_ik(osim_path: Path, names: list[str], markers: np.ndarray,
     for name in names:
         weights.cloneAndAppend(opensim.MarkerWeight(name, 1.0))
     reference = opensim.MarkersReference(table, weights)
-    solver = opensim.InverseKinematicsSolver(model, reference,
-                                             opensim.SimTKArrayCoordinateReference())  # fmt: skip
+    solver = opensim.InverseKinematicsSolver(
+        model, reference, opensim.SimTKArrayCoordinateReference()
+    )
     solver.setAccuracy(ACCURACY)
     coordinates = model.getCoordinateSet()
     q = np.zeros((len(markers), coordinates.getSize()))
@@ -101,8 +103,9 @@ def opensim_ik(osim_path: Path, names: list[str], markers: np.ndarray,
     return q[:, [coordinates.getIndex(d) for d in dofs]], seconds
 
 
-def opensim_tool_seconds(osim_path: Path, names: list[str], markers: np.ndarray,
-                         work: Path) -> float:  # fmt: skip
+def opensim_tool_seconds(
+    osim_path: Path, names: list[str], markers: np.ndarray, work: Path
+) -> float:
     """Wall time (s) of OpenSim's InverseKinematicsTool as users run it: the markers
     written as a .trc file, the tool reading it and the model, solving every frame and
     writing its .mot (the same settings as `opensim_ik`)."""
@@ -198,8 +201,9 @@ def joint_differences(model: BiomechModel, q: np.ndarray, reference: np.ndarray)
         first = r.stop
         name = segment.name().to_string()
         if rotations:
-            turn = (Rotation.from_euler(rotations.upper(), q[:, r]).inv()
-                    * Rotation.from_euler(rotations.upper(), reference[:, r]))  # fmt: skip
+            turn = Rotation.from_euler(rotations.upper(), q[:, r]).inv() * Rotation.from_euler(
+                rotations.upper(), reference[:, r]
+            )
             angle = np.degrees(turn.magnitude())
             out.append(f"{name} {np.median(angle):.1f}/{np.percentile(angle, 95):.1f} deg")
         if translations:
@@ -220,8 +224,7 @@ def main() -> None:
         work = Path(folder)
         mapping_path = args.mapping
         if args.scaled:
-            scale_mapping(TRIAL, args.mapping, work / "scaled", args.scaling,
-                          static_frames="0:30")  # fmt: skip
+            scale_mapping(TRIAL, args.mapping, work / "scaled", args.scaling, static_frames="0:30")
             mapping_path = work / "scaled" / "mapping.yaml"
         mapping = SessionMapping.load(mapping_path)
         model = mapping.model
@@ -230,13 +233,17 @@ def main() -> None:
         model = BiomechModel.load(bio)
         osim_path = write_osim(model, work / "model.osim")
         report = check_conversion(osim_path, bio, tolerance_m=1e-6)
-        print(f"conversion held to the bioMod: {len(report.coordinates)} coordinates, combined"
-              f" poses within {report.combined_pose_error_m * 1e3:.2e} mm")  # fmt: skip
+        print(
+            f"conversion held to the bioMod: {len(report.coordinates)} coordinates, combined"
+            f" poses within {report.combined_pose_error_m * 1e3:.2e} mm"
+        )
         markers = trial_markers(TRIAL, mapping)
         seen = ~np.isnan(markers).all(axis=(0, 2))
         names = [n for n, s in zip(model.names.technical_markers, seen, strict=True) if s]
-        print(f"trial: {len(markers)} frames, {len(names)} markers; model"
-              f" {'scaled' if args.scaled else 'unscaled'}, {model.nq} DoF")  # fmt: skip
+        print(
+            f"trial: {len(markers)} frames, {len(names)} markers; model"
+            f" {'scaled' if args.scaled else 'unscaled'}, {model.nq} DoF"
+        )
         solvers = {
             "OpenSim 4.6 IK": lambda: opensim_ik(
                 osim_path, names, markers[:, seen], list(model.names.dofs)
@@ -252,8 +259,9 @@ def main() -> None:
                 per_run.append(seconds)
             results[label] = q
             times[label] = per_run
-        tool = [opensim_tool_seconds(osim_path, names, markers[:, seen], work)
-                for _ in range(args.runs)]  # fmt: skip
+        tool = [
+            opensim_tool_seconds(osim_path, names, markers[:, seen], work) for _ in range(args.runs)
+        ]
     rows = {label: figures(model, markers, q) for label, q in results.items()}
     for label, per_run in times.items():
         ms = [s * 1e3 for s in per_run]
@@ -270,15 +278,18 @@ def main() -> None:
         for label in labels:
             value = rows[label][key]
             if isinstance(value, list):
-                cells.append(f"{min(value):.2f}–{max(value):.2f}" if len(value) > 1
-                             else f"{value[0]:.2f}")  # fmt: skip
+                cells.append(
+                    f"{min(value):.2f}–{max(value):.2f}" if len(value) > 1 else f"{value[0]:.2f}"
+                )
             else:
                 cells.append(f"{value:.1f}" if isinstance(value, float) else str(value))
         print(f"| {key} | " + " | ".join(cells) + " |")
     reference = results["OpenSim 4.6 IK"]
     for label in labels[1:]:
-        print(f"\n{label} vs OpenSim, median/p95 per joint: "
-              f"{joint_differences(model, results[label], reference)}")  # fmt: skip
+        print(
+            f"\n{label} vs OpenSim, median/p95 per joint: "
+            f"{joint_differences(model, results[label], reference)}"
+        )
 
 
 if __name__ == "__main__":

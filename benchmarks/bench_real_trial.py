@@ -81,14 +81,19 @@ def run(mapping_path: Path, work: Path, label: str, runs: int) -> None:
             values[f"{stage} median"] = timing["stages"][stage]["median_ms"]
             values[f"{stage} p95"] = timing["stages"][stage]["p95_ms"]
         steps = steps_deg(out)
-        values.update(residual_mm=timing["ik"]["residual_median_mm"],
-                      restarts=timing["ik"]["restarts"], steps_over_10deg=(steps > 10).sum(),
-                      largest_step_deg=steps.max(),
-                      at_bound=timing["ik"]["at_bound_frames"])  # fmt: skip
+        values.update(
+            residual_mm=timing["ik"]["residual_median_mm"],
+            restarts=timing["ik"]["restarts"],
+            steps_over_10deg=(steps > 10).sum(),
+            largest_step_deg=steps.max(),
+            at_bound=timing["ik"]["at_bound_frames"],
+        )
         for key, value in values.items():
             per_run.setdefault(key, []).append(float(value))
-    print(f"{label}: {mapping.model.nq} DoF, {mapping.model.n_muscles} muscles,"
-          f" {timing['frames_processed']} frames, {runs} runs (ranges over runs)")  # fmt: skip
+    print(
+        f"{label}: {mapping.model.nq} DoF, {mapping.model.n_muscles} muscles,"
+        f" {timing['frames_processed']} frames, {runs} runs (ranges over runs)"
+    )
     for key, values in per_run.items():
         print(f"  {key:18s} {min(values):10.3f} - {max(values):10.3f}")
     print()
@@ -103,8 +108,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         work = Path(folder)
         content = yaml.safe_load(MAPPING.read_text(encoding="utf-8"))
-        content["model_options"] = {**content["model_options"],
-                                    "excluded_muscles": list(EXCLUDED_FOR_31_MUSCLES)}  # fmt: skip
+        content["model_options"] = {
+            **content["model_options"],
+            "excluded_muscles": list(EXCLUDED_FOR_31_MUSCLES),
+        }
         mapping_31 = work / "mapping_31.yaml"
         mapping_31.write_text(yaml.safe_dump(content), encoding="utf-8")
         for mapping, folder in ((MAPPING, "scaled"), (mapping_31, "scaled_31")):

@@ -39,8 +39,9 @@ def small_bag(folder: Path) -> Path:
 
     path = folder / "markers"
     recorder = BagRecorder(path)
-    recorder.add_topic("/markers", "rgbd_msgs/msg/MarkerArray",
-                       (QosSpec("reliable", "volatile", "keep_last", 10),))  # fmt: skip
+    recorder.add_topic(
+        "/markers", "rgbd_msgs/msg/MarkerArray", (QosSpec("reliable", "volatile", "keep_last", 10),)
+    )
     rng = np.random.default_rng(0)
     for k in range(600):
         message = serialize_message(to_rclpy(sample("rgbd_msgs/msg/MarkerArray", rng)))
@@ -52,8 +53,9 @@ def small_bag(folder: Path) -> Path:
 def until_output(command: list[str], pattern: str, env: dict[str, str]) -> float:
     """Seconds from start until `pattern` appears in the output (the process then stopped)."""
     start = time.perf_counter()
-    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    process = subprocess.Popen(
+        command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     assert process.stdout is not None
     output = ""
     for line in process.stdout:
@@ -71,32 +73,47 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=10)
     args = parser.parse_args()
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_DOMAIN_ID=str(random.randint(101, 200)))  # fmt: skip
+    env = dict(
+        os.environ,
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_DOMAIN_ID=str(random.randint(101, 200)),
+    )
     print(describe())
     with tempfile.TemporaryDirectory() as folder:
         bag = small_bag(Path(folder))
         verbs = {
             "ros2 --help": ([str(ROS2), "--help"], "ros2 run"),
             "ros2 run rgbd_camera bag_info --help": (
-                [str(ROS2), "run", "rgbd_camera", "bag_info", "--help"], "usage"),
+                [str(ROS2), "run", "rgbd_camera", "bag_info", "--help"],
+                "usage",
+            ),
             "ros2 bag info (600 messages)": ([str(ROS2), "bag", "info", str(bag)], "Topic:"),
             "ros2 topic list": ([str(ROS2), "topic", "list"], r"/markers\n"),
             "ros2 topic info /markers": ([str(ROS2), "topic", "info", "/markers"], "Sub"),
             "ros2 node list": ([str(ROS2), "node", "list"], r"/player\n"),
             "ros2 topic echo --once /markers": (
-                [str(ROS2), "topic", "echo", "--once", "/markers"], "---"),
+                [str(ROS2), "topic", "echo", "--once", "/markers"],
+                "---",
+            ),
             "ros2 topic hz /markers (first report)": (
-                [str(ROS2), "topic", "hz", "/markers"], "average rate"),
-        }  # fmt: skip
-        player = subprocess.Popen([str(ROS2), "bag", "play", str(bag), "--loop"], env=env,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+                [str(ROS2), "topic", "hz", "/markers"],
+                "average rate",
+            ),
+        }
+        player = subprocess.Popen(
+            [str(ROS2), "bag", "play", str(bag), "--loop"],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         try:
             time.sleep(3.0)
             for label, (command, pattern) in verbs.items():
                 times = [until_output(command, pattern, env) for _ in range(args.runs)]
-                print(f"  {label:40s} median {np.median(times):6.3f} s"
-                      f"  p95 {np.percentile(times, 95):6.3f} s")  # fmt: skip
+                print(
+                    f"  {label:40s} median {np.median(times):6.3f} s"
+                    f"  p95 {np.percentile(times, 95):6.3f} s"
+                )
         finally:
             player.terminate()
             player.wait(timeout=30)

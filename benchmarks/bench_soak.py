@@ -32,8 +32,13 @@ from machine import describe
 
 WORKSPACE = Path(__file__).resolve().parents[1]
 LOCAL_PROFILE = WORKSPACE / "src" / "rgbd_bringup" / "config" / "fastdds_shm_localhost.xml"
-PER_FRAME_TOPICS = ("/biomech/joint_states", "/biomech/kinematics", "/biomech/joint_torques",
-                    "/biomech/muscle_forces", "/biomech/timing")  # fmt: skip
+PER_FRAME_TOPICS = (
+    "/biomech/joint_states",
+    "/biomech/kinematics",
+    "/biomech/joint_torques",
+    "/biomech/muscle_forces",
+    "/biomech/timing",
+)
 
 
 def node_memory_kb(parent: int) -> dict[str, int]:
@@ -74,33 +79,71 @@ def main() -> None:
     print(describe())
     with tempfile.TemporaryDirectory() as folder:
         session = Path(folder) / "session"
-        write_session(session, SessionSettings(duration_s=8.0, preset="easy", seed=5,
-                                               camera_topics=False), progress=False)  # fmt: skip
+        write_session(
+            session,
+            SessionSettings(duration_s=8.0, preset="easy", seed=5, camera_topics=False),
+            progress=False,
+        )
         record = Path(folder) / "soak"
-        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                   ROS_DOMAIN_ID=str(random.randint(101, 200)), PYTHONUNBUFFERED="1",
-                   FASTRTPS_DEFAULT_PROFILES_FILE=str(LOCAL_PROFILE))  # fmt: skip
+        env = dict(
+            os.environ,
+            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+            ROS_DOMAIN_ID=str(random.randint(101, 200)),
+            PYTHONUNBUFFERED="1",
+            FASTRTPS_DEFAULT_PROFILES_FILE=str(LOCAL_PROFILE),
+        )
         bringup = subprocess.Popen(
-            [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--live", "--tracker-config",
-             str(session / "tracker.yaml"), "--labels", str(session / "labels.yaml"),
-             "--mapping", str(session / "mapping.yaml"), "--camera-source", "synthetic",
-             "--camera-path", str(session / "session"), "--record", str(record)],
-            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "rgbd_bringup.commands.bringup",
+                "--live",
+                "--tracker-config",
+                str(session / "tracker.yaml"),
+                "--labels",
+                str(session / "labels.yaml"),
+                "--mapping",
+                str(session / "mapping.yaml"),
+                "--camera-source",
+                "synthetic",
+                "--camera-path",
+                str(session / "session"),
+                "--record",
+                str(record),
+            ],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         lines: list[str] = []  # read all along: a full pipe would stall the graph
-        reader = threading.Thread(target=lambda: lines.extend(iter(bringup.stdout.readline, "")),
-                                  daemon=True)  # fmt: skip
+        reader = threading.Thread(
+            target=lambda: lines.extend(iter(bringup.stdout.readline, "")), daemon=True
+        )
         reader.start()
         deadline = time.monotonic() + 180
-        while time.monotonic() < deadline and not any("camera source synthetic" in x
-                                                      for x in list(lines)):  # fmt: skip
+        while time.monotonic() < deadline and not any(
+            "camera source synthetic" in x for x in list(lines)
+        ):
             time.sleep(0.2)
         player = WORKSPACE / "install" / "rgbd_camera" / "lib" / "rgbd_camera" / "player"
         drivers = subprocess.Popen(
-            [str(player), "--ros-args", "-p", f"bag:={session / 'session'}",
-             "-p", "topics:=[/emg/raw,/pedal/wrench]", "-p", "loop:=true",
-             "-p", "restamp:=true"], env=env, stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL)  # fmt: skip
+            [
+                str(player),
+                "--ros-args",
+                "-p",
+                f"bag:={session / 'session'}",
+                "-p",
+                "topics:=[/emg/raw,/pedal/wrench]",
+                "-p",
+                "loop:=true",
+                "-p",
+                "restamp:=true",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         time.sleep(30.0)
         start = node_memory_kb(bringup.pid)
         time.sleep(max(args.minutes * 60.0 - 30.0, 0.0))
@@ -117,16 +160,22 @@ def main() -> None:
     tracker = final_counts(output, "tracker counts")
     biomech = final_counts(output, "biomech counts")
     emg = final_counts(output, "emg counts")
-    sent = {"/markers": tracker["tracked"], "/tracker/timing": tracker["tracked"],
-            "/emg/activation": emg["published"],
-            **{t: biomech["processed"] for t in PER_FRAME_TOPICS}}  # fmt: skip
-    print(f"soak: {args.minutes:g} min, camera published {camera['published']} frames;"
-          f" tracker received {tracker['received']}, tracked {tracker['tracked']}, dropped"
-          f" behind {tracker['dropped_behind']}\n")  # fmt: skip
+    sent = {
+        "/markers": tracker["tracked"],
+        "/tracker/timing": tracker["tracked"],
+        "/emg/activation": emg["published"],
+        **{t: biomech["processed"] for t in PER_FRAME_TOPICS},
+    }
+    print(
+        f"soak: {args.minutes:g} min, camera published {camera['published']} frames;"
+        f" tracker received {tracker['received']}, tracked {tracker['tracked']}, dropped"
+        f" behind {tracker['dropped_behind']}\n"
+    )
     print(f"{'topic':28s} {'sent':>8s} {'written':>8s} {'lost':>6s}")
     for topic, count in sent.items():
-        print(f"{topic:28s} {count:8d} {written.get(topic, 0):8d}"
-              f" {count - written.get(topic, 0):6d}")  # fmt: skip
+        print(
+            f"{topic:28s} {count:8d} {written.get(topic, 0):8d} {count - written.get(topic, 0):6d}"
+        )
     print(f"\n{'node':12s} {'RSS at 30 s (MB)':>18s} {'at the end (MB)':>16s} {'growth':>8s}")
     for name, kb in sorted(start.items()):
         if name in end:

@@ -39,8 +39,9 @@ def subject(index: int) -> object:
     from biomech_pipeline.model_builder import SegmentScales
 
     factor = (0.96, 1.04, 0.98, 1.02)[index % 4]
-    return SegmentScales(thorax=factor, clavicle=factor, scapula=factor, humerus=factor,
-                         forearm=factor)  # fmt: skip
+    return SegmentScales(
+        thorax=factor, clavicle=factor, scapula=factor, humerus=factor, forearm=factor
+    )
 
 
 def latencies_ms(bag: Path, topic: str) -> np.ndarray:
@@ -65,14 +66,31 @@ def run_stations(sessions: list[Path], rate: float, domain: int) -> list[dict[st
     with tempfile.TemporaryDirectory() as folder:
         records = [Path(folder) / f"station{k + 1}" for k in range(len(sessions))]
         processes = [
-            subprocess.Popen([sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session",
-                              str(session), "--namespace", record.name, "--record", str(record),
-                              "--restamp", "--rate", str(rate), "--quiet",
-                              "--fastdds-profile", str(LOCAL_PROFILE)],
-                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                             text=True)
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "rgbd_bringup.commands.bringup",
+                    "--session",
+                    str(session),
+                    "--namespace",
+                    record.name,
+                    "--record",
+                    str(record),
+                    "--restamp",
+                    "--rate",
+                    str(rate),
+                    "--quiet",
+                    "--fastdds-profile",
+                    str(LOCAL_PROFILE),
+                ],
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
             for session, record in zip(sessions, records, strict=True)
-        ]  # fmt: skip
+        ]
         outputs = [p.communicate(timeout=900)[0] for p in processes]
         for process, output in zip(processes, outputs, strict=True):
             if process.returncode != 0:
@@ -92,22 +110,35 @@ def main() -> None:
     from biomech_pipeline.synthetic_session import SessionSettings, write_session
 
     print(describe())
-    print(f"sessions: {args.duration} s easy, 848x480 @ 60 Hz, replayed at {args.rate}x;"
-          f" {args.runs} runs per station count\n")  # fmt: skip
-    print(f"{'stations':>8s} {'topic':24s} {'n':>6s} {'median ms':>10s} {'p95 ms':>8s}"
-          f" {'tracked (worst station)':>24s}")  # fmt: skip
+    print(
+        f"sessions: {args.duration} s easy, 848x480 @ 60 Hz, replayed at {args.rate}x;"
+        f" {args.runs} runs per station count\n"
+    )
+    print(
+        f"{'stations':>8s} {'topic':24s} {'n':>6s} {'median ms':>10s} {'p95 ms':>8s}"
+        f" {'tracked (worst station)':>24s}"
+    )
     with tempfile.TemporaryDirectory() as folder:
         sessions = []
         for k in range(max(counts)):
             session = Path(folder) / f"session{k + 1}"
-            write_session(session, SessionSettings(duration_s=args.duration, preset="easy",
-                                                   seed=40 + k, camera_topics=False,
-                                                   subject_scales=subject(k)),
-                          progress=False)  # fmt: skip
+            write_session(
+                session,
+                SessionSettings(
+                    duration_s=args.duration,
+                    preset="easy",
+                    seed=40 + k,
+                    camera_topics=False,
+                    subject_scales=subject(k),
+                ),
+                progress=False,
+            )
             sessions.append(session)
         frames = round(args.duration * RATE_HZ)
-        labelled = [yaml.safe_load((s / "labels.yaml").read_text(encoding="utf-8"))["frame_number"]
-                    for s in sessions]  # fmt: skip
+        labelled = [
+            yaml.safe_load((s / "labels.yaml").read_text(encoding="utf-8"))["frame_number"]
+            for s in sessions
+        ]
         for count in counts:
             merged: dict[str, list[np.ndarray]] = {t: [] for t in MEASURED}
             worst = 1.0
@@ -119,8 +150,10 @@ def main() -> None:
                     worst = min(worst, station["markers"].size / (frames - first - 1))
             for topic, parts in merged.items():
                 v = np.concatenate(parts)
-                print(f"{count:8d} {topic:24s} {v.size:6d} {np.median(v):10.2f}"
-                      f" {np.percentile(v, 95):8.2f} {100 * worst:23.0f}%")  # fmt: skip
+                print(
+                    f"{count:8d} {topic:24s} {v.size:6d} {np.median(v):10.2f}"
+                    f" {np.percentile(v, 95):8.2f} {100 * worst:23.0f}%"
+                )
 
 
 if __name__ == "__main__":

@@ -51,14 +51,22 @@ def main() -> None:
     parser.add_argument("--preset", default="easy")
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--duration", type=float, default=4.0)
-    parser.add_argument("--tracking-model", action="store_true",
-                        help="also with the 3D correction (the paper's four segments), runs"
-                             " interleaved with the tracker without it")  # fmt: skip
+    parser.add_argument(
+        "--tracking-model",
+        action="store_true",
+        help="also with the 3D correction (the paper's four segments), runs"
+        " interleaved with the tracker without it",
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder)
-        write_session(out, SessionSettings(duration_s=args.duration, preset=args.preset, seed=3,
-                                           camera_topics=False), progress=False)  # fmt: skip
+        write_session(
+            out,
+            SessionSettings(
+                duration_s=args.duration, preset=args.preset, seed=3, camera_topics=False
+            ),
+            progress=False,
+        )
         frames, truth = read_tracking_inputs(out)
         config = TrackerConfig.load(out / "tracker.yaml")
         content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
@@ -91,8 +99,9 @@ def main() -> None:
     for frame in frames[1:]:
         gray = cv2.cvtColor(frame.color, cv2.COLOR_BGR2GRAY)
         t0 = time.perf_counter()
-        ours = [detect_blobs(gray, frame.depth, frame.depth_scale_m, a).centers
-                for a in config.areas]  # fmt: skip
+        ours = [
+            detect_blobs(gray, frame.depth, frame.depth_scale_m, a).centers for a in config.areas
+        ]
         t1 = time.perf_counter()
         opencv = []
         for area, detector in zip(config.areas, detectors, strict=True):
@@ -110,18 +119,24 @@ def main() -> None:
                 if error < 2.0:  # a marker's blob, not a partial one or a stray blob
                     errors[name].append(error)
     print(describe())
-    print(f"preset {args.preset}, {len(frames) - 1} frames x {args.runs} runs, 848x480, "
-          f"{len(config.marker_names)} markers in {len(config.areas)} areas")  # fmt: skip
+    print(
+        f"preset {args.preset}, {len(frames) - 1} frames x {args.runs} runs, 848x480, "
+        f"{len(config.marker_names)} markers in {len(config.areas)} areas"
+    )
     for name, table in stages.items():
         print(f"\n3D correction {name}\n{'stage':12s} {'median ms':>10s} {'p95 ms':>8s}")
         for stage, values in table.items():
             print(f"{stage:12s} {np.median(values):10.3f} {np.percentile(values, 95):8.3f}")
     print("\ndetection of all areas, one frame: median / p95 ms; centre error median / p95 px")
-    for name, label in (("ours", "connected components (ours)"),
-                        ("opencv", "cv2.SimpleBlobDetector")):  # fmt: skip
+    for name, label in (
+        ("ours", "connected components (ours)"),
+        ("opencv", "cv2.SimpleBlobDetector"),
+    ):
         t, e = times[name], errors[name]
-        print(f"  {label:28s} {np.median(t):.3f} / {np.percentile(t, 95):.3f} ms;"
-              f" {np.median(e):.3f} / {np.percentile(e, 95):.3f} px")  # fmt: skip
+        print(
+            f"  {label:28s} {np.median(t):.3f} / {np.percentile(t, 95):.3f} ms;"
+            f" {np.median(e):.3f} / {np.percentile(e, 95):.3f} px"
+        )
 
 
 if __name__ == "__main__":

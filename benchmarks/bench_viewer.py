@@ -54,8 +54,9 @@ class CountingClient(threading.Thread):
         from biomech_pipeline.view_snapshot import SnapshotError, collect
 
         try:
-            client = collect(f"ws://127.0.0.1:{self.port}", seconds=600.0,
-                             connect_timeout_s=120.0, decode=False)  # fmt: skip
+            client = collect(
+                f"ws://127.0.0.1:{self.port}", seconds=600.0, connect_timeout_s=120.0, decode=False
+            )
         except SnapshotError:
             return  # no server or nothing sent: no counts
         self.counts = client.counts
@@ -66,23 +67,36 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--duration", type=float, default=6.0)
-    parser.add_argument("--rate", type=float, default=1.0,
-                        help="replay speed (0.5: 30 frames/s, for a machine where the graph"
-                        " cannot keep up with 60)")  # fmt: skip
+    parser.add_argument(
+        "--rate",
+        type=float,
+        default=1.0,
+        help="replay speed (0.5: 30 frames/s, for a machine where the graph"
+        " cannot keep up with 60)",
+    )
     args = parser.parse_args()
     from biomech_pipeline.synthetic_session import SessionSettings, write_session
 
     print(describe())
     # label -> (the viewer and its client, a ROS subscriber on /biomech/scene)
-    configurations = {"neither": (False, False), "RViz-like scene subscriber": (False, True),
-                      "viewer + client": (True, False), "both": (True, True)}  # fmt: skip
+    configurations = {
+        "neither": (False, False),
+        "RViz-like scene subscriber": (False, True),
+        "viewer + client": (True, False),
+        "both": (True, True),
+    }
     results: dict[str, dict[str, list]] = {label: {} for label in configurations}
     with tempfile.TemporaryDirectory() as folder:
         session = Path(folder)
-        write_session(session, SessionSettings(duration_s=args.duration, preset="easy", seed=5,
-                                               camera_topics=False), progress=False)  # fmt: skip
-        print(f"session: {args.duration} s easy, 848x480 @ 60 Hz replayed at {args.rate:g}x;"
-              f" {args.runs} runs per configuration, in turn\n")  # fmt: skip
+        write_session(
+            session,
+            SessionSettings(duration_s=args.duration, preset="easy", seed=5, camera_topics=False),
+            progress=False,
+        )
+        print(
+            f"session: {args.duration} s easy, 848x480 @ 60 Hz replayed at {args.rate:g}x;"
+            f" {args.runs} runs per configuration, in turn\n"
+        )
         for run in range(args.runs):
             for label, store in results.items():
                 view, scene = configurations[label]
@@ -92,9 +106,13 @@ def main() -> None:
                     extra += ("--view", "--view-port", str(port))
                     client = CountingClient(port)
                     client.start()
-                latencies, cpu, up_s = probe_run(session, PROFILE, random.randint(1, 100),
-                                           bringup_args=extra,
-                                           probe_args=("--scene",) if scene else ())  # fmt: skip
+                latencies, cpu, up_s = probe_run(
+                    session,
+                    PROFILE,
+                    random.randint(1, 100),
+                    bringup_args=extra,
+                    probe_args=("--scene",) if scene else (),
+                )
                 forces = latencies["/biomech/muscle_forces"]
                 store.setdefault("forces_ms", []).extend(forces)
                 store.setdefault("median_ms", []).append(float(np.median(forces)))
@@ -104,17 +122,23 @@ def main() -> None:
                 if client is not None:
                     client.join(timeout=30)
                     store.setdefault("client", []).append(dict(client.counts))
-                print(f"  run {run + 1}, {label}: camera -> muscle forces median"
-                      f" {store['median_ms'][-1]:.2f} ms", flush=True)  # fmt: skip
-    print(f"\n{'configuration':28s} {'median ms':>10s} {'p95 ms':>8s} {'run medians':>22s}"
-          "  CPU s per node (median)")  # fmt: skip
+                print(
+                    f"  run {run + 1}, {label}: camera -> muscle forces median"
+                    f" {store['median_ms'][-1]:.2f} ms",
+                    flush=True,
+                )
+    print(
+        f"\n{'configuration':28s} {'median ms':>10s} {'p95 ms':>8s} {'run medians':>22s}"
+        "  CPU s per node (median)"
+    )
     for label, store in results.items():
         v = np.array(store["forces_ms"])
         medians = ", ".join(f"{m:.2f}" for m in store["median_ms"])
         nodes = [k for k in store if k not in ("forces_ms", "median_ms", "client", "up_s")]
         used = ", ".join(f"{n} {np.median(store[n]):.2f}" for n in nodes)
-        print(f"{label:28s} {np.median(v):10.2f} {np.percentile(v, 95):8.2f} {medians:>22s}"
-              f"  {used}")  # fmt: skip
+        print(
+            f"{label:28s} {np.median(v):10.2f} {np.percentile(v, 95):8.2f} {medians:>22s}  {used}"
+        )
     for label in ("viewer + client", "both"):
         up = np.array(results[label]["up_s"])
         share = 100.0 * np.array(results[label]["viewer"]) / up

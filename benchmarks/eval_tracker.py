@@ -86,19 +86,33 @@ def main() -> None:
         session = args.session
         if session is None:
             session = Path(folder)
-            write_session(session, SessionSettings(duration_s=args.duration, preset=args.preset,
-                                                   seed=args.seed, camera_topics=False),
-                          progress=False)  # fmt: skip
+            write_session(
+                session,
+                SessionSettings(
+                    duration_s=args.duration,
+                    preset=args.preset,
+                    seed=args.seed,
+                    camera_topics=False,
+                ),
+                progress=False,
+            )
         config = TrackerConfig.load(session / "tracker.yaml")
         if args.auto_filters:
             frames, _ = read_tracking_inputs(session)
             labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
             start = labels["frame_number"]
-            config, _ = tune_filters(config, frames[start], labels["markers"],
-                                     frames[start + 1 : start + 1 + FOLLOWING_FRAMES])  # fmt: skip
+            config, _ = tune_filters(
+                config,
+                frames[start],
+                labels["markers"],
+                frames[start + 1 : start + 1 + FOLLOWING_FRAMES],
+            )
         model = replace(config, tracking_model=TrackingModelSettings())
-        variants = {"no 3D model": (config, None), "3D model": (model, None),
-                    "3D model, paper's seeding and gatings": (model, PAPER)}  # fmt: skip
+        variants = {
+            "no 3D model": (config, None),
+            "3D model": (model, None),
+            "3D model, paper's seeding and gatings": (model, PAPER),
+        }
         results = {name: evaluate(session, c, s) for name, (c, s) in variants.items()}
     print(describe())
     source = args.session or f"synthetic, preset {args.preset}, seed {args.seed}, {args.duration} s"
@@ -110,15 +124,19 @@ def main() -> None:
         detected = [e for s in stats.values() for e in s["detected"]]
         visible = sum(s["visible"] for s in stats.values())
         far = sum(1 for e in detected if e > 0.015)
-        print(f"## {name}: availability {len(detected) / max(visible, 1):.2f}, detected"
-              f" {rms_mm(detected)} mm RMS, {far} detections > 15 mm off, {swaps} label swaps,"
-              f" {len(placed)} model-placed markers, {rms_mm(placed)} mm RMS\n")  # fmt: skip
+        print(
+            f"## {name}: availability {len(detected) / max(visible, 1):.2f}, detected"
+            f" {rms_mm(detected)} mm RMS, {far} detections > 15 mm off, {swaps} label swaps,"
+            f" {len(placed)} model-placed markers, {rms_mm(placed)} mm RMS\n"
+        )
         print("| marker | availability | detected RMSE mm | model-placed | placed RMSE mm |")
         print("|---|---|---|---|---|")
         for marker, s in stats.items():
             availability = len(s["detected"]) / max(s["visible"], 1)
-            print(f"| {marker} | {availability:.2f} | {rms_mm(s['detected'])} |"
-                  f" {len(s['placed'])} | {rms_mm(s['placed'])} |")  # fmt: skip
+            print(
+                f"| {marker} | {availability:.2f} | {rms_mm(s['detected'])} |"
+                f" {len(s['placed'])} | {rms_mm(s['placed'])} |"
+            )
         print()
 
 

@@ -164,8 +164,15 @@ class NodeProcess(OutputProcess):
 
     def __init__(self, script: Path | list[str], env: dict[str, str], *args: str) -> None:
         command = list(script) if isinstance(script, list) else [sys.executable, str(script)]
-        super().__init__(subprocess.Popen([*command, *args], env=env, stdout=subprocess.PIPE,
-                                          stderr=subprocess.STDOUT, text=True))  # fmt: skip
+        super().__init__(
+            subprocess.Popen(
+                [*command, *args],
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
+        )
 
     def stop(self, timeout_s: float = 15.0) -> int:
         """SIGINT, wait, return the exit code (kills after the timeout)."""
@@ -244,10 +251,19 @@ class Server(OutputProcess):
     """A long-running command (a shell script, in its own session), stopped with SIGINT."""
 
     def __init__(self, script: str, cwd: Path, env: dict[str, str]) -> None:
-        super().__init__(subprocess.Popen(["bash", "-c", script], cwd=cwd, env=env, text=True,
-                                          encoding="utf-8", errors="replace",
-                                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                          start_new_session=True))  # fmt: skip
+        super().__init__(
+            subprocess.Popen(
+                ["bash", "-c", script],
+                cwd=cwd,
+                env=env,
+                text=True,
+                encoding="utf-8",
+                errors="replace",
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+        )
 
     def interrupt(self, timeout_s: float = 60.0) -> int:
         """Ctrl-C; the exit code (killed, and the test failed, after the timeout)."""

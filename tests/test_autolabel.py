@@ -32,8 +32,10 @@ def is_right(name, pixel, truth):
 def read(bag, topic):
     with AnyReader([bag], default_typestore=rgbd_typestore()) as reader:
         connections = [c for c in reader.connections if c.topic == topic]
-        return [reader.deserialize(raw, c.msgtype)
-                for c, _, raw in reader.messages(connections=connections)]  # fmt: skip
+        return [
+            reader.deserialize(raw, c.msgtype)
+            for c, _, raw in reader.messages(connections=connections)
+        ]
 
 
 @pytest.fixture(scope="module")
@@ -41,16 +43,20 @@ def sessions(tmp_path_factory):
     out = {}
     for preset, seed in sorted(SESSIONS):
         folder = tmp_path_factory.mktemp(f"auto_{preset}_{seed}")
-        write_session(folder, SessionSettings(duration_s=2.0, preset=preset, seed=seed,
-                                              camera_topics=False), progress=False)  # fmt: skip
+        write_session(
+            folder,
+            SessionSettings(duration_s=2.0, preset=preset, seed=seed, camera_topics=False),
+            progress=False,
+        )
         out[(preset, seed)] = folder
     return out
 
 
 def test_the_default_layout_is_the_default_model():
     model = BiomechModel.default()
-    positions = dict(zip(model.names.markers, model.markers(np.array(REFERENCE_POSE_ARM)),
-                         strict=True))  # fmt: skip
+    positions = dict(
+        zip(model.names.markers, model.markers(np.array(REFERENCE_POSE_ARM)), strict=True)
+    )
     for name, position in DEFAULT_LAYOUT_M.items():
         np.testing.assert_allclose(position, positions[name], atol=1e-4, err_msg=name)
 
@@ -62,8 +68,10 @@ def test_labels_are_right_or_refused_over_seeds(sessions):
     complete, right, wrong = 0, 0, []
     for (preset, seed), folder in sessions.items():
         config = TrackerConfig.load(folder / "tracker.yaml")
-        truth = {m.frame_number: conv.markers_from_msg(m)
-                 for m in read(folder / "session", "/ground_truth/markers")}  # fmt: skip
+        truth = {
+            m.frame_number: conv.markers_from_msg(m)
+            for m in read(folder / "session", "/ground_truth/markers")
+        }
         for msg in read(folder / "session", "/camera/rgbd"):
             gt = truth[msg.frame_number]
             visible = bool((gt.status == 1).all())
@@ -111,15 +119,18 @@ def test_track_tool_labels_automatically_and_writes_annotated_images(sessions, t
     images = read(out, "/tracker/annotated_image")
     assert markers and len(images) == -(-len(markers) // 5)
     assert (images[0].height, images[0].width, images[0].encoding) == (480, 848, "bgr8")
-    truth = {m.frame_number: conv.markers_from_msg(m)
-             for m in read(folder / "session", "/ground_truth/markers")}  # fmt: skip
+    truth = {
+        m.frame_number: conv.markers_from_msg(m)
+        for m in read(folder / "session", "/ground_truth/markers")
+    }
     first = markers[0]  # the frame after the automatically labelled one
     gt = truth[first.frame_number]
     for i, name in enumerate(first.names):
         if first.status[i] == 1:
             assert is_right(name, first.pixels[i], gt), name
-    partial = dataclasses.replace(TrackerConfig.load(folder / "tracker.yaml"),
-                                  marker_layout_m={"xiph": (0.0, 0.0, 0.0)})  # fmt: skip
+    partial = dataclasses.replace(
+        TrackerConfig.load(folder / "tracker.yaml"), marker_layout_m={"xiph": (0.0, 0.0, 0.0)}
+    )
     with pytest.raises(
         offline_tracking.TrackingError, match=r"no frame was labelled.*no position for"
     ):

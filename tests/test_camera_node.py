@@ -52,8 +52,9 @@ class Collector:
         self.messages = {t: [] for t in self.TOPICS}
         backend = conv.RclpyBackend()
         for topic, kind in self.TOPICS.items():
-            self.node.create_subscription(backend.message_class(kind), topic,
-                                          self._store(topic), qos_profile_sensor_data)  # fmt: skip
+            self.node.create_subscription(
+                backend.message_class(kind), topic, self._store(topic), qos_profile_sensor_data
+            )
 
     def _store(self, topic):
         def store(msg):
@@ -77,10 +78,19 @@ def test_realsense_file_through_pyrealsense2(tmp_path, collector, start_executab
     bag = tmp_path / "recording.bag"
     originals = known_frames()
     write_sdk_bag(bag, originals)
-    camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p",
-                              "source:=realsense_file", "-p", f"path:={bag}",
-                              "-p", "rate_hz:=20.0",
-                              "-p", "wait_for_subscriber_s:=20.0")  # fmt: skip
+    camera = start_executable(
+        "rgbd_camera",
+        "camera",
+        "--ros-args",
+        "-p",
+        "source:=realsense_file",
+        "-p",
+        f"path:={bag}",
+        "-p",
+        "rate_hz:=20.0",
+        "-p",
+        "wait_for_subscriber_s:=20.0",
+    )
     spin_until(collector.executor, lambda: camera.process.poll() is not None, 90.0)
     spin_until(collector.executor, lambda: False, 0.5)
     assert camera.stop() == 0, camera.output[-2000:]
@@ -112,9 +122,17 @@ def test_realsense_file_through_pyrealsense2(tmp_path, collector, start_executab
 
 
 def test_synthetic_source_streams_at_its_rate(collector, start_executable):
-    camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p", "source:=synthetic",
-                              "-p", "rate_hz:=30.0",
-                              "-p", "publish_compat_topics:=false")  # fmt: skip
+    camera = start_executable(
+        "rgbd_camera",
+        "camera",
+        "--ros-args",
+        "-p",
+        "source:=synthetic",
+        "-p",
+        "rate_hz:=30.0",
+        "-p",
+        "publish_compat_topics:=false",
+    )
     spin_until(collector.executor, lambda: len(collector.messages["/camera/rgbd"]) >= 30, 90.0)
     assert camera.stop() == 0
     msgs = collector.messages["/camera/rgbd"]
@@ -131,12 +149,25 @@ def test_the_throttled_copy_carries_some_frames_at_its_rate(collector, start_exe
     at `throttle_rate_hz`, a third of the 30 frames per second here."""
     backend = conv.RclpyBackend()
     throttled = []
-    collector.node.create_subscription(backend.message_class("rgbd_msgs/msg/RGBD"),
-                                       "/camera/rgbd_throttle", throttled.append,
-                                       qos_profile_sensor_data)  # fmt: skip
-    camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p", "source:=synthetic",
-                              "-p", "rate_hz:=30.0", "-p", "throttle_rate_hz:=10.0",
-                              "-p", "publish_compat_topics:=false")  # fmt: skip
+    collector.node.create_subscription(
+        backend.message_class("rgbd_msgs/msg/RGBD"),
+        "/camera/rgbd_throttle",
+        throttled.append,
+        qos_profile_sensor_data,
+    )
+    camera = start_executable(
+        "rgbd_camera",
+        "camera",
+        "--ros-args",
+        "-p",
+        "source:=synthetic",
+        "-p",
+        "rate_hz:=30.0",
+        "-p",
+        "throttle_rate_hz:=10.0",
+        "-p",
+        "publish_compat_topics:=false",
+    )
     spin_until(collector.executor, lambda: len(collector.messages["/camera/rgbd"]) >= 90, 90.0)
     assert camera.stop() == 0
     full = {int(m.frame_number): m for m in collector.messages["/camera/rgbd"]}
@@ -155,8 +186,15 @@ def test_the_throttled_copy_carries_some_frames_at_its_rate(collector, start_exe
 
 
 def test_no_device_is_reported_and_retried_until_ctrl_c(start_executable):
-    camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p", "source:=realsense",
-                              "-p", "retry_period_s:=0.5")  # fmt: skip
+    camera = start_executable(
+        "rgbd_camera",
+        "camera",
+        "--ros-args",
+        "-p",
+        "source:=realsense",
+        "-p",
+        "retry_period_s:=0.5",
+    )
     camera.wait_for(r"no RealSense device is connected.*\(no_device: [2-9]", 60.0)
     assert camera.process.poll() is None  # still running, waiting for a camera
     assert camera.stop() == 0
@@ -169,8 +207,15 @@ def test_bad_camera_parameters_fail_at_start_up(start_executable):
     assert camera.process.wait(timeout=30) == 2
     camera.stop()
     assert "source 'kinect'" in camera.output
-    camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p", "source:=synthetic",
-                              "-p", "wait_for_topic:=/markers")  # fmt: skip
+    camera = start_executable(
+        "rgbd_camera",
+        "camera",
+        "--ros-args",
+        "-p",
+        "source:=synthetic",
+        "-p",
+        "wait_for_topic:=/markers",
+    )
     assert camera.process.wait(timeout=30) == 2
     camera.stop()
     assert "wait_for_topic '/markers' is not an output" in camera.output
@@ -186,37 +231,63 @@ def test_tracker_on_realsense_topics_from_an_sdk_recording(tmp_path, collector, 
     from rgbd_camera.typestore import rgbd_typestore
 
     out = tmp_path / "session"
-    write_session(out, SessionSettings(duration_s=1.5, preset="easy", seed=4,
-                                       camera_topics=False), progress=False)  # fmt: skip
+    write_session(
+        out,
+        SessionSettings(duration_s=1.5, preset="easy", seed=4, camera_topics=False),
+        progress=False,
+    )
     labels = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
     with AnyReader([out / "session"], default_typestore=rgbd_typestore()) as reader:
         connections = [c for c in reader.connections if c.topic == "/camera/rgbd"]
-        frames = [conv.rgbd_from_msg(reader.deserialize(raw, c.msgtype), copy=True)
-                  for c, _, raw in reader.messages(connections=connections)]  # fmt: skip
+        frames = [
+            conv.rgbd_from_msg(reader.deserialize(raw, c.msgtype), copy=True)
+            for c, _, raw in reader.messages(connections=connections)
+        ]
     frames = [f for f in frames if f.frame_number >= labels["frame_number"]]
     write_sdk_bag(tmp_path / "session.bag", frames)
     first_frame_labels = tmp_path / "labels.yaml"  # the recording starts at the labelled frame
     first_frame_labels.write_text(yaml.safe_dump({"markers": labels["markers"]}), encoding="utf-8")
-    tracker = start_executable("marker_tracker", "tracker", "--ros-args",
-                               "-p", f"config_file:={out / 'tracker.yaml'}",
-                               "-p", f"labels_file:={first_frame_labels}",
-                               "-p", "input_mode:=separate")  # fmt: skip
+    tracker = start_executable(
+        "marker_tracker",
+        "tracker",
+        "--ros-args",
+        "-p",
+        f"config_file:={out / 'tracker.yaml'}",
+        "-p",
+        f"labels_file:={first_frame_labels}",
+        "-p",
+        "input_mode:=separate",
+    )
     markers = []
     backend = conv.RclpyBackend()
-    collector.node.create_subscription(backend.message_class("rgbd_msgs/msg/MarkerArray"),
-                                       "/markers", markers.append, 10)  # fmt: skip
+    collector.node.create_subscription(
+        backend.message_class("rgbd_msgs/msg/MarkerArray"), "/markers", markers.append, 10
+    )
     spin_until(collector.executor, lambda: collector.node.count_publishers("/markers") > 0, 30.0)
     # streaming starts once both the collector and the tracker subscribe to the color topic
-    camera = start_executable("rgbd_camera", "camera", "--ros-args", "-p",
-                              "source:=realsense_file", "-p", f"path:={tmp_path / 'session.bag'}",
-                              "-p", "rate_hz:=15.0", "-p", "wait_for_subscriber_s:=30.0",
-                              "-p", "wait_for_topic:=/camera/camera/color/image_raw",
-                              "-p", "wait_for_count:=2")  # fmt: skip
+    camera = start_executable(
+        "rgbd_camera",
+        "camera",
+        "--ros-args",
+        "-p",
+        "source:=realsense_file",
+        "-p",
+        f"path:={tmp_path / 'session.bag'}",
+        "-p",
+        "rate_hz:=15.0",
+        "-p",
+        "wait_for_subscriber_s:=30.0",
+        "-p",
+        "wait_for_topic:=/camera/camera/color/image_raw",
+        "-p",
+        "wait_for_count:=2",
+    )
     spin_until(collector.executor, lambda: camera.process.poll() is not None, 120.0)
     spin_until(collector.executor, lambda: False, 1.0)
     assert camera.stop() == 0 and tracker.stop() == 0, tracker.output[-2000:]
-    color_stamps = {conv.stamp_from_msg(m)
-                    for m in collector.messages["/camera/camera/color/image_raw"]}  # fmt: skip
+    color_stamps = {
+        conv.stamp_from_msg(m) for m in collector.messages["/camera/camera/color/image_raw"]
+    }
     assert len(markers) >= 0.8 * (len(frames) - 1), tracker.output[-2000:]
     upper = ("xiph", "ster", "clavsc", "clavac", "delt")
     for msg in markers:

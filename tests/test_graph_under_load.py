@@ -37,20 +37,32 @@ def loaded_run(tmp_path_factory):
     """A 6 s session replayed at full speed through the graph beside the busy processes
     (long enough for a slow VM, which tracks a fifth of its frames then, to give >60)."""
     session = tmp_path_factory.mktemp("loaded_session")
-    write_session(session, SessionSettings(duration_s=6.0, preset="easy", seed=11,
-                                           camera_topics=False), progress=False)  # fmt: skip
+    write_session(
+        session,
+        SessionSettings(duration_s=6.0, preset="easy", seed=11, camera_topics=False),
+        progress=False,
+    )
     record = tmp_path_factory.mktemp("loaded_out") / "results"
-    command = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
-               "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE),
-               "--record", str(record)]  # fmt: skip
-    hogs = [subprocess.Popen([sys.executable, "-c", "while 1: pass"])
-            for _ in range(BUSY_PROCESSES)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "rgbd_bringup.commands.bringup",
+        "--session",
+        str(session),
+        "--fastdds-profile",
+        str(LOCAL_FASTDDS_PROFILE),
+        "--record",
+        str(record),
+    ]
+    hogs = [
+        subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(BUSY_PROCESSES)
+    ]
     try:
         with claimed_domain() as domain:
-            env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
-                       ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")  # fmt: skip
-            result = subprocess.run(command, env=env, capture_output=True, text=True,
-                                    timeout=300)  # fmt: skip
+            env = dict(
+                os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"
+            )
+            result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
     finally:
         for hog in hogs:
             hog.kill()
@@ -107,10 +119,12 @@ def test_no_marker_takes_another_ones_blob_and_no_position_is_far_off(loaded_run
         offline = offline_far_positions(session)
         load_made = [f for f in far if f[:2] not in offline]
         assert not load_made, load_made[:10]
-        pytest.xfail(f"{len(far)} positions more than {FAR_M * 1000:.0f} mm off, each also"
-                     " off in the tracker's offline run of this session (detected on a"
-                     " marker's visible edge, with the occluder's depth): the tracker's,"
-                     " not the load's (the under-load issue)")  # fmt: skip
+        pytest.xfail(
+            f"{len(far)} positions more than {FAR_M * 1000:.0f} mm off, each also"
+            " off in the tracker's offline run of this session (detected on a"
+            " marker's visible edge, with the occluder's depth): the tracker's,"
+            " not the load's (the under-load issue)"
+        )
 
 
 def offline_far_positions(session):
@@ -131,8 +145,11 @@ def offline_far_positions(session):
         markers, true = tracker.step(frame)[0], truth[frame.frame_number]
         order = [true.names.index(n) for n in markers.names]
         error = np.linalg.norm(markers.positions_m - true.positions_m[order], axis=1)
-        found |= {(frame.frame_number, n) for n, e in zip(markers.names, error, strict=True)
-                  if np.isfinite(e) and e > FAR_M}  # fmt: skip
+        found |= {
+            (frame.frame_number, n)
+            for n, e in zip(markers.names, error, strict=True)
+            if np.isfinite(e) and e > FAR_M
+        }
     return found
 
 
@@ -147,8 +164,10 @@ def test_the_ik_does_not_diverge_and_every_frame_is_accounted_for(loaded_run):
     assert tracker["labelled"] == 1
     # every marker frame the biomech node received was processed, waiting for the IK,
     # skipped, dropped behind or left at the stop (all counted)
-    handled = sum(biomech.get(k, 0) for k in ("processed", "waiting_ik", "skipped",
-                                              "dropped_behind", "left_at_stop"))  # fmt: skip
+    handled = sum(
+        biomech.get(k, 0)
+        for k in ("processed", "waiting_ik", "skipped", "dropped_behind", "left_at_stop")
+    )
     assert biomech["frames_in"] == handled, biomech
     with AnyReader([record], default_typestore=rgbd_typestore()) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}

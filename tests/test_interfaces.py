@@ -45,8 +45,16 @@ def typestore():
 
 
 def test_every_interface_of_the_design_exists():
-    required = {"RGBD", "Marker", "MarkerArray", "JointKinematics", "JointTorques",
-                "MuscleForces", "EmgSamples", "MuscleActivation"}  # fmt: skip
+    required = {
+        "RGBD",
+        "Marker",
+        "MarkerArray",
+        "JointKinematics",
+        "JointTorques",
+        "MuscleForces",
+        "EmgSamples",
+        "MuscleActivation",
+    }
     assert required <= {t.rsplit("/", 1)[1] for t in MESSAGE_TYPES}
     assert len(SERVICE_TYPES) >= 3
 
@@ -102,9 +110,16 @@ def test_messages_and_services_cross_processes_intact(typestore, ros_context, st
         cls = message_class(type_name)
         node.create_subscription(cls, topic, received[type_name].append, LATCHED)
         node.create_subscription(cls, topic, wire[type_name].append, LATCHED, raw=True)
-    node.create_subscription(message_class("rgbd_msgs/msg/RGBD"), "/camera/rgbd", frames.append,
-                             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                        durability=DurabilityPolicy.TRANSIENT_LOCAL))  # fmt: skip
+    node.create_subscription(
+        message_class("rgbd_msgs/msg/RGBD"),
+        "/camera/rgbd",
+        frames.append,
+        QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        ),
+    )
 
     def complete():
         return frames and all(
@@ -116,8 +131,9 @@ def test_messages_and_services_cross_processes_intact(typestore, ros_context, st
         if not complete():
             counts = {t: (len(received[t]), len(wire[t])) for t in MESSAGE_TYPES}
             code = publisher.stop()
-            pytest.fail(f"received {counts}, {len(frames)} frames; publisher ({code}):\n"
-                        f"{publisher.output}")  # fmt: skip
+            pytest.fail(
+                f"received {counts}, {len(frames)} frames; publisher ({code}):\n{publisher.output}"
+            )
         for type_name in MESSAGE_TYPES:
             for seed in range(SEEDS):
                 tree = sample(type_name, seed)

@@ -46,8 +46,11 @@ MIN_TRACKED_SHARE = 0.9
 def session(tmp_path_factory):
     """4 s: four whole crank cycles, so the looped motion has no jump at the seam."""
     out = tmp_path_factory.mktemp("live_session")
-    write_session(out, SessionSettings(duration_s=4.0, preset="easy", seed=5, camera_topics=False),
-                  progress=False)  # fmt: skip
+    write_session(
+        out,
+        SessionSettings(duration_s=4.0, preset="easy", seed=5, camera_topics=False),
+        progress=False,
+    )
     return out
 
 
@@ -70,25 +73,65 @@ def one_minute(session, tmp_path_factory, domain):
     """The live run of `live_run` on `domain`."""
     import os
 
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_PYTHON_CHECK_FIELDS="1", PYTHONUNBUFFERED="1",
-               FASTRTPS_DEFAULT_PROFILES_FILE=str(LOCAL_FASTDDS_PROFILE))  # fmt: skip
+    env = dict(
+        os.environ,
+        ROS_DOMAIN_ID=str(domain),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_PYTHON_CHECK_FIELDS="1",
+        PYTHONUNBUFFERED="1",
+        FASTRTPS_DEFAULT_PROFILES_FILE=str(LOCAL_FASTDDS_PROFILE),
+    )
     record = tmp_path_factory.mktemp("live_out") / "results"
-    bringup = Server("exec " + shlex.join([
-        sys.executable, "-m", "rgbd_bringup.commands.bringup", "--live",
-        "--tracker-config", str(session / "tracker.yaml"), "--labels", str(session / "labels.yaml"),
-        "--mapping", str(session / "mapping.yaml"), "--camera-source", "synthetic",
-        "--camera-path", str(session / "session"), "--camera-rate", str(CAMERA_HZ),
-        "--record", str(record),
-    ]), WORKSPACE, env)  # fmt: skip
+    bringup = Server(
+        "exec "
+        + shlex.join(
+            [
+                sys.executable,
+                "-m",
+                "rgbd_bringup.commands.bringup",
+                "--live",
+                "--tracker-config",
+                str(session / "tracker.yaml"),
+                "--labels",
+                str(session / "labels.yaml"),
+                "--mapping",
+                str(session / "mapping.yaml"),
+                "--camera-source",
+                "synthetic",
+                "--camera-path",
+                str(session / "session"),
+                "--camera-rate",
+                str(CAMERA_HZ),
+                "--record",
+                str(record),
+            ]
+        ),
+        WORKSPACE,
+        env,
+    )
     drivers = None
     try:
         bringup.wait_for(r"\[camera\]: camera source synthetic", 120.0)
         player = installed_executable("rgbd_camera", "player")
-        drivers = Server("exec " + shlex.join([
-            str(player), "--ros-args", "-p", f"bag:={session / 'session'}",
-            "-p", "topics:=[/emg/raw,/pedal/wrench]", "-p", "loop:=true", "-p", "restamp:=true",
-        ]), WORKSPACE, env)  # fmt: skip
+        drivers = Server(
+            "exec "
+            + shlex.join(
+                [
+                    str(player),
+                    "--ros-args",
+                    "-p",
+                    f"bag:={session / 'session'}",
+                    "-p",
+                    "topics:=[/emg/raw,/pedal/wrench]",
+                    "-p",
+                    "loop:=true",
+                    "-p",
+                    "restamp:=true",
+                ]
+            ),
+            WORKSPACE,
+            env,
+        )
         time.sleep(RUN_S)
     finally:
         if drivers is not None:
@@ -145,14 +188,20 @@ def test_biomech_and_emg_outputs_follow(live_run):
     _, output, record, _, _ = live_run
     biomech, emg = final_counts(output, "biomech"), final_counts(output, "emg")
     outputs = recorded(record)
-    for topic in ("/biomech/joint_states", "/biomech/kinematics", "/biomech/joint_torques",
-                  "/biomech/muscle_forces", "/biomech/timing"):  # fmt: skip
+    for topic in (
+        "/biomech/joint_states",
+        "/biomech/kinematics",
+        "/biomech/joint_torques",
+        "/biomech/muscle_forces",
+        "/biomech/timing",
+    ):
         assert len(outputs[topic]) == biomech["processed"], topic
     # every marker frame reached the node, and each is accounted for: the IK starts at once,
     # frames the pipeline fell too far behind to work on are dropped and counted
     assert biomech["frames_in"] >= len(outputs["/markers"]) - 3
-    assert biomech["frames_in"] == sum(biomech[k] for k in ("processed", "waiting_ik", "skipped",
-                                       "dropped_behind", "left_at_stop"))  # fmt: skip
+    assert biomech["frames_in"] == sum(
+        biomech[k] for k in ("processed", "waiting_ik", "skipped", "dropped_behind", "left_at_stop")
+    )
     assert biomech["waiting_ik"] <= 3 and biomech["skipped"] == 0
     assert biomech["dropped_behind"] <= 0.02 * biomech["frames_in"], biomech
     assert len(outputs["/emg/activation"]) == emg["published"] > 0
@@ -180,9 +229,13 @@ def test_live_arguments_are_checked_before_any_node_starts(session, arguments, m
     import subprocess
 
     arguments = [a.format(tracker=session / "tracker.yaml") for a in arguments]
-    result = subprocess.run([sys.executable, "-m", "rgbd_bringup.commands.bringup", "--live",
-                             *arguments], env=ros_env, capture_output=True, text=True,
-                            timeout=60)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--live", *arguments],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2, result.stderr
     assert message in result.stderr
     assert "[biomech]" not in result.stdout  # no node was started

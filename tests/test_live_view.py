@@ -35,8 +35,11 @@ CHANNELS = {"/view/image", "/view/scene", "/view/joint_angles", "/view/muscle_fo
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("view_session")
-    write_session(out, SessionSettings(duration_s=3.0, preset="easy", seed=5, camera_topics=False),
-                  progress=False)  # fmt: skip
+    write_session(
+        out,
+        SessionSettings(duration_s=3.0, preset="easy", seed=5, camera_topics=False),
+        progress=False,
+    )
     return out
 
 
@@ -53,9 +56,20 @@ def test_the_live_view_streams_what_the_session_computes(session, ros_env, tmp_p
     path per muscle, joint angles per DoF in degrees and forces per muscle; at most the
     view's rate, fewer than the camera's frames."""
     port = free_port()
-    command = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
-               "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", "0.5", "--view",
-               "--view-port", str(port)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "rgbd_bringup.commands.bringup",
+        "--session",
+        str(session),
+        "--fastdds-profile",
+        str(LOCAL_FASTDDS_PROFILE),
+        "--rate",
+        "0.5",
+        "--view",
+        "--view-port",
+        str(port),
+    ]
     bringup = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
     try:
         bringup.wait_for(rf"\[viewer\]: live view on ws://127\.0\.0\.1:{port} ", 120.0)
@@ -134,14 +148,31 @@ def test_the_biomech_node_publishes_the_scene_for_ros_tools(session, ros_env, ro
     backend = RclpyBackend()
     node = Node("scene_viewer", context=ros_context)
     scenes, joints = [], []
-    node.create_subscription(backend.message_class("visualization_msgs/msg/MarkerArray"),
-                             "/biomech/scene", scenes.append, 100)  # fmt: skip
-    node.create_subscription(backend.message_class("sensor_msgs/msg/JointState"),
-                             "/biomech/joint_states", joints.append, 1000)  # fmt: skip
+    node.create_subscription(
+        backend.message_class("visualization_msgs/msg/MarkerArray"),
+        "/biomech/scene",
+        scenes.append,
+        100,
+    )
+    node.create_subscription(
+        backend.message_class("sensor_msgs/msg/JointState"),
+        "/biomech/joint_states",
+        joints.append,
+        1000,
+    )
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    command = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
-               "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", "0.5"]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "rgbd_bringup.commands.bringup",
+        "--session",
+        str(session),
+        "--fastdds-profile",
+        str(LOCAL_FASTDDS_PROFILE),
+        "--rate",
+        "0.5",
+    ]
     bringup = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
     try:
         while bringup.process.poll() is None:
@@ -156,7 +187,9 @@ def test_the_biomech_node_publishes_the_scene_for_ros_tools(session, ros_env, ro
     assert scenes and joints
     replay_s = 3.0 / 0.5
     assert len(scenes) <= 15.0 * replay_s * 1.2 and len(scenes) < 0.75 * len(joints), (
-        len(scenes), len(joints))  # fmt: skip
+        len(scenes),
+        len(joints),
+    )
     model = SessionMapping.load(session / "mapping.yaml").model
     processed = {stamp_from_msg(j) for j in joints}
     for scene in scenes:

@@ -17,16 +17,21 @@ from rgbd_camera.typestore import rgbd_typestore
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("low_contrast") / "session"
-    write_session(out, SessionSettings(duration_s=3.0, preset="low_contrast", seed=3,
-                                       camera_topics=False), progress=False)  # fmt: skip
+    write_session(
+        out,
+        SessionSettings(duration_s=3.0, preset="low_contrast", seed=3, camera_topics=False),
+        progress=False,
+    )
     return out
 
 
 def tracked_markers(bag):
     with AnyReader([bag], default_typestore=rgbd_typestore()) as reader:
         connections = [c for c in reader.connections if c.topic == "/markers"]
-        return [conv.markers_from_msg(reader.deserialize(raw, c.msgtype))
-                for c, _, raw in reader.messages(connections=connections)]  # fmt: skip
+        return [
+            conv.markers_from_msg(reader.deserialize(raw, c.msgtype))
+            for c, _, raw in reader.messages(connections=connections)
+        ]
 
 
 def availability(session, markers):
@@ -45,8 +50,14 @@ def availability(session, markers):
 
 
 def test_tuned_filters_find_the_markers_the_default_ones_miss(session, tmp_path, capsys):
-    common = [str(session / "session"), "--config", str(session / "tracker.yaml"),
-              "--labels", str(session / "labels.yaml"), "--quiet"]  # fmt: skip
+    common = [
+        str(session / "session"),
+        "--config",
+        str(session / "tracker.yaml"),
+        "--labels",
+        str(session / "labels.yaml"),
+        "--quiet",
+    ]
     assert track.main([*common, "--out", str(tmp_path / "given")]) == 0
     assert track.main([*common, "--out", str(tmp_path / "tuned"), "--auto-filters"]) == 0
     printed = capsys.readouterr().out

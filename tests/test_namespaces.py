@@ -28,14 +28,23 @@ MIN_TRACKED_SHARE = 0.9
 BIG = SegmentScales(thorax=1.08, clavicle=1.08, scapula=1.08, humerus=1.08, forearm=1.08)
 SMALL = SegmentScales(thorax=0.95, clavicle=0.95, scapula=0.95, humerus=0.95, forearm=0.95)
 STATIONS = {
-    "station1": SessionSettings(duration_s=2.0, preset="easy", seed=31, camera_topics=False,
-                                subject_scales=BIG),
-    "station2": SessionSettings(duration_s=2.0, preset="easy", seed=32, camera_topics=False,
-                                subject_scales=SMALL),
-}  # fmt: skip
-OUTPUTS = ("markers", "tracker/timing", "emg/activation", "biomech/joint_states",
-           "biomech/kinematics", "biomech/joint_torques", "biomech/muscle_forces",
-           "biomech/timing")  # fmt: skip
+    "station1": SessionSettings(
+        duration_s=2.0, preset="easy", seed=31, camera_topics=False, subject_scales=BIG
+    ),
+    "station2": SessionSettings(
+        duration_s=2.0, preset="easy", seed=32, camera_topics=False, subject_scales=SMALL
+    ),
+}
+OUTPUTS = (
+    "markers",
+    "tracker/timing",
+    "emg/activation",
+    "biomech/joint_states",
+    "biomech/kinematics",
+    "biomech/joint_torques",
+    "biomech/muscle_forces",
+    "biomech/timing",
+)
 OWN_MM = 10.0  # a detected marker's median distance to its own truth stays under this
 OTHER_MM = 20.0  # and to the other subject's truth over this (they differ by centimetres)
 
@@ -54,16 +63,37 @@ def stations(tmp_path_factory):
         write_session(session, settings, progress=False)
         runs[station] = (session, tmp_path_factory.mktemp(f"{station}_out") / "results")
     with claimed_domain() as domain:
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                   ROS_PYTHON_CHECK_FIELDS="1", PYTHONUNBUFFERED="1")  # fmt: skip
+        env = dict(
+            os.environ,
+            ROS_DOMAIN_ID=str(domain),
+            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+            ROS_PYTHON_CHECK_FIELDS="1",
+            PYTHONUNBUFFERED="1",
+        )
         processes = {
             station: subprocess.Popen(
-                [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
-                 "--namespace", station, "--record", str(record), "--rate", str(RATE),
-                 "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE)],
-                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                [
+                    sys.executable,
+                    "-m",
+                    "rgbd_bringup.commands.bringup",
+                    "--session",
+                    str(session),
+                    "--namespace",
+                    station,
+                    "--record",
+                    str(record),
+                    "--rate",
+                    str(RATE),
+                    "--fastdds-profile",
+                    str(LOCAL_FASTDDS_PROFILE),
+                ],
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
             for station, (session, record) in runs.items()
-        }  # fmt: skip
+        }
         outputs = {station: p.communicate(timeout=300)[0] for station, p in processes.items()}
     for station, process in processes.items():
         assert process.returncode == 0, f"{station}:\n{outputs[station][-3000:]}"
@@ -95,8 +125,9 @@ def test_each_station_tracks_its_own_session_and_nothing_of_the_other(stations):
         assert len(markers) >= MIN_TRACKED_SHARE * len(expected), (station, len(markers))
         own, foreign = [], []
         for number, frame in markers.items():
-            for name, position, status in zip(frame.names, frame.positions_m, frame.status,
-                                              strict=True):  # fmt: skip
+            for name, position, status in zip(
+                frame.names, frame.positions_m, frame.status, strict=True
+            ):
                 if status == MARKER_DETECTED and number in truths[other]:
                     own.append(np.linalg.norm(position - truths[station][number][name]))
                     foreign.append(np.linalg.norm(position - truths[other][number][name]))

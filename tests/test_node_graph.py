@@ -30,8 +30,9 @@ from rgbd_camera.typestore import rgbd_typestore
 # a quarter speed: every frame is tracked on a slow 2-core VM too (at half speed one with
 # 20 % of its CPU stolen by the host tracked 56-66 of 74)
 RATE = 0.25
-SUBJECT = SegmentScales(thorax=1.05, thorax_depth=0.96, clavicle=1.08, scapula=1.1,
-                        humerus=0.95, forearm=1.04)  # fmt: skip
+SUBJECT = SegmentScales(
+    thorax=1.05, thorax_depth=0.96, clavicle=1.08, scapula=1.1, humerus=0.95, forearm=1.04
+)
 # The tracker must track at least this share of the frames after the labelled one
 # at half speed (a frame is dropped only when tracking falls behind).
 MIN_TRACKED_SHARE = 0.9
@@ -50,8 +51,13 @@ TYPES = {  # what the graph records: ARCHITECTURE.md §3's names in the root nam
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("graph_session")
-    write_session(out, SessionSettings(duration_s=2.0, preset="easy", seed=7, camera_topics=False,
-                                       subject_scales=SUBJECT), progress=False)  # fmt: skip
+    write_session(
+        out,
+        SessionSettings(
+            duration_s=2.0, preset="easy", seed=7, camera_topics=False, subject_scales=SUBJECT
+        ),
+        progress=False,
+    )
     return out
 
 
@@ -67,9 +73,18 @@ def read_bag(path, topics=None):
 
 
 def bringup(session, ros_env, *extra, timeout_s=240):
-    command = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
-               "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", str(RATE),
-               *extra]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "rgbd_bringup.commands.bringup",
+        "--session",
+        str(session),
+        "--fastdds-profile",
+        str(LOCAL_FASTDDS_PROFILE),
+        "--rate",
+        str(RATE),
+        *extra,
+    ]
     return subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=timeout_s)
 
 
@@ -82,8 +97,12 @@ def graph_run(session, tmp_path_factory):
 
     record = tmp_path_factory.mktemp("graph_out") / "results"
     with claimed_domain() as domain:
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                   ROS_PYTHON_CHECK_FIELDS="1")  # fmt: skip
+        env = dict(
+            os.environ,
+            ROS_DOMAIN_ID=str(domain),
+            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+            ROS_PYTHON_CHECK_FIELDS="1",
+        )
         result = bringup(session, env, "--record", str(record))
     return result, record
 
@@ -136,8 +155,12 @@ def test_biomech_outputs_follow_the_marker_frames(graph_run):
     outputs = read_bag(record)
     marker_stamps = {conv.stamp_from_msg(m) for _, _, m in outputs["/markers"]}
     per_topic = {}
-    for topic in ("/biomech/joint_states", "/biomech/kinematics", "/biomech/joint_torques",
-                  "/biomech/muscle_forces"):  # fmt: skip
+    for topic in (
+        "/biomech/joint_states",
+        "/biomech/kinematics",
+        "/biomech/joint_torques",
+        "/biomech/muscle_forces",
+    ):
         stamps = [conv.stamp_from_msg(m) for _, _, m in outputs[topic]]
         assert set(stamps) <= marker_stamps, topic
         per_topic[topic] = stamps
@@ -166,12 +189,28 @@ def test_recorder_stores_exactly_the_published_bytes(session, tmp_path, ros_env,
     record = tmp_path / "copy"
     topics = ["/pedal/wrench", "/emg/raw", "/camera/rgbd"]
     listed = f"[{','.join(topics)}]"
-    recorder = start_executable("rgbd_camera", "recorder", "--ros-args",
-                                "-p", f"output:={record}", "-p", f"topics:={listed}")  # fmt: skip
-    player = start_executable("rgbd_camera", "player", "--ros-args", "-p",
-                              f"bag:={session / 'session'}", "-p", f"topics:={listed}",
-                              "-p", "wait_for_topics:=[/pedal/wrench,/emg/raw,/camera/rgbd]",
-                              "-p", f"rate:={RATE}")  # fmt: skip
+    recorder = start_executable(
+        "rgbd_camera",
+        "recorder",
+        "--ros-args",
+        "-p",
+        f"output:={record}",
+        "-p",
+        f"topics:={listed}",
+    )
+    player = start_executable(
+        "rgbd_camera",
+        "player",
+        "--ros-args",
+        "-p",
+        f"bag:={session / 'session'}",
+        "-p",
+        f"topics:={listed}",
+        "-p",
+        "wait_for_topics:=[/pedal/wrench,/emg/raw,/camera/rgbd]",
+        "-p",
+        f"rate:={RATE}",
+    )
     assert player.process.wait(timeout=120) == 0  # it waited for its readers' acknowledgements
     assert recorder.stop() == 0, recorder.output[-2000:]  # and the recorder drains its queues
     original = read_bag(session / "session", set(topics))
@@ -187,8 +226,9 @@ def test_recorder_stores_exactly_the_published_bytes(session, tmp_path, ros_env,
         qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
     assert qos["/camera/rgbd"][0].reliability.value == 2  # best effort, as the player offered
     assert qos["/emg/raw"][0].reliability.value == 1
-    replay = start_executable("rgbd_camera", "player", "--ros-args", "-p", f"bag:={record}",
-                              "-p", "rate:=4.0")  # fmt: skip
+    replay = start_executable(
+        "rgbd_camera", "player", "--ros-args", "-p", f"bag:={record}", "-p", "rate:=4.0"
+    )
     assert replay.process.wait(timeout=120) == 0, replay.output
 
 
@@ -199,15 +239,24 @@ def burst_into_recorder(record, count, ros_context, start_executable):
     from rclpy.duration import Duration
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    recorder = start_executable("rgbd_camera", "recorder", "--ros-args", "-p",
-                                f"output:={record}", "-p", "topics:=[/burst]",
-                                "-p", f"depth:={count}")  # fmt: skip
+    recorder = start_executable(
+        "rgbd_camera",
+        "recorder",
+        "--ros-args",
+        "-p",
+        f"output:={record}",
+        "-p",
+        "topics:=[/burst]",
+        "-p",
+        f"depth:={count}",
+    )
     node = Node("burster", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     wrench = conv.RclpyBackend().message_class("geometry_msgs/msg/WrenchStamped")
-    publisher = node.create_publisher(wrench, "/burst", QoSProfile(
-        depth=count, reliability=ReliabilityPolicy.RELIABLE))  # fmt: skip
+    publisher = node.create_publisher(
+        wrench, "/burst", QoSProfile(depth=count, reliability=ReliabilityPolicy.RELIABLE)
+    )
     assert spin_until(executor, lambda: publisher.get_subscription_count() > 0, 30.0)
     for k in range(count):
         msg = wrench()
@@ -246,13 +295,13 @@ def test_the_bags_decode_with_an_independent_mcap_reader(session, graph_run):
         for topic in ("/camera/rgbd", "/markers", "/biomech/muscle_forces"):
             if topic in ours:
                 assert [int(m.frame_number) for m in theirs[topic]] == [
-                    int(m.frame_number) for _, _, m in ours[topic]], topic  # fmt: skip
+                    int(m.frame_number) for _, _, m in ours[topic]
+                ], topic
         if "/markers" in ours:
             assert theirs["/markers"][0].markers[0].name == ours["/markers"][0][2].markers[0].name
 
 
-def test_a_stopped_recorder_writes_everything_it_was_sent(tmp_path, ros_context,
-                                                          start_executable):  # fmt: skip
+def test_a_stopped_recorder_writes_everything_it_was_sent(tmp_path, ros_context, start_executable):
     """3000 reliable messages published in a burst, acknowledged by the recorder's reader,
     and the recorder stopped at once (Ctrl-C): every one of them is in the bag, in order.
     Its executor had taken a few; before, the rest was lost with the process."""
@@ -295,8 +344,9 @@ def test_a_killed_recorders_bag_is_repaired_with_everything_written_before(
     command = [sys.executable, "-m", "rgbd_camera.commands.bag_info", str(record)]
     refused = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=60)
     assert refused.returncode == 2 and "--repair" in refused.stderr, refused.stderr
-    repaired = subprocess.run([*command, "--repair"], env=ros_env, capture_output=True,
-                              text=True, timeout=60)  # fmt: skip
+    repaired = subprocess.run(
+        [*command, "--repair"], env=ros_env, capture_output=True, text=True, timeout=60
+    )
     assert repaired.returncode == 0, repaired.stderr
     assert "repaired" in repaired.stdout and (tmp_path / "killed.killed").is_dir()
     assert not needs_repair(record)
@@ -305,9 +355,15 @@ def test_a_killed_recorders_bag_is_repaired_with_everything_written_before(
 
 def test_outputs_reach_a_sensor_data_subscriber(session, ros_context, ros_env, start_executable):
     """QoS: a best-effort (sensor data) subscriber gets the camera frames and /markers."""
-    tracker = start_executable("marker_tracker", "tracker", "--ros-args",
-                               "-p", f"config_file:={session / 'tracker.yaml'}",
-                               "-p", f"labels_file:={session / 'labels.yaml'}")  # fmt: skip
+    tracker = start_executable(
+        "marker_tracker",
+        "tracker",
+        "--ros-args",
+        "-p",
+        f"config_file:={session / 'tracker.yaml'}",
+        "-p",
+        f"labels_file:={session / 'labels.yaml'}",
+    )
     node = Node("sensor_subscriber", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
@@ -324,10 +380,19 @@ def test_outputs_reach_a_sensor_data_subscriber(session, ros_context, ros_env, s
     for topic, cls in (("/camera/rgbd", rgbd_class), ("/markers", markers_class)):
         node.create_subscription(cls, topic, counter(topic), qos_profile_sensor_data)
     spin_until(executor, lambda: node.count_publishers("/markers") > 0, 30.0)
-    player = start_executable("rgbd_camera", "player", "--ros-args", "-p",
-                              f"bag:={session / 'session'}", "-p", "topics:=[/camera/rgbd]",
-                              "-p", "wait_for_topics:=[/camera/rgbd]",
-                              "-p", "min_subscribers:=2")  # tracker + this test  # fmt: skip
+    player = start_executable(
+        "rgbd_camera",
+        "player",
+        "--ros-args",
+        "-p",
+        f"bag:={session / 'session'}",
+        "-p",
+        "topics:=[/camera/rgbd]",
+        "-p",
+        "wait_for_topics:=[/camera/rgbd]",
+        "-p",
+        "min_subscribers:=2",
+    )  # tracker + this test
     spin_until(executor, lambda: player.process.poll() is not None, 120.0)
     spin_until(executor, lambda: False, 1.0)
     executor.shutdown()
@@ -344,9 +409,19 @@ def start_bringup_mid_session(session, record, ros_env):
     from conftest import Server, wait_for_message
     from sensor_msgs.msg import JointState
 
-    command = [sys.executable, "-m", "rgbd_bringup.commands.bringup", "--session", str(session),
-               "--fastdds-profile", str(LOCAL_FASTDDS_PROFILE), "--rate", "0.25", "--record",
-               str(record)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "rgbd_bringup.commands.bringup",
+        "--session",
+        str(session),
+        "--fastdds-profile",
+        str(LOCAL_FASTDDS_PROFILE),
+        "--rate",
+        "0.25",
+        "--record",
+        str(record),
+    ]
     server = Server("exec " + shlex.join(command), WORKSPACE, ros_env)
     server.wait_for(r"\[player\]: publishing", 120.0)
     domain = int(ros_env["ROS_DOMAIN_ID"])
@@ -354,8 +429,9 @@ def start_bringup_mid_session(session, record, ros_env):
     return server
 
 
-@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP],
-                         ids=["Ctrl-C", "SIGTERM", "SIGHUP"])  # fmt: skip
+@pytest.mark.parametrize(
+    "stop", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["Ctrl-C", "SIGTERM", "SIGHUP"]
+)
 def test_a_stop_signal_stops_every_node(session, ros_env, ros_domain_id, tmp_path, stop):
     """Ctrl-C, a supervisor's or `kill`'s SIGTERM, a closed terminal's SIGHUP to the bring-up
     mid-session: every node exits (no ROS process of the run is left), the recording is
@@ -379,16 +455,20 @@ def test_a_stop_signal_stops_every_node(session, ros_env, ros_domain_id, tmp_pat
         assert sum(c.msgcount for c in reader.connections) > 0
 
 
-def test_a_node_killed_mid_session_is_named_and_the_rest_stop(session, ros_env, ros_domain_id,
-                                                               tmp_path):  # fmt: skip
+def test_a_node_killed_mid_session_is_named_and_the_rest_stop(
+    session, ros_env, ros_domain_id, tmp_path
+):
     """SIGKILL of the biomech node mid-session: the bring-up says which node died and how,
     stops the others cleanly (the recording closed and readable) and exits with 1."""
     from conftest import ros_processes
 
     record = tmp_path / "killed"
     server = start_bringup_mid_session(session, record, ros_env)
-    biomech = [pid for pid, command in ros_processes(ros_domain_id).items()
-               if "lib/biomech_pipeline/biomech " in command]  # fmt: skip
+    biomech = [
+        pid
+        for pid, command in ros_processes(ros_domain_id).items()
+        if "lib/biomech_pipeline/biomech " in command
+    ]
     assert len(biomech) == 1
     os.kill(biomech[0], signal.SIGKILL)
     try:
@@ -416,8 +496,7 @@ def bad_rgbd_messages(template):
     return [wrong_encoding, truncated, no_scale]
 
 
-def test_the_biomech_node_describes_its_model_as_a_robot(session, ros_context,
-                                                         start_executable):  # fmt: skip
+def test_the_biomech_node_describes_its_model_as_a_robot(session, ros_context, start_executable):
     """A subscriber that comes after the node started still gets `robot_description`
     (transient local): the URDF of the session's model, its joints named as the
     joint states the node publishes."""
@@ -427,18 +506,26 @@ def test_the_biomech_node_describes_its_model_as_a_robot(session, ros_context,
     from biomech_pipeline.urdf import urdf_text
 
     mapping = session / "mapping.yaml"
-    biomech = start_executable("biomech_pipeline", "biomech", "--ros-args", "-p",
-                               f"mapping_file:={mapping}")  # fmt: skip
+    biomech = start_executable(
+        "biomech_pipeline", "biomech", "--ros-args", "-p", f"mapping_file:={mapping}"
+    )
     node = Node("robot_viewer", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    assert spin_until(executor, lambda: "/biomech/joint_states" in dict(
-        node.get_topic_names_and_types()), 30.0)  # fmt: skip
+    assert spin_until(
+        executor, lambda: "/biomech/joint_states" in dict(node.get_topic_names_and_types()), 30.0
+    )
     received = []
-    node.create_subscription(conv.RclpyBackend().message_class("std_msgs/msg/String"),
-                             "/robot_description", received.append, QoSProfile(
-                                 depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL))  # fmt: skip
+    node.create_subscription(
+        conv.RclpyBackend().message_class("std_msgs/msg/String"),
+        "/robot_description",
+        received.append,
+        QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        ),
+    )
     assert spin_until(executor, lambda: bool(received), 30.0)
     assert received[0].data == urdf_text(SessionMapping.load(mapping).model)
     executor.shutdown()
@@ -455,9 +542,15 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     from biomech_pipeline.model_builder import REFERENCE_POSE_ARM
     from rgbd_camera.frames import LabelledMarkers
 
-    tracker = start_executable("marker_tracker", "tracker", "--ros-args",
-                               "-p", f"config_file:={session / 'tracker.yaml'}",
-                               "-p", f"labels_file:={session / 'labels.yaml'}")  # fmt: skip
+    tracker = start_executable(
+        "marker_tracker",
+        "tracker",
+        "--ros-args",
+        "-p",
+        f"config_file:={session / 'tracker.yaml'}",
+        "-p",
+        f"labels_file:={session / 'labels.yaml'}",
+    )
     biomech = start_executable("biomech_pipeline", "biomech")
     backend = conv.RclpyBackend()
     node = Node("bad_input", context=ros_context)
@@ -465,22 +558,35 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     executor.add_node(node)
     reliable = 10
     pubs = {
-        "/camera/rgbd": node.create_publisher(backend.message_class("rgbd_msgs/msg/RGBD"),
-                                              "/camera/rgbd", reliable),
-        "/markers": node.create_publisher(backend.message_class("rgbd_msgs/msg/MarkerArray"),
-                                          "/markers", reliable),
+        "/camera/rgbd": node.create_publisher(
+            backend.message_class("rgbd_msgs/msg/RGBD"), "/camera/rgbd", reliable
+        ),
+        "/markers": node.create_publisher(
+            backend.message_class("rgbd_msgs/msg/MarkerArray"), "/markers", reliable
+        ),
         "/pedal/wrench": node.create_publisher(
-            backend.message_class("geometry_msgs/msg/WrenchStamped"), "/pedal/wrench", reliable),
-    }  # fmt: skip
+            backend.message_class("geometry_msgs/msg/WrenchStamped"), "/pedal/wrench", reliable
+        ),
+    }
     outputs = {"/biomech/muscle_forces": 0}
 
     def count(_msg):
         outputs["/biomech/muscle_forces"] += 1
 
-    node.create_subscription(backend.message_class("rgbd_msgs/msg/MuscleForces"),
-                             "/biomech/muscle_forces", count, reliable)  # fmt: skip
-    assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
-                      and node.count_publishers("/biomech/muscle_forces") > 0, 60.0)  # fmt: skip
+    node.create_subscription(
+        backend.message_class("rgbd_msgs/msg/MuscleForces"),
+        "/biomech/muscle_forces",
+        count,
+        reliable,
+    )
+    assert spin_until(
+        executor,
+        lambda: (
+            all(p.get_subscription_count() > 0 for p in pubs.values())
+            and node.count_publishers("/biomech/muscle_forces") > 0
+        ),
+        60.0,
+    )
     frames = read_bag(session / "session", {"/camera/rgbd"})["/camera/rgbd"]
     rgbd_class = backend.message_class("rgbd_msgs/msg/RGBD")
     template = deserialize_message(frames[0][1], rgbd_class)
@@ -498,11 +604,25 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     model = BiomechModel.default()
     names = model.names.technical_markers
     first = 10_000  # after the tracker's frames, which reach the biomech node too
-    empty = LabelledMarkers(1, first - 2, (), np.zeros((0, 2)), np.zeros((0, 3)),
-                            np.zeros(0, np.uint8), np.zeros(0, np.float32))  # fmt: skip
+    empty = LabelledMarkers(
+        1,
+        first - 2,
+        (),
+        np.zeros((0, 2)),
+        np.zeros((0, 3)),
+        np.zeros(0, np.uint8),
+        np.zeros(0, np.float32),
+    )
     pubs["/markers"].publish(conv.markers_to_msg(empty, backend))
-    nan = LabelledMarkers(2, first - 1, names, np.zeros((13, 2)), np.full((13, 3), np.nan),
-                          np.ones(13, np.uint8), np.ones(13, np.float32))  # fmt: skip
+    nan = LabelledMarkers(
+        2,
+        first - 1,
+        names,
+        np.zeros((13, 2)),
+        np.full((13, 3), np.nan),
+        np.ones(13, np.uint8),
+        np.ones(13, np.float32),
+    )
     pubs["/markers"].publish(conv.markers_to_msg(nan, backend))
     wrench = backend.message_class("geometry_msgs/msg/WrenchStamped")()
     wrench.wrench.force.x = float("nan")
@@ -510,9 +630,15 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     q = np.array(REFERENCE_POSE_ARM)
     for k in range(10):
         position = model.technical_markers(q + 0.01 * k)  # default mapping: camera = lab
-        markers = LabelledMarkers(10 + k * 16_666_667, first + k, names, np.zeros((13, 2)),
-                                  position, np.ones(13, np.uint8),
-                                  np.ones(13, np.float32))  # fmt: skip
+        markers = LabelledMarkers(
+            10 + k * 16_666_667,
+            first + k,
+            names,
+            np.zeros((13, 2)),
+            position,
+            np.ones(13, np.uint8),
+            np.ones(13, np.float32),
+        )
         pubs["/markers"].publish(conv.markers_to_msg(markers, backend))
         spin_until(executor, lambda: False, 0.05)
     assert spin_until(executor, lambda: outputs["/biomech/muscle_forces"] >= 8, 30.0), outputs
@@ -520,9 +646,15 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     spin_until(executor, lambda: False, 1.0)
     before = outputs["/biomech/muscle_forces"]
     for k in (5, 9):  # the numbers and stamps sent before
-        stale = LabelledMarkers(10 + k * 16_666_667, first + k, names, np.zeros((13, 2)),
-                                model.technical_markers(q), np.ones(13, np.uint8),
-                                np.ones(13, np.float32))  # fmt: skip
+        stale = LabelledMarkers(
+            10 + k * 16_666_667,
+            first + k,
+            names,
+            np.zeros((13, 2)),
+            model.technical_markers(q),
+            np.ones(13, np.uint8),
+            np.ones(13, np.float32),
+        )
         pubs["/markers"].publish(conv.markers_to_msg(stale, backend))
     spin_until(executor, lambda: outputs["/biomech/muscle_forces"] > before, 2.0)
     assert outputs["/biomech/muscle_forces"] == before
@@ -553,21 +685,33 @@ def test_emg_blocks_are_mapped_by_channel_name_or_skipped(tmp_path, ros_context,
     mapping = tmp_path / "mapping.yaml"
     from biomech_pipeline.model_data import RGBD_MARKERS
 
-    content = {"model": "default", "markers": {m.name: m.name for m in RGBD_MARKERS},
-               "emg": dict(RECORDED_MUSCLES), "mvc_v": mvc}  # fmt: skip
+    content = {
+        "model": "default",
+        "markers": {m.name: m.name for m in RGBD_MARKERS},
+        "emg": dict(RECORDED_MUSCLES),
+        "mvc_v": mvc,
+    }
     mapping.write_text(yaml.safe_dump(content), encoding="utf-8")
-    emg = start_executable("biomech_pipeline", "emg", "--ros-args", "-p",
-                           f"mapping_file:={mapping}")  # fmt: skip
+    emg = start_executable(
+        "biomech_pipeline", "emg", "--ros-args", "-p", f"mapping_file:={mapping}"
+    )
     backend = conv.RclpyBackend()
     node = Node("emg_probe", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     pub = node.create_publisher(backend.message_class("rgbd_msgs/msg/EmgSamples"), "/emg/raw", 10)
     received = []
-    node.create_subscription(backend.message_class("rgbd_msgs/msg/MuscleActivation"),
-                             "/emg/activation", received.append, 10)  # fmt: skip
-    assert spin_until(executor, lambda: pub.get_subscription_count() > 0
-                      and node.count_publishers("/emg/activation") > 0, 60.0)  # fmt: skip
+    node.create_subscription(
+        backend.message_class("rgbd_msgs/msg/MuscleActivation"),
+        "/emg/activation",
+        received.append,
+        10,
+    )
+    assert spin_until(
+        executor,
+        lambda: pub.get_subscription_count() > 0 and node.count_publishers("/emg/activation") > 0,
+        60.0,
+    )
     rate, n = 2000.0, 200
     rng = np.random.default_rng(3)
     data = [rng.normal(0, 0.2, (8, n)) for _ in range(3)]  # in mapping order
@@ -581,13 +725,13 @@ def test_emg_blocks_are_mapped_by_channel_name_or_skipped(tmp_path, ros_context,
     nan_samples = data[0].copy()
     nan_samples[2, 5] = np.nan
     sent = [
-        block(0, list(range(8)), data[0]),                  # mapping order
-        block(1, list(range(8))[::-1], data[1]),            # reversed: mapped by name
-        block(2, [0, 1, 2, 3, 4], data[0]),                 # a mapped channel missing: skipped
-        block(1, list(range(8)), data[1]),                  # duplicate stamp: skipped
-        block(3, list(range(8)), nan_samples),              # NaN: skipped
-        block(4, [8, 3, 1, 0, 7, 2, 6, 5, 4], data[2]),     # an extra channel, shuffled
-    ]  # fmt: skip
+        block(0, list(range(8)), data[0]),  # mapping order
+        block(1, list(range(8))[::-1], data[1]),  # reversed: mapped by name
+        block(2, [0, 1, 2, 3, 4], data[0]),  # a mapped channel missing: skipped
+        block(1, list(range(8)), data[1]),  # duplicate stamp: skipped
+        block(3, list(range(8)), nan_samples),  # NaN: skipped
+        block(4, [8, 3, 1, 0, 7, 2, 6, 5, 4], data[2]),  # an extra channel, shuffled
+    ]
     for msg in sent:
         pub.publish(msg)
         spin_until(executor, lambda: False, 0.1)
@@ -604,8 +748,9 @@ def test_emg_blocks_are_mapped_by_channel_name_or_skipped(tmp_path, ros_context,
     for msg, activation in zip(received, expected, strict=True):
         by_muscle = dict(zip(msg.name, msg.activation, strict=True))
         assert set(by_muscle) == set(muscle_of.values())
-        np.testing.assert_allclose([by_muscle[muscle_of[c]] for c in channels], activation,
-                                   rtol=1e-5, atol=1e-7)  # fmt: skip
+        np.testing.assert_allclose(
+            [by_muscle[muscle_of[c]] for c in channels], activation, rtol=1e-5, atol=1e-7
+        )
     assert "'bad_emg': 2" in emg.output and "'out_of_order': 1" in emg.output, emg.output[-2000:]
 
 
@@ -619,8 +764,9 @@ def call(executor, client, request, timeout_s=20.0):
 def test_tracker_labelling_and_reset_services(session, ros_context, start_executable):
     from rclpy.serialization import deserialize_message
 
-    tracker = start_executable("marker_tracker", "tracker", "--ros-args",
-                               "-p", f"config_file:={session / 'tracker.yaml'}")  # fmt: skip
+    tracker = start_executable(
+        "marker_tracker", "tracker", "--ros-args", "-p", f"config_file:={session / 'tracker.yaml'}"
+    )
     backend = conv.RclpyBackend()
     node = Node("labeller", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
@@ -628,15 +774,21 @@ def test_tracker_labelling_and_reset_services(session, ros_context, start_execut
     rgbd_class = backend.message_class("rgbd_msgs/msg/RGBD")
     frames_pub = node.create_publisher(rgbd_class, "/camera/rgbd", 10)
     markers = []
-    node.create_subscription(backend.message_class("rgbd_msgs/msg/MarkerArray"), "/markers",
-                             markers.append, 10)  # fmt: skip
-    label = node.create_client(backend.message_class("rgbd_msgs/srv/LabelMarkers"),
-                               "/tracker/label_markers")  # fmt: skip
-    reset = node.create_client(backend.message_class("rgbd_msgs/srv/ResetTracker"),
-                               "/tracker/reset")  # fmt: skip
+    node.create_subscription(
+        backend.message_class("rgbd_msgs/msg/MarkerArray"), "/markers", markers.append, 10
+    )
+    label = node.create_client(
+        backend.message_class("rgbd_msgs/srv/LabelMarkers"), "/tracker/label_markers"
+    )
+    reset = node.create_client(
+        backend.message_class("rgbd_msgs/srv/ResetTracker"), "/tracker/reset"
+    )
     content = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
-    frames = [raw for _, raw, m in read_bag(session / "session", {"/camera/rgbd"})["/camera/rgbd"]
-              if m.frame_number >= content["frame_number"]][:9]  # fmt: skip
+    frames = [
+        raw
+        for _, raw, m in read_bag(session / "session", {"/camera/rgbd"})["/camera/rgbd"]
+        if m.frame_number >= content["frame_number"]
+    ][:9]
     assert spin_until(executor, lambda: frames_pub.get_subscription_count() > 0, 30.0)
 
     def publish(raws):
@@ -656,8 +808,11 @@ def test_tracker_labelling_and_reset_services(session, ros_context, start_execut
     response = call(executor, label, request)
     assert not response.success and "miss markers" in response.message
     names = list(content["markers"])
-    request = label.srv_type.Request(names=names, u=[content["markers"][n][0] for n in names],
-                                     v=[content["markers"][n][1] for n in names])  # fmt: skip
+    request = label.srv_type.Request(
+        names=names,
+        u=[content["markers"][n][0] for n in names],
+        v=[content["markers"][n][1] for n in names],
+    )
     assert call(executor, label, request).success
     publish(frames[1:5])  # labelled on the first, tracked on the next three
     assert spin_until(executor, lambda: len(markers) == 3, 10.0), len(markers)
@@ -685,13 +840,19 @@ def test_emg_mvc_calibration_service(session, tmp_path, ros_context, start_execu
     node = Node("calibrator", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    raw_pub = node.create_publisher(backend.message_class("rgbd_msgs/msg/EmgSamples"),
-                                    "/emg/raw", 50)  # fmt: skip
+    raw_pub = node.create_publisher(
+        backend.message_class("rgbd_msgs/msg/EmgSamples"), "/emg/raw", 50
+    )
     activations = []
-    node.create_subscription(backend.message_class("rgbd_msgs/msg/MuscleActivation"),
-                             "/emg/activation", activations.append, 50)  # fmt: skip
-    mvc = node.create_client(backend.message_class("rgbd_msgs/srv/MvcCalibration"),
-                             "/emg/mvc_calibration")  # fmt: skip
+    node.create_subscription(
+        backend.message_class("rgbd_msgs/msg/MuscleActivation"),
+        "/emg/activation",
+        activations.append,
+        50,
+    )
+    mvc = node.create_client(
+        backend.message_class("rgbd_msgs/srv/MvcCalibration"), "/emg/mvc_calibration"
+    )
     assert spin_until(executor, lambda: raw_pub.get_subscription_count() > 0, 30.0)
     channels = tuple(mapping["emg"])
     rng = np.random.default_rng(0)
@@ -728,23 +889,47 @@ def test_emg_mvc_calibration_service(session, tmp_path, ros_context, start_execu
 def test_a_dead_publisher_and_a_restarted_source(session, ros_context, start_executable):
     """The player is killed mid-session (no goodbye), then a new one starts the session again
     (frame numbers restart, stamps newer): tracker and biomech keep running and follow."""
-    tracker = start_executable("marker_tracker", "tracker", "--ros-args",
-                               "-p", f"config_file:={session / 'tracker.yaml'}",
-                               "-p", f"labels_file:={session / 'labels.yaml'}")  # fmt: skip
-    biomech = start_executable("biomech_pipeline", "biomech", "--ros-args",
-                               "-p", f"mapping_file:={session / 'mapping.yaml'}")  # fmt: skip
+    tracker = start_executable(
+        "marker_tracker",
+        "tracker",
+        "--ros-args",
+        "-p",
+        f"config_file:={session / 'tracker.yaml'}",
+        "-p",
+        f"labels_file:={session / 'labels.yaml'}",
+    )
+    biomech = start_executable(
+        "biomech_pipeline",
+        "biomech",
+        "--ros-args",
+        "-p",
+        f"mapping_file:={session / 'mapping.yaml'}",
+    )
     backend = conv.RclpyBackend()
     node = Node("watcher", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     outputs = []
-    node.create_subscription(backend.message_class("rgbd_msgs/msg/MuscleForces"),
-                             "/biomech/muscle_forces", outputs.append, 100)  # fmt: skip
+    node.create_subscription(
+        backend.message_class("rgbd_msgs/msg/MuscleForces"),
+        "/biomech/muscle_forces",
+        outputs.append,
+        100,
+    )
     assert spin_until(executor, lambda: node.count_publishers("/biomech/muscle_forces") > 0, 30)
-    player_args = ("--ros-args", "-p", f"bag:={session / 'session'}", "-p", "restamp:=true",
-                   "-p", "topics:=[/camera/rgbd,/pedal/wrench]",
-                   "-p", "wait_for_topics:=[/camera/rgbd,/pedal/wrench]",
-                   "-p", "rate:=0.5")  # fmt: skip
+    player_args = (
+        "--ros-args",
+        "-p",
+        f"bag:={session / 'session'}",
+        "-p",
+        "restamp:=true",
+        "-p",
+        "topics:=[/camera/rgbd,/pedal/wrench]",
+        "-p",
+        "wait_for_topics:=[/camera/rgbd,/pedal/wrench]",
+        "-p",
+        "rate:=0.5",
+    )
     first = start_executable("rgbd_camera", "player", *player_args)
     assert spin_until(executor, lambda: len(outputs) >= 10, 60.0), tracker.output[-2000:]
     first.process.kill()  # a dead publisher: no clean shutdown
@@ -775,9 +960,12 @@ def test_validation_of_the_recorded_run_agrees_with_an_independent_recount(
     assert validate.main([str(record), "--session", str(session), "--out", str(tmp_path)]) == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text(encoding="utf-8"))
     outputs = read_bag(record, {"/markers", "/biomech/muscle_forces"})
-    truth = {int(m.frame_number): conv.markers_from_msg(m)
-             for _, _, m in read_bag(session / "session", {"/ground_truth/markers"})
-             ["/ground_truth/markers"]}  # fmt: skip
+    truth = {
+        int(m.frame_number): conv.markers_from_msg(m)
+        for _, _, m in read_bag(session / "session", {"/ground_truth/markers"})[
+            "/ground_truth/markers"
+        ]
+    }
     assert metrics["frames"]["tracked"] == len(outputs["/markers"])
     assert metrics["frames"]["processed"] == len(outputs["/biomech/muscle_forces"])
     errors, clean, swaps = [], [], 0
@@ -803,8 +991,7 @@ def test_validation_of_the_recorded_run_agrees_with_an_independent_recount(
     reported = metrics["markers_vs_ground_truth"]
     # every detected position counts, swapped labels included; the swap-free figure beside
     assert reported["marker_rmse_3d_mm"]["all"] == pytest.approx(rmse(errors), rel=1e-9)
-    assert reported["marker_rmse_3d_mm"]["without_swaps"] == pytest.approx(rmse(clean),
-                                                                          rel=1e-9)  # fmt: skip
+    assert reported["marker_rmse_3d_mm"]["without_swaps"] == pytest.approx(rmse(clean), rel=1e-9)
     assert reported["label_swaps"] == swaps
     assert metrics["latency_ms"] is None  # the run was not stamped live: no latency claimed
     report = (tmp_path / "report.md").read_text(encoding="utf-8")
@@ -826,28 +1013,77 @@ def test_three_methods_scaling_and_comparison(session, graph_run, tmp_path):
     info = json.loads((session / "session.json").read_text(encoding="utf-8"))
     caliper = str(info["caliper_c7_manubrium_m"])
     static = tmp_path / "static_markers"
-    assert track.main([str(session / "static_rgbd"), "--config", str(session / "tracker.yaml"),
-                       "--labels", str(session / "static_labels.yaml"), "--out", str(static),
-                       "--quiet"]) == 0  # fmt: skip
+    assert (
+        track.main(
+            [
+                str(session / "static_rgbd"),
+                "--config",
+                str(session / "tracker.yaml"),
+                "--labels",
+                str(session / "static_labels.yaml"),
+                "--out",
+                str(static),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     trials = {
         "rgbd": (static, "mapping.yaml", ["--c7-manubrium", caliper]),
         "minimal": (session / "static.c3d", "mapping.yaml", ["--c7-manubrium", caliper]),
         "redundant": (session / "static.c3d", "mapping_redundant.yaml", []),
     }
     for name, (trial, mapping, extra) in trials.items():
-        assert scale.main([str(trial), "--mapping", str(session / mapping), "--out",
-                           str(tmp_path / "scale" / name), "--quiet", *extra]) == 0  # fmt: skip
+        assert (
+            scale.main(
+                [
+                    str(trial),
+                    "--mapping",
+                    str(session / mapping),
+                    "--out",
+                    str(tmp_path / "scale" / name),
+                    "--quiet",
+                    *extra,
+                ]
+            )
+            == 0
+        )
     for name in ("minimal", "redundant"):
-        assert analyze.main([str(session / "reference.c3d"), "--out", str(tmp_path / name),
-                             "--start-ns", str(info["start_ns"]), "--mapping",
-                             str(tmp_path / "scale" / name / "mapping.yaml"),
-                             "--force-channels", "Fx,Fy,Fz", "--quiet"]) == 0  # fmt: skip
+        assert (
+            analyze.main(
+                [
+                    str(session / "reference.c3d"),
+                    "--out",
+                    str(tmp_path / name),
+                    "--start-ns",
+                    str(info["start_ns"]),
+                    "--mapping",
+                    str(tmp_path / "scale" / name / "mapping.yaml"),
+                    "--force-channels",
+                    "Fx,Fy,Fz",
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
     out = tmp_path / "report"
-    assert validate.main([str(record), "--session", str(session), "--out", str(out),
-                          "--run", f"minimal={tmp_path / 'minimal'}",
-                          "--run", f"redundant={tmp_path / 'redundant'}",
-                          *[f"--scaling={n}={tmp_path / 'scale' / n}" for n in trials]
-                          ]) == 0  # fmt: skip
+    assert (
+        validate.main(
+            [
+                str(record),
+                "--session",
+                str(session),
+                "--out",
+                str(out),
+                "--run",
+                f"minimal={tmp_path / 'minimal'}",
+                "--run",
+                f"redundant={tmp_path / 'redundant'}",
+                *[f"--scaling={n}={tmp_path / 'scale' / n}" for n in trials],
+            ]
+        )
+        == 0
+    )
     metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
 
     table = metrics["scaling_factors"]
@@ -891,8 +1127,9 @@ def test_three_methods_scaling_and_comparison(session, graph_run, tmp_path):
         assert len(list(csv.DictReader(handle))) == 9  # 3 pairs x (angles, torques, forces)
 
 
-def test_a_bag_that_breaks_mid_playback_stops_the_player_with_the_reason(session, tmp_path,
-                                                                         ros_env):  # fmt: skip
+def test_a_bag_that_breaks_mid_playback_stops_the_player_with_the_reason(
+    session, tmp_path, ros_env
+):
     """The bag is cut short while the player reads it (a disk gone, a file overwritten): the
     playback thread's error is logged with its traceback and the player exits with 1 (before:
     the thread died silently and the player spun on, so a session bring-up never ended)."""
@@ -904,8 +1141,11 @@ def test_a_bag_that_breaks_mid_playback_stops_the_player_with_the_reason(session
     bag = tmp_path / "bag"
     shutil.copytree(session / "session", bag)
     player = installed_executable("rgbd_camera", "player")
-    server = Server("exec " + shlex.join([str(player), "--ros-args", "-p", f"bag:={bag}",
-                                          "-p", "rate:=0.25"]), tmp_path, ros_env)  # fmt: skip
+    server = Server(
+        "exec " + shlex.join([str(player), "--ros-args", "-p", f"bag:={bag}", "-p", "rate:=0.25"]),
+        tmp_path,
+        ros_env,
+    )
     try:
         server.wait_for(r"\[player\]: publishing", 60.0)
         (data,) = bag.glob("*.mcap")

@@ -150,15 +150,35 @@ def world(tmp_path_factory) -> dict[str, Path]:
     """The files behind the README's placeholders (README_FILES), made once for the module."""
     root = tmp_path_factory.mktemp("readme_world")
     session = root / "session_dir"
-    write_session(session, SessionSettings(duration_s=2.0, preset="easy", seed=3,
-                                           camera_topics=False), progress=False)  # fmt: skip
+    write_session(
+        session,
+        SessionSettings(duration_s=2.0, preset="easy", seed=3, camera_topics=False),
+        progress=False,
+    )
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    for bag, labels, out in (("static_rgbd", "static_labels.yaml", "tracked_static"),
-                             ("session", "labels.yaml", "tracked_session")):  # fmt: skip
-        subprocess.run([sys.executable, "-m", "marker_tracker.commands.track", str(session / bag),
-                        "--config", str(session / "tracker.yaml"), "--labels",
-                        str(session / labels), "--out", str(root / out), "--quiet"],
-                       env=env, check=True, capture_output=True, timeout=300)  # fmt: skip
+    for bag, labels, out in (
+        ("static_rgbd", "static_labels.yaml", "tracked_static"),
+        ("session", "labels.yaml", "tracked_session"),
+    ):
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "marker_tracker.commands.track",
+                str(session / bag),
+                "--config",
+                str(session / "tracker.yaml"),
+                "--labels",
+                str(session / labels),
+                "--out",
+                str(root / out),
+                "--quiet",
+            ],
+            env=env,
+            check=True,
+            capture_output=True,
+            timeout=300,
+        )
     write_folder_recording(session, root / "recording_folder", frames=5)
     return {"session": session, "root": root}
 
@@ -172,10 +192,14 @@ def write_folder_recording(session: Path, folder: Path, frames: int) -> None:
         cv2.imwrite(str(folder / f"color_{frame.frame_number}.png"), frame.color)
         cv2.imwrite(str(folder / f"depth_{frame.frame_number}.png"), frame.depth)
     camera = {
-        "depth_scale": rgbd[0].depth_scale_m, "color_fx_fy": [k.fx, k.fy],
-        "color_ppx_ppy": [k.ppx, k.ppy], "size_color": [k.width, k.height], "color_rate": 60,
-        "model_color": "brown_conrady", "dist_coeffs_color": list(k.distortion_coeffs),
-    }  # fmt: skip
+        "depth_scale": rgbd[0].depth_scale_m,
+        "color_fx_fy": [k.fx, k.fy],
+        "color_ppx_ppy": [k.ppx, k.ppy],
+        "size_color": [k.width, k.height],
+        "color_rate": 60,
+        "model_color": "brown_conrady",
+        "dist_coeffs_color": list(k.distortion_coeffs),
+    }
     (folder / "camera.json").write_text(json.dumps(camera), encoding="utf-8")
 
 
@@ -183,16 +207,25 @@ def readme_files(world: dict[str, Path]) -> dict[str, Path]:
     """Sandbox path -> the file behind it, for every placeholder the README uses."""
     s, root = world["session"], world["root"]
     return {
-        "out/demo/session": s, "DIR": s, "path/to/bag": s / "session",
-        "tracker.yaml": s / "tracker.yaml", "labels.yaml": s / "labels.yaml",
-        "mapping.yaml": s / "mapping.yaml", "my_mapping.yaml": s / "mapping.yaml",
-        "static.c3d": s / "static.c3d", "vicon_static.c3d": s / "static.c3d",
+        "out/demo/session": s,
+        "DIR": s,
+        "path/to/bag": s / "session",
+        "tracker.yaml": s / "tracker.yaml",
+        "labels.yaml": s / "labels.yaml",
+        "mapping.yaml": s / "mapping.yaml",
+        "my_mapping.yaml": s / "mapping.yaml",
+        "static.c3d": s / "static.c3d",
+        "vicon_static.c3d": s / "static.c3d",
         "session.c3d": s / "reference.c3d",
-        "sprint1.c3d": s / "mvc_1.c3d", "sprint2.c3d": s / "mvc_2.c3d",
-        "mvc1.c3d": s / "mvc_1.c3d", "mvc2.c3d": s / "mvc_2.c3d",
-        "tracked_static_bag": root / "tracked_static", "recorded_bag": root / "tracked_session",
-        "recording_folder": root / "recording_folder", "tests/data": WORKSPACE / "tests" / "data",
-    }  # fmt: skip
+        "sprint1.c3d": s / "mvc_1.c3d",
+        "sprint2.c3d": s / "mvc_2.c3d",
+        "mvc1.c3d": s / "mvc_1.c3d",
+        "mvc2.c3d": s / "mvc_2.c3d",
+        "tracked_static_bag": root / "tracked_static",
+        "recorded_bag": root / "tracked_session",
+        "recording_folder": root / "recording_folder",
+        "tests/data": WORKSPACE / "tests" / "data",
+    }
 
 
 def make_sandbox(world: dict[str, Path], folder: Path) -> Path:
@@ -229,8 +262,9 @@ def bag_counts(path: Path) -> dict[str, int]:
 def check_live_without_camera(server: Server, sandbox: Path) -> None:
     """The graph comes up, the camera node reports the missing device and keeps retrying."""
     server.wait_for(r"\[camera\]: .*no RealSense device is connected", 60.0)
-    server.wait_for(r"\[camera\]: .*no RealSense device .*\(no_device: ([2-9]|\d\d+) so far\)",
-                    60.0)  # fmt: skip
+    server.wait_for(
+        r"\[camera\]: .*no RealSense device .*\(no_device: ([2-9]|\d\d+) so far\)", 60.0
+    )
     assert server.process.poll() is None
 
 
@@ -282,9 +316,19 @@ def after_live_test_double(server: Server, sandbox: Path) -> None:
 def camera_test_double(world: dict[str, Path], env: dict[str, str]) -> Iterator[None]:
     """A running camera (the test double looping the session) for `--live` pages."""
     exe = installed_executable("rgbd_camera", "camera")
-    camera = subprocess.Popen([str(exe), "--ros-args", "-p", "source:=synthetic", "-p",
-                               f"path:={world['session'] / 'session'}"], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    camera = subprocess.Popen(
+        [
+            str(exe),
+            "--ros-args",
+            "-p",
+            "source:=synthetic",
+            "-p",
+            f"path:={world['session'] / 'session'}",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         yield
     finally:
@@ -305,18 +349,27 @@ class RunWay:
 
 
 RUN_WAYS: tuple[RunWay, ...] = (
-    RunWay(r"python -m marker_tracker\.commands\.setup_gui --live", True, check_page,
-           needs_camera=True),
+    RunWay(
+        r"python -m marker_tracker\.commands\.setup_gui --live", True, check_page, needs_camera=True
+    ),
     RunWay(r"python -m marker_tracker\.commands\.setup_gui ", True, check_page),
     RunWay(r"make (setup|demo)$", in_workspace=True),
     RunWay(r"ros2 run biomech_pipeline viewer", True, check_viewer),
     RunWay(r"source env\.sh$"),
-    RunWay(r"ros2 launch rgbd_bringup live\.launch\.py .*camera_source:=synthetic", True,
-           check_live_test_double, after_live_test_double),
-    RunWay(r"ros2 launch rgbd_bringup live\.launch\.py", True,  # realsense, the default
-           check_live_without_camera, after_live_without_camera),
+    RunWay(
+        r"ros2 launch rgbd_bringup live\.launch\.py .*camera_source:=synthetic",
+        True,
+        check_live_test_double,
+        after_live_test_double,
+    ),
+    RunWay(
+        r"ros2 launch rgbd_bringup live\.launch\.py",
+        True,  # realsense, the default
+        check_live_without_camera,
+        after_live_without_camera,
+    ),
     RunWay(r"(python -m [a-z_]+|ros2 (run|launch|bag) )"),
-)  # fmt: skip
+)
 
 
 def run_way(command: Command) -> RunWay | None:
@@ -341,9 +394,16 @@ def run_command(command: Command, world: dict, sandbox: Path, env: dict[str, str
     cwd = WORKSPACE if way.in_workspace else sandbox
     run_env = dict(env, DEMO_OUT=str(sandbox / "demo"), DEMO_DURATION_S="3")
     if not way.server:
-        result = subprocess.run(["bash", "-c", script], cwd=cwd, env=run_env, text=True,
-                                capture_output=True, timeout=900, encoding="utf-8",
-                                errors="replace")  # fmt: skip
+        result = subprocess.run(
+            ["bash", "-c", script],
+            cwd=cwd,
+            env=run_env,
+            text=True,
+            capture_output=True,
+            timeout=900,
+            encoding="utf-8",
+            errors="replace",
+        )
         said = f"{command.where}: {text}\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
         assert result.returncode == 0, said
         for out in outputs_named(text):
@@ -383,8 +443,12 @@ def test_the_readme_shows_commands_and_they_are_read():
 
 
 def test_every_readme_command_is_run_or_excused():
-    unknown = [f"{c.where}: {c.text}" for block in BLOCKS for c in block
-               if excuse(c) is None and run_way(c) is None]  # fmt: skip
+    unknown = [
+        f"{c.where}: {c.text}"
+        for block in BLOCKS
+        for c in block
+        if excuse(c) is None and run_way(c) is None
+    ]
     assert not unknown, "commands no test runs (add a RunWay or a NOT_RUN reason):\n" + "\n".join(
         unknown
     )

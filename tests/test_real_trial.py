@@ -41,16 +41,20 @@ def table(path):
 
 def run(module: str, *args) -> subprocess.CompletedProcess:
     """`python -m biomech_pipeline.commands.MODULE ARGS`, which must succeed."""
-    result = subprocess.run([sys.executable, "-m", f"biomech_pipeline.commands.{module}",
-                             *map(str, args)], capture_output=True, text=True,
-                            timeout=300)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", f"biomech_pipeline.commands.{module}", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
     return result
 
 
 def analyzed(out, mapping):
-    result = run("analyze", TRIAL, "--mapping", mapping, "--mvc-c3d", TRIAL, "--out", out,
-                 "--quiet")  # fmt: skip
+    result = run(
+        "analyze", TRIAL, "--mapping", mapping, "--mvc-c3d", TRIAL, "--out", out, "--quiet"
+    )
     return out, result.stdout
 
 
@@ -64,8 +68,18 @@ def scaled(tmp_path_factory):
     """Scaled on the trial itself: factors from every frame, markers placed on the first 30
     (the subject nearly still: every marker within 2 cm of its mean)."""
     folder = tmp_path_factory.mktemp("real_trial_scaled")
-    run("scale", TRIAL, "--mapping", MAPPING, "--scaling", SCALING, "--static-frames", "0:30",
-        "--out", folder / "scale")  # fmt: skip
+    run(
+        "scale",
+        TRIAL,
+        "--mapping",
+        MAPPING,
+        "--scaling",
+        SCALING,
+        "--static-frames",
+        "0:30",
+        "--out",
+        folder / "scale",
+    )
     return analyzed(folder / "analysis", folder / "scale" / "mapping.yaml")
 
 
@@ -90,8 +104,9 @@ def forearm_gap() -> tuple[int, int]:
 
     c3d = ezc3d.c3d(str(TRIAL))
     labels = list(c3d["parameters"]["POINT"]["LABELS"]["value"])
-    points = c3d["data"]["points"][:3, [labels.index("Daphnee:LARMl"),
-                                        labels.index("Daphnee:STYLu")]]  # fmt: skip
+    points = c3d["data"]["points"][
+        :3, [labels.index("Daphnee:LARMl"), labels.index("Daphnee:STYLu")]
+    ]
     missing = np.flatnonzero((~np.isfinite(points) | (points == 0)).any(axis=(0, 1)))
     return int(missing.min()), int(missing.max()) + 2
 

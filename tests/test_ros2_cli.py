@@ -24,8 +24,9 @@ FRAMES = 240  # 4 s of /markers
 
 
 def ros2(env, *args, timeout=60) -> subprocess.CompletedProcess:
-    return subprocess.run([str(ROS2), *map(str, args)], env=env, capture_output=True,
-                          text=True, timeout=timeout)  # fmt: skip
+    return subprocess.run(
+        [str(ROS2), *map(str, args)], env=env, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def read_bag(path):
@@ -114,11 +115,15 @@ def test_topics_nodes_echo_and_hz_of_a_playing_bag(ros_env, markers_bag, tmp_pat
         assert echoed.returncode == 0 and echoed.stdout.endswith("---\n")
         shown = yaml.safe_load(echoed.stdout.split("---")[0])
         cls = message_class("rgbd_msgs/msg/MarkerArray")
-        stamps = [deserialize_message(raw, cls).header.stamp for topic, raw in
-                  read_bag(markers_bag) if topic == "/markers"]  # fmt: skip
-        assert {"sec": shown["header"]["stamp"]["sec"],
-                "nanosec": shown["header"]["stamp"]["nanosec"]} in [
-            {"sec": s.sec, "nanosec": s.nanosec} for s in stamps]  # fmt: skip
+        stamps = [
+            deserialize_message(raw, cls).header.stamp
+            for topic, raw in read_bag(markers_bag)
+            if topic == "/markers"
+        ]
+        assert {
+            "sec": shown["header"]["stamp"]["sec"],
+            "nanosec": shown["header"]["stamp"]["nanosec"],
+        } in [{"sec": s.sec, "nanosec": s.nanosec} for s in stamps]
         hz = Server(f"exec {ROS2} topic hz /markers", tmp_path, ros_env)
         hz.wait_for(r"(average rate: [\d.]+[^\n]*\n[^\n]*\n){3}", 30)
         assert hz.interrupt() == 0, hz.output
@@ -147,8 +152,9 @@ def test_record_then_play_round_trips_every_byte(ros_env, markers_bag, tmp_path)
     recording that recording's replay gives it back again."""
     first, second = tmp_path / "first", tmp_path / "second"
     for source, target in ((markers_bag, first), (first, second)):
-        recorder = Server(f"exec {ROS2} bag record -o {target} /markers /pedal/wrench",
-                          tmp_path, ros_env)  # fmt: skip
+        recorder = Server(
+            f"exec {ROS2} bag record -o {target} /markers /pedal/wrench", tmp_path, ros_env
+        )
         recorder.wait_for(r"recording \[", 30)
         play_into(recorder, source, tmp_path, ros_env)
         assert recorder.interrupt() == 0  # play ends once its readers acknowledged all
@@ -156,7 +162,8 @@ def test_record_then_play_round_trips_every_byte(ros_env, markers_bag, tmp_path)
         got = read_bag(target)
         for topic in ("/markers", "/pedal/wrench"):
             assert [raw for t, raw in got if t == topic] == [
-                raw for t, raw in expected if t == topic], topic  # fmt: skip
+                raw for t, raw in expected if t == topic
+            ], topic
 
 
 def test_record_all_and_service_call(ros_env, markers_bag, tmp_path):
@@ -165,15 +172,29 @@ def test_record_all_and_service_call(ros_env, markers_bag, tmp_path):
     emg = Server(f"exec {ROS2} run biomech_pipeline emg", tmp_path, ros_env)
     try:
         emg.wait_for(r"\[emg\]", 30)
-        called = ros2(ros_env, "service", "call", "/emg/mvc_calibration",
-                      "rgbd_msgs/srv/MvcCalibration", "{command: 0}")  # fmt: skip
+        called = ros2(
+            ros_env,
+            "service",
+            "call",
+            "/emg/mvc_calibration",
+            "rgbd_msgs/srv/MvcCalibration",
+            "{command: 0}",
+        )
         assert called.returncode == 0, called.stderr
         assert "requester: making request: rgbd_msgs.srv.MvcCalibration_Request(command=0)" in (
-            called.stdout)  # fmt: skip
-        assert re.search(r"response:\nrgbd_msgs\.srv\.MvcCalibration_Response\(success=True",
-                         called.stdout), called.stdout  # fmt: skip
-        bad = ros2(ros_env, "service", "call", "/emg/mvc_calibration",
-                   "rgbd_msgs/srv/MvcCalibration", "{speed: 1}")  # fmt: skip
+            called.stdout
+        )
+        assert re.search(
+            r"response:\nrgbd_msgs\.srv\.MvcCalibration_Response\(success=True", called.stdout
+        ), called.stdout
+        bad = ros2(
+            ros_env,
+            "service",
+            "call",
+            "/emg/mvc_calibration",
+            "rgbd_msgs/srv/MvcCalibration",
+            "{speed: 1}",
+        )
         assert bad.returncode == 2 and "has no field 'speed'" in bad.stderr
     finally:
         emg.interrupt()

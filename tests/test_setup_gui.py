@@ -17,16 +17,26 @@ from marker_tracker.setup_app import load_app, make_server
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 # root in CI: no sandbox; the closed network: no background connections
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update",
-         "--disable-sync"]  # fmt: skip
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("gui_session")
-    write_session(out, SessionSettings(duration_s=1.0, preset="easy", seed=3, camera_topics=False),
-                  progress=False)  # fmt: skip
+    write_session(
+        out,
+        SessionSettings(duration_s=1.0, preset="easy", seed=3, camera_topics=False),
+        progress=False,
+    )
     return out
 
 
@@ -101,8 +111,11 @@ def messages(page):
 def shows(page, text, timeout_ms=5000):
     """True once the page's messages contain `text` (they follow asynchronous requests)."""
     try:
-        page.wait_for_function("(t) => document.getElementById('messages').innerText"
-                               ".includes(t)", arg=text, timeout=timeout_ms)  # fmt: skip
+        page.wait_for_function(
+            "(t) => document.getElementById('messages').innerText.includes(t)",
+            arg=text,
+            timeout=timeout_ms,
+        )
     except Exception:  # playwright's TimeoutError: report through the assertion
         return False
     return True
@@ -211,8 +224,11 @@ def test_filters_tuned_on_the_page_find_the_markers_of_a_low_contrast_session(
     "Tune filters" on the labelled frame gives every area filters whose preview shows
     at least its markers' blobs; saved, they track with most markers detected."""
     session = tmp_path / "low"
-    write_session(session, SessionSettings(duration_s=1.5, preset="low_contrast", seed=3,
-                                           camera_topics=False), progress=False)  # fmt: skip
+    write_session(
+        session,
+        SessionSettings(duration_s=1.5, preset="low_contrast", seed=3, camera_topics=False),
+        progress=False,
+    )
     labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
     out = tmp_path / "tuned"
     url = serve(out, session / "tracker.yaml", session / "labels.yaml", session / "session")
@@ -239,17 +255,24 @@ def test_filters_tuned_on_the_page_find_the_markers_of_a_low_contrast_session(
     # every marker (all visible on this frame) has its blob; an area may also show a
     # neighbour area's marker where the rectangles overlap
     assert all(n >= len(a.markers) for n, a in zip(after, config.areas, strict=True)), after
-    assert found == ", ".join(f"{a.name} {len(a.markers)} of {len(a.markers)}"
-                              for a in config.areas)  # fmt: skip
+    assert found == ", ".join(
+        f"{a.name} {len(a.markers)} of {len(a.markers)}" for a in config.areas
+    )
     assert any(a.filters.local_contrast_px for a in config.areas)
-    counts, _ = track_bag(session / "session", config, read_labels(out / "labels.yaml"),
-                          tmp_path / "tracked", progress=False)  # fmt: skip
+    counts, _ = track_bag(
+        session / "session",
+        config,
+        read_labels(out / "labels.yaml"),
+        tmp_path / "tracked",
+        progress=False,
+    )
     detected = counts["markers_detected"] / (counts["frames_tracked"] * len(config.marker_names))
     assert detected > 0.7, detected
 
 
-def test_live_frames_from_a_running_camera(session, browser, ros_context, ros_domain_id,
-                                           monkeypatch, tmp_path):  # fmt: skip
+def test_live_frames_from_a_running_camera(
+    session, browser, ros_context, ros_domain_id, monkeypatch, tmp_path
+):
     """--live: frames published on /camera/rgbd (a camera test double) reach the page, the
     "newest frames" button follows the stream, and the labels are saved without a frame
     number (the tracker applies them to its first frame)."""
@@ -265,14 +288,17 @@ def test_live_frames_from_a_running_camera(session, browser, ros_context, ros_do
     labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
     with AnyReader([session / "session"], default_typestore=rgbd_typestore()) as reader:
         connections = [c for c in reader.connections if c.topic == "/camera/rgbd"]
-        raws = {reader.deserialize(raw, c.msgtype).frame_number: bytes(raw)
-                for c, _, raw in reader.messages(connections=connections)}  # fmt: skip
+        raws = {
+            reader.deserialize(raw, c.msgtype).frame_number: bytes(raw)
+            for c, _, raw in reader.messages(connections=connections)
+        }
     backend = conv.RclpyBackend()
     node = Node("camera_double", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    publisher = node.create_publisher(backend.message_class("rgbd_msgs/msg/RGBD"), "/camera/rgbd",
-                                      qos_profile_sensor_data)  # fmt: skip
+    publisher = node.create_publisher(
+        backend.message_class("rgbd_msgs/msg/RGBD"), "/camera/rgbd", qos_profile_sensor_data
+    )
     app = load_app(None, tmp_path / "live", session / "tracker.yaml", None, "/camera/rgbd")
     server = make_server(app, "127.0.0.1", 0)
     threading.Thread(target=server.serve_forever, daemon=True).start()
@@ -298,8 +324,9 @@ def test_live_frames_from_a_running_camera(session, browser, ros_context, ros_do
             publisher.publish(raws[number])
             executor.spin_once(timeout_sec=0.2)
         page.click("#newest")
-        page.wait_for_function("(n) => document.getElementById('frame').value === n",
-                               arg=str(newer[-1]))  # fmt: skip
+        page.wait_for_function(
+            "(n) => document.getElementById('frame').value === n", arg=str(newer[-1])
+        )
         page.select_option("#frame", str(labels["frame_number"]))
         page.wait_for_timeout(500)
         page.click("#autolabel")
@@ -381,12 +408,24 @@ def test_only_the_pages_own_requests_are_served(session, serve, tmp_path):
     refused = [
         (base + "/api/session", "GET", None, {}, 403, "token"),
         (base + "/api/session", "GET", None, {"X-Setup-Token": "guess"}, 403, "token"),
-        (base + "/api/session", "GET", None, {**good, "Host": f"evil.example:{parts.port}"},
-         403, "Host"),
-        (base + "/api/save", "POST", save, {**good, **as_json, "Origin": "http://evil.example"},
-         403, "evil.example"),
+        (
+            base + "/api/session",
+            "GET",
+            None,
+            {**good, "Host": f"evil.example:{parts.port}"},
+            403,
+            "Host",
+        ),
+        (
+            base + "/api/save",
+            "POST",
+            save,
+            {**good, **as_json, "Origin": "http://evil.example"},
+            403,
+            "evil.example",
+        ),
         (base + "/api/save", "POST", save, {**good, "Content-Type": "text/plain"}, 415, "json"),
-    ]  # fmt: skip
+    ]
     for address, method, body, headers, expected, reason in refused:
         status, content = http(address, method, body, headers)
         assert status == expected and reason in content["error"], (headers, status, content)
@@ -405,8 +444,7 @@ def test_only_the_pages_own_requests_are_served(session, serve, tmp_path):
     assert not out.exists()
     status, _ = http(f"{base}/api/frame/{labels['frame_number']}.png?token={token}")
     assert status == 200  # images carry the token in the query
-    status, content = http(base + "/api/save", "POST", save,
-                           {**good, **as_json, "Origin": base})  # fmt: skip
+    status, content = http(base + "/api/save", "POST", save, {**good, **as_json, "Origin": base})
     assert status == 200 and (out / "tracker.yaml").exists(), content
 
 

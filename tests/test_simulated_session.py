@@ -224,8 +224,9 @@ def test_recorded_markers_drive_a_new_session(session, tmp_path):
     # the reference C3D moved into another lab frame: the rigid thorax fit undoes it
     c3d = ezc3d.c3d(str(out / "reference.c3d"))
     angle = np.radians(30.0)
-    rotation = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0],
-                         [0, 0, 1]])  # fmt: skip
+    rotation = np.array(
+        [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]]
+    )
     points = c3d["data"]["points"]
     points[:3] = (
         np.einsum("ij,jmf->imf", rotation, points[:3])
@@ -237,8 +238,21 @@ def test_recorded_markers_drive_a_new_session(session, tmp_path):
     replay = tmp_path / "replay"
     from biomech_pipeline.commands.simulate import main as simulate
 
-    assert simulate(["--out", str(replay), "--duration", "0.5", "--motion", str(moved),
-                     "--no-camera-topics", "--quiet"]) == 0  # fmt: skip
+    assert (
+        simulate(
+            [
+                "--out",
+                str(replay),
+                "--duration",
+                "0.5",
+                "--motion",
+                str(moved),
+                "--no-camera-topics",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     replay_info = json.loads((replay / "session.json").read_text(encoding="utf-8"))
     _, original, _, _ = truth(out, info)
     model, kinematics, markers, camera_to_lab = truth(replay, replay_info)
@@ -256,8 +270,23 @@ def test_soft_tissue_moves_skin_markers_relative_to_bone(tmp_path):
     from biomech_pipeline.commands.simulate import main as simulate
 
     out = tmp_path / "sta"
-    assert simulate(["--out", str(out), "--duration", "0.3", "--soft-tissue", "0.006",
-                     "--no-camera-topics", "--quiet", "--preset", "ideal"]) == 0  # fmt: skip
+    assert (
+        simulate(
+            [
+                "--out",
+                str(out),
+                "--duration",
+                "0.3",
+                "--soft-tissue",
+                "0.006",
+                "--no-camera-topics",
+                "--quiet",
+                "--preset",
+                "ideal",
+            ]
+        )
+        == 0
+    )
     info = json.loads((out / "session.json").read_text(encoding="utf-8"))
     model, kinematics, markers, camera_to_lab = truth(out, info)
     lab_to_camera = np.linalg.inv(camera_to_lab)

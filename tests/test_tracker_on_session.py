@@ -25,21 +25,27 @@ UPPER = ("xiph", "ster", "clavsc", "M1", "M2", "M3", "clavac", "delt")
 # Bounds from the noise model: depth SD 1 mm (easy) / 2 mm (hard) at 1 m, the
 # median over the valid pixels of a ~7x7 px marker, 1 mm quantization; 2D
 # centroids of 7-9 px squares with color noise: a few tenths of a pixel.
-BOUNDS = {"easy": {"rmse_3d_mm": 2.0, "p95_2d_px": 1.0, "availability": 0.85},
-          "hard": {"rmse_3d_mm": 3.0, "p95_2d_px": 1.5, "availability": 0.8}}  # fmt: skip
+BOUNDS = {
+    "easy": {"rmse_3d_mm": 2.0, "p95_2d_px": 1.0, "availability": 0.85},
+    "hard": {"rmse_3d_mm": 3.0, "p95_2d_px": 1.5, "availability": 0.8},
+}
 
 
 # the paper's 3D correction: model reprojections seed the 2D filters, both model gatings
-PAPER_TRACKING = TrackingSettings(model_reject_px=12.0, model_gate_px=15.0,
-                                  model_seeds_filters=True)  # fmt: skip
+PAPER_TRACKING = TrackingSettings(
+    model_reject_px=12.0, model_gate_px=15.0, model_seeds_filters=True
+)
 
 
 @pytest.fixture(scope="module", params=["easy", "hard", "easy_with_model", "easy_with_paper_model"])
 def tracked(request, tmp_path_factory):
     preset = request.param.split("_")[0]
     out = tmp_path_factory.mktemp(f"track_{request.param}")
-    write_session(out, SessionSettings(duration_s=2.0, preset=preset, seed=7,
-                                       camera_topics=False), progress=False)  # fmt: skip
+    write_session(
+        out,
+        SessionSettings(duration_s=2.0, preset=preset, seed=7, camera_topics=False),
+        progress=False,
+    )
     frames, truth = read_tracking_inputs(out)
     config = TrackerConfig.load(out / "tracker.yaml")
     if request.param.endswith("model"):
@@ -105,9 +111,14 @@ def test_bad_frames_do_not_crash_the_tracker(tracked):
     _, tracker, results = tracked
     frame = results[-1][0]
     intrinsics = tracker.intrinsics
-    black = RgbdFrame(frame.stamp_ns + 1, frame.frame_number + 1,
-                      np.zeros((480, 848, 3), np.uint8), np.zeros((480, 848), np.uint16), 0.001,
-                      intrinsics)  # fmt: skip
+    black = RgbdFrame(
+        frame.stamp_ns + 1,
+        frame.frame_number + 1,
+        np.zeros((480, 848, 3), np.uint8),
+        np.zeros((480, 848), np.uint16),
+        0.001,
+        intrinsics,
+    )
     markers, _ = tracker.step(black)  # nothing visible, no depth
     assert (markers.status != MARKER_DETECTED).all()
     assert np.isnan(markers.positions_m).all()
@@ -125,8 +136,14 @@ def test_the_tracking_model_is_built_from_the_labelled_frame(tracked):
 def test_tracker_refuses_unlabelled_use_and_incomplete_labels(tracked):
     _, tracker, _ = tracked
     fresh = MarkerTracker(tracker.config, tracker.intrinsics)
-    frame = RgbdFrame(0, 0, np.zeros((480, 848, 3), np.uint8), np.zeros((480, 848), np.uint16),
-                      0.001, tracker.intrinsics)  # fmt: skip
+    frame = RgbdFrame(
+        0,
+        0,
+        np.zeros((480, 848, 3), np.uint8),
+        np.zeros((480, 848), np.uint16),
+        0.001,
+        tracker.intrinsics,
+    )
     with pytest.raises(TrackingError, match="no labels yet"):
         fresh.step(frame)
     with pytest.raises(TrackingError, match=r"labels miss markers \['ster'"):
@@ -139,8 +156,11 @@ def test_offline_tool_writes_markers_the_analysis_can_use(tmp_path, capsys):
     from rgbd_camera import conversions as conv
 
     out = tmp_path / "session"
-    write_session(out, SessionSettings(duration_s=1.0, preset="easy", seed=2,
-                                       camera_topics=False), progress=False)  # fmt: skip
+    write_session(
+        out,
+        SessionSettings(duration_s=1.0, preset="easy", seed=2, camera_topics=False),
+        progress=False,
+    )
     tracked = tmp_path / "tracked"
     arguments = [
         str(out / "session"),
@@ -164,22 +184,40 @@ def test_offline_tool_writes_markers_the_analysis_can_use(tmp_path, capsys):
         connections = [c for c in reader.connections if c.topic == "/markers"]
         messages = reader.messages(connections=connections)
         statuses = np.concatenate(
-            [conv.markers_from_msg(reader.deserialize(raw, c.msgtype)).status
-             for c, _, raw in messages]
-        )  # fmt: skip
+            [
+                conv.markers_from_msg(reader.deserialize(raw, c.msgtype)).status
+                for c, _, raw in messages
+            ]
+        )
     detected = 100 * np.mean(statuses == MARKER_DETECTED)
     assert f"markers: {detected:.1f} % detected" in capsys.readouterr().out
     results = tmp_path / "analysis"
-    assert analyze.main([str(tracked), "--out", str(results), "--mapping",
-                         str(out / "mapping.yaml"), "--quiet"]) == 0  # fmt: skip
+    assert (
+        analyze.main(
+            [str(tracked), "--out", str(results), "--mapping", str(out / "mapping.yaml"), "--quiet"]
+        )
+        == 0
+    )
     assert (results / "q.csv").exists()
 
 
 def test_offline_tool_errors(tmp_path, capsys):
     from marker_tracker.commands import track
 
-    assert track.main([str(tmp_path), "--config", str(tmp_path / "none.yaml"), "--labels",
-                       str(tmp_path / "l.yaml"), "--out", str(tmp_path / "o")]) == 2  # fmt: skip
+    assert (
+        track.main(
+            [
+                str(tmp_path),
+                "--config",
+                str(tmp_path / "none.yaml"),
+                "--labels",
+                str(tmp_path / "l.yaml"),
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 2
+    )
     assert "cannot read tracker configuration" in capsys.readouterr().err
 
 
@@ -208,8 +246,11 @@ def forearm_counts(tracker, results):
 @pytest.fixture(scope="module")
 def easy_session(tmp_path_factory):
     out = tmp_path_factory.mktemp("rigid")
-    write_session(out, SessionSettings(duration_s=4.0, preset="easy", seed=7,
-                                       camera_topics=False), progress=False)  # fmt: skip
+    write_session(
+        out,
+        SessionSettings(duration_s=4.0, preset="easy", seed=7, camera_topics=False),
+        progress=False,
+    )
     return out, read_tracking_inputs(out)
 
 
@@ -244,8 +285,7 @@ def test_rgb8_frames_track_like_their_bgr8_twins(easy_session):
     the same markers (detection converts to OpenCV's bgr order first)."""
     out, (frames, truth) = easy_session
     config = TrackerConfig.load(out / "tracker.yaml")
-    twins = [replace(f, color=f.color[..., ::-1].copy(), color_encoding="rgb8")
-             for f in frames]  # fmt: skip
+    twins = [replace(f, color=f.color[..., ::-1].copy(), color_encoding="rgb8") for f in frames]
     _, bgr = track(out, frames, truth, config)
     _, rgb = track(out, twins, truth, config)
     assert bgr
@@ -277,8 +317,9 @@ def test_the_3d_model_places_hidden_markers_without_costing_detections(easy_sess
     for markers, true in results:
         order = [true.names.index(n) for n in markers.names]
         placed = np.flatnonzero(markers.status == 3)
-        errors += list(np.linalg.norm(markers.positions_m[placed] - true.positions_m[order][placed],
-                                      axis=1))  # fmt: skip
+        errors += list(
+            np.linalg.norm(markers.positions_m[placed] - true.positions_m[order][placed], axis=1)
+        )
         assert np.isfinite(markers.pixels[placed]).all()
     assert len(errors) > 50
     assert np.sqrt(np.mean(np.square(errors))) < 0.025, np.sqrt(np.mean(np.square(errors)))
@@ -375,8 +416,11 @@ def test_an_8_s_session_has_no_label_swap_and_no_detection_far_off(tmp_path):
     from its true position than DEPTH_EDGE_M + 5 mm (a partly covered marker's depth
     window keeps the depths within DEPTH_EDGE_M of its own; measured: 7.1 mm at most; 30 mm
     on other seeds)."""
-    write_session(tmp_path, SessionSettings(duration_s=8.0, preset="easy", seed=4,
-                                            camera_topics=False), progress=False)  # fmt: skip
+    write_session(
+        tmp_path,
+        SessionSettings(duration_s=8.0, preset="easy", seed=4, camera_topics=False),
+        progress=False,
+    )
     frames, truth = read_tracking_inputs(tmp_path)
     tracker, results = track(tmp_path, frames, truth, TrackerConfig.load(tmp_path / "tracker.yaml"))
     assert tracker.counters()["merged_blobs"] > 0  # the case this test is about happened

@@ -21,8 +21,7 @@ WORKSPACE = Path(__file__).resolve().parents[1]
 SRC = WORKSPACE / "src"
 PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / "package.xml").exists())
 PYTHON_PACKAGES = [p for p in PACKAGES if (SRC / p / "setup.py").exists()]
-DESIGN_PACKAGES = {"rgbd_msgs", "rgbd_camera", "marker_tracker", "biomech_pipeline",
-                   "rgbd_bringup"}  # fmt: skip
+DESIGN_PACKAGES = {"rgbd_msgs", "rgbd_camera", "marker_tracker", "biomech_pipeline", "rgbd_bringup"}
 
 # Top-level Python module -> rosdep key that provides it (Ubuntu 24.04 / rosdistro).
 # A module missing here fails the dependency test: add it here and to package.xml.
@@ -66,9 +65,14 @@ MODULE_KEYS = {
 OPTIONAL_KEYS = {"opensim": "python3-opensim-pip"}
 # Keys of the public rosdep database this workspace uses; others must be in rosdep.yaml.
 PUBLIC_KEYS = {
-    "python3-numpy", "python3-scipy", "python3-opencv", "python3-yaml",
-    "python3-matplotlib", "python3-tqdm", "python3-pytest",
-}  # fmt: skip
+    "python3-numpy",
+    "python3-scipy",
+    "python3-opencv",
+    "python3-yaml",
+    "python3-matplotlib",
+    "python3-tqdm",
+    "python3-pytest",
+}
 # Allowed package-to-package dependencies (ARCHITECTURE.md §2).
 ALLOWED_INTERNAL = {
     "rgbd_msgs": set(),
@@ -288,10 +292,16 @@ def test_a_claimed_ros_domain_is_nobody_elses():
         second, other = claim_domain(first - 1)  # starts at `first`: must skip it
         os.close(other)
         assert second != first and 1 <= second <= 100
-        probe = ("import sys; sys.path.insert(0, sys.argv[1]); from conftest import claim_domain;"
-                 " print(claim_domain(int(sys.argv[2]))[0])")  # fmt: skip
-        another_run = subprocess.run([sys.executable, "-c", probe, str(TESTS_DIR), str(first - 1)],
-                                     capture_output=True, text=True, timeout=60)  # fmt: skip
+        probe = (
+            "import sys; sys.path.insert(0, sys.argv[1]); from conftest import claim_domain;"
+            " print(claim_domain(int(sys.argv[2]))[0])"
+        )
+        another_run = subprocess.run(
+            [sys.executable, "-c", probe, str(TESTS_DIR), str(first - 1)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert int(another_run.stdout) != first, another_run.stderr
     finally:
         os.close(fd)

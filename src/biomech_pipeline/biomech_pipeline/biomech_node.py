@@ -146,8 +146,14 @@ class BiomechNode(Node):
         self.problems = ProblemLog(self)
         self.resampler = WrenchResampler()
         self.activation: np.ndarray | None = None
-        self.counts = {"frames_in": 0, "processed": 0, "waiting_ik": 0, "skipped": 0,
-                       "dropped_behind": 0, "left_at_stop": 0}  # fmt: skip
+        self.counts = {
+            "frames_in": 0,
+            "processed": 0,
+            "waiting_ik": 0,
+            "skipped": 0,
+            "dropped_behind": 0,
+            "left_at_stop": 0,
+        }
         self._inputs_lock = threading.Lock()  # force and EMG: executor in, worker out
         self.order = InputOrder(self.problems, "marker frame")
         # residuals (m) per processed frame: of the period (the periodic IK log empties
@@ -159,9 +165,10 @@ class BiomechNode(Node):
             self.create_timer(s.ik_log_period_s, self._log_ik)
         reliable = qos_profile(QosSpec.named("DEFAULT"))
         sensor = qos_profile(QosSpec.named("SENSOR_DATA"))
-        self.pubs = {name: self.create_publisher(message_class(topics.TYPES[name]), name,
-                                                 reliable)
-                     for name in (*topics.BIOMECH_OUTPUTS, topics.BIOMECH_TIMING)}  # fmt: skip
+        self.pubs = {
+            name: self.create_publisher(message_class(topics.TYPES[name]), name, reliable)
+            for name in (*topics.BIOMECH_OUTPUTS, topics.BIOMECH_TIMING)
+        }
         pose_class = message_class("geometry_msgs/msg/PoseStamped")
         self.pose_pubs = {
             n: self.create_publisher(pose_class, f"{topics.POSE_PREFIX}/{n}", reliable)
@@ -190,12 +197,21 @@ class BiomechNode(Node):
         self.inbox = Inbox(self, self._work, s.max_backlog_frames, "pipeline")
         self.workers, self.inboxes = [self.inbox.thread], [self.inbox]
         deep = qos_profile(QosSpec.named("DEFAULT", depth=max(10, s.max_backlog_frames)))
-        self.create_subscription(message_class("rgbd_msgs/msg/MarkerArray"), s.markers_topic,
-                                 self._on_markers, deep)  # fmt: skip
-        self.create_subscription(message_class("geometry_msgs/msg/WrenchStamped"),
-                                 s.wrench_topic, self._on_wrench, sensor)  # fmt: skip
-        self.create_subscription(message_class("rgbd_msgs/msg/MuscleActivation"),
-                                 s.activation_topic, self._on_activation, reliable)  # fmt: skip
+        self.create_subscription(
+            message_class("rgbd_msgs/msg/MarkerArray"), s.markers_topic, self._on_markers, deep
+        )
+        self.create_subscription(
+            message_class("geometry_msgs/msg/WrenchStamped"),
+            s.wrench_topic,
+            self._on_wrench,
+            sensor,
+        )
+        self.create_subscription(
+            message_class("rgbd_msgs/msg/MuscleActivation"),
+            s.activation_topic,
+            self._on_activation,
+            reliable,
+        )
         self.get_logger().info(
             f"model {mapping.model.path.name}: {mapping.model.nq} DoF, "
             f"{mapping.model.n_muscles} muscles, EMG-informed {list(self.informed)}"
@@ -230,8 +246,10 @@ class BiomechNode(Node):
         if not self.inbox.put((msg, time.perf_counter())):
             self.counts["dropped_behind"] += 1
             behind = self.inbox.capacity
-            self.problems.report("dropped_behind", f"the pipeline fell {behind} frames behind:"
-                                 " the oldest was dropped")  # fmt: skip
+            self.problems.report(
+                "dropped_behind",
+                f"the pipeline fell {behind} frames behind: the oldest was dropped",
+            )
 
     def _work(self, item: tuple[object, float]) -> None:
         """One marker frame through the pipeline (the worker thread); its timing message
@@ -244,12 +262,14 @@ class BiomechNode(Node):
                 self.counts["skipped"] += 1
                 return
             measured = np.isin(markers.status, MEASURED_MARKER_STATUS)
-            lab = self.mapping.lab_markers(markers.names, markers.positions_m, measured,
-                                           self.camera_to_lab)  # fmt: skip
+            lab = self.mapping.lab_markers(
+                markers.names, markers.positions_m, measured, self.camera_to_lab
+            )
             with self._inputs_lock:
                 force = self.resampler.at(markers.stamp_ns)
-            result = self.pipeline.step(markers.frame_number, markers.stamp_ns, lab, force,
-                                        self.activation)  # fmt: skip
+            result = self.pipeline.step(
+                markers.frame_number, markers.stamp_ns, lab, force, self.activation
+            )
         except (conv.ConversionError, PipelineInputError) as err:
             self.counts["skipped"] += 1
             self.problems.report("bad_markers", f"marker frame skipped: {err}")
@@ -280,8 +300,9 @@ class BiomechNode(Node):
 
     # ----------------------------------------------------------- outputs
 
-    def _publish(self, result: object, camera_frame: str, queued_ms: float,
-                 total_ms: float) -> None:  # fmt: skip
+    def _publish(
+        self, result: object, camera_frame: str, queued_ms: float, total_ms: float
+    ) -> None:
         names, k, b = self.names, result.kinematics, self.backend
         stamp, frame, lab = result.stamp_ns, result.frame_number, self.settings.lab_frame
         messages = result_messages(result, names.dofs, names.muscles, lab, b)
@@ -290,14 +311,21 @@ class BiomechNode(Node):
         self._publish_poses(k.q, stamp)
         stages = (*result.timings_ms, "queued", "total")
         durations = np.array([*result.timings_ms.values(), queued_ms, total_ms])
-        self.pubs[topics.BIOMECH_TIMING].publish(conv.timing_to_msg(
-            StageTiming(stamp, frame, stages, durations, camera_frame), b))  # fmt: skip
+        self.pubs[topics.BIOMECH_TIMING].publish(
+            conv.timing_to_msg(StageTiming(stamp, frame, stages, durations, camera_frame), b)
+        )
 
     def _publish_scene(self, result: object, markers: object) -> None:
         """The scene at this frame, after its results are out (it never delays them): the
         tracked markers in the lab frame, the model, its muscles."""
-        scene = self.scene.build(result.kinematics.q, result.stamp_ns, markers.positions_m,
-                                 markers.names, markers.status, result.muscles.force_n)  # fmt: skip
+        scene = self.scene.build(
+            result.kinematics.q,
+            result.stamp_ns,
+            markers.positions_m,
+            markers.names,
+            markers.status,
+            result.muscles.force_n,
+        )
         self.scene_pub.publish(scene_to_cdr(scene, self.settings.lab_frame))
 
     def _publish_poses(self, q: np.ndarray, stamp_ns: int) -> None:
@@ -308,8 +336,11 @@ class BiomechNode(Node):
             pose = conv.pose_to_msg(matrix, stamp_ns, self.settings.lab_frame, self.backend)
             self.pose_pubs[name].publish(pose)
             if self.tf_pub is not None:
-                transforms.append(conv.transform_stamped_to_msg(
-                    matrix, stamp_ns, self.settings.lab_frame, name, self.backend))  # fmt: skip
+                transforms.append(
+                    conv.transform_stamped_to_msg(
+                        matrix, stamp_ns, self.settings.lab_frame, name, self.backend
+                    )
+                )
         if self.tf_pub is not None and transforms:
             self.tf_pub.publish(self._tf_class(transforms=transforms))
 
@@ -319,15 +350,19 @@ class BiomechNode(Node):
         self.counts["left_at_stop"] = self.inbox.pending
         ik = self.pipeline.ik
         run = ik_summary(ik.counters(), self.run_residuals, ik.marker_misfit_m())
-        log_final(self, f"biomech counts: {self.counts}, problems: {self.problems.counts};"
-                  f" IK over the run: {ik_summary_text(run)}")  # fmt: skip
+        log_final(
+            self,
+            f"biomech counts: {self.counts}, problems: {self.problems.counts};"
+            f" IK over the run: {ik_summary_text(run)}",
+        )
         super().destroy_node()
 
 
 def main(argv: list[str] | None = None) -> int:
     """`ros2 run biomech_pipeline biomech [--ros-args -p mapping_file:=mapping.yaml]`."""
-    return run_node(BiomechNode, __doc__.splitlines()[0], argv,
-                    dataclass_parameters(BiomechNodeSettings()))  # fmt: skip
+    return run_node(
+        BiomechNode, __doc__.splitlines()[0], argv, dataclass_parameters(BiomechNodeSettings())
+    )
 
 
 if __name__ == "__main__":

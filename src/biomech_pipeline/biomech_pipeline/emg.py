@@ -46,13 +46,15 @@ class EnvelopeSettings:
 
     def band_sos(self) -> np.ndarray:
         """Second-order sections of the band-pass filter."""
-        return signal.butter(self.order, self.band_hz, btype="bandpass", fs=self.rate_hz,
-                             output="sos")  # fmt: skip
+        return signal.butter(
+            self.order, self.band_hz, btype="bandpass", fs=self.rate_hz, output="sos"
+        )
 
     def lowpass_sos(self) -> np.ndarray:
         """Second-order sections of the envelope low-pass filter."""
-        return signal.butter(self.order, self.lowpass_hz, btype="lowpass", fs=self.rate_hz,
-                             output="sos")  # fmt: skip
+        return signal.butter(
+            self.order, self.lowpass_hz, btype="lowpass", fs=self.rate_hz, output="sos"
+        )
 
 
 def envelope(emg_v: np.ndarray, settings: EnvelopeSettings | None = None) -> np.ndarray:

@@ -86,12 +86,15 @@ class EmgNode(Node):
         self.counts = {"blocks": 0, "published": 0, "skipped": 0}
         self.backend = conv.RclpyBackend()
         reliable = qos_profile(QosSpec.named("DEFAULT"))
-        self.pub = self.create_publisher(message_class("rgbd_msgs/msg/MuscleActivation"),
-                                         topics.EMG_ACTIVATION, reliable)  # fmt: skip
-        self.create_subscription(message_class("rgbd_msgs/msg/EmgSamples"), s.raw_topic,
-                                 self._on_block, reliable)  # fmt: skip
-        self.create_service(message_class("rgbd_msgs/srv/MvcCalibration"), topics.MVC_CALIBRATION,
-                            self._on_mvc)  # fmt: skip
+        self.pub = self.create_publisher(
+            message_class("rgbd_msgs/msg/MuscleActivation"), topics.EMG_ACTIVATION, reliable
+        )
+        self.create_subscription(
+            message_class("rgbd_msgs/msg/EmgSamples"), s.raw_topic, self._on_block, reliable
+        )
+        self.create_service(
+            message_class("rgbd_msgs/srv/MvcCalibration"), topics.MVC_CALIBRATION, self._on_mvc
+        )
         self.get_logger().info(
             f"processing {list(self.channels)} from {self.resolve_topic_name(s.raw_topic)}"
         )
@@ -115,8 +118,10 @@ class EmgNode(Node):
             if not np.isfinite(samples).all():
                 raise EmgError("NaN or inf samples in the mapped channels")
             if names != self._names and self._names is not None:
-                self.problems.report("channels_changed", f"EMG channels now {list(names)}"
-                                     f" (were {list(self._names)}): mapped by name")  # fmt: skip
+                self.problems.report(
+                    "channels_changed",
+                    f"EMG channels now {list(names)} (were {list(self._names)}): mapped by name",
+                )
             self._rows, self._names = rows, names
             if self._rate_hz != block.sample_rate_hz:
                 self._rate_hz = block.sample_rate_hz
@@ -155,8 +160,9 @@ class EmgNode(Node):
                 return response
             try:
                 trial = np.concatenate(self._collecting, axis=1)
-                mvc = mvc_from_trials([trial], EnvelopeSettings(rate_hz=self._rate_hz),
-                                      self.settings.mvc_window_s)  # fmt: skip
+                mvc = mvc_from_trials(
+                    [trial], EnvelopeSettings(rate_hz=self._rate_hz), self.settings.mvc_window_s
+                )
                 self.processor = EmgProcessor(mvc, EnvelopeSettings(rate_hz=self._rate_hz))
             except EmgError as err:
                 response.success = False
@@ -180,8 +186,7 @@ class EmgNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """`ros2 run biomech_pipeline emg [--ros-args -p mapping_file:=mapping.yaml]`."""
-    return run_node(EmgNode, __doc__.splitlines()[0], argv,
-                    dataclass_parameters(EmgNodeSettings()))  # fmt: skip
+    return run_node(EmgNode, __doc__.splitlines()[0], argv, dataclass_parameters(EmgNodeSettings()))
 
 
 if __name__ == "__main__":

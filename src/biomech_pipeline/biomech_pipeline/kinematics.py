@@ -151,8 +151,7 @@ def fit_pose(
     plain = {k: v for k, v in options.items() if k not in ("loss", "f_scale")}
     # the coarse round unbounded (Levenberg-Marquardt, ~10x cheaper than the bounded
     # trust region), its winner refined within the ranges
-    coarse = [least_squares(residual, q0, max_nfev=30, jac=jacobian, method="lm")
-              for q0 in starts]  # fmt: skip
+    coarse = [least_squares(residual, q0, max_nfev=30, jac=jacobian, method="lm") for q0 in starts]
     best = inside(min(coarse, key=lambda fit: fit.cost).x)
     if robust_m is None:
         return _within_a_turn(model, least_squares(residual, best, **options).x)
@@ -292,9 +291,14 @@ class MarkerIK:
     def counters(self) -> dict[str, int]:
         """Frames solved and the robustness counters (held_frames, at_bound_frames:
         DoF-frames)."""
-        return {"frames": self.frames, "outliers": self.outliers, "restarts": self.restarts,
-                "refits": self.refits, "held_frames": self.held_frames,
-                "at_bound_frames": self.at_bound_frames}  # fmt: skip
+        return {
+            "frames": self.frames,
+            "outliers": self.outliers,
+            "restarts": self.restarts,
+            "refits": self.refits,
+            "held_frames": self.held_frames,
+            "at_bound_frames": self.at_bound_frames,
+        }
 
     @property
     def initialized(self) -> bool:
@@ -384,10 +388,17 @@ class MarkerIK:
         seen = ~np.isnan(distance)
         self._distance_sum_m[seen] += distance[seen]
         self._distance_frames += seen
-        diagnostics = IkDiagnostics(residual, held_dofs=held, at_bound_dofs=at_bound,
-                                    **self._events)  # fmt: skip
-        return JointState(frame_number=frame_number, q=q, qdot=qdot, qddot=qddot,
-                          markers_used=valid, diagnostics=diagnostics)  # fmt: skip
+        diagnostics = IkDiagnostics(
+            residual, held_dofs=held, at_bound_dofs=at_bound, **self._events
+        )
+        return JointState(
+            frame_number=frame_number,
+            q=q,
+            qdot=qdot,
+            qddot=qddot,
+            markers_used=valid,
+            diagnostics=diagnostics,
+        )
 
     def _observed(self, seen: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Per DoF, whether the seen technical markers observe it: one is on its segment
@@ -507,8 +518,9 @@ class MarkerIK:
             return False
         current = self._kalman.q
         starts = [current] if self._trusted_q is None else [current, self._trusted_q]
-        fits = [self.fit_least_squares(markers_m, q, self.settings.fit_max_evaluations)
-                for q in starts]  # fmt: skip
+        fits = [
+            self.fit_least_squares(markers_m, q, self.settings.fit_max_evaluations) for q in starts
+        ]
         residuals = [self._residual(markers_m, q) for q in fits]
         best = fits[-1] if residuals[-1] <= 1.1 * residuals[0] else fits[0]
         # the fit is this frame's pose: no EKF update on top (a new filter's first update
@@ -580,15 +592,19 @@ def ik_summary(
 
 def ik_summary_text(summary: dict) -> str:
     """One line of an `ik_summary` (and its markers the model does not fit, if any)."""
-    line = (f"marker residual {summary['residual_median_mm']:.1f} mm median,"
-            f" {summary['residual_p95_mm']:.1f} mm p95; {summary['restarts']} restarts,"
-            f" {summary['refits']} refits, {summary['outliers']} outliers left out,"
-            f" {summary['held_frames']} held DoF-frames,"
-            f" {summary['at_bound_frames']} DoF-frames put on a joint range's bound")  # fmt: skip
+    line = (
+        f"marker residual {summary['residual_median_mm']:.1f} mm median,"
+        f" {summary['residual_p95_mm']:.1f} mm p95; {summary['restarts']} restarts,"
+        f" {summary['refits']} refits, {summary['outliers']} outliers left out,"
+        f" {summary['held_frames']} held DoF-frames,"
+        f" {summary['at_bound_frames']} DoF-frames put on a joint range's bound"
+    )
     if summary.get("unfitted"):
         far = ", ".join(f"{k} {v:.0f} mm" for k, v in summary["unfitted"].items())
-        line += (f"; markers the model never fits (mean distance): {far} - check the mapping"
-                 " (each on the model marker of its landmark?) and scale the model")  # fmt: skip
+        line += (
+            f"; markers the model never fits (mean distance): {far} - check the mapping"
+            " (each on the model marker of its landmark?) and scale the model"
+        )
     return line
 
 

@@ -37,8 +37,18 @@ def _stamp_ns(header: Any) -> int:
 # and ~140 line points costs ~0.2 ms this way, ~1.4 ms as the SDK's message objects.
 _VECTOR = struct.Struct("<BdBdBd")  # Vector3 / Point3: x, y, z (fields 1-3, doubles)
 _QUAD = struct.Struct("<BdBdBdBd")  # Color r, g, b, a / Quaternion x, y, z, w
-_POINT = np.dtype([("key", "u1"), ("size", "u1"), ("kx", "u1"), ("x", "<f8"), ("ky", "u1"),
-                   ("y", "<f8"), ("kz", "u1"), ("z", "<f8")])  # fmt: skip
+_POINT = np.dtype(
+    [
+        ("key", "u1"),
+        ("size", "u1"),
+        ("kx", "u1"),
+        ("x", "<f8"),
+        ("ky", "u1"),
+        ("y", "<f8"),
+        ("kz", "u1"),
+        ("z", "<f8"),
+    ]
+)
 _LINE_TYPES = {"line_strip": 0, "line_list": 2}  # foxglove.LinePrimitive.Type
 _DELETE_ALL = 1  # foxglove.SceneEntityDeletion.Type.ALL
 
@@ -98,14 +108,20 @@ def _entity(item: Drawable, stamp: bytes, frame_id: bytes) -> bytes:
         size = _field(2, _vector(item.size_m, item.size_m, item.size_m))
         orientation = _field(2, _quad((0.0, 0.0, 0.0, 1.0)))
         colours = item.point_rgba or (item.rgba,) * len(item.points_m)
-        for (x, y, z), colour in zip(np.asarray(item.points_m, dtype=float).reshape(-1, 3).tolist(),
-                                     colours, strict=True):  # fmt: skip
+        for (x, y, z), colour in zip(
+            np.asarray(item.points_m, dtype=float).reshape(-1, 3).tolist(), colours, strict=True
+        ):
             pose = _field(1, _vector(x, y, z)) + orientation
             parts.append(_field(9, _field(1, pose) + size + _field(3, _quad(colour))))
     else:
-        line = (bytes([0x08]) + _varint(_LINE_TYPES[item.kind]) + _field(2, _IDENTITY_POSE)
-                + struct.pack("<Bd", 3 << 3 | 1, float(item.size_m))
-                + _points(item.points_m) + _field(6, _quad(item.rgba)))  # fmt: skip
+        line = (
+            bytes([0x08])
+            + _varint(_LINE_TYPES[item.kind])
+            + _field(2, _IDENTITY_POSE)
+            + struct.pack("<Bd", 3 << 3 | 1, float(item.size_m))
+            + _points(item.points_m)
+            + _field(6, _quad(item.rgba))
+        )
         parts.append(_field(11, line))
     return b"".join(parts)
 
@@ -122,8 +138,9 @@ def scene_update(scene: Scene, frame_id: str) -> bytes:
 def image_message(jpeg: bytes, stamp_ns: int, frame_id: str) -> CompressedImage:
     """A JPEG image as a Foxglove compressed image."""
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    return CompressedImage(timestamp=Timestamp(sec=sec, nsec=nsec), frame_id=frame_id,
-                           data=jpeg, format="jpeg")  # fmt: skip
+    return CompressedImage(
+        timestamp=Timestamp(sec=sec, nsec=nsec), frame_id=frame_id, data=jpeg, format="jpeg"
+    )
 
 
 def plot_schema(names: tuple[str, ...]) -> dict:

@@ -94,8 +94,16 @@ class SessionMapping:
         cls, content: dict, base: Path | None = None, source: Path | None = None
     ) -> SessionMapping:
         """Build from parsed YAML content (relative paths resolved against `base`)."""
-        known = {"model", "model_options", "markers", "emg", "mvc_v", "force_sensor",
-                 "camera_to_lab", "unactuated_dofs"}  # fmt: skip
+        known = {
+            "model",
+            "model_options",
+            "markers",
+            "emg",
+            "mvc_v",
+            "force_sensor",
+            "camera_to_lab",
+            "unactuated_dofs",
+        }
         unknown = set(content) - known
         if unknown:
             raise MappingError(f"unknown mapping keys {sorted(unknown)}; known: {sorted(known)}")

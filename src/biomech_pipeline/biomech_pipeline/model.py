@@ -59,8 +59,11 @@ class InPlaceVector:
         if self._inline:  # the values inside the object, after its other members
             words = 16
             doubles = np.ctypeslib.as_array((ctypes.c_double * words).from_address(address))
-            starts = [k for k in range(words - self.size + 1)
-                      if np.array_equal(doubles[k:k + self.size], probe)]  # fmt: skip
+            starts = [
+                k
+                for k in range(words - self.size + 1)
+                if np.array_equal(doubles[k : k + self.size], probe)
+            ]
             candidates = [address + 8 * k for k in starts]
         else:  # a data pointer, then the size (after a virtual table pointer or not)
             slots = (ctypes.c_uint64 * 3).from_address(address)

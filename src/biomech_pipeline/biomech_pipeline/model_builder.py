@@ -28,11 +28,17 @@ import numpy as np
 from biomech_pipeline import model_data as data
 
 DOF_NAMES_ARM = (
-    "clavicle_RotY", "clavicle_RotX",
-    "scapula_RotY", "scapula_RotX", "scapula_RotZ",
-    "humerus_RotZ", "humerus_RotX", "humerus_RotY",
-    "ulna_RotZ", "radius_RotY",
-)  # fmt: skip
+    "clavicle_RotY",
+    "clavicle_RotX",
+    "scapula_RotY",
+    "scapula_RotX",
+    "scapula_RotZ",
+    "humerus_RotZ",
+    "humerus_RotX",
+    "humerus_RotY",
+    "ulna_RotZ",
+    "radius_RotY",
+)
 # Model point (non-technical marker) where the pedal force is applied.
 HAND_GRIP_MARKER = "hand_grip"
 # Mid-cycle hand-cycling pose where fibres are set to their optimal length
@@ -153,9 +159,13 @@ class _Geometry:
         self.forearm_m = data.FOREARM_LENGTH_RATIO * options.height_m * scales.forearm
         self.hand_m = data.HAND_LENGTH_RATIO * options.height_m * scales.forearm
         self.segment_scale = {
-            "thorax": scales.thorax, "clavicle": scales.clavicle, "scapula": scales.scapula,
-            "humerus": 1.0, "ulna": 1.0, "radius": 1.0,
-        }  # fmt: skip
+            "thorax": scales.thorax,
+            "clavicle": scales.clavicle,
+            "scapula": scales.scapula,
+            "humerus": 1.0,
+            "ulna": 1.0,
+            "radius": 1.0,
+        }
         self.thorax_depth = scales.thorax_depth
 
     def point(self, segment: str, xyz: Iterable[float]) -> np.ndarray:
@@ -208,8 +218,13 @@ def _segment_block(
 def _limb_inertia(segment: str, body_mass: float, length: float) -> tuple[float, np.ndarray]:
     fraction, _, (r_sag, r_trans, r_long) = data.SEGMENT_INERTIA[segment]
     mass = fraction * body_mass
-    inertia = np.diag([mass * (r_trans * length) ** 2, mass * (r_long * length) ** 2,
-                       mass * (r_sag * length) ** 2])  # fmt: skip
+    inertia = np.diag(
+        [
+            mass * (r_trans * length) ** 2,
+            mass * (r_long * length) ** 2,
+            mass * (r_sag * length) ** 2,
+        ]
+    )
     return mass, inertia
 
 
@@ -240,33 +255,59 @@ def _skeleton(options: ModelOptions, geo: _Geometry) -> str:
             translations="xyz" if free else "",
             rotations="xyz" if free else "",
         )
-    )  # fmt: skip (no ranges: the thorax goes anywhere in the lab)
-    blocks.append(_segment_block(
-        "clavicle", "thorax", f"0 0 0 xyz {_fmt(geo.point('thorax', data.SC_JOINT_IN_THORAX))}",
-        data.CLAVICLE_MASS_KG, geo.point("clavicle", (-0.012, 0.012, 0.075)),
-        np.diag([data.CLAVICLE_MASS_KG * 0.045**2] * 3), rotations="yx",
-        ranges=_ranges("clavicle", "yx", options.side),
-    ))  # fmt: skip
-    blocks.append(_segment_block(
-        "scapula", "clavicle",
-        f"0 0 0 xyz {_fmt(geo.point('clavicle', data.AC_JOINT_IN_CLAVICLE))}",
-        data.SCAPULA_MASS_KG, geo.point("scapula", (-0.05, -0.06, -0.05)),
-        np.diag([data.SCAPULA_MASS_KG * 0.06**2] * 3), rotations="yxz",
-        ranges=_ranges("scapula", "yxz", options.side),
-    ))  # fmt: skip
+    )  # no ranges: the thorax goes anywhere in the lab
+    blocks.append(
+        _segment_block(
+            "clavicle",
+            "thorax",
+            f"0 0 0 xyz {_fmt(geo.point('thorax', data.SC_JOINT_IN_THORAX))}",
+            data.CLAVICLE_MASS_KG,
+            geo.point("clavicle", (-0.012, 0.012, 0.075)),
+            np.diag([data.CLAVICLE_MASS_KG * 0.045**2] * 3),
+            rotations="yx",
+            ranges=_ranges("clavicle", "yx", options.side),
+        )
+    )
+    blocks.append(
+        _segment_block(
+            "scapula",
+            "clavicle",
+            f"0 0 0 xyz {_fmt(geo.point('clavicle', data.AC_JOINT_IN_CLAVICLE))}",
+            data.SCAPULA_MASS_KG,
+            geo.point("scapula", (-0.05, -0.06, -0.05)),
+            np.diag([data.SCAPULA_MASS_KG * 0.06**2] * 3),
+            rotations="yxz",
+            ranges=_ranges("scapula", "yxz", options.side),
+        )
+    )
     mass, inertia = _limb_inertia("humerus", options.mass_kg, geo.upper_arm_m)
     com_ratio = data.SEGMENT_INERTIA["humerus"][1]
-    blocks.append(_segment_block(
-        "humerus", "scapula", f"0 0 0 xyz {_fmt(geo.point('scapula', data.GH_JOINT_IN_SCAPULA))}",
-        mass, np.array([0.0, -com_ratio * geo.upper_arm_m, 0.0]), inertia, rotations="zxy",
-        ranges=_ranges("humerus", "zxy", options.side),
-    ))  # fmt: skip
+    blocks.append(
+        _segment_block(
+            "humerus",
+            "scapula",
+            f"0 0 0 xyz {_fmt(geo.point('scapula', data.GH_JOINT_IN_SCAPULA))}",
+            mass,
+            np.array([0.0, -com_ratio * geo.upper_arm_m, 0.0]),
+            inertia,
+            rotations="zxy",
+            ranges=_ranges("humerus", "zxy", options.side),
+        )
+    )
     forearm_mass, forearm_inertia = _limb_inertia("forearm", options.mass_kg, geo.forearm_m)
     forearm_com = np.array([0.0, -data.SEGMENT_INERTIA["forearm"][1] * geo.forearm_m, 0.0])
-    blocks.append(_segment_block(
-        "ulna", "humerus", f"0 0 0 xyz 0 {-geo.upper_arm_m:.6g} 0", forearm_mass / 2,
-        forearm_com, forearm_inertia / 2, rotations="z", ranges=_ranges("ulna", "z", options.side),
-    ))  # fmt: skip
+    blocks.append(
+        _segment_block(
+            "ulna",
+            "humerus",
+            f"0 0 0 xyz 0 {-geo.upper_arm_m:.6g} 0",
+            forearm_mass / 2,
+            forearm_com,
+            forearm_inertia / 2,
+            rotations="z",
+            ranges=_ranges("ulna", "z", options.side),
+        )
+    )
     # radius carries half the forearm and the hand (parallel-axis combination)
     hand_mass, hand_inertia = _limb_inertia("hand", options.mass_kg, geo.hand_m)
     hand_com = np.array([0.0, -geo.forearm_m - data.SEGMENT_INERTIA["hand"][1] * geo.hand_m, 0.0])
@@ -277,10 +318,18 @@ def _skeleton(options: ModelOptions, geo: _Geometry) -> str:
     for part_mass, part_com in ((half, forearm_com), (hand_mass, hand_com)):
         d = part_com - com
         inertia = inertia + part_mass * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
-    blocks.append(_segment_block(
-        "radius", "ulna", "0 0 0 xyz 0 0 0", total, com, inertia, rotations="y",
-        ranges=_ranges("radius", "y", options.side),
-    ))  # fmt: skip
+    blocks.append(
+        _segment_block(
+            "radius",
+            "ulna",
+            "0 0 0 xyz 0 0 0",
+            total,
+            com,
+            inertia,
+            rotations="y",
+            ranges=_ranges("radius", "y", options.side),
+        )
+    )
     return "\n".join(blocks)
 
 
@@ -288,8 +337,10 @@ def _markers(options: ModelOptions, geo: _Geometry) -> str:
     specs = data.RGBD_MARKERS + (data.REFERENCE_MARKERS if options.reference_markers else ())
     # the pedal handle is gripped mid-hand: where the hand force is applied
     grip = np.array([0.0, -(geo.forearm_m + 0.5 * geo.hand_m), 0.0])
-    blocks = [f"marker {HAND_GRIP_MARKER}\n    parent radius\n    position {_fmt(grip)}\n"
-              "    technical 0\nendmarker\n"]  # fmt: skip
+    blocks = [
+        f"marker {HAND_GRIP_MARKER}\n    parent radius\n    position {_fmt(grip)}\n"
+        "    technical 0\nendmarker\n"
+    ]
     for spec in specs:
         blocks.append(
             f"marker {spec.name}\n    parent {spec.segment}\n"

@@ -251,9 +251,20 @@ class OutputWriter:
         ):
             self.rows[key].append([frame, stamp, time_s, *values.tolist()])
         d = k.diagnostics
-        self.rows["ik"].append([frame, stamp, time_s, d.residual_m, k.markers_used, d.outliers,
-                                d.held_dofs, int(d.restarted), int(d.refitted),
-                                d.at_bound_dofs])  # fmt: skip
+        self.rows["ik"].append(
+            [
+                frame,
+                stamp,
+                time_s,
+                d.residual_m,
+                k.markers_used,
+                d.outliers,
+                d.held_dofs,
+                int(d.restarted),
+                int(d.refitted),
+                d.at_bound_dofs,
+            ]
+        )
 
     def close(self, timing: dict) -> None:
         """Finish the bag and write the CSV and timing files."""
@@ -270,8 +281,15 @@ class OutputWriter:
 
 # ---------------------------------------------------------------- analysis
 
-IK_COLUMNS = ("residual_m", "markers_used", "outliers", "held_dofs", "restarted", "refitted",
-              "at_bound_dofs")  # fmt: skip
+IK_COLUMNS = (
+    "residual_m",
+    "markers_used",
+    "outliers",
+    "held_dofs",
+    "restarted",
+    "refitted",
+    "at_bound_dofs",
+)
 
 
 def _with_sources(per_marker: dict[str, float], mapping: SessionMapping) -> dict[str, float]:

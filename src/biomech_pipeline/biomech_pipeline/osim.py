@@ -204,8 +204,10 @@ def check_conversion(
     free = poses.free_coordinates()
     names = [poses.coordinates[i].getName() for i in free]
     if len(free) != model.nbQ():
-        raise OsimError(f"{osim_path.name} has {len(free)} free coordinates ({names}) but the"
-                        f" converted model {model.nbQ()} DoFs ({dofs})")  # fmt: skip
+        raise OsimError(
+            f"{osim_path.name} has {len(free)} free coordinates ({names}) but the"
+            f" converted model {model.nbQ()} DoFs ({dofs})"
+        )
     # coordinates named as DoFs (`write_osim`) pair by name, else in order (biobuddy's)
     dof_of = [dofs.index(n) for n in names] if set(names) == set(dofs) else list(range(len(dofs)))
     biomod_markers = [n.to_string() for n in model.markerNames()]
@@ -214,8 +216,9 @@ def check_conversion(
         raise OsimError(f"the conversion lost the markers {missing}")
     order = [biomod_markers.index(n) for n in poses.marker_names]
     muscle_names = [model.muscle(i).name().to_string() for i in range(model.nbMuscles())]
-    shared = [(i, muscle_names.index(n)) for i, n in enumerate(poses.muscle_names)
-              if n in muscle_names]  # fmt: skip
+    shared = [
+        (i, muscle_names.index(n)) for i, n in enumerate(poses.muscle_names) if n in muscle_names
+    ]
 
     def errors(coordinates: np.ndarray) -> tuple[float, np.ndarray]:
         """Marker and length errors with the free coordinates at `coordinates`."""
@@ -258,14 +261,18 @@ def check_conversion(
         zero_pose_error_m=zero_error,
         combined_pose_error_m=combined,
         tilted_joints=tilted,
-        muscle_length_errors_m={poses.muscle_names[i]: float(e) for (i, _), e
-                                in zip(shared, worst_length, strict=True) if e > tolerance_m},
+        muscle_length_errors_m={
+            poses.muscle_names[i]: float(e)
+            for (i, _), e in zip(shared, worst_length, strict=True)
+            if e > tolerance_m
+        },
         tolerance_m=tolerance_m,
-    )  # fmt: skip
+    )
     wrong = [c for c in checks if c.max_marker_error_m > tolerance_m]
     if wrong or max(zero_error, combined) > tolerance_m:
-        table = ", ".join(f"{c.coordinate} -> {c.dof}: {c.max_marker_error_m * 1e3:.3g} mm"
-                          for c in wrong)  # fmt: skip
+        table = ", ".join(
+            f"{c.coordinate} -> {c.dof}: {c.max_marker_error_m * 1e3:.3g} mm" for c in wrong
+        )
         raise OsimError(
             f"OpenSim and {biomod_path.name} disagree (tolerance {tolerance_m * 1e3:.3g} mm):"
             f" all coordinates 0: {zero_error * 1e3:.3g} mm, all at once: {combined * 1e3:.3g}"
@@ -274,8 +281,9 @@ def check_conversion(
     return report
 
 
-def convert_osim(osim_path: Path | str, biomod_path: Path | str,
-                 tolerance_m: float = 1e-4) -> OsimConversion:  # fmt: skip
+def convert_osim(
+    osim_path: Path | str, biomod_path: Path | str, tolerance_m: float = 1e-4
+) -> OsimConversion:
     """Convert `osim_path` to `biomod_path` with biobuddy and check it against OpenSim
     (raises OsimError, and removes the bioMod, when OpenSim disagrees); writes the report
     beside the bioMod (`<name>.conversion.json`)."""
@@ -304,9 +312,11 @@ def _offset_frame(name: str, parent: str, matrix: np.ndarray) -> str:
     from scipy.spatial.transform import Rotation
 
     angles = Rotation.from_matrix(matrix[:3, :3]).as_euler("XYZ")
-    return (f'<PhysicalOffsetFrame name="{name}"><socket_parent>{parent}</socket_parent>'
-            f"<translation>{_xml_vector(matrix[:3, 3])}</translation>"
-            f"<orientation>{_xml_vector(angles)}</orientation></PhysicalOffsetFrame>")  # fmt: skip
+    return (
+        f'<PhysicalOffsetFrame name="{name}"><socket_parent>{parent}</socket_parent>'
+        f"<translation>{_xml_vector(matrix[:3, 3])}</translation>"
+        f"<orientation>{_xml_vector(angles)}</orientation></PhysicalOffsetFrame>"
+    )
 
 
 def _transform_axes(kind: str, sequence: str, names: list[str]) -> str:
@@ -317,13 +327,16 @@ def _transform_axes(kind: str, sequence: str, names: list[str]) -> str:
     out = []
     for i, axis in enumerate(axes):
         if i < len(sequence):
-            function = ('<LinearFunction name="function"><coefficients>1 0</coefficients>'
-                        "</LinearFunction>")  # fmt: skip
+            function = (
+                '<LinearFunction name="function"><coefficients>1 0</coefficients></LinearFunction>'
+            )
             coordinate = names[i]
         else:
             function, coordinate = '<Constant name="function"><value>0</value></Constant>', ""
-        out.append(f'<TransformAxis name="{kind}{i + 1}"><coordinates>{coordinate}</coordinates>'
-                   f"<axis>{_xml_vector(unit[axis])}</axis>{function}</TransformAxis>")  # fmt: skip
+        out.append(
+            f'<TransformAxis name="{kind}{i + 1}"><coordinates>{coordinate}</coordinates>'
+            f"<axis>{_xml_vector(unit[axis])}</axis>{function}</TransformAxis>"
+        )
     return "".join(out)
 
 
@@ -351,19 +364,25 @@ def write_osim(model: Any, path: Path | str) -> Path:
         products = (inertia[0, 1], inertia[0, 2], inertia[1, 2])
         mass = segment.characteristics().mass()
         moments = _xml_vector([*np.diag(inertia), *products])
-        bodies.append(f'<Body name="{name}"><mass>{mass:.12g}</mass><mass_center>'
-                      f"{_xml_vector(com)}</mass_center><inertia>{moments}</inertia>"
-                      "</Body>")  # fmt: skip
+        bodies.append(
+            f'<Body name="{name}"><mass>{mass:.12g}</mass><mass_center>'
+            f"{_xml_vector(com)}</mass_center><inertia>{moments}</inertia>"
+            "</Body>"
+        )
         translations, rotations = segment.seqT().to_string(), segment.seqR().to_string()
         n = len(translations) + len(rotations)
         names = dofs[first : first + n]
-        frames = (_offset_frame(f"{name}_in_parent", parent_path, b.localJCS(i).to_array())
-                  + _offset_frame(f"{name}_own", f"/bodyset/{name}", np.eye(4)))  # fmt: skip
-        sockets = (f"<socket_parent_frame>{name}_in_parent</socket_parent_frame>"
-                   f"<socket_child_frame>{name}_own</socket_child_frame>")  # fmt: skip
+        frames = _offset_frame(
+            f"{name}_in_parent", parent_path, b.localJCS(i).to_array()
+        ) + _offset_frame(f"{name}_own", f"/bodyset/{name}", np.eye(4))
+        sockets = (
+            f"<socket_parent_frame>{name}_in_parent</socket_parent_frame>"
+            f"<socket_child_frame>{name}_own</socket_child_frame>"
+        )
         if n == 0:
-            joints.append(f'<WeldJoint name="{name}_joint">{sockets}<frames>{frames}</frames>'
-                          "</WeldJoint>")  # fmt: skip
+            joints.append(
+                f'<WeldJoint name="{name}_joint">{sockets}<frames>{frames}</frames></WeldJoint>'
+            )
             continue
         coordinates = []
         for k, dof in enumerate(names):
@@ -379,29 +398,37 @@ def write_osim(model: Any, path: Path | str) -> Path:
             coordinates.append(
                 f'<Coordinate name="{dof}"><default_value>0</default_value>'
                 f"<range>{_xml_vector(shown)}</range><clamped>{str(bounded).lower()}</clamped>"
-                "<locked>false</locked></Coordinate>")  # fmt: skip
-        transform = (_transform_axes("rotation", rotations, names[len(translations):])
-                     + _transform_axes("translation", translations, names))  # fmt: skip
-        joints.append(f'<CustomJoint name="{name}_joint">{sockets}<coordinates>'
-                      f"{''.join(coordinates)}</coordinates><frames>{frames}</frames>"
-                      f"<SpatialTransform>{transform}</SpatialTransform>"
-                      "</CustomJoint>")  # fmt: skip
+                "<locked>false</locked></Coordinate>"
+            )
+        transform = _transform_axes(
+            "rotation", rotations, names[len(translations) :]
+        ) + _transform_axes("translation", translations, names)
+        joints.append(
+            f'<CustomJoint name="{name}_joint">{sockets}<coordinates>'
+            f"{''.join(coordinates)}</coordinates><frames>{frames}</frames>"
+            f"<SpatialTransform>{transform}</SpatialTransform>"
+            "</CustomJoint>"
+        )
         first += n
     markers = []
     for k, marker_name in enumerate(b.markerNames()):
         marker = b.marker(k)
         parent = marker.parent().to_string()
-        markers.append(f'<Marker name="{marker_name.to_string()}"><socket_parent_frame>'
-                       f"/bodyset/{parent}</socket_parent_frame><location>"
-                       f"{_xml_vector(marker.to_array())}</location><fixed>false</fixed>"
-                       "</Marker>")  # fmt: skip
+        markers.append(
+            f'<Marker name="{marker_name.to_string()}"><socket_parent_frame>'
+            f"/bodyset/{parent}</socket_parent_frame><location>"
+            f"{_xml_vector(marker.to_array())}</location><fixed>false</fixed>"
+            "</Marker>"
+        )
     gravity = b.getGravity().to_array()
-    text = ('<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40000">'
-            f'<Model name="{path.stem}"><gravity>{_xml_vector(gravity)}</gravity>'
-            f'<BodySet name="bodyset"><objects>{"".join(bodies)}</objects></BodySet>'
-            f'<JointSet name="jointset"><objects>{"".join(joints)}</objects></JointSet>'
-            f'<MarkerSet name="markerset"><objects>{"".join(markers)}</objects></MarkerSet>'
-            "</Model></OpenSimDocument>\n")  # fmt: skip
+    text = (
+        '<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40000">'
+        f'<Model name="{path.stem}"><gravity>{_xml_vector(gravity)}</gravity>'
+        f'<BodySet name="bodyset"><objects>{"".join(bodies)}</objects></BodySet>'
+        f'<JointSet name="jointset"><objects>{"".join(joints)}</objects></JointSet>'
+        f'<MarkerSet name="markerset"><objects>{"".join(markers)}</objects></MarkerSet>'
+        "</Model></OpenSimDocument>\n"
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text, encoding="utf-8")
     return path

@@ -59,9 +59,12 @@ class FrameResult:
 
 
 def result_messages(
-    result: FrameResult, dofs: tuple[str, ...], muscles: tuple[str, ...], frame_id: str,
+    result: FrameResult,
+    dofs: tuple[str, ...],
+    muscles: tuple[str, ...],
+    frame_id: str,
     backend: object,
-) -> dict[str, object]:  # fmt: skip
+) -> dict[str, object]:
     """{topic: message} of one frame's results (topics.BIOMECH_OUTPUTS: relative names),
     stamped with the camera frame's stamp; `backend` is an `rgbd_camera.conversions`
     message backend (rclpy or rosbags)."""
@@ -73,15 +76,31 @@ def result_messages(
     stamp, frame = result.stamp_ns, result.frame_number
     return {
         topics.JOINT_STATES: conv.joint_state_to_msg(
-            JointSample(stamp, dofs, k.q, k.qdot, result.torques, frame_id), backend),
+            JointSample(stamp, dofs, k.q, k.qdot, result.torques, frame_id), backend
+        ),
         topics.KINEMATICS: conv.kinematics_to_msg(
-            KinematicsSample(stamp, frame, dofs, k.q, k.qdot, k.qddot, frame_id), backend),
+            KinematicsSample(stamp, frame, dofs, k.q, k.qdot, k.qddot, frame_id), backend
+        ),
         topics.JOINT_TORQUES: conv.torques_to_msg(
-            TorqueSample(stamp, frame, dofs, result.torques, m.residual, frame_id), backend),
+            TorqueSample(stamp, frame, dofs, result.torques, m.residual, frame_id), backend
+        ),
         topics.MUSCLE_FORCES: conv.muscles_to_msg(
-            MuscleSample(stamp, frame, muscles, m.activation, m.force_n, dofs, m.residual,
-                         m.status, m.cost, m.iterations, frame_id), backend),
-    }  # fmt: skip
+            MuscleSample(
+                stamp,
+                frame,
+                muscles,
+                m.activation,
+                m.force_n,
+                dofs,
+                m.residual,
+                m.status,
+                m.cost,
+                m.iterations,
+                frame_id,
+            ),
+            backend,
+        ),
+    }
 
 
 class BiomechPipeline:

@@ -147,21 +147,38 @@ class ScalingConfig:
         mass = content.get("mass") or {}
         rule = str(mass.get("rule", "fixed"))
         if rule not in MASS_RULES or set(mass) - {"rule", "total_kg"}:
-            raise ScalingError(f"{where}: mass {mass}; expected rule {' or '.join(MASS_RULES)}"
-                               " and optionally total_kg")  # fmt: skip
+            raise ScalingError(
+                f"{where}: mass {mass}; expected rule {' or '.join(MASS_RULES)}"
+                " and optionally total_kg"
+            )
         total = mass.get("total_kg")
         if total is not None and not float(total) > 0:
             raise ScalingError(f"{where}: mass.total_kg = {total}; expected kg > 0")
-        pose = {str(k): float(np.radians(float(v)))
-                for k, v in (content.get("static_pose_deg") or {}).items()}  # fmt: skip
-        return cls(factors, distances, rule, None if total is None else float(total),
-                   bool(content.get("place_markers", False)), pose, source)  # fmt: skip
+        pose = {
+            str(k): float(np.radians(float(v)))
+            for k, v in (content.get("static_pose_deg") or {}).items()
+        }
+        return cls(
+            factors,
+            distances,
+            rule,
+            None if total is None else float(total),
+            bool(content.get("place_markers", False)),
+            pose,
+            source,
+        )
 
     def with_distance(self, pair: tuple[str, str], distance_m: float) -> ScalingConfig:
         """A copy with a caliper distance (m) added for `pair`."""
-        return ScalingConfig(self.factors, {**self.distances_m, pair: float(distance_m)},
-                             self.mass_rule, self.total_mass_kg, self.place_markers,
-                             self.static_pose_rad, self.source)  # fmt: skip
+        return ScalingConfig(
+            self.factors,
+            {**self.distances_m, pair: float(distance_m)},
+            self.mass_rule,
+            self.total_mass_kg,
+            self.place_markers,
+            self.static_pose_rad,
+            self.source,
+        )
 
 
 def _factor(name: str, entry: Any, where: str) -> Factor:
@@ -186,8 +203,13 @@ def _factor(name: str, entry: Any, where: str) -> Factor:
     if value is None and not pairs and entry.get("otherwise") is None:
         raise ScalingError(f"{where}: factor {name} has no pairs, no value and no otherwise")
     otherwise = entry.get("otherwise")
-    return Factor(name, tuple(pairs), scales, None if value is None else float(value),
-                  None if otherwise is None else str(otherwise))  # fmt: skip
+    return Factor(
+        name,
+        tuple(pairs),
+        scales,
+        None if value is None else float(value),
+        None if otherwise is None else str(otherwise),
+    )
 
 
 def _fallback_order(factors: dict[str, Factor], where: str) -> list[str]:
@@ -252,8 +274,10 @@ class _ZeroPose:
     def __init__(self, model: Any) -> None:
         self.segments = list(model.segment_names)
         self.parent = {s: model.segments[s].parent_name for s in self.segments}
-        self.local = {s: np.array(model.segments[s].segment_coordinate_system.scs.rt_matrix)
-                      for s in self.segments}  # fmt: skip
+        self.local = {
+            s: np.array(model.segments[s].segment_coordinate_system.scs.rt_matrix)
+            for s in self.segments
+        }
         self.marker_segment = {}
         self.marker_local = {}
         for s in self.segments:
@@ -272,8 +296,10 @@ class _ZeroPose:
         out = []
         for name in names:
             s = self.marker_segment[name]
-            out.append(frames[s][:3, :3] @ (self.marker_local[name] * scales.get(s, one))
-                       + frames[s][:3, 3])  # fmt: skip
+            out.append(
+                frames[s][:3, :3] @ (self.marker_local[name] * scales.get(s, one))
+                + frames[s][:3, 3]
+            )
         return np.array(out)
 
 
@@ -297,22 +323,31 @@ def solve_factors(
     for factor in config.factors.values():
         unknown = sorted(set(factor.scales) - segments)
         if unknown:
-            raise ScalingError(f"factor {factor.name} scales {unknown}, which are not model"
-                               f" segments; segments: {', '.join(zero.segments)}")  # fmt: skip
+            raise ScalingError(
+                f"factor {factor.name} scales {unknown}, which are not model"
+                f" segments; segments: {', '.join(zero.segments)}"
+            )
         missing = sorted({m for p in factor.pairs for m in p} - set(zero.marker_segment))
         if missing:
-            raise ScalingError(f"factor {factor.name}: {missing} are not model markers;"
-                               f" markers: {', '.join(zero.marker_segment)}")  # fmt: skip
+            raise ScalingError(
+                f"factor {factor.name}: {missing} are not model markers;"
+                f" markers: {', '.join(zero.marker_segment)}"
+            )
     wanted = [p for f in config.factors.values() for p in f.pairs]
     measured = pair_distances(static_markers_m, names, wanted)
     for pair, distance in config.distances_m.items():
         if pair in wanted and pair not in measured:
             measured[pair] = distance
-    unknowns = [n for n, f in config.factors.items()
-                if f.value is None and any(p in measured for p in f.pairs)]  # fmt: skip
+    unknowns = [
+        n
+        for n, f in config.factors.items()
+        if f.value is None and any(p in measured for p in f.pairs)
+    ]
     if not unknowns:
-        raise ScalingError("no marker pair of the configuration is in the static trial; trial"
-                           f" markers: {', '.join(names)}")  # fmt: skip
+        raise ScalingError(
+            "no marker pair of the configuration is in the static trial; trial"
+            f" markers: {', '.join(names)}"
+        )
     pairs = [p for n in unknowns for p in config.factors[n].pairs if p in measured]
     targets = np.array([measured[p] for p in pairs])
     ends = [m for p in pairs for m in p]
@@ -333,10 +368,15 @@ def solve_factors(
     fit = least_squares(lambda u: model_distances(u) / targets - 1.0, np.zeros(len(unknowns)))
     singular = np.linalg.svd(fit.jac, compute_uv=False)
     if singular.size < len(unknowns) or singular.min() < 1e-6 * max(singular.max(), 1e-12):
-        weak = [n for n, column in zip(unknowns, fit.jac.T, strict=True)
-                if np.linalg.norm(column) < 1e-6]  # fmt: skip
-        raise ScalingError(f"the pairs cannot tell the factors {weak or unknowns} apart: give"
-                           " each factor a pair along the axes it scales")  # fmt: skip
+        weak = [
+            n
+            for n, column in zip(unknowns, fit.jac.T, strict=True)
+            if np.linalg.norm(column) < 1e-6
+        ]
+        raise ScalingError(
+            f"the pairs cannot tell the factors {weak or unknowns} apart: give"
+            " each factor a pair along the axes it scales"
+        )
     solved = {n: values(fit.x)[n] for n in config.factors}  # in configuration order
     model_d = model_distances(fit.x)
     generic_d = model_distances(np.zeros(len(unknowns)))
@@ -346,8 +386,10 @@ def solve_factors(
         for pair in config.factors[name].pairs:
             if pair in measured:
                 report[name][f"{pair[0]}-{pair[1]}"] = {
-                    "subject_m": measured[pair], "generic_m": float(generic_d[k]),
-                    "scaled_m": float(model_d[k])}  # fmt: skip
+                    "subject_m": measured[pair],
+                    "generic_m": float(generic_d[k]),
+                    "scaled_m": float(model_d[k]),
+                }
                 k += 1
     scales = {s: tuple(float(v) for v in a) for s, a in segment_scales(config, solved).items()}
     return FactorResult(solved, {n: n in unknowns for n in config.factors}, report, scales)
@@ -367,8 +409,10 @@ def scale_model(model: Any, config: ScalingConfig, result: FactorResult) -> Any:
     scaled = deepcopy(model)
     one = np.ones(3)
     scales = {s: np.array(v) for s, v in result.segment_scales.items()}
-    masses = {seg.name: (seg.inertia_parameters.mass if seg.inertia_parameters else 0.0)
-              for seg in model.segments}  # fmt: skip
+    masses = {
+        seg.name: (seg.inertia_parameters.mass if seg.inertia_parameters else 0.0)
+        for seg in model.segments
+    }
     new_masses = dict(masses)
     if config.mass_rule == "volume":
         volume = {s: masses[s] * float(np.prod(scales.get(s, one))) for s in masses}
@@ -383,8 +427,9 @@ def scale_model(model: Any, config: ScalingConfig, result: FactorResult) -> Any:
         parent = scales.get(segment.parent_name, one)
         rt = np.array(segment.segment_coordinate_system.scs.rt_matrix)
         rt[:3, 3] *= parent
-        segment.segment_coordinate_system.scs = type(segment.segment_coordinate_system.scs
-                                                     ).from_rt_matrix(rt)  # fmt: skip
+        segment.segment_coordinate_system.scs = type(
+            segment.segment_coordinate_system.scs
+        ).from_rt_matrix(rt)
         for marker in segment.markers:
             marker.position = _scaled_point(marker.position, s)
         for contact in segment.contacts:
@@ -400,13 +445,17 @@ def scale_model(model: Any, config: ScalingConfig, result: FactorResult) -> Any:
         for muscle in group.muscles:
             for point in (muscle.origin_position, muscle.insertion_position, *muscle.via_points):
                 if point.movement is not None:
-                    raise ScalingError(f"muscle {muscle.name} has a moving path point: not"
-                                       " scaled here (fix the via points first)")  # fmt: skip
+                    raise ScalingError(
+                        f"muscle {muscle.name} has a moving path point: not"
+                        " scaled here (fix the via points first)"
+                    )
                 point.position = _scaled_point(point.position, scales.get(point.parent_name, one))
     for group in scaled.muscle_groups:
         for muscle in group.muscles:
-            ratio = scaled.muscle_tendon_length(muscle.name)[0] / model.muscle_tendon_length(
-                muscle.name)[0]  # fmt: skip
+            ratio = (
+                scaled.muscle_tendon_length(muscle.name)[0]
+                / model.muscle_tendon_length(muscle.name)[0]
+            )
             muscle.optimal_length = float(muscle.optimal_length) * float(ratio)
             muscle.tendon_slack_length = float(muscle.tendon_slack_length) * float(ratio)
     return scaled
@@ -472,9 +521,13 @@ def place_markers(
         if name in technical and np.isfinite(position).all():
             targets[technical.index(name)] = position
     try:
-        q = fit_pose(model, targets, prior_rad=prior_rad,
-                     prior_weight_m_per_rad=STATIC_POSE_WEIGHT_M_PER_RAD,
-                     robust_m=STATIC_FIT_SCALE_M)  # fmt: skip
+        q = fit_pose(
+            model,
+            targets,
+            prior_rad=prior_rad,
+            prior_weight_m_per_rad=STATIC_POSE_WEIGHT_M_PER_RAD,
+            robust_m=STATIC_FIT_SCALE_M,
+        )
     except KinematicsError as err:
         raise ScalingError(f"static_pose_deg: {err}") from err
     before = model.technical_markers(q)

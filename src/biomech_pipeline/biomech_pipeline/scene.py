@@ -76,8 +76,7 @@ def force_colour(force_n: float, scale_n: float) -> tuple[float, float, float, f
     if not math.isfinite(float(force_n)):
         return OTHER_STATUS_COLOUR
     share = force_share(force_n, scale_n)
-    return tuple(low + share * (high - low)
-                 for low, high in zip(_LOW, _HIGH, strict=True))  # fmt: skip
+    return tuple(low + share * (high - low) for low, high in zip(_LOW, _HIGH, strict=True))
 
 
 class SceneBuilder:
@@ -172,19 +171,40 @@ def drawables(scene: Scene) -> list[Drawable]:
     the `skeleton`'s lines, and a `muscles` line strip per muscle (index = muscle index),
     coloured and widened by its share of its maximal isometric force."""
     items = [
-        Drawable("tracked", 0, "spheres", TRACKED_DIAMETER_M, STATUS_COLOURS[MARKER_DETECTED],
-                 scene.tracked_m, tuple(status_colour(s) for s in scene.tracked_status)),
-        Drawable("model_markers", 0, "spheres", MODEL_MARKER_DIAMETER_M, MODEL_MARKER_COLOUR,
-                 scene.model_markers_m),
-        Drawable("skeleton", 0, "line_list", BONE_WIDTH_M, BONE_COLOUR,
-                 scene.bones_m.reshape(-1, 3)),
-    ]  # fmt: skip
+        Drawable(
+            "tracked",
+            0,
+            "spheres",
+            TRACKED_DIAMETER_M,
+            STATUS_COLOURS[MARKER_DETECTED],
+            scene.tracked_m,
+            tuple(status_colour(s) for s in scene.tracked_status),
+        ),
+        Drawable(
+            "model_markers",
+            0,
+            "spheres",
+            MODEL_MARKER_DIAMETER_M,
+            MODEL_MARKER_COLOUR,
+            scene.model_markers_m,
+        ),
+        Drawable(
+            "skeleton", 0, "line_list", BONE_WIDTH_M, BONE_COLOUR, scene.bones_m.reshape(-1, 3)
+        ),
+    ]
     low, high = MUSCLE_WIDTH_M
     for i, path in enumerate(scene.muscle_paths_m):
         force, scale = scene.muscle_forces_n[i], scene.muscle_max_forces_n[i]
-        items.append(Drawable("muscles", i, "line_strip",
-                              low + force_share(force, scale) * (high - low),
-                              force_colour(force, scale), path))  # fmt: skip
+        items.append(
+            Drawable(
+                "muscles",
+                i,
+                "line_strip",
+                low + force_share(force, scale) * (high - low),
+                force_colour(force, scale),
+                path,
+            )
+        )
     return items
 
 

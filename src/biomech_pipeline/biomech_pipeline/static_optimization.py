@@ -49,9 +49,13 @@ class SoSettings:
     residual_bound_nm: float = 5.0
     root_residual_bound: float = 1e4
     unbounded_dofs: tuple[str, ...] = (
-        "thorax_TransX", "thorax_TransY", "thorax_TransZ",
-        "thorax_RotX", "thorax_RotY", "thorax_RotZ",
-    )  # fmt: skip
+        "thorax_TransX",
+        "thorax_TransY",
+        "thorax_TransZ",
+        "thorax_RotX",
+        "thorax_RotY",
+        "thorax_RotZ",
+    )
     solver: str = "daqp"
     osqp_eps: float = 1e-6
 
@@ -133,9 +137,13 @@ class StaticOptimization:
         )
         nm, nq = model.n_muscles, model.nq
         bounds = np.array(
-            [self.settings.root_residual_bound if dof in self.settings.unbounded_dofs
-             else self.settings.residual_bound_nm for dof in model.names.dofs]
-        )  # fmt: skip
+            [
+                self.settings.root_residual_bound
+                if dof in self.settings.unbounded_dofs
+                else self.settings.residual_bound_nm
+                for dof in model.names.dofs
+            ]
+        )
         self.lower = np.concatenate([np.zeros(nm), -bounds])
         self.upper = np.concatenate([np.ones(nm), bounds])
         diagonal = np.full(nm, self.settings.w_activation)
@@ -236,10 +244,18 @@ class StaticOptimization:
             pattern.data = qp.hessian[self._upper_rows, self._upper_cols]
             self._osqp = osqp.OSQP()
             self._osqp.setup(
-                pattern, qp.gradient, sparse.identity(n, format="csc"), qp.lower, qp.upper,
-                eps_abs=self.settings.osqp_eps, eps_rel=self.settings.osqp_eps, polishing=True,
-                warm_starting=True, verbose=False, max_iter=4000,
-            )  # fmt: skip
+                pattern,
+                qp.gradient,
+                sparse.identity(n, format="csc"),
+                qp.lower,
+                qp.upper,
+                eps_abs=self.settings.osqp_eps,
+                eps_rel=self.settings.osqp_eps,
+                polishing=True,
+                warm_starting=True,
+                verbose=False,
+                max_iter=4000,
+            )
         else:
             self._osqp.update(Px=qp.hessian[self._upper_rows, self._upper_cols], q=qp.gradient)
             if self._previous is not None:

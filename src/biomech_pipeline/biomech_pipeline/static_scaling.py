@@ -111,8 +111,9 @@ def scale_mapping(
     placement = None
     if config.place_markers:
         static = markers[frame_range(static_frames, len(markers))]
-        placement = place_markers(scaled, BiomechModel.load(model_path), static, names,
-                                  config.static_pose_rad)  # fmt: skip
+        placement = place_markers(
+            scaled, BiomechModel.load(model_path), static, names, config.static_pose_rad
+        )
         write_model(scaled, model_path)
     BiomechModel.load(model_path).require_affine_muscles()
     options = dict(content.get("model_options") or {})
@@ -134,13 +135,15 @@ def scale_mapping(
         "segment_scales": factors.segment_scales,
         "mass_kg": float(BiomechModel.load(model_path).biorbd.mass()),
         "conversion": None if conversion is None else str(out / "generic.conversion.json"),
-        "placement": None if placement is None else {
+        "placement": None
+        if placement is None
+        else {
             "static_frames": static_frames or ":",
             "q": dict(zip(mapping.model.names.dofs, placement.q.tolist(), strict=True)),
             "residual_before_mm": placement.residual_m * 1e3,
             "moved_mm": {k: v * 1e3 for k, v in placement.moved_m.items()},
             "static_motion_mm": placement.static_motion_m * 1e3,
         },
-    }  # fmt: skip
+    }
     atomic.write_text(out / "scaling.json", json.dumps(record, indent=2) + "\n")
     return factors, placement

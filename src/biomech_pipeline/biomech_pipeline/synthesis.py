@@ -355,5 +355,6 @@ def recorded_motion(
         q = ik.fit_least_squares(frame, q)
         solutions.append(q)
     times = np.arange(len(solutions)) / rate
-    return RecordedMotion(model, CubicSpline(times, np.array(solutions), axis=0), times[-1],
-                          cadence_rpm)  # fmt: skip
+    return RecordedMotion(
+        model, CubicSpline(times, np.array(solutions), axis=0), times[-1], cadence_rpm
+    )

@@ -257,11 +257,19 @@ def body_scene(
     if crank_center_m is not None:  # crank arm, handle and axle housing
         capsules_lab += [
             (crank_center_m, handle_m, 0.012, METAL),
-            (handle_m - side * np.array([0.0, 0.06, 0.0]),
-             handle_m + side * np.array([0.0, 0.05, 0.0]), 0.016, METAL),
-            (crank_center_m + np.array([0.0, 0.05 * side, 0.0]),
-             crank_center_m + np.array([0.0, 0.3 * side, 0.0]), 0.03, METAL),
-        ]  # fmt: skip
+            (
+                handle_m - side * np.array([0.0, 0.06, 0.0]),
+                handle_m + side * np.array([0.0, 0.05, 0.0]),
+                0.016,
+                METAL,
+            ),
+            (
+                crank_center_m + np.array([0.0, 0.05 * side, 0.0]),
+                crank_center_m + np.array([0.0, 0.3 * side, 0.0]),
+                0.03,
+                METAL,
+            ),
+        ]
     capsules = [
         Capsule(
             _to_camera(p0[None], lab_to_camera)[0],
@@ -315,8 +323,9 @@ def _marker_visible(patch: MarkerPatch, pixel: np.ndarray, true_depth_m: np.ndar
     return abs(float(true_depth_m[v, u]) - patch.center[2]) < 0.015
 
 
-SENSOR_TO_LAB = np.array([[0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0],
-                          [0.0, 0.0, 0.0, 1.0]])  # the force sensor, pitched 90 deg  # fmt: skip
+SENSOR_TO_LAB = np.array(
+    [[0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)  # the force sensor, pitched 90 deg
 EXPOSURE_S = 0.008  # a frame's exposure, over which motion blur samples the motion
 
 
@@ -342,12 +351,14 @@ class SessionWriter:
     def __init__(self, out_dir: Path, settings: SessionSettings, progress: bool = True) -> None:
         self.out_dir = Path(out_dir)
         if (self.out_dir / "session").exists():
-            raise SimulationError(f"{self.out_dir / 'session'} exists; choose another --out"
-                                  " or remove it")  # fmt: skip
+            raise SimulationError(
+                f"{self.out_dir / 'session'} exists; choose another --out or remove it"
+            )
         self.settings, self.progress = settings, progress
         self.rng = np.random.default_rng(settings.seed)
-        self.model = BiomechModel.default(ModelOptions(side="right",
-                                                       scales=settings.subject_scales))  # fmt: skip
+        self.model = BiomechModel.default(
+            ModelOptions(side="right", scales=settings.subject_scales)
+        )
         self.motion = self._motion()
         self.hand = HandForce.at_marker(self.model, HAND_GRIP_MARKER, SENSOR_TO_LAB)
         self.cam_to_lab = camera_to_lab(settings)
@@ -357,8 +368,7 @@ class SessionWriter:
         self.camera = SyntheticCamera(self.intrinsics, self.effects, seed=settings.seed)
         self.emg_settings = EmgSettings()
         self.channels = tuple(RECORDED_MUSCLES)
-        self.center = (np.asarray(settings.cycling.crank_center_m) if self.motion.has_crank
-                       else None)  # fmt: skip
+        self.center = np.asarray(settings.cycling.crank_center_m) if self.motion.has_crank else None
         axes = self.rng.normal(size=(len(RGBD_MARKERS), 3))
         self.sta_axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
         n_frames = round(settings.duration_s * CAMERA_RATE_HZ)
@@ -373,8 +383,13 @@ class SessionWriter:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         bag = BagRecorder(self.out_dir / "session", compress=self.settings.compress)
         self.backend = conv.RosbagsBackend(bag.typestore)
-        names = [*SESSION_INPUTS, GROUND_TRUTH_MARKERS, GROUND_TRUTH_JOINT_STATES,
-                 GROUND_TRUTH_KINEMATICS, GROUND_TRUTH_JOINT_TORQUES]  # fmt: skip
+        names = [
+            *SESSION_INPUTS,
+            GROUND_TRUTH_MARKERS,
+            GROUND_TRUTH_JOINT_STATES,
+            GROUND_TRUTH_KINEMATICS,
+            GROUND_TRUTH_JOINT_TORQUES,
+        ]
         if self.settings.camera_topics:
             names += [COLOR_IMAGE, COLOR_INFO, DEPTH_IMAGE]
         for name in names:  # as a root graph's bag names them
@@ -394,8 +409,10 @@ class SessionWriter:
             return cycling_motion(self.model, s.cycling)
         motion = recorded_motion(self.model, str(s.motion_c3d), s.cycling.cadence_rpm)
         if motion.duration_s < s.duration_s:
-            raise SimulationError(f"{s.motion_c3d} lasts {motion.duration_s:.2f} s; --duration"
-                                  f" asks for {s.duration_s} s")  # fmt: skip
+            raise SimulationError(
+                f"{s.motion_c3d} lasts {motion.duration_s:.2f} s; --duration"
+                f" asks for {s.duration_s} s"
+            )
         return motion
 
     def _write_sensor_streams(self, bag: object) -> np.ndarray:
@@ -425,14 +442,23 @@ class SessionWriter:
         force_hand = self.motion.hand_force(self.frame_times)
         torques = ground_truth_torques(self.model, self.hand, q, qdot, qddot, force_hand)
         rendered = RenderedFrames()
-        for i in tqdm(range(len(self.frame_times)), disable=not self.progress, unit="frame",
-                      desc="render", mininterval=2.0):  # fmt: skip
+        for i in tqdm(
+            range(len(self.frame_times)),
+            disable=not self.progress,
+            unit="frame",
+            desc="render",
+            mininterval=2.0,
+        ):
             stamp = START_NS + round(self.frame_times[i] * 1e9)
             color, depth, patches = self._render(self.frame_times[i])
             centers = np.array([p.center for p in patches])
             pixels = project_points(centers, self.intrinsics)
-            seen = np.array([_marker_visible(p, px, self.camera.true_depth_m)
-                             for p, px in zip(patches, pixels, strict=True)])  # fmt: skip
+            seen = np.array(
+                [
+                    _marker_visible(p, px, self.camera.true_depth_m)
+                    for p, px in zip(patches, pixels, strict=True)
+                ]
+            )
             rendered.names = tuple(p.name for p in patches)
             rendered.pixels.append(pixels)
             rendered.visibility.append(seen)
@@ -443,8 +469,9 @@ class SessionWriter:
                     for n, (u, v) in zip(rendered.names, pixels, strict=True)
                 }
             status = np.where(seen, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
-            truth = LabelledMarkers(stamp, i, rendered.names, pixels, centers, status,
-                                    np.ones(len(patches), np.float32))  # fmt: skip
+            truth = LabelledMarkers(
+                stamp, i, rendered.names, pixels, centers, status, np.ones(len(patches), np.float32)
+            )
             self._write_truth(bag, truth, q[i], qdot[i], qddot[i], torques[i])
             if i not in self.dropped:
                 self._write_frame(bag, RgbdFrame(stamp, i, color, depth, 0.001, self.intrinsics))
@@ -460,24 +487,41 @@ class SessionWriter:
             t = np.array([t_s + dt])
             pose = self.motion.state(t)[0][0]
             skin = soft_tissue(self.settings, self.motion.crank_angle(t)[0], self.sta_axes)
-            capsules, patches, _ = body_scene(self.model, pose, self.lab_to_cam, self.center,
-                                              self.motion.hand_target(t)[0], skin)  # fmt: skip
+            capsules, patches, _ = body_scene(
+                self.model, pose, self.lab_to_cam, self.center, self.motion.hand_target(t)[0], skin
+            )
             scenes.append((capsules, patches))
         color, depth = self.camera.render(scenes, t_s)
         return color, depth, scenes[len(scenes) // 2][1]
 
-    def _write_truth(self, bag: object, truth: LabelledMarkers, q: np.ndarray,
-                     qdot: np.ndarray, qddot: np.ndarray, torques: np.ndarray) -> None:  # fmt: skip
+    def _write_truth(
+        self,
+        bag: object,
+        truth: LabelledMarkers,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        qddot: np.ndarray,
+        torques: np.ndarray,
+    ) -> None:
         """One frame's true markers, joint states, kinematics and torques (lab frame)."""
         stamp, i, dofs, b = truth.stamp_ns, truth.frame_number, self.model.names.dofs, self.backend
         zeros = np.zeros(self.model.nq)
         bag.write_message(in_root(GROUND_TRUTH_MARKERS), conv.markers_to_msg(truth, b), stamp)
-        bag.write_message(in_root(GROUND_TRUTH_JOINT_STATES), conv.joint_state_to_msg(
-            JointSample(stamp, dofs, q, qdot, torques, "lab"), b), stamp)  # fmt: skip
-        bag.write_message(in_root(GROUND_TRUTH_KINEMATICS), conv.kinematics_to_msg(
-            KinematicsSample(stamp, i, dofs, q, qdot, qddot, "lab"), b), stamp)  # fmt: skip
-        bag.write_message(in_root(GROUND_TRUTH_JOINT_TORQUES), conv.torques_to_msg(
-            TorqueSample(stamp, i, dofs, torques, zeros, "lab"), b), stamp)  # fmt: skip
+        bag.write_message(
+            in_root(GROUND_TRUTH_JOINT_STATES),
+            conv.joint_state_to_msg(JointSample(stamp, dofs, q, qdot, torques, "lab"), b),
+            stamp,
+        )
+        bag.write_message(
+            in_root(GROUND_TRUTH_KINEMATICS),
+            conv.kinematics_to_msg(KinematicsSample(stamp, i, dofs, q, qdot, qddot, "lab"), b),
+            stamp,
+        )
+        bag.write_message(
+            in_root(GROUND_TRUTH_JOINT_TORQUES),
+            conv.torques_to_msg(TorqueSample(stamp, i, dofs, torques, zeros, "lab"), b),
+            stamp,
+        )
 
     def _write_frame(self, bag: object, frame: RgbdFrame) -> None:
         """One camera frame on camera/rgbd and, with `camera_topics`, realsense2_camera's."""
@@ -486,38 +530,60 @@ class SessionWriter:
         if not self.settings.camera_topics:
             return
         fid = "camera_color_optical_frame"
-        bag.write_message(in_root(COLOR_IMAGE), conv.image_to_msg(
-            frame.color, "bgr8", b, stamp_ns=stamp, frame_id=fid), stamp)  # fmt: skip
-        bag.write_message(in_root(COLOR_INFO), conv.camera_info_to_msg(
-            self.intrinsics, b, stamp_ns=stamp, frame_id=fid), stamp)  # fmt: skip
-        bag.write_message(in_root(DEPTH_IMAGE), conv.image_to_msg(
-            frame.depth, "16UC1", b, stamp_ns=stamp, frame_id=fid), stamp)  # fmt: skip
+        bag.write_message(
+            in_root(COLOR_IMAGE),
+            conv.image_to_msg(frame.color, "bgr8", b, stamp_ns=stamp, frame_id=fid),
+            stamp,
+        )
+        bag.write_message(
+            in_root(COLOR_INFO),
+            conv.camera_info_to_msg(self.intrinsics, b, stamp_ns=stamp, frame_id=fid),
+            stamp,
+        )
+        bag.write_message(
+            in_root(DEPTH_IMAGE),
+            conv.image_to_msg(frame.depth, "16UC1", b, stamp_ns=stamp, frame_id=fid),
+            stamp,
+        )
 
     def _write_trials(self, emg: np.ndarray, frames: RenderedFrames) -> None:
         """The RGBD static trial, the reference, static and MVC C3D trials."""
         times = self.frame_times[frames.label_frame : frames.label_frame + 1]
         handle = self.motion.hand_target(times)[0]
         _write_static_rgbd(
-            self.out_dir, self.camera, self.motion.state(times)[0][0],
+            self.out_dir,
+            self.camera,
+            self.motion.state(times)[0][0],
             lambda qs: body_scene(self.model, qs, self.lab_to_cam, self.center, handle),
-            frames.labels, self.settings.duration_s,
-        )  # fmt: skip
-        _write_reference_c3d(self.out_dir / "reference.c3d", self.model, self.motion,
-                             self.settings, emg, self.hand, self.sta_axes)  # fmt: skip
+            frames.labels,
+            self.settings.duration_s,
+        )
+        _write_reference_c3d(
+            self.out_dir / "reference.c3d",
+            self.model,
+            self.motion,
+            self.settings,
+            emg,
+            self.hand,
+            self.sta_axes,
+        )
         _write_static_c3d(self.out_dir / "static.c3d", self.model, self.rng)
         for k in (1, 2):
-            sprint = np.clip(0.8 + 0.2 * np.abs(np.sin(np.arange(5 * 2160) / 2160 * np.pi * 2)),
-                             0, 1)  # fmt: skip
+            sprint = np.clip(
+                0.8 + 0.2 * np.abs(np.sin(np.arange(5 * 2160) / 2160 * np.pi * 2)), 0, 1
+            )
             trial = synthesize_emg(np.tile(sprint, (8, 1)), self.emg_settings, self.rng)
-            _write_analog_c3d(self.out_dir / f"mvc_{k}.c3d", self.channels, trial,
-                              self.emg_settings.rate_hz)  # fmt: skip
+            _write_analog_c3d(
+                self.out_dir / f"mvc_{k}.c3d", self.channels, trial, self.emg_settings.rate_hz
+            )
 
     def _write_set_up_files(self, frames: RenderedFrames) -> None:
         """labels.yaml, tracker.yaml, mapping.yaml and mapping_redundant.yaml."""
 
         def dump(name: str, content: dict) -> None:
-            (self.out_dir / name).write_text(yaml.safe_dump(content, sort_keys=False),
-                                             encoding="utf-8")  # fmt: skip
+            (self.out_dir / name).write_text(
+                yaml.safe_dump(content, sort_keys=False), encoding="utf-8"
+            )
 
         dump("labels.yaml", {"frame_number": frames.label_frame, "markers": frames.labels})
         dump("tracker.yaml", _tracker_config(frames.names, np.array(frames.pixels)))
@@ -527,24 +593,31 @@ class SessionWriter:
             "markers": {m.name: m.name for m in RGBD_MARKERS},
             "emg": dict(RECORDED_MUSCLES),
             "mvc_v": {c: float(self.emg_settings.mvc_v[c]) for c in self.channels},
-            "force_sensor": {"marker": HAND_GRIP_MARKER, "sensor_to_lab": SENSOR_TO_LAB.tolist(),
-                             "measures": "hand_on_sensor"},
+            "force_sensor": {
+                "marker": HAND_GRIP_MARKER,
+                "sensor_to_lab": SENSOR_TO_LAB.tolist(),
+                "measures": "hand_on_sensor",
+            },
             "camera_to_lab": self.cam_to_lab.tolist(),
-        }  # fmt: skip
+        }
         dump("mapping.yaml", mapping)
-        dump("mapping_redundant.yaml", {
-            **mapping,
-            "model_options": {"side": "right", "technical_reference_markers": True},
-            "markers": {m.name: m.name for m in RGBD_MARKERS + REFERENCE_MARKERS},
-        })  # fmt: skip
+        dump(
+            "mapping_redundant.yaml",
+            {
+                **mapping,
+                "model_options": {"side": "right", "technical_reference_markers": True},
+                "markers": {m.name: m.name for m in RGBD_MARKERS + REFERENCE_MARKERS},
+            },
+        )
 
     def _write_info(self, frames: RenderedFrames) -> dict:
         """session.json: time base, transforms, intrinsics, settings, MVC values, the true
         segment scales, a caliper C7 - manubrium distance, each marker's visible share."""
         s, model = self.settings, self.model
         positions = dict(zip(model.names.markers, model.markers(np.zeros(model.nq)), strict=True))
-        caliper = float(np.linalg.norm(positions["C7"] - positions["ster"])
-                        + self.rng.normal(0, 0.001))  # fmt: skip
+        caliper = float(
+            np.linalg.norm(positions["C7"] - positions["ster"]) + self.rng.normal(0, 0.001)
+        )
         visibility = np.array(frames.visibility)
         info = {
             "start_ns": START_NS,
@@ -564,11 +637,13 @@ class SessionWriter:
             "mvc_v": {c: float(self.emg_settings.mvc_v[c]) for c in self.channels},
             "subject_scales": asdict(s.subject_scales),
             "caliper_c7_manubrium_m": round(caliper, 4),
-            "marker_visibility": {n: float(visibility[:, j].mean())
-                                  for j, n in enumerate(frames.names)},
-        }  # fmt: skip
-        (self.out_dir / "session.json").write_text(json.dumps(info, indent=2) + "\n",
-                                                   encoding="utf-8")  # fmt: skip
+            "marker_visibility": {
+                n: float(visibility[:, j].mean()) for j, n in enumerate(frames.names)
+            },
+        }
+        (self.out_dir / "session.json").write_text(
+            json.dumps(info, indent=2) + "\n", encoding="utf-8"
+        )
         return info
 
 

@@ -45,8 +45,9 @@ def _rpy(rotation: np.ndarray) -> np.ndarray:
 
 
 def _origin(element: ElementTree.Element, matrix: np.ndarray) -> None:
-    ElementTree.SubElement(element, "origin", xyz=_numbers(matrix[:3, 3]),
-                           rpy=_numbers(_rpy(matrix[:3, :3])))  # fmt: skip
+    ElementTree.SubElement(
+        element, "origin", xyz=_numbers(matrix[:3, 3]), rpy=_numbers(_rpy(matrix[:3, :3]))
+    )
 
 
 def _shape(link: ElementTree.Element, towards: np.ndarray | None) -> None:
@@ -55,8 +56,7 @@ def _shape(link: ElementTree.Element, towards: np.ndarray | None) -> None:
     length = float(np.linalg.norm(towards)) if towards is not None else 0.0
     if length < 1e-6:
         ElementTree.SubElement(visual, "origin", xyz="0 0 0", rpy="0 0 0")
-        ElementTree.SubElement(ElementTree.SubElement(visual, "geometry"), "sphere",
-                               radius="0.03")  # fmt: skip
+        ElementTree.SubElement(ElementTree.SubElement(visual, "geometry"), "sphere", radius="0.03")
         return
     z = towards / length  # the cylinder's axis is its frame's z
     x = np.cross(z, (1.0, 0.0, 0.0) if abs(z[0]) < 0.9 else (0.0, 1.0, 0.0))
@@ -65,8 +65,9 @@ def _shape(link: ElementTree.Element, towards: np.ndarray | None) -> None:
     frame[:3, :3] = np.column_stack([x, np.cross(z, x), z])
     frame[:3, 3] = towards / 2
     _origin(visual, frame)
-    ElementTree.SubElement(ElementTree.SubElement(visual, "geometry"), "cylinder",
-                           radius="0.02", length=repr(length))  # fmt: skip
+    ElementTree.SubElement(
+        ElementTree.SubElement(visual, "geometry"), "cylinder", radius="0.02", length=repr(length)
+    )
 
 
 def urdf_text(model: BiomechModel, name: str = "arm", lab_frame: str = "lab") -> str:
@@ -100,31 +101,50 @@ def urdf_text(model: BiomechModel, name: str = "arm", lab_frame: str = "lab") ->
             bounded = bool(np.isfinite(lower) and np.isfinite(upper))
             if kind == "revolute" and not bounded:
                 kind = "continuous"
-            joint = ElementTree.SubElement(robot, "joint", name=model.names.dofs[dof + k],
-                                           type=kind)  # fmt: skip
+            joint = ElementTree.SubElement(
+                robot, "joint", name=model.names.dofs[dof + k], type=kind
+            )
             ElementTree.SubElement(joint, "parent", link=links[k])
             ElementTree.SubElement(joint, "child", link=links[k + 1])
             _origin(joint, offset if k == 0 else np.eye(4))
             ElementTree.SubElement(joint, "axis", xyz=_numbers(UNIT_AXES[axis]))
             if kind != "continuous":
-                low, high = (lower, upper) if bounded else (-TRANSLATION_LIMIT_M,
-                                                            TRANSLATION_LIMIT_M)  # fmt: skip
-                ElementTree.SubElement(joint, "limit", lower=repr(float(low)),
-                                       upper=repr(float(high)), effort=repr(EFFORT),
-                                       velocity=repr(VELOCITY))  # fmt: skip
+                low, high = (
+                    (lower, upper) if bounded else (-TRANSLATION_LIMIT_M, TRANSLATION_LIMIT_M)
+                )
+                ElementTree.SubElement(
+                    joint,
+                    "limit",
+                    lower=repr(float(low)),
+                    upper=repr(float(high)),
+                    effort=repr(EFFORT),
+                    velocity=repr(VELOCITY),
+                )
         for link_name in chain:
             ElementTree.SubElement(robot, "link", name=link_name)
         link = ElementTree.SubElement(robot, "link", name=names[i])
         characteristics = segment.characteristics()
         inertial = ElementTree.SubElement(link, "inertial")
-        ElementTree.SubElement(inertial, "origin", xyz=_numbers(characteristics.CoM().to_array()),
-                               rpy="0 0 0")  # fmt: skip
+        ElementTree.SubElement(
+            inertial, "origin", xyz=_numbers(characteristics.CoM().to_array()), rpy="0 0 0"
+        )
         ElementTree.SubElement(inertial, "mass", value=repr(float(characteristics.mass())))
         inertia = characteristics.inertia().to_array()
-        ElementTree.SubElement(inertial, "inertia", **{
-            key: repr(float(inertia[r, c])) for key, (r, c) in (
-                ("ixx", (0, 0)), ("ixy", (0, 1)), ("ixz", (0, 2)),
-                ("iyy", (1, 1)), ("iyz", (1, 2)), ("izz", (2, 2)))})  # fmt: skip
+        ElementTree.SubElement(
+            inertial,
+            "inertia",
+            **{
+                key: repr(float(inertia[r, c]))
+                for key, (r, c) in (
+                    ("ixx", (0, 0)),
+                    ("ixy", (0, 1)),
+                    ("ixz", (0, 2)),
+                    ("iyy", (1, 1)),
+                    ("iyz", (1, 2)),
+                    ("izz", (2, 2)),
+                )
+            },
+        )
         _shape(link, first_child.get(names[i]))
         dof += len(axes)
     ElementTree.indent(robot)

@@ -39,9 +39,10 @@ def collect(
             break
         except OSError as err:
             if time.monotonic() > deadline:
-                raise SnapshotError(f"no live view at {url}: {err} (is a viewer running?"
-                                    " bringup --view, or ros2 run biomech_pipeline viewer)"
-                                    ) from err  # fmt: skip
+                raise SnapshotError(
+                    f"no live view at {url}: {err} (is a viewer running?"
+                    " bringup --view, or ros2 run biomech_pipeline viewer)"
+                ) from err
             time.sleep(0.2)
     with ws:
         client = ViewClient(ws, decode=decode)
@@ -62,8 +63,10 @@ def _image_panel(ax: object, images: list) -> None:
         return
     pixels = cv2.imdecode(np.frombuffer(images[-1].data, np.uint8), cv2.IMREAD_COLOR)
     ax.imshow(pixels[..., ::-1])
-    ax.set_title("/view/image (tracked markers: green detected, yellow predicted,"
-                 " cyan model-corrected)", fontsize=9)  # fmt: skip
+    ax.set_title(
+        "/view/image (tracked markers: green detected, yellow predicted, cyan model-corrected)",
+        fontsize=9,
+    )
 
 
 def _scene_panel(ax: object, scenes: list) -> None:
@@ -119,12 +122,19 @@ def draw(messages: dict[str, list], out: Path, title: str = "") -> Path:
     figure = plt.figure(figsize=(13, 8), dpi=100)
     grid = figure.add_gridspec(2, 2, height_ratios=(1.15, 1))
     _image_panel(figure.add_subplot(grid[0, 0]), messages.get("/view/image", []))
-    _scene_panel(figure.add_subplot(grid[0, 1], projection="3d"),
-                 messages.get("/view/scene", []))  # fmt: skip
-    _plot_panel(figure.add_subplot(grid[1, 0]), messages.get("/view/joint_angles", []),
-                "/view/joint_angles", "degrees")  # fmt: skip
-    _plot_panel(figure.add_subplot(grid[1, 1]), messages.get("/view/muscle_forces", []),
-                "/view/muscle_forces", "N")  # fmt: skip
+    _scene_panel(figure.add_subplot(grid[0, 1], projection="3d"), messages.get("/view/scene", []))
+    _plot_panel(
+        figure.add_subplot(grid[1, 0]),
+        messages.get("/view/joint_angles", []),
+        "/view/joint_angles",
+        "degrees",
+    )
+    _plot_panel(
+        figure.add_subplot(grid[1, 1]),
+        messages.get("/view/muscle_forces", []),
+        "/view/muscle_forces",
+        "N",
+    )
     if title:
         figure.suptitle(title, fontsize=10)
     figure.tight_layout()

@@ -83,16 +83,24 @@ NEWEST_QUEUE = 2  # joint states and forces kept: the newest (one has its marker
 class ViewerSettings:
     """Parameters of the viewer node."""
 
-    host: str = setting("127.0.0.1", "address the WebSocket server binds to (loopback: only"
-                        " this computer; 0.0.0.0 opens it to the network)")  # fmt: skip
+    host: str = setting(
+        "127.0.0.1",
+        "address the WebSocket server binds to (loopback: only"
+        " this computer; 0.0.0.0 opens it to the network)",
+    )
     port: int = setting(8765, "its port (the Foxglove app's default connection)")
     rate_hz: float = setting(15.0, "rate of the image, scene and plots sent (Hz)")
     jpeg_quality: int = setting(80, "JPEG quality of the image (0-100)")
-    image_scale: float = setting(0.5, "size of the image sent, of the camera's (0-1]: half"
-                                 " (424x240 of a D455's 848x480) costs a quarter")  # fmt: skip
+    image_scale: float = setting(
+        0.5,
+        "size of the image sent, of the camera's (0-1]: half"
+        " (424x240 of a D455's 848x480) costs a quarter",
+    )
     mapping_file: str = setting("", "session mapping YAML of the model shown (empty: default)")
-    camera_topic: str = setting(topics.RGBD_THROTTLE, "input rgbd_msgs/RGBD topic (the"
-                                " camera's copy for live views; camera/rgbd: all)")  # fmt: skip
+    camera_topic: str = setting(
+        topics.RGBD_THROTTLE,
+        "input rgbd_msgs/RGBD topic (the camera's copy for live views; camera/rgbd: all)",
+    )
     markers_topic: str = setting(topics.MARKERS, "input rgbd_msgs/MarkerArray topic")
     joint_states_topic: str = setting(topics.JOINT_STATES, "input sensor_msgs/JointState")
     muscle_forces_topic: str = setting(topics.MUSCLE_FORCES, "input rgbd_msgs/MuscleForces")
@@ -107,9 +115,11 @@ class ViewerNode(Node):
         s: ViewerSettings = declare_parameters(self, ViewerSettings())
         self.settings = s
         if not s.rate_hz > 0 or not 0 <= s.jpeg_quality <= 100 or not 0 < s.image_scale <= 1:
-            raise NodeConfigError(f"rate_hz {s.rate_hz} must be > 0, jpeg_quality"
-                                  f" {s.jpeg_quality} within 0-100 and image_scale"
-                                  f" {s.image_scale} within (0, 1]")  # fmt: skip
+            raise NodeConfigError(
+                f"rate_hz {s.rate_hz} must be > 0, jpeg_quality"
+                f" {s.jpeg_quality} within 0-100 and image_scale"
+                f" {s.image_scale} within (0, 1]"
+            )
         try:
             mapping = SessionMapping.load(s.mapping_file) if s.mapping_file else None
             mapping = mapping or SessionMapping.default()
@@ -123,18 +133,22 @@ class ViewerNode(Node):
         try:
             self.server = foxglove.start_server(name="rgbd upper limb", host=s.host, port=s.port)
         except Exception as err:  # the SDK raises RuntimeError from Rust (port taken, ...)
-            raise NodeConfigError(f"cannot serve the live view on {s.host}:{s.port}: {err}"
-                                  " (another viewer or program on that port? -p port:=...)"
-                                  ) from err  # fmt: skip
+            raise NodeConfigError(
+                f"cannot serve the live view on {s.host}:{s.port}: {err}"
+                " (another viewer or program on that port? -p port:=...)"
+            ) from err
         self.image_channel = CompressedImageChannel("/view/image")
-        self.scene_channel = foxglove.Channel("/view/scene", schema=SceneUpdate.get_schema(),
-                                              message_encoding="protobuf")  # fmt: skip
+        self.scene_channel = foxglove.Channel(
+            "/view/scene", schema=SceneUpdate.get_schema(), message_encoding="protobuf"
+        )
         self.plot_channels = {
             "/view/joint_angles": foxglove.Channel(
-                "/view/joint_angles", schema=live_view.plot_schema(mapping.model.names.dofs)),
+                "/view/joint_angles", schema=live_view.plot_schema(mapping.model.names.dofs)
+            ),
             "/view/muscle_forces": foxglove.Channel(
-                "/view/muscle_forces", schema=live_view.plot_schema(mapping.model.names.muscles)),
-        }  # fmt: skip
+                "/view/muscle_forces", schema=live_view.plot_schema(mapping.model.names.muscles)
+            ),
+        }
         self.problems = ProblemLog(self)
         self.counts = dict.fromkeys(CHANNELS, 0)
         # inputs on a node no executor spins: read at each send (take_waiting)
@@ -144,8 +158,9 @@ class ViewerNode(Node):
         results = qos_profile(QosSpec.named("DEFAULT", depth=NEWEST_QUEUE))
 
         def subscribe(kind: str, topic: str, qos: object, raw: bool = False) -> object:
-            return self.inputs.create_subscription(message_class(kind), topic, lambda _: None,
-                                                   qos, raw=raw)  # fmt: skip
+            return self.inputs.create_subscription(
+                message_class(kind), topic, lambda _: None, qos, raw=raw
+            )
 
         self.frames = subscribe("rgbd_msgs/msg/RGBD", s.camera_topic, newest, raw=True)
         self.markers = subscribe("rgbd_msgs/msg/MarkerArray", s.markers_topic, markers, raw=True)
@@ -255,12 +270,14 @@ class ViewerNode(Node):
         if not ok:
             self.problems.report("not_encoded", "a frame could not be JPEG-encoded")
             return
-        self.image_channel.log(live_view.image_message(jpeg.tobytes(), frame.stamp_ns,
-                                                       frame.frame_id))  # fmt: skip
+        self.image_channel.log(
+            live_view.image_message(jpeg.tobytes(), frame.stamp_ns, frame.frame_id)
+        )
         self.counts["/view/image"] += 1
 
-    def _send_scene(self, joint_state: object, tracked: LabelledMarkers | None,
-                    forces: list) -> None:  # fmt: skip
+    def _send_scene(
+        self, joint_state: object, tracked: LabelledMarkers | None, forces: list
+    ) -> None:
         """The scene at these joint angles, with their frame's markers and forces."""
         try:
             sample = conv.joint_state_from_msg(joint_state)
@@ -268,8 +285,10 @@ class ViewerNode(Node):
             self.problems.report("bad_joint_state", f"joint state not shown: {err}")
             return
         if sample.position.shape != (self.scene.model.nq,):
-            self.problems.report("bad_joint_state", f"{sample.position.size} joint angles for"
-                                 f" {self.scene.model.nq} DoFs: not shown")  # fmt: skip
+            self.problems.report(
+                "bad_joint_state",
+                f"{sample.position.size} joint angles for {self.scene.model.nq} DoFs: not shown",
+            )
             return
         if tracked is None:
             return
@@ -278,8 +297,14 @@ class ViewerNode(Node):
         force = np.array(solved[-1].force, dtype=np.float64) if solved else np.full(n, np.nan)
         if force.shape != (n,):
             force = np.full(n, np.nan)
-        scene = self.scene.build(sample.position, sample.stamp_ns, tracked.positions_m,
-                                 tracked.names, tracked.status, force)  # fmt: skip
+        scene = self.scene.build(
+            sample.position,
+            sample.stamp_ns,
+            tracked.positions_m,
+            tracked.names,
+            tracked.status,
+            force,
+        )
         self.scene_channel.log(live_view.scene_update(scene, self.settings.lab_frame))
         self.counts["/view/scene"] += 1
 
@@ -302,8 +327,9 @@ class ViewerNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """`ros2 run biomech_pipeline viewer [--ros-args -p port:=8765]`."""
-    return run_node(ViewerNode, __doc__.splitlines()[0], argv,
-                    dataclass_parameters(ViewerSettings()))  # fmt: skip
+    return run_node(
+        ViewerNode, __doc__.splitlines()[0], argv, dataclass_parameters(ViewerSettings())
+    )
 
 
 if __name__ == "__main__":

@@ -93,8 +93,19 @@ def test_c3d_session(tmp_path, mapping):
     assert set(timing["stages"]) == {"smoothing", "ik", "id", "so", "ik+id+so"}
     assert timing["ik"]["frames"] == n and timing["ik"]["restarts"] == 0
     ik_header, ik = read_csv(out / "ik.csv")
-    assert ik_header[3:] == ["residual_m", "markers_used", "outliers", "held_dofs", "restarted",
-                             "refitted", "at_bound_dofs"] and len(ik) == n  # fmt: skip
+    assert (
+        ik_header[3:]
+        == [
+            "residual_m",
+            "markers_used",
+            "outliers",
+            "held_dofs",
+            "restarted",
+            "refitted",
+            "at_bound_dofs",
+        ]
+        and len(ik) == n
+    )
     assert np.median(ik[:, 3]) < 0.002  # noise-free markers: the model fits them
     header, table = read_csv(out / "q.csv")
     assert header[3:] == list(model.names.dofs)

@@ -6,8 +6,9 @@ import pytest
 
 from biomech_pipeline.c3d import C3dError, read_c3d_file, write_c3d_file
 
-POINTS_M = np.array([[[0.1, 0.2, 0.3], [1.0, -0.5, 0.25]],
-                     [[0.11, 0.21, 0.31], [np.nan, np.nan, np.nan]]])  # fmt: skip
+POINTS_M = np.array(
+    [[[0.1, 0.2, 0.3], [1.0, -0.5, 0.25]], [[0.11, 0.21, 0.31], [np.nan, np.nan, np.nan]]]
+)
 
 
 def c3d_in(unit: str, path) -> None:
@@ -46,8 +47,9 @@ def test_an_unknown_unit_or_an_unreadable_file_is_an_error(tmp_path):
 
 
 def test_the_writers_files_read_back(tmp_path):
-    write_c3d_file(tmp_path / "w.c3d", ["a", "b"], POINTS_M, 100.0, ("x",),
-                   np.linspace(0, 1, 10)[None], 500.0)  # fmt: skip
+    write_c3d_file(
+        tmp_path / "w.c3d", ["a", "b"], POINTS_M, 100.0, ("x",), np.linspace(0, 1, 10)[None], 500.0
+    )
     data = read_c3d_file(tmp_path / "w.c3d")
     np.testing.assert_allclose(data.points_m, POINTS_M, atol=1e-6)
     assert data.analog_labels == ["x"] and data.analog_rate_hz == 500.0

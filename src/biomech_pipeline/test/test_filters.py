@@ -52,8 +52,10 @@ def test_kalman_attenuates_measurement_noise():
     rng = np.random.default_rng(0)
     noise_m = 0.002
     truth = SPEED_M_S * np.arange(600) / RATE_HZ
-    out = run(ConstantAccelerationKalman(1, KalmanSettings(measurement_noise_m=noise_m)),
-              truth + rng.normal(0, noise_m, truth.size))  # fmt: skip
+    out = run(
+        ConstantAccelerationKalman(1, KalmanSettings(measurement_noise_m=noise_m)),
+        truth + rng.normal(0, noise_m, truth.size),
+    )
     residual = out[60:] - truth[60:]
     assert abs(residual.mean()) < noise_m / 5  # unbiased on a ramp
     assert residual.std() < noise_m  # quieter than the input

@@ -300,9 +300,14 @@ def test_diagnostics_say_what_the_ik_did(right_model):
     assert [i for i, x in enumerate(d) if x.held_dofs] == list(range(102, 110))
     assert [i for i, x in enumerate(d) if x.refitted] == [110]
     assert sum(x.held_dofs for x in d) == ik.held_frames
-    assert ik.counters() == {"frames": 200, "outliers": ik.outliers, "restarts": 0,
-                             "refits": 1, "held_frames": ik.held_frames,
-                             "at_bound_frames": 0}  # fmt: skip
+    assert ik.counters() == {
+        "frames": 200,
+        "outliers": ik.outliers,
+        "restarts": 0,
+        "refits": 1,
+        "held_frames": ik.held_frames,
+        "at_bound_frames": 0,
+    }
 
 
 def test_a_dof_the_seen_markers_cannot_tell_apart_is_held(right_model):
@@ -370,8 +375,9 @@ def test_the_ik_output_stays_on_a_bound_and_the_rest_still_converges(right_model
         truth.append(q)
         states.append(ik.step(right_model.technical_markers(q), i))
     lower = right_model.q_lower[elbow]
-    assert all((s.q >= right_model.q_lower).all() and (s.q <= right_model.q_upper).all()
-               for s in states)  # fmt: skip
+    assert all(
+        (s.q >= right_model.q_lower).all() and (s.q <= right_model.q_upper).all() for s in states
+    )
     past = [k for k, q in enumerate(truth) if q[elbow] < lower - np.radians(3.0)]
     assert past and all(states[k].q[elbow] == lower for k in past)
     assert all(states[k].qdot[elbow] >= 0.0 and states[k].qddot[elbow] >= 0.0 for k in past)
@@ -387,8 +393,9 @@ def test_the_ik_output_stays_on_a_bound_and_the_rest_still_converges(right_model
         np.sqrt(np.mean(np.sum(distance**2, axis=1))), rel=1e-9
     )
     counted = [s.diagnostics.at_bound_dofs for s in states]
-    on_bound = [int(((s.q == right_model.q_lower) | (s.q == right_model.q_upper)).sum())
-                for s in states]  # fmt: skip
+    on_bound = [
+        int(((s.q == right_model.q_lower) | (s.q == right_model.q_upper)).sum()) for s in states
+    ]
     assert counted[0] == 0 and counted == on_bound and all(counted[k] >= 1 for k in past)
     assert ik.counters()["at_bound_frames"] == sum(counted)
 

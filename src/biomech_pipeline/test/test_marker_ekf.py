@@ -64,11 +64,18 @@ def test_the_projection_onto_the_ranges_is_weighted_by_the_covariance(right_mode
     active = ekf.constrain(lower, upper)
 
     metric = np.linalg.inv(covariance)
-    bounds = [{"type": "eq", "fun": lambda x: x[0] - upper[0]},
-              {"type": "eq", "fun": lambda x: x[5] - lower[5]}]  # fmt: skip
-    nearest = minimize(lambda x: (x - start) @ metric @ (x - start), start,
-                       jac=lambda x: 2 * metric @ (x - start), constraints=bounds,
-                       method="SLSQP", options={"ftol": 1e-14, "maxiter": 500}).x  # fmt: skip
+    bounds = [
+        {"type": "eq", "fun": lambda x: x[0] - upper[0]},
+        {"type": "eq", "fun": lambda x: x[5] - lower[5]},
+    ]
+    nearest = minimize(
+        lambda x: (x - start) @ metric @ (x - start),
+        start,
+        jac=lambda x: 2 * metric @ (x - start),
+        constraints=bounds,
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 500},
+    ).x
     assert ((nearest[:n] >= lower - 1e-9) & (nearest[:n] <= upper + 1e-9)).all()
     expected = nearest.copy()
     for block in (n, 2 * n):

@@ -51,7 +51,8 @@ def test_default_models_are_written_once_and_reused(tmp_path):
     other = BiomechModel.default(ModelOptions(height_m=1.82, muscles=False))
     assert first.path == again.path != other.path
     assert first.path.read_text(encoding="utf-8") == build_biomod(
-        ModelOptions(height_m=1.81, muscles=False))  # fmt: skip
+        ModelOptions(height_m=1.81, muscles=False)
+    )
     assert set(Path(tempfile.gettempdir()).iterdir()) - before <= {DEFAULT_MODELS}
     assert not list(first.path.parent.glob(".default.bioMod.*"))  # no partial file left
 
@@ -111,12 +112,22 @@ def test_every_dof_is_actuated_both_ways(right_model, model_31_muscles, variant,
 # +ulna_RotZ = elbow flexion, +humerus_RotZ = flexion, +humerus_RotX = adduction (right),
 # +radius_RotY = pronation (right), +clavicle_RotX = depression, +clavicle_RotY = protraction.
 ANATOMY = [
-    ("BIClong", "ulna_RotZ", 1), ("BRA", "ulna_RotZ", 1), ("TRIlong", "ulna_RotZ", -1),
-    ("TRIlat", "ulna_RotZ", -1), ("DELT1", "humerus_RotZ", 1), ("DELT3", "humerus_RotZ", -1),
-    ("LAT", "humerus_RotZ", -1), ("DELT2", "humerus_RotX", -1), ("PECM2", "humerus_RotX", 1),
-    ("PQ", "radius_RotY", 1), ("SUP", "radius_RotY", -1), ("INFSP", "humerus_RotY", -1),
-    ("SUBSC", "humerus_RotY", 1), ("TRP1", "clavicle_RotX", -1), ("SRA2", "clavicle_RotY", 1),
-]  # fmt: skip
+    ("BIClong", "ulna_RotZ", 1),
+    ("BRA", "ulna_RotZ", 1),
+    ("TRIlong", "ulna_RotZ", -1),
+    ("TRIlat", "ulna_RotZ", -1),
+    ("DELT1", "humerus_RotZ", 1),
+    ("DELT3", "humerus_RotZ", -1),
+    ("LAT", "humerus_RotZ", -1),
+    ("DELT2", "humerus_RotX", -1),
+    ("PECM2", "humerus_RotX", 1),
+    ("PQ", "radius_RotY", 1),
+    ("SUP", "radius_RotY", -1),
+    ("INFSP", "humerus_RotY", -1),
+    ("SUBSC", "humerus_RotY", 1),
+    ("TRP1", "clavicle_RotX", -1),
+    ("SRA2", "clavicle_RotY", 1),
+]
 
 
 def test_excluded_muscles_are_left_out(model_31_muscles):
@@ -202,16 +213,29 @@ def test_joint_ranges_of_the_default_model_and_of_a_biomod_without_them(tmp_path
         assert math.degrees(left.q_lower[k]) == pytest.approx(lo, abs=1e-3), name
         assert math.degrees(left.q_upper[k]) == pytest.approx(hi, abs=1e-3), name
     path = tmp_path / "bare.bioMod"
-    path.write_text("version 4\nsegment body\n    rotations xy\n    mass 1\nendsegment\n",
-                    encoding="utf-8")  # fmt: skip
+    path.write_text(
+        "version 4\nsegment body\n    rotations xy\n    mass 1\nendsegment\n", encoding="utf-8"
+    )
     bare = BiomechModel.load(path)
     assert np.isinf(bare.q_lower).all() and np.isinf(bare.q_upper).all()
 
 
 class _MallInfo2(ctypes.Structure):
-    _fields_ = [(name, ctypes.c_size_t) for name in (
-        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks",
-        "fordblks", "keepcost")]  # fmt: skip
+    _fields_ = [
+        (name, ctypes.c_size_t)
+        for name in (
+            "arena",
+            "ordblks",
+            "smblks",
+            "hblks",
+            "hblkhd",
+            "usmblks",
+            "fsmblks",
+            "uordblks",
+            "fordblks",
+            "keepcost",
+        )
+    ]
 
 
 def _allocated_bytes() -> int:
@@ -261,9 +285,11 @@ def test_biorbd_vectors_are_filled_in_place_and_leak_nothing(right_model):
     q, qdot, qddot = rng.uniform(-1.0, 1.0, (3, model.nq))
     leaky = _growth_per_call(lambda: b.markers(biorbd.GeneralizedCoordinates(q)))
     in_place = _growth_per_call(
-        lambda: (model.markers(q), b.updateMuscles(
-            model.q_vector.fill(q), model.qdot_vector.fill(qdot), True))
-    )  # fmt: skip
+        lambda: (
+            model.markers(q),
+            b.updateMuscles(model.q_vector.fill(q), model.qdot_vector.fill(qdot), True),
+        )
+    )
     assert leaky > 100.0, f"the gauge did not see biorbd's own leak ({leaky:.0f} B per call)"
     assert in_place < 10.0, f"{in_place:.0f} B per call"
     # biorbd's external force set keeps ~50 B per force added, however it is given

@@ -21,7 +21,7 @@ from biomech_pipeline.scaling import (
 
 TRUE = SegmentScales(
     thorax=1.06, thorax_depth=0.95, clavicle=1.10, scapula=1.21, humerus=0.97, forearm=1.03
-)  # fmt: skip (paper Table 1 magnitudes)
+)  # paper Table 1 magnitudes
 SUBJECT = ModelOptions(height_m=1.72, mass_kg=65.0, muscles=False)
 REFERENCE_ONLY = {m.name for m in data.REFERENCE_MARKERS} | {"hand_grip"}
 
@@ -46,8 +46,9 @@ def scaled_default_model(markers, names, options, tmp_path):
 
 @pytest.fixture(scope="module")
 def static_trial():
-    subject = BiomechModel.default(ModelOptions(height_m=1.72, mass_kg=65.0, scales=TRUE,
-                                                muscles=False))  # fmt: skip
+    subject = BiomechModel.default(
+        ModelOptions(height_m=1.72, mass_kg=65.0, scales=TRUE, muscles=False)
+    )
     q = np.zeros(10)
     q[8] = 0.3  # slightly flexed elbow: pair distances do not depend on pose
     rng = np.random.default_rng(0)
@@ -81,15 +82,17 @@ def test_rgbd_marker_set_with_caliper(static_trial):
 def test_a_moving_trial_in_another_frame_gives_the_same_factors():
     """Per-frame pair distances: poses that change every frame, and every marker moved by
     one rigid transform (a camera frame), scale the same as the static lab trial."""
-    subject = BiomechModel.default(ModelOptions(height_m=1.72, mass_kg=65.0, scales=TRUE,
-                                                muscles=False))  # fmt: skip
+    subject = BiomechModel.default(
+        ModelOptions(height_m=1.72, mass_kg=65.0, scales=TRUE, muscles=False)
+    )
     names = list(subject.names.markers)
     rng = np.random.default_rng(1)
     poses = np.zeros((80, 10))
     poses[:, 5:9] = rng.uniform(-0.6, 0.9, (80, 4))  # humerus rotations and elbow flexion
     angle = 0.7
-    rotation = np.array([[np.cos(angle), -np.sin(angle), 0.0],
-                         [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])  # fmt: skip
+    rotation = np.array(
+        [[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]]
+    )
     moving = np.array([subject.markers(q) @ rotation.T + [0.4, -1.2, 0.9] for q in poses])
     moving[::7, names.index("epic_l")] = np.nan  # occasional gaps
     result = scale_default_model(moving, names, SUBJECT)
@@ -104,8 +107,9 @@ def test_scaled_model_fits_the_trial_and_keeps_segment_masses(static_trial, tmp_
     q[8] = 0.3
     ours = dict(zip(scaled.names.markers, scaled.markers(q), strict=True))  # biobuddy's order
     fit = max(np.linalg.norm(ours[n] - p) for n, p in zip(names, subject.markers(q), strict=True))
-    generic = np.linalg.norm(BiomechModel.default(SUBJECT).markers(q) - subject.markers(q),
-                             axis=1).max()  # fmt: skip
+    generic = np.linalg.norm(
+        BiomechModel.default(SUBJECT).markers(q) - subject.markers(q), axis=1
+    ).max()
     assert fit < 0.004 < generic
     # mass: published fractions of the subject's body mass, not the body mass itself
     fractions = sum(f for f, _, _ in data.SEGMENT_INERTIA.values()) + data.THORAX_MASS_FRACTION
@@ -139,16 +143,19 @@ def test_the_default_configuration_scales_as_the_generator_does(tmp_path):
         assert scaled.names.muscles == regenerated.names.muscles
         for i in range(b.nbMuscles()):
             assert b.muscle(i).musculoTendonLength(b, q, False) == pytest.approx(
-                r.muscle(i).musculoTendonLength(r, q, False), abs=3e-4)  # fmt: skip
+                r.muscle(i).musculoTendonLength(r, q, False), abs=3e-4
+            )
     zero = np.zeros(16)
     g.updateMuscles(zero, True)
     b.updateMuscles(zero, True)
     for i in range(b.nbMuscles()):
         ratio = b.muscle(i).musculoTendonLength(b, zero, False) / g.muscle(i).musculoTendonLength(
-            g, zero, False)  # fmt: skip
+            g, zero, False
+        )
         generic_fibre = g.muscle(i).characteristics().optimalLength()
         assert b.muscle(i).characteristics().optimalLength() == pytest.approx(
-            generic_fibre * ratio, abs=1e-4)  # fmt: skip
+            generic_fibre * ratio, abs=1e-4
+        )
 
 
 def test_errors():
@@ -157,9 +164,12 @@ def test_errors():
     with pytest.raises(ScalingError, match="no marker pair"):
         scale_default_model(np.zeros((5, 2, 3)), ["a", "b"], SUBJECT)
     with pytest.raises(ScalingError, match=r"mass\.total_kg needs mass\.rule volume"):
-        config = ScalingConfig.from_dict({"factors": {"t": {"pairs": [["xiph", "ster"]],
-                                                            "scales": {"thorax": "xyz"}}},
-                                          "mass": {"total_kg": 30.0}})  # fmt: skip
+        config = ScalingConfig.from_dict(
+            {
+                "factors": {"t": {"pairs": [["xiph", "ster"]], "scales": {"thorax": "xyz"}}},
+                "mass": {"total_kg": 30.0},
+            }
+        )
         generic = read_model(BiomechModel.default(SUBJECT).path)
         trial = np.array([[[0, 0, 0], [0, 0, 0.2]]] * 2)
         scale_model(generic, config, solve_factors(config, generic, trial, ["xiph", "ster"]))
@@ -187,8 +197,15 @@ def test_scale_tool_writes_a_mapping_the_pipeline_loads(static_trial, tmp_path, 
     }
     (tmp_path / "mapping.yaml").write_text(yaml.safe_dump(mapping), encoding="utf-8")
     out = tmp_path / "scaled"
-    code = scale.main([str(tmp_path / "static.c3d"), "--mapping", str(tmp_path / "mapping.yaml"),
-                       "--out", str(out)])  # fmt: skip
+    code = scale.main(
+        [
+            str(tmp_path / "static.c3d"),
+            "--mapping",
+            str(tmp_path / "mapping.yaml"),
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     assert "scapula" in capsys.readouterr().out
     scaled = SessionMapping.load(out / "mapping.yaml")
@@ -206,10 +223,21 @@ def test_scale_tool_writes_a_mapping_the_pipeline_loads(static_trial, tmp_path, 
 
     mapping["model"] = "other.bioMod"  # a user model needs its scaling configuration
     (tmp_path / "user.yaml").write_text(yaml.safe_dump(mapping), encoding="utf-8")
-    (tmp_path / "other.bioMod").write_text(from_file.path.read_text(encoding="utf-8"),
-                                           encoding="utf-8")  # fmt: skip
-    assert scale.main([str(tmp_path / "static.c3d"), "--mapping", str(tmp_path / "user.yaml"),
-                       "--out", str(tmp_path / "x")]) == 2  # fmt: skip
+    (tmp_path / "other.bioMod").write_text(
+        from_file.path.read_text(encoding="utf-8"), encoding="utf-8"
+    )
+    assert (
+        scale.main(
+            [
+                str(tmp_path / "static.c3d"),
+                "--mapping",
+                str(tmp_path / "user.yaml"),
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
+        == 2
+    )
     assert "give its scaling configuration with --scaling" in capsys.readouterr().err
     missing = [str(tmp_path / "missing.c3d"), "--mapping", str(tmp_path / "mapping.yaml")]
     assert scale.main([*missing, "--out", str(tmp_path / "y")]) == 2

@@ -40,44 +40,86 @@ FRAMES = {
     "lowerarm": ("upperarm", (0.0, -0.30, 0.0), "z", ((0.0, 2.6),)),
 }
 MARKERS = {  # name -> (segment, position in its frame)
-    "sternum": ("trunk", (0.08, 0.20, 0.0)), "navel": ("trunk", (0.10, -0.15, 0.0)),
-    "spine": ("trunk", (-0.10, 0.10, 0.0)), "flank": ("trunk", (0.0, 0.0, 0.14)),
-    "acromion": ("collar", (-0.01, 0.03, 0.14)), "clav_mid": ("collar", (0.01, 0.01, 0.07)),
-    "blade_top": ("blade", (-0.05, 0.01, -0.01)), "blade_tip": ("blade", (-0.07, -0.12, -0.08)),
+    "sternum": ("trunk", (0.08, 0.20, 0.0)),
+    "navel": ("trunk", (0.10, -0.15, 0.0)),
+    "spine": ("trunk", (-0.10, 0.10, 0.0)),
+    "flank": ("trunk", (0.0, 0.0, 0.14)),
+    "acromion": ("collar", (-0.01, 0.03, 0.14)),
+    "clav_mid": ("collar", (0.01, 0.01, 0.07)),
+    "blade_top": ("blade", (-0.05, 0.01, -0.01)),
+    "blade_tip": ("blade", (-0.07, -0.12, -0.08)),
     "blade_root": ("blade", (-0.06, -0.02, -0.10)),
-    "arm_front": ("upperarm", (0.03, -0.10, 0.04)), "arm_side": ("upperarm", (0.0, -0.16, 0.045)),
-    "elbow_out": ("upperarm", (0.0, -0.29, 0.04)), "elbow_in": ("upperarm", (0.0, -0.29, -0.04)),
-    "fore_mid": ("lowerarm", (0.01, -0.12, 0.035)), "wrist_out": ("lowerarm", (0.0, -0.26, 0.03)),
+    "arm_front": ("upperarm", (0.03, -0.10, 0.04)),
+    "arm_side": ("upperarm", (0.0, -0.16, 0.045)),
+    "elbow_out": ("upperarm", (0.0, -0.29, 0.04)),
+    "elbow_in": ("upperarm", (0.0, -0.29, -0.04)),
+    "fore_mid": ("lowerarm", (0.01, -0.12, 0.035)),
+    "wrist_out": ("lowerarm", (0.0, -0.26, 0.03)),
     "wrist_in": ("lowerarm", (0.0, -0.26, -0.025)),
     # in no scaling pair: where placement moves markers
-    "chest": ("trunk", (0.09, 0.05, 0.08)), "arm_back": ("upperarm", (-0.04, -0.12, 0.0)),
+    "chest": ("trunk", (0.09, 0.05, 0.08)),
+    "arm_back": ("upperarm", (-0.04, -0.12, 0.0)),
     "hand": ("lowerarm", (0.0, -0.32, 0.0)),
-}  # fmt: skip
+}
 MUSCLES = {  # name -> (origin segment, point, insertion segment, point, via points)
-    "pec": ("trunk", (0.07, 0.15, 0.05), "upperarm", (0.02, -0.06, 0.01),
-            [("trunk", (0.08, 0.18, 0.12))]),
-    "lat": ("trunk", (-0.08, -0.10, 0.03), "upperarm", (0.0, -0.05, -0.01),
-            [("blade", (-0.07, -0.10, -0.06))]),
-    "biceps": ("blade", (-0.01, 0.0, 0.01), "lowerarm", (0.01, -0.04, 0.0),
-               [("upperarm", (0.03, -0.15, 0.0)), ("upperarm", (0.025, -0.27, 0.0))]),
-    "triceps": ("blade", (-0.03, -0.03, -0.01), "lowerarm", (-0.02, 0.02, 0.0),
-                [("upperarm", (-0.03, -0.28, 0.0))]),
-}  # fmt: skip
+    "pec": (
+        "trunk",
+        (0.07, 0.15, 0.05),
+        "upperarm",
+        (0.02, -0.06, 0.01),
+        [("trunk", (0.08, 0.18, 0.12))],
+    ),
+    "lat": (
+        "trunk",
+        (-0.08, -0.10, 0.03),
+        "upperarm",
+        (0.0, -0.05, -0.01),
+        [("blade", (-0.07, -0.10, -0.06))],
+    ),
+    "biceps": (
+        "blade",
+        (-0.01, 0.0, 0.01),
+        "lowerarm",
+        (0.01, -0.04, 0.0),
+        [("upperarm", (0.03, -0.15, 0.0)), ("upperarm", (0.025, -0.27, 0.0))],
+    ),
+    "triceps": (
+        "blade",
+        (-0.03, -0.03, -0.01),
+        "lowerarm",
+        (-0.02, 0.02, 0.0),
+        [("upperarm", (-0.03, -0.28, 0.0))],
+    ),
+}
 CONFIG = {
     "factors": {
-        "trunk": {"pairs": [["sternum", "navel"], ["sternum", "spine"], ["navel", "flank"]],
-                  "scales": {"trunk": "xyz"}},
-        "collar": {"pairs": [["acromion", "clav_mid"]], "scales": {"collar": "xyz"},
-                   "otherwise": "trunk"},
-        "blade": {"pairs": [["blade_top", "blade_tip"], ["blade_tip", "blade_root"]],
-                  "scales": {"blade": "xyz"}, "otherwise": "collar"},
-        "arm_length": {"pairs": [["arm_front", "elbow_out"], ["arm_side", "elbow_out"]],
-                       "scales": {"upperarm": "y"}, "otherwise": "blade"},
-        "forearm": {"pairs": [["fore_mid", "wrist_out"], ["wrist_out", "wrist_in"]],
-                    "scales": {"lowerarm": "xyz"}, "otherwise": "arm_length"},
+        "trunk": {
+            "pairs": [["sternum", "navel"], ["sternum", "spine"], ["navel", "flank"]],
+            "scales": {"trunk": "xyz"},
+        },
+        "collar": {
+            "pairs": [["acromion", "clav_mid"]],
+            "scales": {"collar": "xyz"},
+            "otherwise": "trunk",
+        },
+        "blade": {
+            "pairs": [["blade_top", "blade_tip"], ["blade_tip", "blade_root"]],
+            "scales": {"blade": "xyz"},
+            "otherwise": "collar",
+        },
+        "arm_length": {
+            "pairs": [["arm_front", "elbow_out"], ["arm_side", "elbow_out"]],
+            "scales": {"upperarm": "y"},
+            "otherwise": "blade",
+        },
+        "forearm": {
+            "pairs": [["fore_mid", "wrist_out"], ["wrist_out", "wrist_in"]],
+            "scales": {"lowerarm": "xyz"},
+            "otherwise": "arm_length",
+        },
     },
     "mass": {"rule": "volume", "total_kg": 40.0},
-}  # fmt: skip
+}
 TRUE = {"trunk": 1.08, "collar": 0.92, "blade": 1.10, "arm_length": 1.06, "forearm": 0.95}
 
 
@@ -85,9 +127,13 @@ def axis_factors(f: dict[str, float], arm_axes: str = "y") -> dict[str, np.ndarr
     """The subject generator's per-axis factors of each segment (independent of scaling.py);
     arm_axes: the upper arm's axes that arm_length scales."""
     arm = np.array([f["arm_length"] if a in arm_axes else 1.0 for a in "xyz"])
-    return {"trunk": np.full(3, f["trunk"]), "collar": np.full(3, f["collar"]),
-            "blade": np.full(3, f["blade"]), "upperarm": arm,
-            "lowerarm": np.full(3, f["forearm"])}  # fmt: skip
+    return {
+        "trunk": np.full(3, f["trunk"]),
+        "collar": np.full(3, f["collar"]),
+        "blade": np.full(3, f["blade"]),
+        "upperarm": arm,
+        "lowerarm": np.full(3, f["forearm"]),
+    }
 
 
 def _v(values) -> str:
@@ -106,40 +152,72 @@ def limb_biomod(
         own = s[name]
         lines += [f"segment {name}"]
         if parent is None:
-            lines += [f"    rt 0 0 0 xyz {_v(offset)}", "    translations xyz", "    rotations xyz",
-                      "    ranges -3 3 -3 3 -1 3 -3.2 3.2 -3.2 3.2 -3.2 3.2"]  # fmt: skip
+            lines += [
+                f"    rt 0 0 0 xyz {_v(offset)}",
+                "    translations xyz",
+                "    rotations xyz",
+                "    ranges -3 3 -3 3 -1 3 -3.2 3.2 -3.2 3.2 -3.2 3.2",
+            ]
             a, b, c = np.array(TRUNK_BOX_M) * own
             mass = TRUNK_MASS_KG
             inertia = mass / 12 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
         else:
             origin = np.array(offset) * s[parent]
-            lines += [f"    parent {parent}", f"    rt 0 0 0 xyz {_v(origin)}",
-                      f"    rotations {rotations}",
-                      "    ranges " + " ".join(f"{lo} {hi}" for lo, hi in ranges)]  # fmt: skip
+            lines += [
+                f"    parent {parent}",
+                f"    rt 0 0 0 xyz {_v(origin)}",
+                f"    rotations {rotations}",
+                "    ranges " + " ".join(f"{lo} {hi}" for lo, hi in ranges),
+            ]
             mass = 1.5
             inertia = np.array([0.01, 0.002, 0.01])
-        lines += [f"    mass {mass}", f"    com {_v(np.array([0.0, -0.1, 0.0]) * own)}",
-                  "    inertia", f"        {inertia[0]:.9g} 0 0", f"        0 {inertia[1]:.9g} 0",
-                  f"        0 0 {inertia[2]:.9g}", "endsegment"]  # fmt: skip
+        lines += [
+            f"    mass {mass}",
+            f"    com {_v(np.array([0.0, -0.1, 0.0]) * own)}",
+            "    inertia",
+            f"        {inertia[0]:.9g} 0 0",
+            f"        0 {inertia[1]:.9g} 0",
+            f"        0 0 {inertia[2]:.9g}",
+            "endsegment",
+        ]
     for name, (segment, position) in MARKERS.items():
         point = np.array(position) * s[segment] + np.array(shifted.get(name, (0.0, 0.0, 0.0)))
-        lines += [f"marker {name}", f"    parent {segment}", f"    position {_v(point)}",
-                  "endmarker"]  # fmt: skip
+        lines += [
+            f"marker {name}",
+            f"    parent {segment}",
+            f"    position {_v(point)}",
+            "endmarker",
+        ]
     for origin, insertion in dict.fromkeys((m[0], m[2]) for m in MUSCLES.values()):
-        lines += [f"musclegroup {origin}_to_{insertion}", f"    OriginParent {origin}",
-                  f"    InsertionParent {insertion}", "endmusclegroup"]  # fmt: skip
+        lines += [
+            f"musclegroup {origin}_to_{insertion}",
+            f"    OriginParent {origin}",
+            f"    InsertionParent {insertion}",
+            "endmusclegroup",
+        ]
     for name, (origin, o_point, insertion, i_point, vias) in MUSCLES.items():
-        lines += [f"muscle {name}", "    type hilldegroote", "    statetype degroote",
-                  f"    musclegroup {origin}_to_{insertion}",
-                  f"    OriginPosition {_v(np.array(o_point) * s[origin])}",
-                  f"    InsertionPosition {_v(np.array(i_point) * s[insertion])}",
-                  "    optimalLength 0.12", "    maximalForce 400", "    tendonSlackLength 0.08",
-                  "    pennationAngle 0", "endmuscle"]  # fmt: skip
+        lines += [
+            f"muscle {name}",
+            "    type hilldegroote",
+            "    statetype degroote",
+            f"    musclegroup {origin}_to_{insertion}",
+            f"    OriginPosition {_v(np.array(o_point) * s[origin])}",
+            f"    InsertionPosition {_v(np.array(i_point) * s[insertion])}",
+            "    optimalLength 0.12",
+            "    maximalForce 400",
+            "    tendonSlackLength 0.08",
+            "    pennationAngle 0",
+            "endmuscle",
+        ]
         for k, (segment, point) in enumerate(vias):
-            lines += [f"viapoint {name}_via{k}", f"    parent {segment}", f"    muscle {name}",
-                      f"    musclegroup {origin}_to_{insertion}",
-                      f"    position {_v(np.array(point) * s[segment])}",
-                      "endviapoint"]  # fmt: skip
+            lines += [
+                f"viapoint {name}_via{k}",
+                f"    parent {segment}",
+                f"    muscle {name}",
+                f"    musclegroup {origin}_to_{insertion}",
+                f"    position {_v(np.array(point) * s[segment])}",
+                "endviapoint",
+            ]
     return "\n".join(lines) + "\n"
 
 
@@ -150,8 +228,9 @@ def write(tmp_path, name: str, text: str) -> BiomechModel:
 
 
 # standing facing lab +y (trunk RotZ 80 deg), arm slightly raised, elbow flexed
-STATIC_Q = np.array([0.1, 0.2, 0.05, 0.05, -0.1, 1.4, 0.1, 0.05, 0.0, 0.1, -0.05, 0.05, 0.4,
-                     0.2, 0.6])  # fmt: skip
+STATIC_Q = np.array(
+    [0.1, 0.2, 0.05, 0.05, -0.1, 1.4, 0.1, 0.05, 0.0, 0.1, -0.05, 0.05, 0.4, 0.2, 0.6]
+)
 
 
 def trial(model: BiomechModel, frames: int = 60, noise_m: float = 0.0005, seed: int = 0):
@@ -160,7 +239,7 @@ def trial(model: BiomechModel, frames: int = 60, noise_m: float = 0.0005, seed: 
     markers = model.markers(STATIC_Q)[None] + rng.normal(
         0, noise_m, (frames, len(model.names.markers), 3)
     )
-    return markers, list(model.names.markers)  # fmt: skip
+    return markers, list(model.names.markers)
 
 
 @pytest.fixture(scope="module")
@@ -174,8 +253,11 @@ def models(tmp_path_factory):
 def test_the_generated_model_is_what_the_test_says(models):
     _, generic, _ = models
     assert generic.nq == 15 and generic.names.segments == SEGMENTS
-    assert generic.n_muscles == 4 and generic.names.dofs[:3] == ("trunk_TransX", "trunk_TransY",
-                                                                  "trunk_TransZ")  # fmt: skip
+    assert generic.n_muscles == 4 and generic.names.dofs[:3] == (
+        "trunk_TransX",
+        "trunk_TransY",
+        "trunk_TransZ",
+    )
 
 
 def test_factors_are_recovered_and_the_scaled_model_is_the_subject(models, tmp_path):
@@ -217,8 +299,9 @@ def test_moment_arms_and_fibre_lengths_scale_with_the_geometry(models, tmp_path)
     write_model(scale_model(real, config, result), tmp_path / "scaled.bioMod")
     scaled = BiomechModel.load(tmp_path / "scaled.bioMod")
     for q in np.random.default_rng(4).uniform(-0.6, 0.6, (4, 15)):
-        np.testing.assert_allclose(_moment_arms(scaled, q), 1.1 * _moment_arms(generic, q),
-                                   rtol=1e-4, atol=1e-7)  # fmt: skip
+        np.testing.assert_allclose(
+            _moment_arms(scaled, q), 1.1 * _moment_arms(generic, q), rtol=1e-4, atol=1e-7
+        )
     for i in range(scaled.n_muscles):
         fibre = scaled.biorbd.muscle(i).characteristics()
         assert fibre.optimalLength() == pytest.approx(0.12 * 1.1, rel=1e-4)
@@ -238,19 +321,25 @@ def test_marker_placement_finds_markers_the_subject_carries_elsewhere(models, tm
     alone leaves them there; placement on the static trial (its pose declared 5 deg off)
     moves them onto the subject's, so at any other pose they are where the subject's are."""
     folder, generic, _ = models
-    shifts = {"chest": (0.0, 0.02, 0.01), "arm_back": (0.02, 0.0, 0.01),
-              "hand": (0.0, -0.02, 0.01)}  # fmt: skip
+    shifts = {"chest": (0.0, 0.02, 0.01), "arm_back": (0.02, 0.0, 0.01), "hand": (0.0, -0.02, 0.01)}
     subject = write(folder, "shifted.bioMod", limb_biomod(TRUE, shifts))
     markers, names = trial(subject)
-    pose = {d: float(np.degrees(v)) + 5.0 for d, v in zip(generic.names.dofs, STATIC_Q,
-                                                           strict=True) if "_Rot" in d}  # fmt: skip
-    config = ScalingConfig.from_dict({**CONFIG, "place_markers": True,
-                                      "static_pose_deg": pose})  # fmt: skip
+    pose = {
+        d: float(np.degrees(v)) + 5.0
+        for d, v in zip(generic.names.dofs, STATIC_Q, strict=True)
+        if "_Rot" in d
+    }
+    config = ScalingConfig.from_dict({**CONFIG, "place_markers": True, "static_pose_deg": pose})
     real = read_model(generic.path)
     scaled = scale_model(real, config, solve_factors(config, real, markers, names))
     write_model(scaled, tmp_path / "scaled.bioMod")
-    placement = place_markers(scaled, BiomechModel.load(tmp_path / "scaled.bioMod"), markers,
-                              names, config.static_pose_rad)  # fmt: skip
+    placement = place_markers(
+        scaled,
+        BiomechModel.load(tmp_path / "scaled.bioMod"),
+        markers,
+        names,
+        config.static_pose_rad,
+    )
     write_model(scaled, tmp_path / "placed.bioMod")
     placed = BiomechModel.load(tmp_path / "placed.bioMod")
     assert np.degrees(np.abs(placement.q - STATIC_Q)).max() < 3.0
@@ -270,11 +359,15 @@ def test_scale_command_on_a_user_model(models, tmp_path, capsys):
     _, generic, subject = models
     markers, names = trial(subject)
     write_c3d_file(tmp_path / "static.c3d", names, markers, 100.0)
-    (tmp_path / "generic.bioMod").write_text(generic.path.read_text(encoding="utf-8"),
-                                             encoding="utf-8")  # fmt: skip
-    mapping = {"model": "generic.bioMod", "markers": {n: n for n in names},
-               "unactuated_dofs": list(generic.names.dofs[:6]),
-               "force_sensor": {"marker": "hand"}}  # fmt: skip
+    (tmp_path / "generic.bioMod").write_text(
+        generic.path.read_text(encoding="utf-8"), encoding="utf-8"
+    )
+    mapping = {
+        "model": "generic.bioMod",
+        "markers": {n: n for n in names},
+        "unactuated_dofs": list(generic.names.dofs[:6]),
+        "force_sensor": {"marker": "hand"},
+    }
     (tmp_path / "mapping.yaml").write_text(yaml.safe_dump(mapping), encoding="utf-8")
     (tmp_path / "scaling.yaml").write_text(yaml.safe_dump(CONFIG), encoding="utf-8")
     args = [str(tmp_path / "static.c3d"), "--mapping", str(tmp_path / "mapping.yaml")]
@@ -287,8 +380,9 @@ def test_scale_command_on_a_user_model(models, tmp_path, capsys):
     assert scaled.model.path == out / "model.bioMod" and scaled.model.nq == 15
     record = json.loads((out / "scaling.json").read_text(encoding="utf-8"))
     assert record["scales"]["forearm"] == pytest.approx(TRUE["forearm"], rel=2e-3)
-    assert record["segment_scales"]["upperarm"] == pytest.approx([1.0, TRUE["arm_length"], 1.0],
-                                                                 rel=2e-3)  # fmt: skip
+    assert record["segment_scales"]["upperarm"] == pytest.approx(
+        [1.0, TRUE["arm_length"], 1.0], rel=2e-3
+    )
 
 
 def test_configuration_errors_name_what_is_wrong(models):

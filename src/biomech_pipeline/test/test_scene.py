@@ -39,8 +39,11 @@ def test_the_scene_is_where_biorbd_puts_the_model(scene_at_random_pose):
     b = model.biorbd
     origins = np.array([b.globalJCS(q, i).to_array()[:3, 3] for i in range(b.nbSegment())])
     parents = [b.segment(i).parent().to_string() for i in range(b.nbSegment())]
-    links = [(model.names.segments.index(p), i) for i, p in enumerate(parents)
-             if p in model.names.segments]  # fmt: skip
+    links = [
+        (model.names.segments.index(p), i)
+        for i, p in enumerate(parents)
+        if p in model.names.segments
+    ]
     assert len(scene.bones_m) == len(links) + 1  # and the hand's segment to its last marker
     for k, (parent, child) in enumerate(links):
         np.testing.assert_allclose(scene.bones_m[k], [origins[parent], origins[child]], atol=1e-12)
@@ -58,8 +61,15 @@ def test_the_scene_is_where_biorbd_puts_the_model(scene_at_random_pose):
 
 def test_colours_tell_status_and_force():
     assert status_colour(MARKER_DETECTED) == STATUS_COLOURS[MARKER_DETECTED]
-    assert len({status_colour(s) for s in (MARKER_DETECTED, MARKER_PREDICTED,
-                                           MARKER_MODEL_CORRECTED, 0)}) == 4  # fmt: skip
+    assert (
+        len(
+            {
+                status_colour(s)
+                for s in (MARKER_DETECTED, MARKER_PREDICTED, MARKER_MODEL_CORRECTED, 0)
+            }
+        )
+        == 4
+    )
     np.testing.assert_allclose(force_colour(0.0, 500.0), FORCE_COLOUR_LOW)
     np.testing.assert_allclose(force_colour(500.0, 500.0), FORCE_COLOUR_HIGH)
     np.testing.assert_allclose(force_colour(900.0, 500.0), FORCE_COLOUR_HIGH)
@@ -87,17 +97,24 @@ def test_the_scene_as_a_marker_array(scene_at_random_pose):
         assert marker.header.frame_id == "lab" and marker.header.stamp.nanosec == 123
         assert marker.action == marker.ADD and marker.pose.orientation.w == 1.0
         assert marker.scale.x == marker.scale.y == marker.scale.z
-        assert (marker.lifetime.sec, marker.text, marker.mesh_resource, len(marker.texture.data),
-                len(marker.uv_coordinates)) == (0, "", "", 0, 0)  # fmt: skip
+        assert (
+            marker.lifetime.sec,
+            marker.text,
+            marker.mesh_resource,
+            len(marker.texture.data),
+            len(marker.uv_coordinates),
+        ) == (0, "", "", 0, 0)
     assert sorted(by_ns) == ["model_markers", "muscles", "skeleton", "tracked"]
     (tracked,) = by_ns["tracked"]
     assert tracked.type == tracked.SPHERE_LIST and len(tracked.points) == 3
     np.testing.assert_allclose([(p.x, p.y, p.z) for p in tracked.points], scene.tracked_m)
     assert [tuple(np.float32((c.r, c.g, c.b, c.a))) for c in tracked.colors] == [
-        tuple(np.float32(status_colour(s))) for s in scene.tracked_status]  # fmt: skip
+        tuple(np.float32(status_colour(s))) for s in scene.tracked_status
+    ]
     (model_markers,) = by_ns["model_markers"]
-    np.testing.assert_allclose([(p.x, p.y, p.z) for p in model_markers.points],
-                               scene.model_markers_m)  # fmt: skip
+    np.testing.assert_allclose(
+        [(p.x, p.y, p.z) for p in model_markers.points], scene.model_markers_m
+    )
     assert not model_markers.colors
     (skeleton,) = by_ns["skeleton"]
     assert skeleton.type == skeleton.LINE_LIST and len(skeleton.points) == 2 * len(scene.bones_m)
@@ -107,8 +124,9 @@ def test_the_scene_as_a_marker_array(scene_at_random_pose):
     share = np.clip(scene.muscle_forces_n / scene.muscle_max_forces_n, 0.0, 1.0)
     widths = MUSCLE_WIDTH_M[0] + share * (MUSCLE_WIDTH_M[1] - MUSCLE_WIDTH_M[0])
     np.testing.assert_allclose([m.scale.x for m in muscles], widths)
-    for marker, path, force, scale in zip(muscles, scene.muscle_paths_m, scene.muscle_forces_n,
-                                          scene.muscle_max_forces_n, strict=True):  # fmt: skip
+    for marker, path, force, scale in zip(
+        muscles, scene.muscle_paths_m, scene.muscle_forces_n, scene.muscle_max_forces_n, strict=True
+    ):
         np.testing.assert_allclose([(p.x, p.y, p.z) for p in marker.points], path)
         c = marker.color
         np.testing.assert_allclose((c.r, c.g, c.b, c.a), force_colour(force, scale), atol=1e-7)
@@ -139,8 +157,9 @@ def test_the_scene_for_foxglove_draws_the_same_items(scene_at_random_pose):
         assert entity.frame_id == "lab"
         assert (entity.timestamp.seconds, entity.timestamp.nanos) == (0, 123)
         if item.kind == "spheres":
-            positions = [(p.pose.position.x, p.pose.position.y, p.pose.position.z)
-                         for p in entity.spheres]  # fmt: skip
+            positions = [
+                (p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in entity.spheres
+            ]
             colours = [(p.color.r, p.color.g, p.color.b, p.color.a) for p in entity.spheres]
             np.testing.assert_allclose(positions, item.points_m.reshape(-1, 3))
             np.testing.assert_allclose(colours, item.point_rgba or [item.rgba] * len(colours))

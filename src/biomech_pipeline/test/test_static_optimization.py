@@ -36,9 +36,12 @@ def kkt_violation(qp, x):
     at_upper = x >= qp.upper - 1e-9
     free = ~(at_lower | at_upper)
     violations = np.concatenate(
-        [np.abs(gradient[free]), np.maximum(-gradient[at_lower], 0),
-         np.maximum(gradient[at_upper], 0)]
-    )  # fmt: skip
+        [
+            np.abs(gradient[free]),
+            np.maximum(-gradient[at_lower], 0),
+            np.maximum(gradient[at_upper], 0),
+        ]
+    )
     return violations.max() / scale
 
 

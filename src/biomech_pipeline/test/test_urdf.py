@@ -27,8 +27,11 @@ def origin(element) -> np.ndarray:
     xyz = [float(v) for v in found.get("xyz").split()]
     roll, pitch, yaw = (float(v) for v in found.get("rpy").split())
     matrix = np.eye(4)
-    matrix[:3, :3] = (rotation(np.array([0, 0, 1.0]), yaw) @ rotation(np.array([0, 1.0, 0]), pitch)
-                      @ rotation(np.array([1.0, 0, 0]), roll))  # fmt: skip
+    matrix[:3, :3] = (
+        rotation(np.array([0, 0, 1.0]), yaw)
+        @ rotation(np.array([0, 1.0, 0]), pitch)
+        @ rotation(np.array([1.0, 0, 0]), roll)
+    )
     matrix[:3, 3] = xyz
     return matrix
 
@@ -90,8 +93,7 @@ def test_urdf_forward_kinematics_is_biorbds(model):
         frames = link_frames(text, dict(zip(model.names.dofs, q, strict=True)))
         for i in range(b.nbSegment()):
             expected = b.globalJCS(q, i).to_array()
-            np.testing.assert_allclose(frames[b.segment(i).name().to_string()], expected,
-                                       atol=1e-9)  # fmt: skip
+            np.testing.assert_allclose(frames[b.segment(i).name().to_string()], expected, atol=1e-9)
 
 
 def test_joints_are_named_as_the_joint_states_with_the_ranges_as_limits(model):

@@ -115,8 +115,9 @@ def _series(name, t, offset_deg=0.0, turn=0.0):
     q = np.column_stack([0.5 * np.sin(2 * np.pi * t), 1.2 + 0.6 * np.sin(2 * np.pi * t)])
     q = q + np.radians(offset_deg) + turn
     force = np.column_stack([100 + 50 * np.sin(2 * np.pi * t)])
-    return Series(name, {"q": (t, q, dofs), "tau": (t, q * 10, dofs),
-                         "force": (t, force, ("biceps",))})  # fmt: skip
+    return Series(
+        name, {"q": (t, q, dofs), "tau": (t, q * 10, dofs), "force": (t, force, ("biceps",))}
+    )
 
 
 def test_run_comparison_by_hand():
@@ -139,10 +140,14 @@ def test_cycle_figures_of_every_run(tmp_path):
     from biomech_pipeline.validation.figures import cycle_figures
 
     t = np.arange(0, 6, 1 / 60)
-    written = cycle_figures(tmp_path, [_series("rgbd", t), _series("minimal", t, 1.0)],
-                            _series("ground truth", t))  # fmt: skip
-    assert written == ["joint_angle_cycles.png", "joint_torque_cycles.png",
-                       "muscle_force_cycles.png"]  # fmt: skip
+    written = cycle_figures(
+        tmp_path, [_series("rgbd", t), _series("minimal", t, 1.0)], _series("ground truth", t)
+    )
+    assert written == [
+        "joint_angle_cycles.png",
+        "joint_torque_cycles.png",
+        "muscle_force_cycles.png",
+    ]
     assert all((tmp_path / f).stat().st_size > 10_000 for f in written)
     assert cycle_figures(tmp_path, [_series("rgbd", t[:60])], None) == []  # < 2 cycles
 
@@ -156,9 +161,15 @@ def test_recovery_frames_by_hand():
     from rgbd_camera.frames import LabelledMarkers
 
     def markers(number, pixels, status):
-        return LabelledMarkers(number, number, ("a", "b"), np.array(pixels, dtype=float),
-                               np.zeros((2, 3)), np.array(status, dtype=np.uint8),
-                               np.ones(2, np.float32))  # fmt: skip
+        return LabelledMarkers(
+            number,
+            number,
+            ("a", "b"),
+            np.array(pixels, dtype=float),
+            np.zeros((2, 3)),
+            np.array(status, dtype=np.uint8),
+            np.ones(2, np.float32),
+        )
 
     tracked, truth = {}, {}
     for n in range(13):
@@ -199,15 +210,29 @@ def test_each_comparison_sits_beside_the_papers_figure_of_the_same_comparison():
     nan = float("nan")
     stage = {"median": 1.0, "p95": 2.0, "mean": 1.0, "n": 3}
     reference = ReferenceComparison(
-        markers=("a", "b", "c"), time_offset_s=0.0, registration_frames=60,
-        registration_residual_mm=0.1, rmse_mm={"all": 1.0, "image_plane": 0.5, "depth": 0.5},
-        bland_altman_mm={a: {"bias": 0.0, "sd": 1.0, "loa_lower": -2.0, "loa_upper": 2.0}
-                         for a in "xyz"},
-        rmse_by_depth_mm={}, errors_m=np.zeros((5, 3, 3)),
-    )  # fmt: skip
+        markers=("a", "b", "c"),
+        time_offset_s=0.0,
+        registration_frames=60,
+        registration_residual_mm=0.1,
+        rmse_mm={"all": 1.0, "image_plane": 0.5, "depth": 0.5},
+        bland_altman_mm={
+            a: {"bias": 0.0, "sd": 1.0, "loa_lower": -2.0, "loa_upper": 2.0} for a in "xyz"
+        },
+        rmse_by_depth_mm={},
+        errors_m=np.zeros((5, 3, 3)),
+    )
     joints = JointTruth(10, 2.0, nan, {"bias": 0.0}, rows=({"dof": "a"},))
-    metrics = Metrics(FrameCounts(10, 9, 8), None, reference, joints, methods, {}, {},
-                      {"tracker.total": stage, "biomech.ik": stage}, None)  # fmt: skip
+    metrics = Metrics(
+        FrameCounts(10, 9, 8),
+        None,
+        reference,
+        joints,
+        methods,
+        {},
+        {},
+        {"tracker.total": stage, "biomech.ik": stage},
+        None,
+    )
     text = summary(metrics)
     rgbd_vs_redundant = PAPER["rgbd vs redundant"]["q"]
     line = next(x for x in text.splitlines() if "joint angles: rgbd vs redundant" in x)

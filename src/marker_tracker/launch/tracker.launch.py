@@ -11,11 +11,22 @@ from launch_ros.actions import Node
 def generate_launch_description() -> LaunchDescription:
     """Arguments: config (tracker YAML), labels (labels YAML)."""
     share = get_package_share_directory("marker_tracker")
-    return LaunchDescription([
-        DeclareLaunchArgument("config", description="tracker YAML"),
-        DeclareLaunchArgument("labels", default_value=""),
-        Node(package="marker_tracker", executable="tracker", name="tracker", output="screen",
-             parameters=[share + "/config/tracker_params.yaml",
-                         {"config_file": LaunchConfiguration("config"),
-                          "labels_file": LaunchConfiguration("labels")}]),
-    ])  # fmt: skip
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument("config", description="tracker YAML"),
+            DeclareLaunchArgument("labels", default_value=""),
+            Node(
+                package="marker_tracker",
+                executable="tracker",
+                name="tracker",
+                output="screen",
+                parameters=[
+                    share + "/config/tracker_params.yaml",
+                    {
+                        "config_file": LaunchConfiguration("config"),
+                        "labels_file": LaunchConfiguration("labels"),
+                    },
+                ],
+            ),
+        ]
+    )

@@ -39,16 +39,32 @@ def annotate(
     for area in areas:
         x0, y0, x1, y1 = area.rect_px
         cv2.rectangle(image, (x0, y0), (x1, y1), AREA_COLOR_BGR, 1)
-        cv2.putText(image, area.name, (x0 + 2, y0 + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
-                    AREA_COLOR_BGR, 1, cv2.LINE_AA)  # fmt: skip
+        cv2.putText(
+            image,
+            area.name,
+            (x0 + 2, y0 + 12),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.4,
+            AREA_COLOR_BGR,
+            1,
+            cv2.LINE_AA,
+        )
     for name, (u, v), status in zip(markers.names, markers.pixels, markers.status, strict=True):
         color = STATUS_COLORS_BGR.get(int(status))
         if color is None or not (np.isfinite(u) and np.isfinite(v)):
             continue
         center = (round(float(u)), round(float(v)))
         cv2.circle(image, center, 6, color, 1, cv2.LINE_AA)
-        cv2.putText(image, name, (center[0] + 7, center[1] - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
-                    color, 1, cv2.LINE_AA)  # fmt: skip
+        cv2.putText(
+            image,
+            name,
+            (center[0] + 7, center[1] - 5),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.35,
+            color,
+            1,
+            cv2.LINE_AA,
+        )
     return image
 
 

@@ -53,7 +53,7 @@ DEFAULT_LAYOUT_M = {
     "larm_l": (0.2649, -0.1421, -0.1524),
     "styl_r": (0.4027, -0.1170, -0.0739),
     "styl_u": (0.4037, -0.0620, -0.0873),
-}  # fmt: skip
+}
 DEFAULT_GROUPS = (
     ("xiph", "ster", "clavsc"),
     ("M1", "M2", "M3", "clavac"),
@@ -144,8 +144,14 @@ def auto_label(
     candidates = [_group_candidates(g, layout, area_of, per_area, ids, s) for g in groups]
     for group, found in zip(groups, candidates, strict=True):
         if not found:
-            seen = len({int(i) for m in group for i, p in zip(ids[area_of[m]],
-                        per_area[area_of[m]][1], strict=True) if np.isfinite(p).all()})  # fmt: skip
+            seen = len(
+                {
+                    int(i)
+                    for m in group
+                    for i, p in zip(ids[area_of[m]], per_area[area_of[m]][1], strict=True)
+                    if np.isfinite(p).all()
+                }
+            )
             raise AutoLabelError(
                 f"group {list(group)}: {len(group)} markers but {seen} blobs with a depth in"
                 " their areas (a marker hidden? label on a frame showing every marker)"
@@ -168,8 +174,11 @@ def auto_label(
             f"ambiguous: the best labelling costs {cost * 1000:.1f} mm, the next"
             f" {second_cost * 1000:.1f} mm (confidence {confidence:.2f} < {s.min_confidence})"
         )
-    blob_pixel = {int(i): p for area_ids, (blobs, _) in zip(ids, per_area, strict=True)
-                  for i, p in zip(area_ids, blobs.centers, strict=True)}  # fmt: skip
+    blob_pixel = {
+        int(i): p
+        for area_ids, (blobs, _) in zip(ids, per_area, strict=True)
+        for i, p in zip(area_ids, blobs.centers, strict=True)
+    }
     positions = {}
     for k, group in enumerate(groups):
         for marker, blob in zip(group, candidates[k][choice[k]][1], strict=True):
@@ -193,13 +202,15 @@ def _group_candidates(
         points = per_area[area][1]
         usable = np.isfinite(points).all(axis=1)
         options.append([(int(ids[area][j]), points[j]) for j in np.flatnonzero(usable)])
-    assignments = [a for a in itertools.product(*options)
-                   if len({blob for blob, _ in a}) == len(group)]  # fmt: skip
+    assignments = [
+        a for a in itertools.product(*options) if len({blob for blob, _ in a}) == len(group)
+    ]
     if not assignments:
         return []
     points = np.array([[p for _, p in a] for a in assignments])
-    costs = _similarity_costs(np.array([layout[m] for m in group], dtype=np.float64), points,
-                              s.scale_range)  # fmt: skip
+    costs = _similarity_costs(
+        np.array([layout[m] for m in group], dtype=np.float64), points, s.scale_range
+    )
     order = np.argsort(costs)[:KEEP_PER_GROUP]
     return [(float(costs[i]), tuple(blob for blob, _ in assignments[i])) for i in order]
 

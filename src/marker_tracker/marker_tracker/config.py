@@ -97,8 +97,10 @@ class AreaFilters:
         if self.local_contrast_px < 0 or (self.local_contrast_px and self.local_contrast_px < 3):
             raise ConfigError(f"local_contrast_px = {self.local_contrast_px}; expected 0 or >= 3")
         if bool(self.local_contrast_px) != bool(self.min_contrast) or self.min_contrast < 0:
-            raise ConfigError(f"local_contrast_px = {self.local_contrast_px}, min_contrast ="
-                              f" {self.min_contrast}: both on (> 0) or both 0")  # fmt: skip
+            raise ConfigError(
+                f"local_contrast_px = {self.local_contrast_px}, min_contrast ="
+                f" {self.min_contrast}: both on (> 0) or both 0"
+            )
 
 
 @dataclass(frozen=True)
@@ -161,10 +163,16 @@ class TrackingSettings:
     def __post_init__(self) -> None:
         counts = ("lost_after", "flow_window_px", "depth_window_px", "confirm_after_unseen")
         bad = [k for k in counts if int(getattr(self, k)) < 1]
-        bad += [k for k in ("flow_max_error", "max_depth_jump_m", "model_reset_distance_m")
-                if not getattr(self, k) > 0]  # fmt: skip
-        bad += [k for k in ("model_gate_px", "model_reject_px")
-                if getattr(self, k) is not None and not getattr(self, k) > 0]  # fmt: skip
+        bad += [
+            k
+            for k in ("flow_max_error", "max_depth_jump_m", "model_reset_distance_m")
+            if not getattr(self, k) > 0
+        ]
+        bad += [
+            k
+            for k in ("model_gate_px", "model_reject_px")
+            if getattr(self, k) is not None and not getattr(self, k) > 0
+        ]
         if not self.merged_blob_ratio > 1:
             bad.append("merged_blob_ratio")
         if self.flow_levels < 0 or self.max_rejected_depths < 0:
@@ -225,24 +233,36 @@ class TrackerConfig:
                     name=str(a["name"]),
                     rect_px=tuple(int(v) for v in a["rect_px"]),
                     markers=tuple(str(m) for m in a["markers"]),
-                    filters=AreaFilters(**{
-                        k: tuple(v) if isinstance(v, list) else v
-                        for k, v in (a.get("filters") or {}).items()
-                    }),
+                    filters=AreaFilters(
+                        **{
+                            k: tuple(v) if isinstance(v, list) else v
+                            for k, v in (a.get("filters") or {}).items()
+                        }
+                    ),
                 )
                 for a in content["areas"]
-            )  # fmt: skip
+            )
             kalman = KalmanSettings(**(content.get("kalman") or {}))
             model = content.get("tracking_model")
             if model is not None:
                 model = TrackingModelSettings.from_dict(model)
             groups = tuple(tuple(str(m) for m in g) for g in content.get("rigid_groups") or ())
             tolerance = float(content.get("rigid_tolerance_m", 0.02))
-            layout = {str(m): tuple(float(c) for c in p)
-                      for m, p in (content.get("marker_layout_m") or {}).items()}  # fmt: skip
+            layout = {
+                str(m): tuple(float(c) for c in p)
+                for m, p in (content.get("marker_layout_m") or {}).items()
+            }
             tracking = TrackingSettings(**(content.get("tracking") or {}))
-            return cls(areas, float(content.get("gating_radius_px", 10.0)), kalman, model,
-                       groups, tolerance, layout, tracking)  # fmt: skip
+            return cls(
+                areas,
+                float(content.get("gating_radius_px", 10.0)),
+                kalman,
+                model,
+                groups,
+                tolerance,
+                layout,
+                tracking,
+            )
         except ConfigError:
             raise
         except TrackingModelError as err:
@@ -293,10 +313,14 @@ def areas_as_dicts(areas: tuple[Area, ...]) -> list[dict]:
         return round(value, 3) if isinstance(value, float) else value
 
     return [
-        {"name": a.name, "rect_px": list(a.rect_px), "markers": list(a.markers),
-         "filters": {k: plain(v) for k, v in a.filters.__dict__.items()}}
+        {
+            "name": a.name,
+            "rect_px": list(a.rect_px),
+            "markers": list(a.markers),
+            "filters": {k: plain(v) for k, v in a.filters.__dict__.items()},
+        }
         for a in areas
-    ]  # fmt: skip
+    ]
 
 
 def original_project_labels(content: dict) -> dict[str, tuple[float, float]]:

@@ -117,8 +117,9 @@ def threshold_mask(filtered: FilteredArea, filters: AreaFilters) -> np.ndarray:
     else:
         mask = cv2.inRange(filtered.gray, low, high)
     if filtered.contrast is not None and filters.min_contrast:
-        mask &= cv2.threshold(filtered.contrast, filters.min_contrast - 1, 255,
-                              cv2.THRESH_BINARY)[1]  # fmt: skip
+        mask &= cv2.threshold(filtered.contrast, filters.min_contrast - 1, 255, cv2.THRESH_BINARY)[
+            1
+        ]
     return mask
 
 

@@ -44,8 +44,15 @@ def read_labels(path: Path, config: Path | None = None) -> Labels:
         positions = {str(k): (float(v[0]), float(v[1])) for k, v in content["markers"].items()}
         frame = content.get("frame_number")
         saved_with = content.get("config_sha256")
-    except (OSError, yaml.YAMLError, KeyError, TypeError, IndexError, ValueError,
-            AttributeError) as err:  # fmt: skip
+    except (
+        OSError,
+        yaml.YAMLError,
+        KeyError,
+        TypeError,
+        IndexError,
+        ValueError,
+        AttributeError,
+    ) as err:
         raise TrackingError(f"cannot read labels {path}: {err!r}") from err
     if config is not None and saved_with is not None:
         try:
@@ -53,9 +60,11 @@ def read_labels(path: Path, config: Path | None = None) -> Labels:
         except OSError as err:
             raise TrackingError(f"cannot read {config}: {err}") from err
         if digest != saved_with:
-            raise TrackingError(f"{path} was saved with another {Path(config).name} than"
-                                f" {config} (a save interrupted between the two files, or"
-                                " files of two saves): save both again")  # fmt: skip
+            raise TrackingError(
+                f"{path} was saved with another {Path(config).name} than"
+                f" {config} (a save interrupted between the two files, or"
+                " files of two saves): save both again"
+            )
     return Labels(positions, None if frame is None else int(frame))
 
 

@@ -69,8 +69,12 @@ def track_bag(
         raise TrackingError(f"{out} exists; choose another --out")
     typestore = rgbd_typestore()
     backend = conv.RosbagsBackend(typestore)
-    counts: dict[str, int | float] = {"frames_in": 0, "frames_tracked": 0, "frames_skipped": 0,
-                                      "frames_before_labels": 0}  # fmt: skip
+    counts: dict[str, int | float] = {
+        "frames_in": 0,
+        "frames_tracked": 0,
+        "frames_skipped": 0,
+        "frames_before_labels": 0,
+    }
     topics = dict(OUTPUT_TOPICS)
     if annotate_every > 0:
         topics[in_root(ANNOTATED_IMAGE)] = TYPES[ANNOTATED_IMAGE]
@@ -94,17 +98,23 @@ def track_bag(
                 recorder.write_message(
                     in_root(MARKERS), conv.markers_to_msg(markers, backend), stamp
                 )
-                timing = StageTiming(stamp, markers.frame_number, tuple(timings),
-                                     np.array(list(timings.values())),
-                                     markers.frame_id)  # fmt: skip
-                recorder.write_message(in_root(TRACKER_TIMING), conv.timing_to_msg(timing, backend),
-                                       stamp)  # fmt: skip
+                timing = StageTiming(
+                    stamp,
+                    markers.frame_number,
+                    tuple(timings),
+                    np.array(list(timings.values())),
+                    markers.frame_id,
+                )
+                recorder.write_message(
+                    in_root(TRACKER_TIMING), conv.timing_to_msg(timing, backend), stamp
+                )
                 counts["frames_tracked"] += 1
                 statuses += np.bincount(markers.status, minlength=len(STATUS_NAMES))
                 if annotate_every > 0 and (counts["frames_tracked"] - 1) % annotate_every == 0:
                     image = annotate_frame(frame, markers, config.areas)
-                    msg = conv.image_to_msg(image, "bgr8", backend, stamp_ns=stamp,
-                                            frame_id=markers.frame_id)  # fmt: skip
+                    msg = conv.image_to_msg(
+                        image, "bgr8", backend, stamp_ns=stamp, frame_id=markers.frame_id
+                    )
                     recorder.write_message(in_root(ANNOTATED_IMAGE), msg, stamp)
 
             def start(frames: list, positions: dict) -> None:
@@ -168,12 +178,18 @@ def summary(counts: dict[str, int | float]) -> str:
     """One line on what became of the markers (shares of marker-frames by status) and the
     tracker's checks, from `track_bag`'s counts."""
     total = max(sum(int(counts[f"markers_{n}"]) for n in STATUS_NAMES), 1)
-    shares = ", ".join(f"{100 * int(counts[f'markers_{n}']) / total:.1f} % {n.replace('_', '-')}"
-                       for n in ("detected", "model_corrected", "predicted", "lost"))  # fmt: skip
-    line = (f"markers: {shares}; {counts['rigidity_refusals']} refused by the rigid groups,"
-            f" {counts['reacquired']} found again,"
-            f" {counts['merged_blobs']} merged blobs left")  # fmt: skip
+    shares = ", ".join(
+        f"{100 * int(counts[f'markers_{n}']) / total:.1f} % {n.replace('_', '-')}"
+        for n in ("detected", "model_corrected", "predicted", "lost")
+    )
+    line = (
+        f"markers: {shares}; {counts['rigidity_refusals']} refused by the rigid groups,"
+        f" {counts['reacquired']} found again,"
+        f" {counts['merged_blobs']} merged blobs left"
+    )
     if counts["model_calibrated"] or counts["model_resets"]:
-        line += (f"; 3D model {'calibrated' if counts['model_calibrated'] else 'not calibrated'},"
-                 f" {counts['model_resets']} restarts")  # fmt: skip
+        line += (
+            f"; 3D model {'calibrated' if counts['model_calibrated'] else 'not calibrated'},"
+            f" {counts['model_resets']} restarts"
+        )
     return line

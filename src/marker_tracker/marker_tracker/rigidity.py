@@ -49,8 +49,9 @@ class RigidGroups:
             if reference is None:
                 continue
             # a marker refused in one group (the epicondyle is in two) is no witness here
-            active = [a for a in range(len(group)) if measured[group[a]]
-                      and int(group[a]) not in refused]  # fmt: skip
+            active = [
+                a for a in range(len(group)) if measured[group[a]] and int(group[a]) not in refused
+            ]
             while len(active) >= 2:
                 broken = {a: 0 for a in active}
                 for a, b in itertools.combinations(active, 2):
@@ -62,8 +63,9 @@ class RigidGroups:
                 if worst == 0:
                     break
                 candidates = [a for a in active if broken[a] == worst]
-                jumps = [np.linalg.norm(positions_m[group[a]] - last_m[group[a]])
-                         for a in candidates]  # fmt: skip
+                jumps = [
+                    np.linalg.norm(positions_m[group[a]] - last_m[group[a]]) for a in candidates
+                ]
                 jumps = [j if np.isfinite(j) else np.inf for j in jumps]
                 culprit = candidates[int(np.argmax(jumps))]
                 refused.append(int(group[culprit]))
@@ -74,8 +76,11 @@ class RigidGroups:
         """True when another measured marker shares a learned group with `index` (its
         distances were just checked by `violators`), False when none does, None when
         `index` is in no learned group (nothing to check it against)."""
-        groups = [g for g, ref in zip(self.groups, self.reference, strict=True)
-                  if ref is not None and index in g]  # fmt: skip
+        groups = [
+            g
+            for g, ref in zip(self.groups, self.reference, strict=True)
+            if ref is not None and index in g
+        ]
         if not groups:
             return None
         return any(measured[m] for g in groups for m in g if m != index)

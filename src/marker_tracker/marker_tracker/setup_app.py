@@ -98,8 +98,10 @@ class SessionFrames:
             raise SetupError(f"{bag} has no {topic} topic")
         from rgbd_camera.conversions import stamp_and_number_from_cdr
 
-        self._times = {stamp_and_number_from_cdr(bytes(raw))[1]: time_ns for _, time_ns, raw
-                       in self._reader.messages(connections=self._connections)}  # fmt: skip
+        self._times = {
+            stamp_and_number_from_cdr(bytes(raw))[1]: time_ns
+            for _, time_ns, raw in self._reader.messages(connections=self._connections)
+        }
         self._lock = threading.Lock()
         self._cache: dict[int, object] = {}
 
@@ -139,8 +141,11 @@ def check(config: dict, labels: dict) -> tuple[list[str], list[str]]:
         TrackerConfig.from_dict(config)
     except ConfigError as err:
         errors.append(str(err))
-    areas = [a for a in config.get("areas") or []
-             if isinstance(a, dict) and len(a.get("rect_px") or ()) == 4]  # fmt: skip
+    areas = [
+        a
+        for a in config.get("areas") or []
+        if isinstance(a, dict) and len(a.get("rect_px") or ()) == 4
+    ]
     positions = labels.get("markers") or {}
     names = [m for a in areas for m in a.get("markers") or ()]
     unplaced = [n for n in names if n not in positions]
@@ -168,8 +173,12 @@ def check(config: dict, labels: dict) -> tuple[list[str], list[str]]:
 def preview(frame: object, area: dict) -> dict:
     """The area's blobs and its filtered mask (PNG, base64) with the given filters."""
     try:
-        filters = AreaFilters(**{k: tuple(v) if isinstance(v, list) else v
-                                 for k, v in (area.get("filters") or {}).items()})  # fmt: skip
+        filters = AreaFilters(
+            **{
+                k: tuple(v) if isinstance(v, list) else v
+                for k, v in (area.get("filters") or {}).items()
+            }
+        )
         rect = tuple(int(v) for v in area["rect_px"])
         spec = Area(str(area.get("name", "area")), rect, ("preview",), filters)
     except (ConfigError, KeyError, TypeError, ValueError) as err:
@@ -177,8 +186,9 @@ def preview(frame: object, area: dict) -> dict:
     blobs = detect_blobs(frame.color_bgr, frame.depth, frame.depth_scale_m, spec)
     _, mask, _, _ = area_mask(frame.color_bgr, frame.depth, frame.depth_scale_m, spec)
     ok, png = cv2.imencode(".png", mask) if mask.size else (False, b"")
-    found = [[float(u), float(v), float(a)]
-             for (u, v), a in zip(blobs.centers, blobs.areas, strict=True)]  # fmt: skip
+    found = [
+        [float(u), float(v), float(a)] for (u, v), a in zip(blobs.centers, blobs.areas, strict=True)
+    ]
     return {"blobs": found, "mask_png": base64.b64encode(png.tobytes()).decode() if ok else ""}
 
 
@@ -196,8 +206,10 @@ def tune(frames: object, number: int, config: dict, labels: dict) -> dict:
     following = [n for n in frames.numbers if n > number][:FOLLOWING_FRAMES]
     later = [frames.frame(n) for n in following]
     tuned, report = tune_filters(parsed, frames.frame(number), positions, later)
-    return {"filters": {a["name"]: a["filters"] for a in areas_as_dicts(tuned.areas)},
-            "report": [asdict(r) | {"filters": None} for r in report]}  # fmt: skip
+    return {
+        "filters": {a["name"]: a["filters"] for a in areas_as_dicts(tuned.areas)},
+        "report": [asdict(r) | {"filters": None} for r in report],
+    }
 
 
 def save(out: Path, config: dict, labels: dict, with_frame_number: bool = True) -> list[Path]:
@@ -216,8 +228,10 @@ def save(out: Path, config: dict, labels: dict, with_frame_number: bool = True) 
     # the labels name the configuration they belong to: a save interrupted between the two
     # renames leaves labels that readers refuse (`labels.read_labels`), never a silent mix
     marks["config_sha256"] = hashlib.sha256(text.encode("utf-8")).hexdigest()
-    files = {out / "tracker.yaml": text,
-             out / "labels.yaml": yaml.safe_dump(marks, sort_keys=False)}  # fmt: skip
+    files = {
+        out / "tracker.yaml": text,
+        out / "labels.yaml": yaml.safe_dump(marks, sort_keys=False),
+    }
     temporary = []
     try:
         for path, content in files.items():
@@ -344,8 +358,7 @@ def make_server(
             except RequestRefusedError as refused:
                 status, kind = refused.status, "application/json"
                 payload = json.dumps({"error": refused.reason}).encode()
-            except (SetupError, ConfigError, TrackingError, KeyError, TypeError,
-                    ValueError) as err:  # fmt: skip
+            except (SetupError, ConfigError, TrackingError, KeyError, TypeError, ValueError) as err:
                 message = err.args[0] if isinstance(err, KeyError) else str(err)
                 status, kind = HTTPStatus.BAD_REQUEST, "application/json"
                 payload = json.dumps({"error": f"{message}"}).encode()
@@ -391,8 +404,10 @@ def load_app(
     marks: dict = {"markers": {}}
     if labels is not None:
         given = read_labels(labels)
-        marks = {"frame_number": given.frame_number,
-                 "markers": {k: list(v) for k, v in given.positions.items()}}  # fmt: skip
+        marks = {
+            "frame_number": given.frame_number,
+            "markers": {k: list(v) for k, v in given.positions.items()},
+        }
     if live_topic is not None:
         from marker_tracker.setup_gui_node import LiveFrames
 

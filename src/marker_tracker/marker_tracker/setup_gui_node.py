@@ -39,8 +39,9 @@ class LiveFrames:
         self._raw: OrderedDict[int, bytes] = OrderedDict()
         self._keep = keep
         self._lock = threading.Lock()
-        self._node.create_subscription(self._class, topic, self._on_frame,
-                                       qos_profile_sensor_data, raw=True)  # fmt: skip
+        self._node.create_subscription(
+            self._class, topic, self._on_frame, qos_profile_sensor_data, raw=True
+        )
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self._node)
         self.skipped = 0

@@ -151,8 +151,13 @@ class _PixelKalman:
         s = p[:, :2, :2] + self.r
         # inverse of the 2x2 innovation covariances in closed form
         det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
-        inverse = np.stack([np.stack([s[:, 1, 1], -s[:, 0, 1]], axis=1),
-                            np.stack([-s[:, 1, 0], s[:, 0, 0]], axis=1)], axis=1)  # fmt: skip
+        inverse = np.stack(
+            [
+                np.stack([s[:, 1, 1], -s[:, 0, 1]], axis=1),
+                np.stack([-s[:, 1, 0], s[:, 0, 0]], axis=1),
+            ],
+            axis=1,
+        )
         gain = p[:, :, :2] @ (inverse / det[:, None, None])
         innovation = pixels - self.x[indices, :2]
         self.x[indices] += np.einsum("kij,kj->ki", gain, innovation)
@@ -187,11 +192,11 @@ class MarkerTracker:
         self._flow_rect = flow_window(config, intrinsics, self.settings)
         self.names = config.marker_names
         self._area_of = [i for i, a in enumerate(config.areas) for _ in a.markers]
-        self._members_of_area = [np.flatnonzero(np.array(self._area_of) == k)
-                                 for k in range(len(config.areas))]  # fmt: skip
+        self._members_of_area = [
+            np.flatnonzero(np.array(self._area_of) == k) for k in range(len(config.areas))
+        ]
         n = len(self.names)
-        self._kalman = _PixelKalman(n, config.kalman.process_noise,
-                                    config.kalman.measurement_noise)  # fmt: skip
+        self._kalman = _PixelKalman(n, config.kalman.process_noise, config.kalman.measurement_noise)
         self._pixels = np.full((n, 2), np.nan)
         self._depth = DepthMemory(n, self.settings)
         self._unseen = np.zeros(n, dtype=int)  # frames since each marker's last blob
@@ -228,8 +233,10 @@ class MarkerTracker:
     def _blobs(self, frame: RgbdFrame, gray: np.ndarray) -> list[Blobs]:
         """Every area's blobs, from the grey image of the flow window (`_gray_image`)."""
         origin = self._flow_rect[:2]
-        return [detect_blobs(gray, frame.depth, frame.depth_scale_m, a, origin)
-                for a in self.config.areas]  # fmt: skip
+        return [
+            detect_blobs(gray, frame.depth, frame.depth_scale_m, a, origin)
+            for a in self.config.areas
+        ]
 
     def _snap(
         self, estimate: np.ndarray, blobs: Blobs, gate_px: float | None = None
@@ -253,8 +260,9 @@ class MarkerTracker:
 
     def _check(self, frame: RgbdFrame) -> None:
         if (frame.intrinsics.width, frame.intrinsics.height) != (
-            self.intrinsics.width, self.intrinsics.height
-        ):  # fmt: skip
+            self.intrinsics.width,
+            self.intrinsics.height,
+        ):
             raise TrackingError(
                 f"frame is {frame.intrinsics.width}x{frame.intrinsics.height}; the tracker was"
                 f" set up for {self.intrinsics.width}x{self.intrinsics.height}"
@@ -295,8 +303,9 @@ class MarkerTracker:
             depth_m = self._depth.lookup(frame, self._pixels, status)
             positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
             if np.isfinite(positions[self._model_order]).all():
-                self._model = TrackingModel(self.config.tracking_model,
-                                            positions[self._model_order])  # fmt: skip
+                self._model = TrackingModel(
+                    self.config.tracking_model, positions[self._model_order]
+                )
         return self._pixels.copy()
 
     def _forget_rigidity(self) -> None:
@@ -314,8 +323,11 @@ class MarkerTracker:
 
     def last_pixels(self) -> dict[str, tuple[float, float]]:
         """The last pixel of every marker that has one (labels to start again from)."""
-        return {n: (float(u), float(v)) for n, (u, v) in zip(self.names, self._pixels,
-                strict=True) if np.isfinite(u) and np.isfinite(v)}  # fmt: skip
+        return {
+            n: (float(u), float(v))
+            for n, (u, v) in zip(self.names, self._pixels, strict=True)
+            if np.isfinite(u) and np.isfinite(v)
+        }
 
     def counters(self) -> dict[str, int]:
         """What the checks did so far: detections refused by the rigid groups, markers found
@@ -354,8 +366,7 @@ class MarkerTracker:
         status = self._correct_2d(blobs, global_id, flow, kalman)
         self._gray = gray
         clock.lap("correction")
-        positions = self._positions_3d(frame, blobs, global_id, status, flow, kalman,
-                                       unseen_before)  # fmt: skip
+        positions = self._positions_3d(frame, blobs, global_id, status, flow, kalman, unseen_before)
         clock.lap("depth_3d")
         pixels = self._pixels.copy()
         if self._model_order is not None:
@@ -383,10 +394,14 @@ class MarkerTracker:
             origin = np.array(self._flow_rect[:2], dtype=np.float64)
             points = (self._pixels[known] - origin).astype(np.float32).reshape(-1, 1, 2)
             moved, status, error = cv2.calcOpticalFlowPyrLK(
-                self._gray, gray, points, None, winSize=(s.flow_window_px, s.flow_window_px),
+                self._gray,
+                gray,
+                points,
+                None,
+                winSize=(s.flow_window_px, s.flow_window_px),
                 maxLevel=s.flow_levels,
                 criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.03),
-            )  # fmt: skip
+            )
             good = (status.reshape(-1) == 1) & (error.reshape(-1) < s.flow_max_error)
             values = moved.reshape(-1, 2).astype(np.float64) + origin
             values[~good] = np.nan
@@ -403,8 +418,9 @@ class MarkerTracker:
         """Markers on their assigned blobs (DETECTED), else on their prediction (the flow's,
         else the Kalman's: PREDICTED) until unseen for more than `lost_after` frames
         (LOST); the status (n,), the tracker's pixels and unseen counts updated."""
-        detected, estimate = self._assign(blobs, global_id, flow, kalman,
-                                          self.config.gating_radius_px)  # fmt: skip
+        detected, estimate = self._assign(
+            blobs, global_id, flow, kalman, self.config.gating_radius_px
+        )
         status = np.full(len(self.names), MARKER_LOST, dtype=np.uint8)
         for i in range(len(self.names)):
             if detected[i]:
@@ -436,16 +452,17 @@ class MarkerTracker:
         depth_m = self._depth.lookup(frame, self._pixels, status)
         positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
         if self._rigid is not None:
-            positions = self._check_rigidity(frame, status, positions, flow, kalman,
-                                             unseen_before)  # fmt: skip
+            positions = self._check_rigidity(frame, status, positions, flow, kalman, unseen_before)
             positions = self._reacquire(frame, blobs, global_id, status, positions)
         return positions
 
     def _update_filters(self, status: np.ndarray) -> None:
         """The Kalman filters corrected with the detected pixels (and the model's, with
         `model_seeds_filters`)."""
-        seeding = (MARKER_DETECTED,
-                   MARKER_MODEL_CORRECTED if self.settings.model_seeds_filters else -1)  # fmt: skip
+        seeding = (
+            MARKER_DETECTED,
+            MARKER_MODEL_CORRECTED if self.settings.model_seeds_filters else -1,
+        )
         corrected = np.flatnonzero(np.isin(status, seeding))
         self._kalman.update(corrected, self._pixels[corrected])
 
@@ -456,10 +473,15 @@ class MarkerTracker:
         at a predicted pixel is whatever covers the marker there)."""
         positions[status == MARKER_PREDICTED] = np.nan
         return LabelledMarkers(
-            stamp_ns=frame.stamp_ns, frame_number=frame.frame_number, names=self.names,
-            pixels=pixels, positions_m=positions, status=status,
-            confidence=CONFIDENCE[status], frame_id=frame.frame_id,
-        )  # fmt: skip
+            stamp_ns=frame.stamp_ns,
+            frame_number=frame.frame_number,
+            names=self.names,
+            pixels=pixels,
+            positions_m=positions,
+            status=status,
+            confidence=CONFIDENCE[status],
+            frame_id=frame.frame_id,
+        )
 
     def _assign(
         self,
@@ -574,8 +596,7 @@ class MarkerTracker:
             # a refused detection's depth is no reference: back to the previous one
             self._depth.restore(which)
             depth = self._depth.lookup(frame, self._pixels, status, which)
-            positions[which] = deproject_pixels(self._pixels[which], depth[which],
-                                                self.intrinsics)  # fmt: skip
+            positions[which] = deproject_pixels(self._pixels[which], depth[which], self.intrinsics)
         self._last_positions[kept] = positions[kept]
         return positions
 
@@ -645,8 +666,9 @@ class MarkerTracker:
         fk = np.full((len(self.names), 3), np.nan)
         fk[order] = fk_model
         distance = np.linalg.norm(fk - measured, axis=1)
-        determined = [m[valid[m]] for m in self._segment_members
-                      if valid[m].sum() >= DETERMINED_MARKERS]  # fmt: skip
+        determined = [
+            m[valid[m]] for m in self._segment_members if valid[m].sum() >= DETERMINED_MARKERS
+        ]
         worst = max((statistics.median(distance[m].tolist()) for m in determined), default=0.0)
         if worst > s.model_reset_distance_m:  # the model lost a determined segment
             self._model.restart(measured[order])
@@ -680,12 +702,14 @@ class MarkerTracker:
                 positions[i] = fk[i]
         if refound:
             depth_m = self._depth.lookup(frame, self._pixels, status, np.array(refound))
-            positions[refound] = deproject_pixels(self._pixels[refound], depth_m[refound],
-                                                  self.intrinsics)  # fmt: skip
+            positions[refound] = deproject_pixels(
+                self._pixels[refound], depth_m[refound], self.intrinsics
+            )
         # detected markers without a usable depth: the model's depth along their ray
         if no_depth.any():
-            positions[no_depth] = deproject_pixels(self._pixels[no_depth], fk[no_depth, 2],
-                                                   self.intrinsics)  # fmt: skip
+            positions[no_depth] = deproject_pixels(
+                self._pixels[no_depth], fk[no_depth, 2], self.intrinsics
+            )
         return positions
 
     def _reacquire(
@@ -715,8 +739,9 @@ class MarkerTracker:
                 continue
             if claimed is None:
                 claimed = self._claimed_blobs(status)
-            candidates = self._free_blobs(frame, blobs, global_id, claimed, group, missing,
-                                          area_points)  # fmt: skip
+            candidates = self._free_blobs(
+                frame, blobs, global_id, claimed, group, missing, area_points
+            )
             best = self._best_assignment(reference, positions[group], found, missing, candidates)
             for b, candidate in best.items():
                 i = group[b]
@@ -748,14 +773,15 @@ class MarkerTracker:
         for b in missing:
             area = self._area_of[group[b]]
             if area not in area_points:
-                area_points[area] = blob_positions(frame, blobs[area].centers, self.intrinsics,
-                                                   self.settings.depth_window_px)  # fmt: skip
+                area_points[area] = blob_positions(
+                    frame, blobs[area].centers, self.intrinsics, self.settings.depth_window_px
+                )
             depth, points = area_points[area]
-            out[b] = [BlobCandidate(int(global_id[area][index]), center, points[index],
-                                    depth[index])
-                      for index, center in enumerate(blobs[area].centers)
-                      if int(global_id[area][index]) not in claimed
-                      and np.isfinite(depth[index])]  # fmt: skip
+            out[b] = [
+                BlobCandidate(int(global_id[area][index]), center, points[index], depth[index])
+                for index, center in enumerate(blobs[area].centers)
+                if int(global_id[area][index]) not in claimed and np.isfinite(depth[index])
+            ]
         return out
 
     def _best_assignment(
@@ -770,8 +796,11 @@ class MarkerTracker:
         tolerance = self._rigid.tolerance_m
 
         def fits_found(b: int, candidate: BlobCandidate) -> bool:
-            return all(abs(np.linalg.norm(candidate.point_m - group_positions[o]) - reference[b, o])
-                       <= tolerance for o in found)  # fmt: skip
+            return all(
+                abs(np.linalg.norm(candidate.point_m - group_positions[o]) - reference[b, o])
+                <= tolerance
+                for o in found
+            )
 
         # candidates must already keep the distances to the detected markers
         options = {b: [None, *(c for c in candidates[b] if fits_found(b, c))] for b in missing}
@@ -791,8 +820,11 @@ class MarkerTracker:
             }
             errors, consistent = [], True
             for b in picked:
-                anchors = [abs(np.linalg.norm(points[b] - points[o]) - reference[b, o])
-                           for o in points if o != b]  # fmt: skip
+                anchors = [
+                    abs(np.linalg.norm(points[b] - points[o]) - reference[b, o])
+                    for o in points
+                    if o != b
+                ]
                 if len(anchors) < 2 or max(anchors) > tolerance:
                     consistent = False
                     break

@@ -91,8 +91,9 @@ class TrackerNode(Node):
             self.config = TrackerConfig.load(s.config_file) if s.config_file else None
             if self.config is None:
                 raise ConfigError("parameter 'config_file' is empty; give a tracker YAML")
-            self.labels: Labels | None = (read_labels(s.labels_file, s.config_file)
-                                          if s.labels_file else None)  # fmt: skip
+            self.labels: Labels | None = (
+                read_labels(s.labels_file, s.config_file) if s.labels_file else None
+            )
             input_qos = QosSpec.named(s.input_qos)
         except (ConfigError, TrackingError, QosError) as err:
             raise NodeConfigError(str(err)) from err
@@ -101,9 +102,16 @@ class TrackerNode(Node):
         self.tracker: MarkerTracker | None = None
         # every received frame ends in one of: tracked, labelled (the frame labels were
         # set on), before_labels, skipped, dropped_behind, left_at_stop
-        self.counts = {"received": 0, "tracked": 0, "labelled": 0, "before_labels": 0,
-                       "skipped": 0, "dropped_behind": 0, "left_at_stop": 0,
-                       "camera_gaps": 0}  # fmt: skip
+        self.counts = {
+            "received": 0,
+            "tracked": 0,
+            "labelled": 0,
+            "before_labels": 0,
+            "skipped": 0,
+            "dropped_behind": 0,
+            "left_at_stop": 0,
+            "camera_gaps": 0,
+        }
         self.order = InputOrder(self.problems, "frame")
         self._dropped_at_last = 0
         self._latest: RgbdFrame | None = None
@@ -125,24 +133,31 @@ class TrackerNode(Node):
         )
         if s.input_mode == "rgbd":  # serialized: only the frame that is tracked is decoded
             self._rgbd_class = message_class("rgbd_msgs/msg/RGBD")
-            self.create_subscription(self._rgbd_class, s.rgbd_topic, self._on_frame,
-                                     qos_profile(input_qos), raw=True)  # fmt: skip
+            self.create_subscription(
+                self._rgbd_class, s.rgbd_topic, self._on_frame, qos_profile(input_qos), raw=True
+            )
         elif s.input_mode == "separate":
             self.pairer = StampPairer()
             self._separate_count = 0
             image = message_class("sensor_msgs/msg/Image")
             info = message_class("sensor_msgs/msg/CameraInfo")
-            parts = (("color", s.color_topic, image), ("depth", s.depth_topic, image),
-                     ("info", s.camera_info_topic, info))  # fmt: skip
+            parts = (
+                ("color", s.color_topic, image),
+                ("depth", s.depth_topic, image),
+                ("info", s.camera_info_topic, info),
+            )
             for kind, topic, cls in parts:
-                self.create_subscription(cls, topic, self._part_callback(kind),
-                                         qos_profile(input_qos))  # fmt: skip
+                self.create_subscription(
+                    cls, topic, self._part_callback(kind), qos_profile(input_qos)
+                )
         else:
             raise NodeConfigError(f"input_mode {s.input_mode!r}; expected rgbd or separate")
-        self.create_service(message_class("rgbd_msgs/srv/LabelMarkers"),
-                            topics.LABEL_MARKERS, self._on_label)  # fmt: skip
-        self.create_service(message_class("rgbd_msgs/srv/ResetTracker"), topics.RESET_TRACKER,
-                            self._on_reset)  # fmt: skip
+        self.create_service(
+            message_class("rgbd_msgs/srv/LabelMarkers"), topics.LABEL_MARKERS, self._on_label
+        )
+        self.create_service(
+            message_class("rgbd_msgs/srv/ResetTracker"), topics.RESET_TRACKER, self._on_reset
+        )
         self.inbox = Inbox(self, self._work, 1, "tracking")
         self.workers, self.inboxes = [self.inbox.thread], [self.inbox]
         self.get_logger().info(
@@ -241,9 +256,11 @@ class TrackerNode(Node):
                 self.tracker.label(frame, positions)
                 if self.labels is None:
                     self.labels = Labels(positions, frame.frame_number)
-                    self.get_logger().info(f"labelled automatically on frame"
-                                           f" {frame.frame_number} (confidence"
-                                           f" {confidence:.2f})")  # fmt: skip
+                    self.get_logger().info(
+                        f"labelled automatically on frame"
+                        f" {frame.frame_number} (confidence"
+                        f" {confidence:.2f})"
+                    )
             if self.tracker.labelled:
                 self.counts["before_labels"] -= 1
                 self.counts["labelled"] += 1
@@ -260,8 +277,11 @@ class TrackerNode(Node):
         s = self.settings
         if s.publish_annotated and self.counts["tracked"] % max(s.annotated_every, 1) == 0:
             image = annotate_frame(frame, markers, self.config.areas)
-            self.image_pub.publish(conv.image_to_msg(image, "bgr8", self.backend,
-                stamp_ns=frame.stamp_ns, frame_id=frame.frame_id))  # fmt: skip
+            self.image_pub.publish(
+                conv.image_to_msg(
+                    image, "bgr8", self.backend, stamp_ns=frame.stamp_ns, frame_id=frame.frame_id
+                )
+            )
 
     # ---------------------------------------------------------- services
 
@@ -314,8 +334,10 @@ class TrackerNode(Node):
         self.labels = Labels(result.positions, frame.frame_number)
         response.success = True
         response.confidence = result.confidence
-        response.message = (f"labelled frame {frame.frame_number} automatically (confidence"
-                            f" {result.confidence:.2f}); applied on the next frame")  # fmt: skip
+        response.message = (
+            f"labelled frame {frame.frame_number} automatically (confidence"
+            f" {result.confidence:.2f}); applied on the next frame"
+        )
         response.names = list(result.positions)
         response.u = [p[0] for p in result.positions.values()]
         response.v = [p[1] for p in result.positions.values()]
@@ -344,15 +366,18 @@ class TrackerNode(Node):
         self.inbox.close()
         self.counts["left_at_stop"] = self.inbox.pending
         checks = self.tracker.counters() if self.tracker is not None else {}
-        log_final(self, f"tracker counts: {self.counts}, checks: {checks},"
-                        f" problems: {self.problems.counts}")  # fmt: skip
+        log_final(
+            self,
+            f"tracker counts: {self.counts}, checks: {checks}, problems: {self.problems.counts}",
+        )
         super().destroy_node()
 
 
 def main(argv: list[str] | None = None) -> int:
     """`ros2 run marker_tracker tracker --ros-args -p config_file:=tracker.yaml`."""
-    return run_node(TrackerNode, __doc__.splitlines()[0], argv,
-                    dataclass_parameters(TrackerNodeSettings()))  # fmt: skip
+    return run_node(
+        TrackerNode, __doc__.splitlines()[0], argv, dataclass_parameters(TrackerNodeSettings())
+    )
 
 
 if __name__ == "__main__":

@@ -75,9 +75,17 @@ DEFAULT_SEGMENTS = (
 )
 
 
-SCALAR_SETTINGS = ("rate_hz", "noise_factor", "error_factor", "min_markers",
-                   "calibration_frames", "joint_prior_sd_m", "marker_noise_m",
-                   "refine_iterations", "refine_damping")  # fmt: skip
+SCALAR_SETTINGS = (
+    "rate_hz",
+    "noise_factor",
+    "error_factor",
+    "min_markers",
+    "calibration_frames",
+    "joint_prior_sd_m",
+    "marker_noise_m",
+    "refine_iterations",
+    "refine_damping",
+)
 
 
 @dataclass(frozen=True)
@@ -233,12 +241,22 @@ def build_biomod(
             lines += [f"    translations {segment.translations}"]
         if segment.rotations:
             lines += [f"    rotations {segment.rotations}"]
-        lines += ["    mass 1", "    com 0 0 0", "    inertia 0.01 0 0 0 0.01 0 0 0 0.01",
-                  "endsegment", ""]  # fmt: skip
+        lines += [
+            "    mass 1",
+            "    com 0 0 0",
+            "    inertia 0.01 0 0 0 0.01 0 0 0 0.01",
+            "endsegment",
+            "",
+        ]
         for marker in segment.markers:
             local = np.asarray(positions_m[marker], dtype=np.float64) - origin[segment.name]
-            lines += [f"marker {marker}", f"    parent {segment.name}",
-                      f"    position {_fmt(local)}", "endmarker", ""]  # fmt: skip
+            lines += [
+                f"marker {marker}",
+                f"    parent {segment.name}",
+                f"    position {_fmt(local)}",
+                "endmarker",
+                "",
+            ]
     return "\n".join(lines)
 
 
@@ -291,8 +309,9 @@ class JointCalibration:
         for j, (_, child) in enumerate(self._joints):
             name = s.segments[child].name
             prior = np.tile(self.priors[name], 2)
-            solution = np.linalg.solve(self._normal[j] + weight * np.eye(6),
-                                       self._rhs[j] + weight * prior)  # fmt: skip
+            solution = np.linalg.solve(
+                self._normal[j] + weight * np.eye(6), self._rhs[j] + weight * prior
+            )
             out[name] = 0.5 * (solution[:3] + solution[3:])
         return out
 
@@ -445,8 +464,11 @@ class TrackingModel:
         valid = ~np.isnan(measured_m).any(axis=1)
         updated = int(valid.sum()) >= self.settings.min_markers
         values = measured_m if updated else np.full_like(measured_m, np.nan)
-        hidden = [k for k, members in enumerate(self._members)
-                  if valid[members].sum() < DETERMINED_MARKERS]  # fmt: skip
+        hidden = [
+            k
+            for k, members in enumerate(self._members)
+            if valid[members].sum() < DETERMINED_MARKERS
+        ]
         for k in [k for k in self._held if k not in hidden]:
             del self._held[k]  # seen again
         if updated and hidden:

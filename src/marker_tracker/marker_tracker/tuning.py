@@ -87,9 +87,16 @@ def _candidates(base: AreaFilters, width_px: np.ndarray) -> list[tuple[AreaFilte
     local = [(0, 0)] + [(w, c) for w in windows for c in CONTRASTS]
     for (window, contrast), clahe, blur, round_ in product(local, (0.0, 2.0), (0, 3), (0.1, 0.5)):
         for level in GREY_LEVELS:
-            filters = replace(base, threshold=(level, 255), blob_area_px=areas,
-                              local_contrast_px=window, min_contrast=contrast, clahe_clip=clahe,
-                              blur_kernel_px=blur, circularity=round_)  # fmt: skip
+            filters = replace(
+                base,
+                threshold=(level, 255),
+                blob_area_px=areas,
+                local_contrast_px=window,
+                min_contrast=contrast,
+                clahe_clip=clahe,
+                blur_kernel_px=blur,
+                circularity=round_,
+            )
             families.append((filters, (window, contrast, clahe, blur, round_)))
     return families
 
@@ -117,8 +124,9 @@ def _follow(
         moved = np.zeros(len(positions), dtype=bool)
         if len(centers) and len(positions):
             distance = np.linalg.norm(positions[:, None] - centers[None], axis=2)
-            for i, j in sorted(zip(*np.nonzero(distance <= follow_px), strict=True),
-                               key=lambda p: distance[p]):  # fmt: skip
+            for i, j in sorted(
+                zip(*np.nonzero(distance <= follow_px), strict=True), key=lambda p: distance[p]
+            ):
                 if free[j] and not moved[i]:
                     positions[i] = centers[j]
                     free[j], moved[i] = False, True

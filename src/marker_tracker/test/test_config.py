@@ -9,12 +9,16 @@ from marker_tracker.config import ConfigError, TrackerConfig, original_project_l
 
 CONFIG = {
     "areas": [
-        {"name": "thorax", "rect_px": [400, 150, 520, 320], "markers": ["xiph", "ster"],
-         "filters": {"threshold": [215, 255], "blob_area_px": [3, 200], "clahe_clip": 0.0}},
+        {
+            "name": "thorax",
+            "rect_px": [400, 150, 520, 320],
+            "markers": ["xiph", "ster"],
+            "filters": {"threshold": [215, 255], "blob_area_px": [3, 200], "clahe_clip": 0.0},
+        },
         {"name": "arm", "rect_px": [300, 200, 470, 430], "markers": ["delt"]},
     ],
     "gating_radius_px": 12.0,
-}  # fmt: skip
+}
 
 
 def test_yaml_round_trip(tmp_path):
@@ -30,11 +34,15 @@ def test_yaml_round_trip(tmp_path):
 def test_tracking_model_section(tmp_path):
     from marker_tracker.tracking_model import TrackingModelSettings
 
-    custom = TrackingModelSettings.from_dict({
-        "segments": [{"name": "trunk", "markers": ["xiph", "ster"], "translations": "xyz"},
-                     {"name": "arm", "parent": "trunk", "joint_at": "ster", "markers": ["delt"]}],
-        "noise_factor": 1e-6,
-    })  # fmt: skip
+    custom = TrackingModelSettings.from_dict(
+        {
+            "segments": [
+                {"name": "trunk", "markers": ["xiph", "ster"], "translations": "xyz"},
+                {"name": "arm", "parent": "trunk", "joint_at": "ster", "markers": ["delt"]},
+            ],
+            "noise_factor": 1e-6,
+        }
+    )
     content = dict(CONFIG, tracking_model=custom.to_dict())
     path = tmp_path / "tracker.yaml"
     path.write_text(yaml.safe_dump(content), encoding="utf-8")
@@ -45,8 +53,9 @@ def test_tracking_model_section(tmp_path):
 
 
 def test_tracking_section():
-    content = dict(CONFIG, tracking={"lost_after": 12, "model_reject_px": 12.0,
-                                     "model_seeds_filters": True})  # fmt: skip
+    content = dict(
+        CONFIG, tracking={"lost_after": 12, "model_reject_px": 12.0, "model_seeds_filters": True}
+    )
     tracking = TrackerConfig.from_dict(content).tracking
     assert (tracking.lost_after, tracking.model_reject_px) == (12, 12.0)
     assert tracking.model_seeds_filters and tracking.model_gate_px is None
@@ -55,9 +64,16 @@ def test_tracking_section():
 
 
 def test_original_project_json(tmp_path):
-    project = {"crops": [{"name": "shoulder", "area": [350, 60, 450, 160], "filters": {},
-                          "markers": [{"name": "M1", "pos": [40, 30]},
-                                      {"name": "M2", "pos": [50, 70]}]}]}  # fmt: skip
+    project = {
+        "crops": [
+            {
+                "name": "shoulder",
+                "area": [350, 60, 450, 160],
+                "filters": {},
+                "markers": [{"name": "M1", "pos": [40, 30]}, {"name": "M2", "pos": [50, 70]}],
+            }
+        ]
+    }
     path = tmp_path / "project.json"
     path.write_text(json.dumps(project), encoding="utf-8")
     config = TrackerConfig.load(path)

@@ -18,8 +18,7 @@ INTRINSICS = d455_color_intrinsics()
 TRUNK = Capsule(np.array([0.0, -0.25, 1.0]), np.array([0.0, 0.25, 1.0]), 0.13, (0.3, 0.3, 0.35))
 FACING = np.array([0.0, 0.0, -1.0])
 CENTERS = np.array([[0.0, 0.0, 0.866], [0.05, -0.1, 0.872], [-0.06, 0.12, 0.88]])
-FILTERS = AreaFilters(threshold=(215, 255), blob_area_px=(3, 200), clahe_clip=0.0,
-                      blur_kernel_px=0)  # fmt: skip
+FILTERS = AreaFilters(threshold=(215, 255), blob_area_px=(3, 200), clahe_clip=0.0, blur_kernel_px=0)
 AREA = Area("thorax", (300, 100, 550, 400), ("a", "b", "c"), FILTERS)
 
 
@@ -46,8 +45,9 @@ def test_depth_range_removes_the_background():
     area = Area("all", (0, 0, 847, 479), ("near",), FILTERS)
     blobs = detect_blobs(color, depth, 0.001, area)
     assert blobs.centers.shape[0] == 1
-    np.testing.assert_allclose(blobs.centers[0], project_points(near.center[None], INTRINSICS)[0],
-                               atol=0.3)  # fmt: skip
+    np.testing.assert_allclose(
+        blobs.centers[0], project_points(near.center[None], INTRINSICS)[0], atol=0.3
+    )
 
 
 def test_blob_size_limits():
@@ -105,11 +105,20 @@ def test_grey_markers_on_skin_under_uneven_light_are_found_by_local_contrast():
     from rgbd_camera.synthetic import RenderEffects
 
     skin = Capsule(np.array([-0.25, -0.2, 1.0]), np.array([0.25, 0.2, 1.0]), 0.16)
-    centers = np.array([[-0.25, -0.2, 0.85], [0.0, 0.0, 0.842], [0.2, 0.16, 0.855],
-                        [0.12, 0.05, 0.845], [-0.1, -0.1, 0.845]])  # fmt: skip
+    centers = np.array(
+        [
+            [-0.25, -0.2, 0.85],
+            [0.0, 0.0, 0.842],
+            [0.2, 0.16, 0.855],
+            [0.12, 0.05, 0.845],
+            [-0.1, -0.1, 0.845],
+        ]
+    )
     normals = centers - np.array([[0.0, 0.0, 1.0]])
-    markers = [MarkerPatch(str(i), c, n / np.linalg.norm(n))
-               for i, (c, n) in enumerate(zip(centers, normals, strict=True))]  # fmt: skip
+    markers = [
+        MarkerPatch(str(i), c, n / np.linalg.norm(n))
+        for i, (c, n) in enumerate(zip(centers, normals, strict=True))
+    ]
     effects = RenderEffects(color_noise=2.0, marker_grey=0.72, uneven_light=0.35)
     color, depth = SyntheticCamera(INTRINSICS, effects, seed=2).render([([skin], markers)], 0.0)
     expected = project_points(centers, INTRINSICS)
@@ -117,8 +126,11 @@ def test_grey_markers_on_skin_under_uneven_light_are_found_by_local_contrast():
 
     def found(filters):
         blobs = detect_blobs(color, depth, 0.001, replace(area, filters=filters))
-        hits = sum(np.linalg.norm(blobs.centers - e, axis=1).min() < 0.5
-                   for e in expected if len(blobs.centers))  # fmt: skip
+        hits = sum(
+            np.linalg.norm(blobs.centers - e, axis=1).min() < 0.5
+            for e in expected
+            if len(blobs.centers)
+        )
         return hits, len(blobs.centers) - hits
 
     for level in range(60, 250, 5):  # every global level misses a marker or keeps skin

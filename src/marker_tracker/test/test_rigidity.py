@@ -41,8 +41,10 @@ def test_deviation_of_an_estimate_from_the_learned_distances():
     measured = np.array([True, True, False, False])  # marker 2 hidden, its estimate checked
     assert groups.deviation(2, TRIANGLE[2], TRIANGLE, measured) == 0.0
     off = TRIANGLE[2] + [0.0, 0.03, 0.0]  # 3 cm further from marker 1, ~2.6 cm from marker 0
-    expected = max(abs(np.linalg.norm(off - TRIANGLE[o]) - np.linalg.norm(TRIANGLE[2] -
-                   TRIANGLE[o])) for o in (0, 1))  # fmt: skip
+    expected = max(
+        abs(np.linalg.norm(off - TRIANGLE[o]) - np.linalg.norm(TRIANGLE[2] - TRIANGLE[o]))
+        for o in (0, 1)
+    )
     assert groups.deviation(2, off, TRIANGLE, measured) == np.float64(expected)
     assert groups.deviation(3, off, TRIANGLE, measured) == 0.0  # its group has no measured marker
 

@@ -11,8 +11,12 @@ from marker_tracker.tracker import TrackingError
 
 
 def config(threshold: int) -> dict:
-    area = {"name": "thorax", "rect_px": [300, 100, 550, 400], "markers": ["a", "b"],
-            "filters": {"threshold": [threshold, 255]}}  # fmt: skip
+    area = {
+        "name": "thorax",
+        "rect_px": [300, 100, 550, 400],
+        "markers": ["a", "b"],
+        "filters": {"threshold": [threshold, 255]},
+    }
     return {"areas": [area]}
 
 
@@ -22,8 +26,10 @@ LABELS = {"frame_number": 3, "markers": {"a": [350.0, 150.0], "b": [400.0, 200.0
 def test_a_save_interrupted_between_its_two_files_is_refused(tmp_path, monkeypatch):
     setup_app.save(tmp_path, config(200), LABELS)
     config_file, labels_file = tmp_path / "tracker.yaml", tmp_path / "labels.yaml"
-    assert read_labels(labels_file, config_file).positions == {"a": (350.0, 150.0),
-                                                               "b": (400.0, 200.0)}  # fmt: skip
+    assert read_labels(labels_file, config_file).positions == {
+        "a": (350.0, 150.0),
+        "b": (400.0, 200.0),
+    }
     renames = []
 
     def crash_on_the_second(source, target):

@@ -54,8 +54,12 @@ def test_flow_window_holds_every_area_and_the_pyramid_reach_within_the_image():
     config = TrackerConfig(areas, gating_radius_px=10.0)
     settings = TrackingSettings(flow_window_px=15, flow_levels=2)
     margin = 15 * 4 + 10  # the LK window at the coarsest level, in full-size pixels, + gate
-    assert flow_window(config, intrinsics, settings) == (300 - margin, 100 - margin,
-                                                         501 + margin, 301 + margin)  # fmt: skip
+    assert flow_window(config, intrinsics, settings) == (
+        300 - margin,
+        100 - margin,
+        501 + margin,
+        301 + margin,
+    )
     edge = TrackerConfig((Area("c", (0, 0, 847, 479), ("m3",)),))
     assert flow_window(edge, intrinsics, settings) == (0, 0, 848, 480)  # clipped to the image
 
@@ -63,9 +67,18 @@ def test_flow_window_holds_every_area_and_the_pyramid_reach_within_the_image():
 INTRINSICS = d455_color_intrinsics()
 FACING = np.array([0.0, 0.0, -1.0])  # markers facing the camera
 # two markers a, b on a chest seen straight on (the rendered scenes below)
-TWO_MARKERS = TrackerConfig((Area("thorax", (300, 100, 550, 400), ("a", "b"),
-                                  AreaFilters(threshold=(215, 255), blob_area_px=(3, 400),
-                                              clahe_clip=0.0, blur_kernel_px=0)),))  # fmt: skip
+TWO_MARKERS = TrackerConfig(
+    (
+        Area(
+            "thorax",
+            (300, 100, 550, 400),
+            ("a", "b"),
+            AreaFilters(
+                threshold=(215, 255), blob_area_px=(3, 400), clahe_clip=0.0, blur_kernel_px=0
+            ),
+        ),
+    )
+)
 
 
 def frame_of(color, depth, number=0):
@@ -88,8 +101,12 @@ def test_a_marker_in_a_depth_hole_takes_its_skin_or_nan_never_the_background():
         direction = np.array([x, 0.0, -np.sqrt(0.15**2 - x**2)]) / 0.15
         return np.array([0.0, y, 0.0]) + axis + (0.15 + standoff) * direction, direction
 
-    spots = {"middle": on_skin(0.0, 0.0), "oblique": on_skin(0.09, -0.1),
-             "edge": on_skin(-0.125, 0.1), "standing off": on_skin(0.04, 0.15, 0.03)}  # fmt: skip
+    spots = {
+        "middle": on_skin(0.0, 0.0),
+        "oblique": on_skin(0.09, -0.1),
+        "edge": on_skin(-0.125, 0.1),
+        "standing off": on_skin(0.04, 0.15, 0.03),
+    }
     markers = [MarkerPatch(k, c, n) for k, (c, n) in spots.items()]
     camera = SyntheticCamera(INTRINSICS, RenderEffects(marker_depth_holes=1.0), seed=0)
     color, depth = camera.render([([trunk], markers)], 0.0)

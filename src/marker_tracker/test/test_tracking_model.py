@@ -16,12 +16,20 @@ from marker_tracker.tracking_model import (
 
 # A plausible first frame (camera optical frame, m): trunk ~1 m in front of the camera.
 FIRST_FRAME = {
-    "xiph": (0.12, -0.08, 1.08), "ster": (0.12, -0.24, 1.03), "clavsc": (0.09, -0.25, 1.01),
-    "M1": (-0.05, -0.27, 1.02), "M2": (-0.07, -0.25, 1.05), "M3": (-0.04, -0.26, 1.07),
-    "clavac": (-0.03, -0.27, 1.00), "delt": (-0.08, -0.20, 0.98), "arm_l": (-0.10, -0.10, 0.96),
-    "epic_l": (-0.10, 0.00, 0.94), "larm_l": (-0.05, 0.05, 0.85), "styl_r": (0.02, 0.08, 0.75),
+    "xiph": (0.12, -0.08, 1.08),
+    "ster": (0.12, -0.24, 1.03),
+    "clavsc": (0.09, -0.25, 1.01),
+    "M1": (-0.05, -0.27, 1.02),
+    "M2": (-0.07, -0.25, 1.05),
+    "M3": (-0.04, -0.26, 1.07),
+    "clavac": (-0.03, -0.27, 1.00),
+    "delt": (-0.08, -0.20, 0.98),
+    "arm_l": (-0.10, -0.10, 0.96),
+    "epic_l": (-0.10, 0.00, 0.94),
+    "larm_l": (-0.05, 0.05, 0.85),
+    "styl_r": (0.02, 0.08, 0.75),
     "styl_u": (0.03, 0.10, 0.77),
-}  # fmt: skip
+}
 
 
 def first_frame(settings):
@@ -62,8 +70,9 @@ def test_ekf_places_a_hidden_marker_from_its_segment(settings):
     truth_model = TrackingModel(settings, first_frame(settings))
     hidden = settings.marker_names.index("styl_u")
     t = np.arange(180) / 60.0
-    amplitude = np.array([0.01, 0.01, 0.01, 0.05, 0.05, 0.05, 0.1, 0.1, 0.1, 0.3, 0.2, 0.2,
-                          0.6, 0.3, 0.3])  # fmt: skip
+    amplitude = np.array(
+        [0.01, 0.01, 0.01, 0.05, 0.05, 0.05, 0.1, 0.1, 0.1, 0.3, 0.2, 0.2, 0.6, 0.3, 0.3]
+    )
     errors = []
     for k, tk in enumerate(t):
         q = amplitude * np.sin(2 * np.pi * 0.5 * tk + np.arange(model.nq))
@@ -127,8 +136,9 @@ TRUE_CENTRES = {
     "arm": np.add(FIRST_FRAME["clavac"], (-0.01, 0.04, 0.01)),
     "forearm": np.add(FIRST_FRAME["epic_l"], (0.02, 0.0, 0.005)),
 }
-AMPLITUDE = np.array([0.01, 0.01, 0.01, 0.05, 0.05, 0.05, 0.1, 0.1, 0.1, 0.5, 0.4, 0.4,
-                      0.8, 0.4, 0.4])  # fmt: skip
+AMPLITUDE = np.array(
+    [0.01, 0.01, 0.01, 0.05, 0.05, 0.05, 0.1, 0.1, 0.1, 0.5, 0.4, 0.4, 0.8, 0.4, 0.4]
+)
 
 
 def moving(nq, frames, rate_hz=60.0):
@@ -166,8 +176,7 @@ def test_the_model_recentres_itself_and_then_places_hidden_markers_better(settin
     hidden = settings.marker_names.index("styl_u")
     errors = {}
     for frames in (0, 90):
-        model = TrackingModel(replace(settings, calibration_frames=frames),
-                              first_frame(settings))  # fmt: skip
+        model = TrackingModel(replace(settings, calibration_frames=frames), first_frame(settings))
         found = []
         for k, q in enumerate(moving(truth.nq, 240)):
             measured = truth.markers(q)

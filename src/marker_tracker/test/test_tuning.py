@@ -17,11 +17,24 @@ from rgbd_camera.synthetic import (
 
 INTRINSICS = d455_color_intrinsics()
 SKIN = Capsule(np.array([-0.25, -0.2, 1.0]), np.array([0.25, 0.2, 1.0]), 0.16)
-CENTERS = np.array([[-0.25, -0.2, 0.85], [0.0, 0.0, 0.842], [0.2, 0.16, 0.855],
-                    [0.12, 0.05, 0.845], [-0.1, -0.1, 0.845]])  # fmt: skip
+CENTERS = np.array(
+    [
+        [-0.25, -0.2, 0.85],
+        [0.0, 0.0, 0.842],
+        [0.2, 0.16, 0.855],
+        [0.12, 0.05, 0.845],
+        [-0.1, -0.1, 0.845],
+    ]
+)
 NAMES = tuple(f"m{i}" for i in range(len(CENTERS)))
-EFFECTS = RenderEffects(color_noise=2.0, depth_noise_at_1m_m=0.001, marker_grey=0.72,
-                        uneven_light=0.35, lighting_drift=0.05, lighting_period_s=1.0)  # fmt: skip
+EFFECTS = RenderEffects(
+    color_noise=2.0,
+    depth_noise_at_1m_m=0.001,
+    marker_grey=0.72,
+    uneven_light=0.35,
+    lighting_drift=0.05,
+    lighting_period_s=1.0,
+)
 
 
 def frames(n: int) -> tuple[list[RgbdFrame], list[np.ndarray]]:
@@ -34,8 +47,10 @@ def frames(n: int) -> tuple[list[RgbdFrame], list[np.ndarray]]:
         skin = Capsule(SKIN.p0 + shift, SKIN.p1 + shift, SKIN.radius_m)
         centers = CENTERS + shift
         normals = centers - (np.array([0.0, 0.0, 1.0]) + shift)
-        markers = [MarkerPatch(n, c, v / np.linalg.norm(v))
-                   for n, c, v in zip(NAMES, centers, normals, strict=True)]  # fmt: skip
+        markers = [
+            MarkerPatch(n, c, v / np.linalg.norm(v))
+            for n, c, v in zip(NAMES, centers, normals, strict=True)
+        ]
         color, depth = camera.render([([skin], markers)], i / 60.0)
         out.append(RgbdFrame(i, i, color, depth, 0.001, INTRINSICS))
         pixels.append(project_points(centers, INTRINSICS))
@@ -55,10 +70,15 @@ def test_tuning_finds_exactly_the_labelled_markers_on_every_frame():
         """(markers without a blob within 1 px, blobs without a marker) over every frame."""
         missed = extra = 0
         for frame, truth in zip(rendered, pixels, strict=True):
-            blobs = detect_blobs(frame.color, frame.depth, 0.001, Area("a", area.rect_px, NAMES,
-                                                                      filters))  # fmt: skip
-            near = [np.linalg.norm(blobs.centers - p, axis=1).min() < 1.0 if len(blobs.centers)
-                    else False for p in truth]  # fmt: skip
+            blobs = detect_blobs(
+                frame.color, frame.depth, 0.001, Area("a", area.rect_px, NAMES, filters)
+            )
+            near = [
+                np.linalg.norm(blobs.centers - p, axis=1).min() < 1.0
+                if len(blobs.centers)
+                else False
+                for p in truth
+            ]
             missed += len(truth) - sum(near)
             extra += len(blobs.centers) - sum(near)
         return missed, extra

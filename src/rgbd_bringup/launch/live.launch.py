@@ -45,12 +45,16 @@ def nodes(context: object) -> list:
 def generate_launch_description() -> LaunchDescription:
     """Arguments: tracker_config, labels, mapping, camera_source, camera_path, record,
     namespace, view, view_port."""
-    return LaunchDescription([
-        DeclareLaunchArgument("tracker_config", description="tracker YAML"),
-        DeclareLaunchArgument("labels", default_value="", description="labels YAML"),
-        DeclareLaunchArgument("camera_source", default_value="realsense"),
-        DeclareLaunchArgument("camera_path", default_value=""),
-        *(DeclareLaunchArgument(name, default_value=default, description=text)
-          for name, default, text in graph.COMMON_LAUNCH_ARGUMENTS),
-        OpaqueFunction(function=nodes),
-    ])  # fmt: skip
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument("tracker_config", description="tracker YAML"),
+            DeclareLaunchArgument("labels", default_value="", description="labels YAML"),
+            DeclareLaunchArgument("camera_source", default_value="realsense"),
+            DeclareLaunchArgument("camera_path", default_value=""),
+            *(
+                DeclareLaunchArgument(name, default_value=default, description=text)
+                for name, default, text in graph.COMMON_LAUNCH_ARGUMENTS
+            ),
+            OpaqueFunction(function=nodes),
+        ]
+    )

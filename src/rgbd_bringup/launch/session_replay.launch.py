@@ -41,11 +41,17 @@ def nodes(context: object) -> list:
 
 def generate_launch_description() -> LaunchDescription:
     """Arguments: session, record, rate, mapping, namespace, view, view_port."""
-    return LaunchDescription([
-        DeclareLaunchArgument("session", description="session folder (session/, tracker.yaml,"
-                              " labels.yaml, mapping.yaml)"),
-        DeclareLaunchArgument("rate", default_value="1.0", description="replay speed factor"),
-        *(DeclareLaunchArgument(name, default_value=default, description=text)
-          for name, default, text in graph.COMMON_LAUNCH_ARGUMENTS),
-        OpaqueFunction(function=nodes),
-    ])  # fmt: skip
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                "session",
+                description="session folder (session/, tracker.yaml, labels.yaml, mapping.yaml)",
+            ),
+            DeclareLaunchArgument("rate", default_value="1.0", description="replay speed factor"),
+            *(
+                DeclareLaunchArgument(name, default_value=default, description=text)
+                for name, default, text in graph.COMMON_LAUNCH_ARGUMENTS
+            ),
+            OpaqueFunction(function=nodes),
+        ]
+    )

@@ -89,8 +89,10 @@ class NodeSpec:
         )
 
         try:
-            return (Path(get_package_prefix(self.package)),
-                    Path(get_package_share_directory(self.package)))  # fmt: skip
+            return (
+                Path(get_package_prefix(self.package)),
+                Path(get_package_share_directory(self.package)),
+            )
         except PackageNotFoundError as err:
             raise BringupError(f"package {self.package} is not built/sourced: {err}") from err
 
@@ -113,8 +115,10 @@ def full_namespace(text: str) -> str:
     if text in ("", "/"):
         return ""
     if not NAMESPACE.fullmatch(text):
-        raise BringupError(f"namespace {text!r}: use letters, digits and '_' in '/'-separated"
-                           " parts, none starting with a digit (e.g. station1)")  # fmt: skip
+        raise BringupError(
+            f"namespace {text!r}: use letters, digits and '_' in '/'-separated"
+            " parts, none starting with a digit (e.g. station1)"
+        )
     return "/" + text.strip("/")
 
 
@@ -123,8 +127,10 @@ def processing_specs(
 ) -> list[NodeSpec]:
     """The nodes between the source and the recorder: biomech, emg, tracker (in start order)."""
     model = {"mapping_file": None if mapping is None else str(mapping)}
-    tracker = {"config_file": str(tracker_config),
-               "labels_file": None if labels is None else str(labels)}  # fmt: skip
+    tracker = {
+        "config_file": str(tracker_config),
+        "labels_file": None if labels is None else str(labels),
+    }
     return [
         NodeSpec("biomech_pipeline", "biomech", model, "model "),
         NodeSpec("biomech_pipeline", "emg", model, "processing "),
@@ -136,8 +142,9 @@ def recorder_spec(record: Path) -> NodeSpec:
     """The recorder of the session's outputs (topics.SESSION_OUTPUTS, in the graph's
     namespace) into the bag `record`; ready once it records them all."""
     parameters = {"output": str(record), "topics": list(topics.SESSION_OUTPUTS)}
-    return NodeSpec("rgbd_camera", "recorder", parameters, "recording /",
-                    len(topics.SESSION_OUTPUTS))  # fmt: skip
+    return NodeSpec(
+        "rgbd_camera", "recorder", parameters, "recording /", len(topics.SESSION_OUTPUTS)
+    )
 
 
 def viewer_spec(port: int, mapping: Path | None) -> NodeSpec:
@@ -155,14 +162,18 @@ def with_viewer(specs: list[NodeSpec], port: int, mapping: Path | None) -> list[
 def stop_order(specs: list[NodeSpec]) -> list[NodeSpec]:
     """The order nodes are stopped in: the source first and back up the graph, the recorder
     last, so each node works off what it was sent and nothing in flight is lost."""
-    return ([s for s in reversed(specs) if s.executable != "recorder"]
-            + [s for s in specs if s.executable == "recorder"])  # fmt: skip
+    return [s for s in reversed(specs) if s.executable != "recorder"] + [
+        s for s in specs if s.executable == "recorder"
+    ]
 
 
 def _require_files(files: dict[str, Path | None]) -> None:
     """BringupError naming every given file (by its option) that does not exist."""
-    missing = [f"{option} {path}" for option, path in files.items()
-               if path is not None and not Path(path).exists()]  # fmt: skip
+    missing = [
+        f"{option} {path}"
+        for option, path in files.items()
+        if path is not None and not Path(path).exists()
+    ]
     if missing:
         raise BringupError("not found: " + ", ".join(missing))
 
@@ -191,14 +202,26 @@ def session_specs(
     from rosbags.rosbag2 import Reader
 
     with Reader(needed["session"]) as reader:
-        inputs = [topics.in_root(t) for t in topics.SESSION_INPUTS
-                  if topics.in_root(t) in reader.topics]  # fmt: skip
+        inputs = [
+            topics.in_root(t) for t in topics.SESSION_INPUTS if topics.in_root(t) in reader.topics
+        ]
     rgbd, emg = topics.in_root(topics.RGBD), topics.in_root(topics.EMG_RAW)
     if rgbd not in inputs:
         raise BringupError(f"{needed['session']} has no {rgbd} topic to replay")
-    specs.append(NodeSpec("rgbd_camera", "player", {
-        "bag": str(needed["session"]), "rate": float(rate), "topics": inputs, "restamp": restamp,
-        "wait_for_topics": [rgbd, emg]}, "playing "))  # fmt: skip
+    specs.append(
+        NodeSpec(
+            "rgbd_camera",
+            "player",
+            {
+                "bag": str(needed["session"]),
+                "rate": float(rate),
+                "topics": inputs,
+                "restamp": restamp,
+                "wait_for_topics": [rgbd, emg],
+            },
+            "playing ",
+        )
+    )
     return specs
 
 
@@ -220,22 +243,36 @@ def live_specs(
 
     if tracker_config is None:
         raise BringupError("--live needs --tracker-config (and usually --labels)")
-    _require_files({"--tracker-config": tracker_config, "--labels": labels, "--mapping": mapping,
-                    "--camera-path": camera_path})  # fmt: skip
+    _require_files(
+        {
+            "--tracker-config": tracker_config,
+            "--labels": labels,
+            "--mapping": mapping,
+            "--camera-path": camera_path,
+        }
+    )
     if camera_rate_hz and camera_source == "realsense":
-        raise BringupError("--camera-rate: a RealSense streams at its profile's rate"
-                           " (rgb_camera.color_profile, e.g. 848,480,30)")  # fmt: skip
+        raise BringupError(
+            "--camera-rate: a RealSense streams at its profile's rate"
+            " (rgb_camera.color_profile, e.g. 848,480,30)"
+        )
     try:
-        CameraSettings(source=camera_source, path="" if camera_path is None else str(camera_path),
-                       rate_hz=camera_rate_hz)  # fmt: skip
+        CameraSettings(
+            source=camera_source,
+            path="" if camera_path is None else str(camera_path),
+            rate_hz=camera_rate_hz,
+        )
     except SourceError as err:
         raise BringupError(f"camera: {err}") from err
     specs = processing_specs(tracker_config, labels, mapping)
     if record is not None:
         specs.append(recorder_spec(record))
-    camera = {"source": camera_source, "path": None if camera_path is None else str(camera_path),
-              "wait_for_subscriber_s": CAMERA_WAITS_FOR_TRACKER_S,
-              "rate_hz": float(camera_rate_hz)}  # fmt: skip
+    camera = {
+        "source": camera_source,
+        "path": None if camera_path is None else str(camera_path),
+        "wait_for_subscriber_s": CAMERA_WAITS_FOR_TRACKER_S,
+        "rate_hz": float(camera_rate_hz),
+    }
     specs.append(NodeSpec("rgbd_camera", "camera", camera, "camera source "))
     return specs
 
@@ -244,8 +281,16 @@ def launch_node_arguments(spec: NodeSpec, namespace: str = "") -> dict[str, obje
     """Keyword arguments of `launch_ros.actions.Node` starting `spec` as the bring-up does:
     same executable, node name, parameter file, parameters, namespace."""
     files = [str(p) for p in (spec.parameter_file(),) if p is not None]
-    values = {name: list(v) if isinstance(v, tuple) else v
-              for name, v in spec.parameters.items() if v is not None}  # fmt: skip
-    return {"package": spec.package, "executable": spec.executable, "name": spec.executable,
-            "namespace": full_namespace(namespace), "output": "screen",
-            "parameters": [*files, values]}  # fmt: skip
+    values = {
+        name: list(v) if isinstance(v, tuple) else v
+        for name, v in spec.parameters.items()
+        if v is not None
+    }
+    return {
+        "package": spec.package,
+        "executable": spec.executable,
+        "name": spec.executable,
+        "namespace": full_namespace(namespace),
+        "output": "screen",
+        "parameters": [*files, values],
+    }

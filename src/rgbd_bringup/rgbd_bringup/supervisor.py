@@ -33,8 +33,9 @@ class NodeProcess:
     """A started node: its output is echoed with a prefix and kept for readiness checks;
     once it has exited, `cpu_s` is the CPU time (s, user + system) it used."""
 
-    def __init__(self, spec: NodeSpec, env: dict[str, str], quiet: bool,
-                 namespace: str = "") -> None:  # fmt: skip
+    def __init__(
+        self, spec: NodeSpec, env: dict[str, str], quiet: bool, namespace: str = ""
+    ) -> None:
         self.spec = spec
         self.name = f"{spec.package}/{spec.executable}"
         self.lines: list[str] = []
@@ -151,8 +152,10 @@ def run(
             dead = [n for n in started if n is not source and n.exited()]
             if dead:
                 code = 1
-                print(f"bringup: {dead[0].name} exited with {dead[0].process.returncode}",
-                      file=sys.stderr)  # fmt: skip
+                print(
+                    f"bringup: {dead[0].name} exited with {dead[0].process.returncode}",
+                    file=sys.stderr,
+                )
                 break
             time.sleep(0.1)
     except BringupError as err:
@@ -171,8 +174,10 @@ def run(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         measured = [n for n in started if n.cpu_s is not None and n.startup_cpu_s is not None]
-        used = [f"{n.spec.executable} {n.startup_cpu_s:.2f}+{n.cpu_s - n.startup_cpu_s:.2f}"
-                for n in measured]  # fmt: skip
+        used = [
+            f"{n.spec.executable} {n.startup_cpu_s:.2f}+{n.cpu_s - n.startup_cpu_s:.2f}"
+            for n in measured
+        ]
         if used:
             print(f"bringup: CPU s per node (start-up + running): {', '.join(used)}", flush=True)
         if up_since is not None:

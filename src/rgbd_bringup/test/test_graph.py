@@ -22,8 +22,9 @@ def session(tmp_path_factory):
     typestore = get_typestore(Stores.ROS2_JAZZY)
     with Writer(folder / "session", version=9) as writer:
         writer.add_connection("/camera/rgbd", "sensor_msgs/msg/Image", typestore=typestore)
-        writer.add_connection("/pedal/wrench", "geometry_msgs/msg/WrenchStamped",
-                              typestore=typestore)  # fmt: skip
+        writer.add_connection(
+            "/pedal/wrench", "geometry_msgs/msg/WrenchStamped", typestore=typestore
+        )
     return folder
 
 
@@ -84,15 +85,25 @@ def test_a_session_without_an_rgbd_topic_or_files_is_refused(tmp_path, session):
     for name in ("tracker.yaml", "labels.yaml", "mapping.yaml"):
         (other / name).write_text("{}\n", encoding="utf-8")
     with Writer(other / "session", version=9) as writer:
-        writer.add_connection("/pedal/wrench", "geometry_msgs/msg/WrenchStamped",
-                              typestore=get_typestore(Stores.ROS2_JAZZY))  # fmt: skip
+        writer.add_connection(
+            "/pedal/wrench",
+            "geometry_msgs/msg/WrenchStamped",
+            typestore=get_typestore(Stores.ROS2_JAZZY),
+        )
     with pytest.raises(graph.BringupError, match="no /camera/rgbd"):
         graph.session_specs(other, None, 1.0)
 
 
-@pytest.mark.parametrize(("text", "full"), [("", ""), ("/", ""), ("station1", "/station1"),
-                                            ("/lab/station_2", "/lab/station_2"),
-                                            ("station1/", "/station1")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("text", "full"),
+    [
+        ("", ""),
+        ("/", ""),
+        ("station1", "/station1"),
+        ("/lab/station_2", "/lab/station_2"),
+        ("station1/", "/station1"),
+    ],
+)
 def test_namespaces_are_made_full(text, full):
     assert graph.full_namespace(text) == full
 

@@ -11,10 +11,19 @@ from launch_ros.actions import Node
 def generate_launch_description() -> LaunchDescription:
     """Arguments: source, path."""
     params = get_package_share_directory("rgbd_camera") + "/config/camera_params.yaml"
-    return LaunchDescription([
-        DeclareLaunchArgument("source", default_value="realsense"),
-        DeclareLaunchArgument("path", default_value=""),
-        Node(package="rgbd_camera", executable="camera", name="camera", output="screen",
-             parameters=[params, {"source": LaunchConfiguration("source"),
-                                  "path": LaunchConfiguration("path")}]),
-    ])  # fmt: skip
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument("source", default_value="realsense"),
+            DeclareLaunchArgument("path", default_value=""),
+            Node(
+                package="rgbd_camera",
+                executable="camera",
+                name="camera",
+                output="screen",
+                parameters=[
+                    params,
+                    {"source": LaunchConfiguration("source"), "path": LaunchConfiguration("path")},
+                ],
+            ),
+        ]
+    )

@@ -115,11 +115,13 @@ def repair_bag(bag: Path | str) -> RepairReport:
                 # the file's own definition and hash where it has both, else the typestore's
                 known = bool(connection.msgdef.data and connection.digest)
                 connections[connection.id] = writer.add_connection(
-                    connection.topic, connection.msgtype, typestore=typestore,
+                    connection.topic,
+                    connection.msgtype,
+                    typestore=typestore,
                     msgdef=connection.msgdef.data if known else None,
                     rihs01=connection.digest if known else None,
                     offered_qos_profiles=connection.ext.offered_qos_profiles,
-                )  # fmt: skip
+                )
                 counts.setdefault(connection.topic, 0)
             for connection, timestamp, raw in reader.messages_scan(reader.connections):
                 writer.write(connections[connection.id], timestamp, raw)

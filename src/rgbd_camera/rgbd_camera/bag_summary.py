@@ -102,8 +102,10 @@ def format_ros2cli(summary: BagSummary) -> str:
     ]
     for k, t in enumerate(summary.topics):
         lead = "Topic information: " if k == 0 else pad
-        lines.append(f"{lead}Topic: {t.topic} | Type: {t.msgtype} | Count: {t.count} |"
-                     " Serialization Format: cdr")  # fmt: skip
+        lines.append(
+            f"{lead}Topic: {t.topic} | Type: {t.msgtype} | Count: {t.count} |"
+            " Serialization Format: cdr"
+        )
     return "\n" + "\n".join(lines)
 
 

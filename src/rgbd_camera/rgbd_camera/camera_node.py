@@ -65,8 +65,10 @@ class CameraNode(Node):
         super().__init__("camera")
         try:
             self.settings: CameraSettings = declare_parameters(self, CameraSettings())
-            values = {name: self.declare_parameter(name, default).value
-                      for name, default, _ in REALSENSE_PARAMETERS}  # fmt: skip
+            values = {
+                name: self.declare_parameter(name, default).value
+                for name, default, _ in REALSENSE_PARAMETERS
+            }
             self.profile = StreamProfile.parse(values["rgb_camera.color_profile"])
             depth_profile = StreamProfile.parse(values["depth_module.depth_profile"])
             color_qos = qos_profile(QosSpec.named(values["color_qos"]))
@@ -84,33 +86,36 @@ class CameraNode(Node):
             message_class("sensor_msgs/msg/Image"),
             message_class("sensor_msgs/msg/CameraInfo"),
         )
-        self.rgbd_pub = self.create_publisher(message_class("rgbd_msgs/msg/RGBD"), topics.RGBD,
-                                              color_qos)  # fmt: skip
+        self.rgbd_pub = self.create_publisher(
+            message_class("rgbd_msgs/msg/RGBD"), topics.RGBD, color_qos
+        )
         self.throttled = None
         if self.settings.throttle_rate_hz > 0:
-            self.throttled = ThrottledCopy(self, message_class("rgbd_msgs/msg/RGBD"),
-                                           topics.RGBD, color_qos,
-                                           self.settings.throttle_rate_hz)  # fmt: skip
+            self.throttled = ThrottledCopy(
+                self,
+                message_class("rgbd_msgs/msg/RGBD"),
+                topics.RGBD,
+                color_qos,
+                self.settings.throttle_rate_hz,
+            )
         self.compat_pubs = {}
         if self.compat:
             self.compat_pubs = {
-                "color": self.create_publisher(image, topics.COLOR_IMAGE,
-                                               color_qos),
-                "color_info": self.create_publisher(info, topics.COLOR_INFO,
-                                                    color_qos),
-                "depth": self.create_publisher(
-                    image, topics.DEPTH_IMAGE, depth_qos),
-                "depth_info": self.create_publisher(
-                    info, topics.DEPTH_INFO, depth_qos),
-            }  # fmt: skip
+                "color": self.create_publisher(image, topics.COLOR_IMAGE, color_qos),
+                "color_info": self.create_publisher(info, topics.COLOR_INFO, color_qos),
+                "depth": self.create_publisher(image, topics.DEPTH_IMAGE, depth_qos),
+                "depth_info": self.create_publisher(info, topics.DEPTH_INFO, depth_qos),
+            }
         outputs = {p.topic_name: p for p in (self.rgbd_pub, *self.compat_pubs.values())}
         try:
             watched = self.resolve_topic_name(self.settings.wait_for_topic)
         except RuntimeError as err:  # rcl's RCLError: the rule the name breaks
             raise NodeConfigError(f"wait_for_topic: {err}") from err
         if watched not in outputs:
-            raise NodeConfigError(f"wait_for_topic {self.settings.wait_for_topic!r} is not an"
-                                  f" output; outputs: {', '.join(outputs)}")  # fmt: skip
+            raise NodeConfigError(
+                f"wait_for_topic {self.settings.wait_for_topic!r} is not an"
+                f" output; outputs: {', '.join(outputs)}"
+            )
         self._watched = outputs[watched]
         self.backend = conv.RclpyBackend()
         self.problems = ProblemLog(self)
@@ -131,8 +136,9 @@ class CameraNode(Node):
                 if self.settings.source != "realsense":
                     self.get_logger().error(f"cannot open the source: {err}")
                     return None
-                self.problems.report("no_device", f"{err}; retrying every"
-                                     f" {self.settings.retry_period_s} s")  # fmt: skip
+                self.problems.report(
+                    "no_device", f"{err}; retrying every {self.settings.retry_period_s} s"
+                )
                 self._stop.wait(self.settings.retry_period_s)
         return None
 
@@ -143,8 +149,10 @@ class CameraNode(Node):
                 self.context.try_shutdown()
             return
         deadline = time.monotonic() + self.settings.wait_for_subscriber_s
-        while (self._watched.get_subscription_count() < self.settings.wait_for_count
-               and time.monotonic() < deadline):  # fmt: skip
+        while (
+            self._watched.get_subscription_count() < self.settings.wait_for_count
+            and time.monotonic() < deadline
+        ):
             if self._stop.wait(0.05):
                 source.close()
                 return
@@ -194,7 +202,7 @@ class CameraNode(Node):
             self.compat_pubs["depth"].publish(
                 conv.image_to_msg(frame.depth, "16UC1", b, stamp_ns=stamp, frame_id=fid)
             )
-            self.compat_pubs["depth_info"].publish(info)  # fmt: skip
+            self.compat_pubs["depth_info"].publish(info)
         self.counts["published"] += 1
 
     def destroy_node(self) -> None:

@@ -58,9 +58,12 @@ class CameraSettings:
     )
     wait_for_topic: str = setting(topics.RGBD, "the output topic wait_for_subscriber_s watches")
     wait_for_count: int = setting(1, "subscribers of wait_for_topic to wait for")
-    throttle_rate_hz: float = setting(15.0, "rate of camera/rgbd_throttle, a copy of some"
-                                      " frames for live views, sent only while subscribed"
-                                      " (Hz; 0: no such topic)")  # fmt: skip
+    throttle_rate_hz: float = setting(
+        15.0,
+        "rate of camera/rgbd_throttle, a copy of some"
+        " frames for live views, sent only while subscribed"
+        " (Hz; 0: no such topic)",
+    )
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -68,11 +71,15 @@ class CameraSettings:
         if self.source in ("realsense_file", "folder") and not self.path:
             raise SourceError(f"source {self.source} needs 'path'")
         if self.path and self.source == "realsense":
-            raise SourceError("source realsense reads a device and takes no 'path';"
-                              " realsense_file plays an SDK .bag")  # fmt: skip
+            raise SourceError(
+                "source realsense reads a device and takes no 'path';"
+                " realsense_file plays an SDK .bag"
+            )
         if self.rate_hz < 0 or self.throttle_rate_hz < 0:
-            raise SourceError(f"rate_hz = {self.rate_hz}, throttle_rate_hz ="
-                              f" {self.throttle_rate_hz}; expected >= 0")  # fmt: skip
+            raise SourceError(
+                f"rate_hz = {self.rate_hz}, throttle_rate_hz ="
+                f" {self.throttle_rate_hz}; expected >= 0"
+            )
 
 
 @dataclass(frozen=True)
@@ -143,12 +150,18 @@ class RealSenseFileOrDevice:
     def __init__(self, settings: CameraSettings, profile: StreamProfile, align: bool) -> None:
         from rgbd_camera.realsense import RealSenseSettings, RealSenseSource
 
-        self.source = RealSenseSource(RealSenseSettings(
-            file=settings.path if settings.source == "realsense_file" else "",
-            serial=settings.serial_no, width=profile.width, height=profile.height,
-            fps=profile.fps, align_depth=align, loop=settings.loop,
-            real_time=settings.rate_hz == 0.0,
-        ))  # fmt: skip
+        self.source = RealSenseSource(
+            RealSenseSettings(
+                file=settings.path if settings.source == "realsense_file" else "",
+                serial=settings.serial_no,
+                width=profile.width,
+                height=profile.height,
+                fps=profile.fps,
+                align_depth=align,
+                loop=settings.loop,
+                real_time=settings.rate_hz == 0.0,
+            )
+        )
         self.rate_hz = settings.rate_hz or float(profile.fps)
 
     def read(self) -> RgbdFrame | None:
@@ -232,8 +245,10 @@ class SyntheticSource:
             bottom = top + 0.3 * np.array([np.sin(angle), np.cos(angle), 0.0])
             arm = Capsule(top, bottom, 0.045)
             normal = np.array([0.0, 0.0, -1.0])
-            markers = [MarkerPatch(f"m{k}", top + (bottom - top) * f + np.array([0, 0, -0.045]),
-                                   normal) for k, f in enumerate((0.2, 0.5, 0.8))]  # fmt: skip
+            markers = [
+                MarkerPatch(f"m{k}", top + (bottom - top) * f + np.array([0, 0, -0.045]), normal)
+                for k, f in enumerate((0.2, 0.5, 0.8))
+            ]
             color, depth = camera.render([([arm], markers)], i / self.rate_hz)
             self._frames.append(RgbdFrame(0, i, color, depth, 0.001, intrinsics))
         self._count = 0

@@ -429,10 +429,15 @@ def markers_from_cdr(cdr: bytes) -> LabelledMarkers:
         status.append(reader.uint(1))
         confidence.append(reader.floats(1, 4)[0])
     return LabelledMarkers(
-        stamp_ns=stamp_ns, frame_number=number, names=tuple(names), pixels=values[:, :2],
-        positions_m=values[:, 2:], status=np.array(status, dtype=np.uint8),
-        confidence=np.array(confidence, dtype=np.float32), frame_id=frame_id,
-    )  # fmt: skip
+        stamp_ns=stamp_ns,
+        frame_number=number,
+        names=tuple(names),
+        pixels=values[:, :2],
+        positions_m=values[:, 2:],
+        status=np.array(status, dtype=np.uint8),
+        confidence=np.array(confidence, dtype=np.float32),
+        frame_id=frame_id,
+    )
 
 
 def rgbd_color_from_cdr(cdr: bytes) -> tuple[int, int, str, np.ndarray, str]:
@@ -775,8 +780,9 @@ def quaternion_from_matrix(rotation: np.ndarray) -> np.ndarray:
     trace = r[0, 0] + r[1, 1] + r[2, 2]
     if trace > 0:
         s = 2.0 * np.sqrt(trace + 1.0)
-        q = np.array([(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s,
-                      0.25 * s])  # fmt: skip
+        q = np.array(
+            [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s]
+        )
     else:
         i = int(np.argmax(np.diag(r)))
         j, k = (i + 1) % 3, (i + 2) % 3

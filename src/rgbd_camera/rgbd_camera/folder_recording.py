@@ -63,8 +63,9 @@ def read_camera_json(path: Path) -> tuple[CameraIntrinsics, float, float]:
         raise RecordingError(f"{path}: unknown distortion model {model!r}")
     if width < height:  # stored as (height, width) in some recordings
         width, height = height, width
-    intrinsics = CameraIntrinsics(width, height, fx, fy, ppx, ppy, _DISTORTION_MODELS[model],
-                                  coeffs)  # fmt: skip
+    intrinsics = CameraIntrinsics(
+        width, height, fx, fy, ppx, ppy, _DISTORTION_MODELS[model], coeffs
+    )
     return intrinsics, depth_scale, rate
 
 
@@ -142,18 +143,26 @@ def write_bag(recording: FolderRecording, bag: Path, progress: bool = True) -> i
         recorder.add_topic(in_root(name), TYPES[name])
     count = 0
     try:
-        for frame in tqdm(recording.frames(), total=len(recording.frame_numbers),
-                          disable=not progress, unit="frame", mininterval=2.0):  # fmt: skip
+        for frame in tqdm(
+            recording.frames(),
+            total=len(recording.frame_numbers),
+            disable=not progress,
+            unit="frame",
+            mininterval=2.0,
+        ):
             fid, stamp = frame.frame_id, frame.stamp_ns
             messages = {
                 in_root(RGBD): conv.rgbd_to_msg(frame, backend),
                 in_root(COLOR_IMAGE): conv.image_to_msg(
-                    frame.color, frame.color_encoding, backend, stamp_ns=stamp, frame_id=fid),
+                    frame.color, frame.color_encoding, backend, stamp_ns=stamp, frame_id=fid
+                ),
                 in_root(COLOR_INFO): conv.camera_info_to_msg(
-                    frame.intrinsics, backend, stamp_ns=stamp, frame_id=fid),
+                    frame.intrinsics, backend, stamp_ns=stamp, frame_id=fid
+                ),
                 in_root(DEPTH_IMAGE): conv.image_to_msg(
-                    frame.depth, "16UC1", backend, stamp_ns=stamp, frame_id=fid),
-            }  # fmt: skip
+                    frame.depth, "16UC1", backend, stamp_ns=stamp, frame_id=fid
+                ),
+            }
             for topic, msg in messages.items():
                 recorder.write_message(topic, msg, stamp)
             count += 1

@@ -92,8 +92,11 @@ class _Graph:
             if found and self.node.count_publishers(topic):
                 return found
             if not warned:
-                print(f"WARNING: topic [{topic}] does not appear to be published yet",
-                      file=sys.stderr, flush=True)  # fmt: skip
+                print(
+                    f"WARNING: topic [{topic}] does not appear to be published yet",
+                    file=sys.stderr,
+                    flush=True,
+                )
                 warned = True
 
 
@@ -123,8 +126,10 @@ def topic(argv: list[str]) -> None:
             kind = graph.topics().get(args.topic)
             if kind is None:
                 raise CliError(f"Unknown topic '{args.topic}'")
-            print(f"Type: {kind}\nPublisher count: {graph.node.count_publishers(args.topic)}\n"
-                  f"Subscription count: {graph.node.count_subscribers(args.topic)}")  # fmt: skip
+            print(
+                f"Type: {kind}\nPublisher count: {graph.node.count_publishers(args.topic)}\n"
+                f"Subscription count: {graph.node.count_subscribers(args.topic)}"
+            )
         elif args.verb == "echo":
             _echo(graph, args.topic, args.once, args.truncate_length)
         else:
@@ -136,15 +141,15 @@ def _subscription_qos(graph: _Graph, topic: str) -> Any:
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     infos = graph.node.get_publishers_info_by_topic(topic)
-    reliable = infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
-                             for i in infos)  # fmt: skip
-    latched = infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                            for i in infos)  # fmt: skip
-    return QoSProfile(depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable
-                      else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
-                      else DurabilityPolicy.VOLATILE)  # fmt: skip
+    reliable = infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+    latched = infos and all(
+        i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos
+    )
+    return QoSProfile(
+        depth=10,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
 
 
 def _echo(graph: _Graph, topic: str, once: bool, truncate: int) -> None:
@@ -157,8 +162,9 @@ def _echo(graph: _Graph, topic: str, once: bool, truncate: int) -> None:
         print(message_yaml(message, truncate) + "---", flush=True)
         received.append(message)
 
-    graph.node.create_subscription(message_class(kind), topic, show,
-                                   _subscription_qos(graph, topic))  # fmt: skip
+    graph.node.create_subscription(
+        message_class(kind), topic, show, _subscription_qos(graph, topic)
+    )
     while not (once and received):
         graph.spin(0.1)
 
@@ -168,9 +174,13 @@ def _hz(graph: _Graph, topic: str, window: int) -> None:
 
     kind = graph.wait_for_topic(topic)
     arrivals: list[float] = []
-    graph.node.create_subscription(message_class(kind), topic,
-                                   lambda _: arrivals.append(time.monotonic()),
-                                   _subscription_qos(graph, topic), raw=True)  # fmt: skip
+    graph.node.create_subscription(
+        message_class(kind),
+        topic,
+        lambda _: arrivals.append(time.monotonic()),
+        _subscription_qos(graph, topic),
+        raw=True,
+    )
     next_report = time.monotonic() + 1.0
     while True:
         graph.spin(0.05)
@@ -193,8 +203,11 @@ def node(argv: list[str]) -> None:
     with _Graph() as graph:
         graph.discover(nodes=True)
         own = graph.node.get_name()
-        names = {f"{ns.rstrip('/')}/{name}" for name, ns in
-                 graph.node.get_node_names_and_namespaces() if name != own}  # fmt: skip
+        names = {
+            f"{ns.rstrip('/')}/{name}"
+            for name, ns in graph.node.get_node_names_and_namespaces()
+            if name != own
+        }
         for name in sorted(names):
             print(name)
 

@@ -47,9 +47,12 @@ class PlaybackSettings:
     restamp: bool = setting(
         False, "stamp top-level headers with the publish time (live-like replay, latency)"
     )
-    throttle_rate_hz: float = setting(15.0, "rate of <topic>_throttle for each rgbd_msgs/RGBD"
-                                      " topic, a copy of some frames for live views, sent only"
-                                      " while subscribed (Hz; 0: none)")  # fmt: skip
+    throttle_rate_hz: float = setting(
+        15.0,
+        "rate of <topic>_throttle for each rgbd_msgs/RGBD"
+        " topic, a copy of some frames for live views, sent only"
+        " while subscribed (Hz; 0: none)",
+    )
 
     def __post_init__(self) -> None:
         if not self.rate > 0:
@@ -116,9 +119,10 @@ class BagPlayback:
             self._reader.close()
             raise PlaybackError(f"topics {missing} are not in {path}; it has {sorted(available)}")
         self._connections = [
-            c for c in self._reader.connections
+            c
+            for c in self._reader.connections
             if (not wanted or c.topic in wanted) and c.topic not in settings.exclude_topics
-        ]  # fmt: skip
+        ]
         topics: dict[str, PlaybackTopic] = {}
         for c in self._connections:
             profiles = c.ext.offered_qos_profiles
@@ -128,9 +132,10 @@ class BagPlayback:
             topics[c.topic] = PlaybackTopic(c.topic, c.msgtype, qos, count)
         self.topics = tuple(topics.values())
         self._with_header = {
-            c.topic for c in self._connections
+            c.topic
+            for c in self._connections
             if c.msgdef.data.lstrip().startswith(("std_msgs/Header header", "Header header"))
-        }  # fmt: skip
+        }
         self.start_ns = self._reader.start_time
         self.duration_ns = self._reader.duration
 

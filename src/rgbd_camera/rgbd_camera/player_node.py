@@ -58,12 +58,16 @@ class PlayerNode(Node):
             for t in self.playback.topics
         }
         self.throttled = {
-            t.name: ThrottledCopy(self, message_class(t.msgtype), relative(t.name),
-                                  qos_profile(t.qos),
-                                  self.settings.throttle_rate_hz)
+            t.name: ThrottledCopy(
+                self,
+                message_class(t.msgtype),
+                relative(t.name),
+                qos_profile(t.qos),
+                self.settings.throttle_rate_hz,
+            )
             for t in self.playback.topics
             if t.msgtype == RGBD_TYPE and self.settings.throttle_rate_hz > 0
-        }  # fmt: skip
+        }
         self.clock_publisher = None
         if self.settings.publish_clock:
             from rosgraph_msgs.msg import Clock
@@ -96,8 +100,10 @@ class PlayerNode(Node):
         self.get_logger().info("publishing")
         while not self._stop.is_set():
             start = time.monotonic()
-            restamp = {t.name: self.playback.has_header(t.name) and self.settings.restamp
-                       for t in self.playback.topics}  # fmt: skip
+            restamp = {
+                t.name: self.playback.has_header(t.name) and self.settings.restamp
+                for t in self.playback.topics
+            }
             for topic, raw, time_ns, due_s in self.playback.messages():
                 delay = start + due_s - time.monotonic()
                 if delay > 0 and self._stop.wait(delay):
@@ -117,8 +123,9 @@ class PlayerNode(Node):
         if not self._stop.is_set():
             flush_outputs(self)  # the reliable topics' last messages reach their readers
             throttled = {t + THROTTLE_SUFFIX: c.published for t, c in self.throttled.items()}
-            self.get_logger().info(f"end of bag; published {self.published}, for live views"
-                                   f" {throttled}")  # fmt: skip
+            self.get_logger().info(
+                f"end of bag; published {self.published}, for live views {throttled}"
+            )
             self.context.try_shutdown()
 
     def destroy_node(self) -> None:
@@ -132,8 +139,9 @@ class PlayerNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """`ros2 run rgbd_camera player --ros-args -p bag:=SESSION`."""
-    return run_node(PlayerNode, __doc__.splitlines()[0], argv,
-                    dataclass_parameters(PlaybackSettings()))  # fmt: skip
+    return run_node(
+        PlayerNode, __doc__.splitlines()[0], argv, dataclass_parameters(PlaybackSettings())
+    )
 
 
 if __name__ == "__main__":

@@ -69,11 +69,16 @@ class QosSpec:
 
         infinite = QosTime(0x7FFFFFFF, 0xFFFFFFFF)
         return Qos(
-            QosHistory(HISTORY[self.history]), self.depth,
+            QosHistory(HISTORY[self.history]),
+            self.depth,
             QosReliability(RELIABILITY[self.reliability]),
-            QosDurability(DURABILITY[self.durability]), infinite, infinite,
-            QosLiveliness.AUTOMATIC, infinite, False,
-        )  # fmt: skip
+            QosDurability(DURABILITY[self.durability]),
+            infinite,
+            infinite,
+            QosLiveliness.AUTOMATIC,
+            infinite,
+            False,
+        )
 
     @classmethod
     def from_profile(cls, qos: Any) -> QosSpec:

@@ -138,9 +138,15 @@ def intrinsics_from_sdk(sdk: object) -> CameraIntrinsics:
     """CameraIntrinsics of a pyrealsense2 `intrinsics` object."""
     model = str(sdk.model).split(".")[-1].lower()
     return CameraIntrinsics(
-        int(sdk.width), int(sdk.height), float(sdk.fx), float(sdk.fy), float(sdk.ppx),
-        float(sdk.ppy), SDK_DISTORTION.get(model, "plumb_bob"), tuple(float(c) for c in sdk.coeffs),
-    )  # fmt: skip
+        int(sdk.width),
+        int(sdk.height),
+        float(sdk.fx),
+        float(sdk.fy),
+        float(sdk.ppx),
+        float(sdk.ppy),
+        SDK_DISTORTION.get(model, "plumb_bob"),
+        tuple(float(c) for c in sdk.coeffs),
+    )
 
 
 # ----------------------------------------------------------- SDK recordings
@@ -185,38 +191,64 @@ def write_sdk_bag(path: Path | str, frames: Iterable[RgbdFrame], fps: int = 60) 
 
     count = 0
     try:
-        streams = (("sensor_0", "Depth_0", "mono16", "Stereo Module"),
-                   ("sensor_1", "Color_0", None, "RGB Camera"))  # fmt: skip
+        streams = (
+            ("sensor_0", "Depth_0", "mono16", "Stereo Module"),
+            ("sensor_1", "Color_0", None, "RGB Camera"),
+        )
         for i, frame in enumerate(frames):
             intr = frame.intrinsics
             if i == 0:  # static description at bag time 1 ns
                 write("/file_version", "std_msgs/msg/UInt32", 1, t["std_msgs/msg/UInt32"](4))
-                for key, value in (("Name", "Intel RealSense D455"), ("Serial Number", "0"),
-                                   ("Product Id", "0B5C")):  # fmt: skip
+                for key, value in (
+                    ("Name", "Intel RealSense D455"),
+                    ("Serial Number", "0"),
+                    ("Product Id", "0B5C"),
+                ):
                     key_value("/device_0/info", key, value)
                 for sensor, stream, depth_encoding, name in streams:
                     base = f"/device_0/{sensor}"
                     key_value(f"{base}/info", "Name", name)
                     option = "Depth_Units" if depth_encoding else "Frames_Queue_Size"
                     value = float(frame.depth_scale_m) if depth_encoding else 16.0
-                    write(f"{base}/option/{option}/value", "std_msgs/msg/Float32", 1,
-                          t["std_msgs/msg/Float32"](value))  # fmt: skip
-                    write(f"{base}/option/{option}/description", "std_msgs/msg/String", 1,
-                          t["std_msgs/msg/String"](option.replace("_", " ")))  # fmt: skip
+                    write(
+                        f"{base}/option/{option}/value",
+                        "std_msgs/msg/Float32",
+                        1,
+                        t["std_msgs/msg/Float32"](value),
+                    )
+                    write(
+                        f"{base}/option/{option}/description",
+                        "std_msgs/msg/String",
+                        1,
+                        t["std_msgs/msg/String"](option.replace("_", " ")),
+                    )
                     encoding = depth_encoding or frame.color_encoding
-                    write(f"{base}/{stream}/info", "realsense_msgs/msg/StreamInfo", 1,
-                          t["realsense_msgs/msg/StreamInfo"](fps, encoding, True))  # fmt: skip
+                    write(
+                        f"{base}/{stream}/info",
+                        "realsense_msgs/msg/StreamInfo",
+                        1,
+                        t["realsense_msgs/msg/StreamInfo"](fps, encoding, True),
+                    )
                     info = t["sensor_msgs/msg/CameraInfo"](
-                        header(0, 0), intr.height, intr.width,
+                        header(0, 0),
+                        intr.height,
+                        intr.width,
                         SDK_MODEL_NAMES.get(intr.distortion_model, "Brown Conrady"),
-                        np.array(intr.distortion_coeffs[:5] + (0.0,) * (5 - len(
-                            intr.distortion_coeffs[:5])), dtype=np.float64),
-                        intr.matrix.reshape(-1), np.eye(3).reshape(-1),
-                        np.hstack([intr.matrix, np.zeros((3, 1))]).reshape(-1), 0, 0,
+                        np.array(
+                            intr.distortion_coeffs[:5]
+                            + (0.0,) * (5 - len(intr.distortion_coeffs[:5])),
+                            dtype=np.float64,
+                        ),
+                        intr.matrix.reshape(-1),
+                        np.eye(3).reshape(-1),
+                        np.hstack([intr.matrix, np.zeros((3, 1))]).reshape(-1),
+                        0,
+                        0,
                         t["sensor_msgs/msg/RegionOfInterest"](0, 0, 0, 0, False),
-                    )  # fmt: skip
-                    write(f"{base}/{stream}/info/camera_info", "sensor_msgs/msg/CameraInfo", 1,
-                          info)  # fmt: skip
+                    )
+                    write(
+                        f"{base}/{stream}/info/camera_info", "sensor_msgs/msg/CameraInfo", 1, info
+                    )
                     identity = t["geometry_msgs/msg/Transform"](
                         t["geometry_msgs/msg/Vector3"](0.0, 0.0, 0.0),
                         t["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.0, 1.0),
@@ -229,11 +261,17 @@ def write_sdk_bag(path: Path | str, frames: Iterable[RgbdFrame], fps: int = 60) 
                 encoding = depth_encoding or frame.color_encoding
                 step = image.shape[1] * image.itemsize * (image.shape[2] if image.ndim == 3 else 1)
                 msg = t["sensor_msgs/msg/Image"](
-                    header(frame.frame_number, stamp_ns), image.shape[0], image.shape[1],
-                    encoding, 0, step, np.ascontiguousarray(image).view(np.uint8).reshape(-1),
-                )  # fmt: skip
-                write(f"/device_0/{sensor}/{stream}/image/data", "sensor_msgs/msg/Image", time_ns,
-                      msg)  # fmt: skip
+                    header(frame.frame_number, stamp_ns),
+                    image.shape[0],
+                    image.shape[1],
+                    encoding,
+                    0,
+                    step,
+                    np.ascontiguousarray(image).view(np.uint8).reshape(-1),
+                )
+                write(
+                    f"/device_0/{sensor}/{stream}/image/data", "sensor_msgs/msg/Image", time_ns, msg
+                )
             count += 1
     finally:
         writer.close()

@@ -64,8 +64,7 @@ def wanted_topics(settings: RecorderSettings, available: tuple[str, ...]) -> tup
     every one but the graph's own and the throttled copies for live views."""
     if not settings.all_topics:
         return settings.topics
-    return tuple(t for t in available
-                 if t not in GRAPH_TOPICS and not t.endswith(THROTTLE_SUFFIX))  # fmt: skip
+    return tuple(t for t in available if t not in GRAPH_TOPICS and not t.endswith(THROTTLE_SUFFIX))
 
 
 class RecorderNode(Node):
@@ -139,8 +138,9 @@ class RecorderNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """`ros2 run rgbd_camera recorder --ros-args -p output:=OUT -p topics:=[...]`."""
-    return run_node(RecorderNode, __doc__.splitlines()[0], argv,
-                    dataclass_parameters(RecorderSettings()))  # fmt: skip
+    return run_node(
+        RecorderNode, __doc__.splitlines()[0], argv, dataclass_parameters(RecorderSettings())
+    )
 
 
 if __name__ == "__main__":

@@ -63,9 +63,11 @@ class BagRecorder:
         if msgtype not in self.typestore.fielddefs:
             raise RecordingError(f"{topic}: message type {msgtype} is unknown to the typestore")
         self._connections[topic] = self._writer.add_connection(
-            topic, msgtype, typestore=self.typestore,
+            topic,
+            msgtype,
+            typestore=self.typestore,
             offered_qos_profiles=[q.to_rosbags() for q in qos],
-        )  # fmt: skip
+        )
         self._msgtypes[topic] = msgtype
         self.counts[topic] = 0
 

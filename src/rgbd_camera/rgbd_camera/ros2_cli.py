@@ -29,29 +29,53 @@ import time
 from pathlib import Path
 from typing import Any
 
-SUBSET = ("run", "launch", "bag play|record|info", "topic list|echo|hz|info", "node list",
-          "service call")  # fmt: skip
+SUBSET = (
+    "run",
+    "launch",
+    "bag play|record|info",
+    "topic list|echo|hz|info",
+    "node list",
+    "service call",
+)
 # launch files this project ships -> how the pip-only environment runs them: the graphs
 # through `rgbd_bringup.commands.bringup` (launch argument -> option), single nodes as their
 # executable with the package's parameter file (launch argument -> parameter)
 # view:=true is the flag --view
-COMMON = {"view": "--view", "view_port": "--view-port", "namespace": "--namespace",
-          "mapping": "--mapping", "record": "--record"}  # fmt: skip
+COMMON = {
+    "view": "--view",
+    "view_port": "--view-port",
+    "namespace": "--namespace",
+    "mapping": "--mapping",
+    "record": "--record",
+}
 GRAPHS = {
     ("rgbd_bringup", "session_replay.launch.py"): (
-        ["--session"], {"session": "--session", "rate": "--rate", **COMMON}),
+        ["--session"],
+        {"session": "--session", "rate": "--rate", **COMMON},
+    ),
     ("rgbd_bringup", "live.launch.py"): (
-        ["--live"], {"tracker_config": "--tracker-config", "labels": "--labels",
-                     "camera_source": "--camera-source", "camera_path": "--camera-path",
-                     **COMMON}),
-}  # fmt: skip
+        ["--live"],
+        {
+            "tracker_config": "--tracker-config",
+            "labels": "--labels",
+            "camera_source": "--camera-source",
+            "camera_path": "--camera-path",
+            **COMMON,
+        },
+    ),
+}
 NODES = {
-    ("marker_tracker", "tracker.launch.py"): ("tracker", {"config": "config_file",
-                                                          "labels": "labels_file"}),
+    ("marker_tracker", "tracker.launch.py"): (
+        "tracker",
+        {"config": "config_file", "labels": "labels_file"},
+    ),
     ("rgbd_camera", "camera.launch.py"): ("camera", {"source": "source", "path": "path"}),
-}  # fmt: skip
-REQUIRED = {"session_replay.launch.py": "session", "live.launch.py": "tracker_config",
-            "tracker.launch.py": "config"}  # fmt: skip
+}
+REQUIRED = {
+    "session_replay.launch.py": "session",
+    "live.launch.py": "tracker_config",
+    "tracker.launch.py": "config",
+}
 DISCOVERY_S = 0.5  # a listing waits this long for discovery, and until the graph settles
 DISCOVERY_MAX_S = 3.0
 TRUNCATE = 128  # ros2 topic echo's default truncate length (array elements, characters)
@@ -72,8 +96,10 @@ def executable(package: str, name: str) -> Path:
     path = folder / name
     if not os.access(path, os.X_OK):
         available = sorted(p.name for p in folder.iterdir()) if folder.is_dir() else []
-        raise CliError(f"no executable '{name}' in package '{package}'; available:"
-                       f" {', '.join(available) or 'none'}")  # fmt: skip
+        raise CliError(
+            f"no executable '{name}' in package '{package}'; available:"
+            f" {', '.join(available) or 'none'}"
+        )
     return path
 
 
@@ -106,8 +132,10 @@ def launch(package: str, file: str, arguments: list[str]) -> None:
     key = (package, file)
     if key not in GRAPHS and key not in NODES:
         known = ", ".join(f"{p} {f}" for p, f in [*GRAPHS, *NODES])
-        raise CliError(f"launch file '{file}' of '{package}' is not one this pip-only ros2 runs;"
-                       f" known: {known}")  # fmt: skip
+        raise CliError(
+            f"launch file '{file}' of '{package}' is not one this pip-only ros2 runs;"
+            f" known: {known}"
+        )
     table = GRAPHS[key][1] if key in GRAPHS else NODES[key][1]
     unknown = sorted(set(values) - set(table))
     if unknown:
@@ -164,10 +192,14 @@ def bag(argv: list[str]) -> None:
         print(format_ros2cli(summarize(Path(args.bag))))
         return
     if args.verb == "play":
-        params = {"bag": ros_string(args.bag), "rate": repr(args.rate),
-                  "loop": str(args.loop).lower(), "start_offset_s": repr(args.start_offset),
-                  "publish_clock": str(args.clock).lower(),
-                  "delay_s": repr(args.delay)}  # fmt: skip
+        params = {
+            "bag": ros_string(args.bag),
+            "rate": repr(args.rate),
+            "loop": str(args.loop).lower(),
+            "start_offset_s": repr(args.start_offset),
+            "publish_clock": str(args.clock).lower(),
+            "delay_s": repr(args.delay),
+        }
         for name, topics in (("topics", args.topics), ("exclude_topics", args.exclude_topics)):
             if topics:
                 params[name] = "[" + ", ".join(ros_string(t) for t in topics) + "]"
@@ -175,8 +207,11 @@ def bag(argv: list[str]) -> None:
     if bool(args.topics) == args.all:
         raise CliError("ros2 bag record: give topics or -a (every topic), not both or neither")
     output = args.output or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
-    params = {"output": ros_string(output), "storage": ros_string(args.storage),
-              "all_topics": str(args.all).lower()}  # fmt: skip
+    params = {
+        "output": ros_string(output),
+        "storage": ros_string(args.storage),
+        "all_topics": str(args.all).lower(),
+    }
     if args.topics:
         params["topics"] = "[" + ", ".join(ros_string(t) for t in args.topics) + "]"
     run_executable("rgbd_camera", "recorder", _ros_args(params))
@@ -194,9 +229,11 @@ def hz_text(arrivals_s: list[float]) -> str:
     import numpy as np
 
     periods = np.diff(np.asarray(arrivals_s, dtype=float))
-    return (f"average rate: {1.0 / periods.mean():.3f}\n"
-            f"\tmin: {periods.min():.3f}s max: {periods.max():.3f}s"
-            f" std dev: {periods.std():.5f}s window: {periods.size + 1}")  # fmt: skip
+    return (
+        f"average rate: {1.0 / periods.mean():.3f}\n"
+        f"\tmin: {periods.min():.3f}s max: {periods.max():.3f}s"
+        f" std dev: {periods.std():.5f}s window: {periods.size + 1}"
+    )
 
 
 def message_yaml(message: Any, truncate: int = TRUNCATE) -> str:
@@ -204,15 +241,22 @@ def message_yaml(message: Any, truncate: int = TRUNCATE) -> str:
     strings longer than `truncate` cut, with '...')."""
     import yaml
 
-    return yaml.dump(_plain(message, truncate), default_flow_style=False, sort_keys=False,
-                     width=float("inf"), allow_unicode=True)  # fmt: skip
+    return yaml.dump(
+        _plain(message, truncate),
+        default_flow_style=False,
+        sort_keys=False,
+        width=float("inf"),
+        allow_unicode=True,
+    )
 
 
 def _plain(value: Any, truncate: int) -> Any:
     """Messages as dicts, arrays as lists, numpy scalars as Python numbers."""
     if hasattr(value, "get_fields_and_field_types"):
-        return {name: _plain(getattr(value, name), truncate)
-                for name in value.get_fields_and_field_types()}  # fmt: skip
+        return {
+            name: _plain(getattr(value, name), truncate)
+            for name in value.get_fields_and_field_types()
+        }
     if isinstance(value, (bytes, bytearray)):
         value = list(value)
     if isinstance(value, str):
@@ -230,8 +274,9 @@ def set_fields(message: Any, values: dict) -> None:
     fields = message.get_fields_and_field_types()
     for name, value in values.items():
         if name not in fields:
-            raise CliError(f"{type(message).__name__} has no field '{name}'; fields:"
-                           f" {', '.join(fields)}")  # fmt: skip
+            raise CliError(
+                f"{type(message).__name__} has no field '{name}'; fields: {', '.join(fields)}"
+            )
         current = getattr(message, name)
         if isinstance(value, dict) and hasattr(current, "get_fields_and_field_types"):
             set_fields(current, value)
@@ -247,8 +292,12 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     from rgbd_camera import graph_node
 
-    verbs = {"bag": bag, "topic": graph_node.topic, "node": graph_node.node,
-             "service": graph_node.service}  # fmt: skip
+    verbs = {
+        "bag": bag,
+        "topic": graph_node.topic,
+        "node": graph_node.node,
+        "service": graph_node.service,
+    }
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)
         return 0

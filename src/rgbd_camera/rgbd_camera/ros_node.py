@@ -269,11 +269,13 @@ class InputOrder:
         if self.number is None or number > self.number:
             return "new"
         if stamp_ns > self.stamp_ns:
-            self.problems.report("source_restart", f"{self.what} numbers restarted at {number}"
-                                 f" (last {self.number})")  # fmt: skip
+            self.problems.report(
+                "source_restart", f"{self.what} numbers restarted at {number} (last {self.number})"
+            )
             return "restart"
-        self.problems.report("out_of_order", f"{self.what} {number} is not newer than"
-                             f" {self.number}; skipped")  # fmt: skip
+        self.problems.report(
+            "out_of_order", f"{self.what} {number} is not newer than {self.number}; skipped"
+        )
         return "stale"
 
     def take(self, number: int, stamp_ns: int) -> None:
@@ -355,8 +357,9 @@ class ThrottledCopy:
     after each publish on `topic` (a message object or its serialized bytes); the
     subscriber count is asked once per period, not per message."""
 
-    def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile,
-                 rate_hz: float) -> None:  # fmt: skip
+    def __init__(
+        self, node: Node, msg_type: type, topic: str, qos: QoSProfile, rate_hz: float
+    ) -> None:
         self.publisher = node.create_publisher(msg_type, topic + THROTTLE_SUFFIX, qos)
         self.period_s = 1.0 / rate_hz
         self.published = 0

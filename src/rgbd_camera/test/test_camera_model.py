@@ -10,11 +10,13 @@ from rgbd_camera.synthetic import d455_color_intrinsics
 def test_round_trip_through_the_distorted_lens():
     intrinsics = d455_color_intrinsics()
     rng = np.random.default_rng(0)
-    points = np.column_stack([rng.uniform(-0.5, 0.5, 50), rng.uniform(-0.3, 0.3, 50),
-                              rng.uniform(0.5, 2.0, 50)])  # fmt: skip
+    points = np.column_stack(
+        [rng.uniform(-0.5, 0.5, 50), rng.uniform(-0.3, 0.3, 50), rng.uniform(0.5, 2.0, 50)]
+    )
     pixels = project_points(points, intrinsics)
-    np.testing.assert_allclose(deproject_pixels(pixels, points[:, 2], intrinsics), points,
-                               atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        deproject_pixels(pixels, points[:, 2], intrinsics), points, atol=1e-6
+    )
 
 
 def test_without_distortion_it_is_the_pinhole_formula():

@@ -267,10 +267,16 @@ def test_stamp_and_frame_number_are_read_from_the_bytes(typestore, frame_id):
     frame = make_frame(np.random.default_rng(5), small, frame_id=frame_id)
     raw = bytes(typestore.serialize_cdr(conv.rgbd_to_msg(frame, backend), "rgbd_msgs/msg/RGBD"))
     assert conv.stamp_and_number_from_cdr(raw) == (frame.stamp_ns, 2**40 + 3)
-    markers = LabelledMarkers(stamp_ns=frame.stamp_ns, frame_number=7, names=("a",),
-                              pixels=np.zeros((1, 2)), positions_m=np.zeros((1, 3)),
-                              status=np.ones(1, np.uint8), confidence=np.ones(1, np.float32),
-                              frame_id=frame_id)  # fmt: skip
+    markers = LabelledMarkers(
+        stamp_ns=frame.stamp_ns,
+        frame_number=7,
+        names=("a",),
+        pixels=np.zeros((1, 2)),
+        positions_m=np.zeros((1, 3)),
+        status=np.ones(1, np.uint8),
+        confidence=np.ones(1, np.float32),
+        frame_id=frame_id,
+    )
     msg = conv.markers_to_msg(markers, backend)
     raw_markers = bytes(typestore.serialize_cdr(msg, "rgbd_msgs/msg/MarkerArray"))
     assert conv.stamp_and_number_from_cdr(raw_markers) == (frame.stamp_ns, 7)
@@ -292,18 +298,25 @@ def test_markers_are_read_from_the_bytes(typestore, frame_id, count):
     positions = rng.normal(size=(count, 3))
     positions[::3] = np.nan
     markers = LabelledMarkers(
-        stamp_ns=1_700_000_000_123_456_789, frame_number=2**33 + count,
+        stamp_ns=1_700_000_000_123_456_789,
+        frame_number=2**33 + count,
         names=tuple("m" * (i % 5) + str(i) for i in range(count)),
-        pixels=rng.uniform(0, 848, (count, 2)), positions_m=positions,
+        pixels=rng.uniform(0, 848, (count, 2)),
+        positions_m=positions,
         status=np.arange(count, dtype=np.uint8) % 4,
-        confidence=rng.uniform(0, 1, count).astype(np.float32), frame_id=frame_id,
-    )  # fmt: skip
+        confidence=rng.uniform(0, 1, count).astype(np.float32),
+        frame_id=frame_id,
+    )
     msg = conv.markers_to_msg(markers, backend)
     raw = bytes(typestore.serialize_cdr(msg, "rgbd_msgs/msg/MarkerArray"))
     expected = conv.markers_from_msg(typestore.deserialize_cdr(raw, "rgbd_msgs/msg/MarkerArray"))
     got = conv.markers_from_cdr(raw)
     assert (got.stamp_ns, got.frame_number, got.names, got.frame_id) == (
-        expected.stamp_ns, expected.frame_number, expected.names, expected.frame_id)  # fmt: skip
+        expected.stamp_ns,
+        expected.frame_number,
+        expected.names,
+        expected.frame_id,
+    )
     for field in ("pixels", "positions_m", "status", "confidence"):
         np.testing.assert_array_equal(getattr(got, field), getattr(expected, field))
         assert getattr(got, field).dtype == getattr(expected, field).dtype
@@ -320,12 +333,15 @@ def test_the_color_image_is_read_from_the_bytes(typestore, frame_id, encoding):
     anywhere are refused."""
     backend = conv.RosbagsBackend(typestore)
     small = dataclasses.replace(D455_COLOR, width=8, height=4)
-    frame = make_frame(np.random.default_rng(5), small, frame_id=frame_id,
-                       color_encoding=encoding)  # fmt: skip
+    frame = make_frame(np.random.default_rng(5), small, frame_id=frame_id, color_encoding=encoding)
     raw = bytes(typestore.serialize_cdr(conv.rgbd_to_msg(frame, backend), "rgbd_msgs/msg/RGBD"))
     stamp, number, got_id, color, got_encoding = conv.rgbd_color_from_cdr(raw)
     assert (stamp, number, got_id, got_encoding) == (
-        frame.stamp_ns, frame.frame_number, frame.frame_id, encoding)  # fmt: skip
+        frame.stamp_ns,
+        frame.frame_number,
+        frame.frame_id,
+        encoding,
+    )
     np.testing.assert_array_equal(color, frame.color)
     end_of_color = raw.find(frame.color.tobytes()) + frame.color.size
     for short in (raw[:3], raw[:20], raw[: end_of_color - 1]):
@@ -404,8 +420,17 @@ def test_marker_status_constants_match_the_interface(typestore):
         value = getattr(frames, f"MARKER_{suffix}")
         assert getattr(Marker, f"STATUS_{suffix}") == value
         assert getattr(rosbags_marker, f"STATUS_{suffix}") == value
-    assert len({Marker.STATUS_LOST, Marker.STATUS_DETECTED, Marker.STATUS_PREDICTED,
-                Marker.STATUS_MODEL_CORRECTED}) == 4  # fmt: skip
+    assert (
+        len(
+            {
+                Marker.STATUS_LOST,
+                Marker.STATUS_DETECTED,
+                Marker.STATUS_PREDICTED,
+                Marker.STATUS_MODEL_CORRECTED,
+            }
+        )
+        == 4
+    )
 
 
 def test_markers_reject_mismatched_lengths():
@@ -526,11 +551,23 @@ MUSCLES = ("DELT1", "BIClong")
 
 def biomech_samples():
     rng = np.random.default_rng(11)
-    kinematics = KinematicsSample(7, 3, DOFS, rng.normal(size=3), rng.normal(size=3),
-                                  rng.normal(size=3), "lab")  # fmt: skip
+    kinematics = KinematicsSample(
+        7, 3, DOFS, rng.normal(size=3), rng.normal(size=3), rng.normal(size=3), "lab"
+    )
     torques = TorqueSample(7, 3, DOFS, rng.normal(size=3), np.zeros(3), "lab")
-    muscles = MuscleSample(7, 3, MUSCLES, np.array([0.1, 0.9]), np.array([100.0, 400.0]),
-                           DOFS, np.array([0.5, -5.0, 0.0]), 0, 12.5, 4, "lab")  # fmt: skip
+    muscles = MuscleSample(
+        7,
+        3,
+        MUSCLES,
+        np.array([0.1, 0.9]),
+        np.array([100.0, 400.0]),
+        DOFS,
+        np.array([0.5, -5.0, 0.0]),
+        0,
+        12.5,
+        4,
+        "lab",
+    )
     return kinematics, torques, muscles
 
 

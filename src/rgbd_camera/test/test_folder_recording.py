@@ -123,8 +123,9 @@ def test_the_camera_test_double_loops_a_session_bag(folder, tmp_path_factory):
 
 def test_the_camera_test_double_refuses_what_it_cannot_loop(folder, tmp_path):
     with pytest.raises(SourceError, match="does not exist"):
-        open_source(CameraSettings(source="synthetic", path=str(tmp_path / "nothing")),
-                    StreamProfile())  # fmt: skip
+        open_source(
+            CameraSettings(source="synthetic", path=str(tmp_path / "nothing")), StreamProfile()
+        )
     with pytest.raises(SourceError, match="cannot open bag"):
         open_source(CameraSettings(source="synthetic", path=str(folder[0])), StreamProfile())
     with pytest.raises(SourceError, match="takes no 'path'"):

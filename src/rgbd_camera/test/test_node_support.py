@@ -36,8 +36,9 @@ def bag(tmp_path):
     path = tmp_path / "bag"
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         latched = [QosSpec.named("LATCHED").to_rosbags()]
-        a = writer.add_connection("/a", "geometry_msgs/msg/PointStamped", typestore=store,
-                                  offered_qos_profiles=latched)  # fmt: skip
+        a = writer.add_connection(
+            "/a", "geometry_msgs/msg/PointStamped", typestore=store, offered_qos_profiles=latched
+        )
         b = writer.add_connection("/b", "std_msgs/msg/String", typestore=store)
         start = 1_000_000_000
         for k, t in enumerate((0, 10, 20)):
@@ -123,8 +124,9 @@ def test_quaternion_matches_an_independent_implementation():
         expected = rotation.as_quat()  # (x, y, z, w)
         expected = -expected if expected[3] < 0 else expected
         np.testing.assert_allclose(q, expected, atol=1e-12)
-    np.testing.assert_allclose(quaternion_from_matrix(np.diag([1.0, -1.0, -1.0])), [1, 0, 0, 0],
-                               atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        quaternion_from_matrix(np.diag([1.0, -1.0, -1.0])), [1, 0, 0, 0], atol=1e-12
+    )
 
 
 def test_stream_profiles_parse_like_realsense2_camera():
@@ -159,8 +161,9 @@ def test_frames_are_kept_in_the_heap_not_mapped():
     import subprocess
 
     def mapped_blocks(mode):
-        run = subprocess.run([sys.executable, "-c", MALLINFO_PROBE, mode], capture_output=True,
-                             text=True, check=True)  # fmt: skip
+        run = subprocess.run(
+            [sys.executable, "-c", MALLINFO_PROBE, mode], capture_output=True, text=True, check=True
+        )
         return int(run.stdout.split()[-1])
 
     assert mapped_blocks("off") == 1
@@ -255,8 +258,14 @@ def test_recording_every_topic_leaves_out_the_graphs_own_and_the_live_view_copie
     would store a quarter of the frames twice); listed topics are taken as listed."""
     from rgbd_camera.recorder_node import RecorderSettings, wanted_topics
 
-    available = ("/camera/rgbd", "/camera/rgbd_throttle", "/markers", "/rosout",
-                 "/parameter_events", "/biomech/joint_states")  # fmt: skip
+    available = (
+        "/camera/rgbd",
+        "/camera/rgbd_throttle",
+        "/markers",
+        "/rosout",
+        "/parameter_events",
+        "/biomech/joint_states",
+    )
     every = wanted_topics(RecorderSettings(output="x", all_topics=True), available)
     assert every == ("/camera/rgbd", "/markers", "/biomech/joint_states")
     listed = RecorderSettings(output="x", topics=("/camera/rgbd_throttle", "/markers"))

@@ -6,8 +6,9 @@ import pytest
 from rgbd_camera.frames import CameraIntrinsics, RgbdFrame
 from rgbd_camera.realsense import CameraError, RealSenseSettings, RealSenseSource, write_sdk_bag
 
-INTRINSICS = CameraIntrinsics(848, 480, 421.5, 420.75, 424.25, 239.5, "plumb_bob",
-                              (-0.05, 0.06, 0.0004, 0.0007, -0.02))  # fmt: skip
+INTRINSICS = CameraIntrinsics(
+    848, 480, 421.5, 420.75, 424.25, 239.5, "plumb_bob", (-0.05, 0.06, 0.0004, 0.0007, -0.02)
+)
 
 
 def frames(n=12, encoding="bgr8"):
@@ -50,8 +51,9 @@ def test_playback_returns_every_frame_with_the_recorded_metadata(recording):
     assert source.color_encoding == "bgr8"
     i = source.intrinsics
     assert (i.width, i.height) == (848, 480)
-    np.testing.assert_allclose([i.fx, i.fy, i.ppx, i.ppy], [421.5, 420.75, 424.25, 239.5],
-                               rtol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        [i.fx, i.fy, i.ppx, i.ppy], [421.5, 420.75, 424.25, 239.5], rtol=1e-6
+    )
     np.testing.assert_allclose(i.distortion_coeffs, INTRINSICS.distortion_coeffs, atol=1e-7)
     for frame, original in zip(got, originals, strict=True):
         np.testing.assert_array_equal(frame.color, original.color)

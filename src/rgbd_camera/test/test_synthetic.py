@@ -128,8 +128,10 @@ def test_low_contrast_effects_grey_markers_uneven_light_and_depth_holes():
     pixel = np.rint(project_points(marker.center[None], INTRINSICS)[0]).astype(int)
     grey = SyntheticCamera(INTRINSICS, RenderEffects(marker_grey=0.6), seed=0)
     white = SyntheticCamera(INTRINSICS, RenderEffects(), seed=0)
-    painted = [c.render([([TRUNK], [marker])], 0.0)[0][pixel[1], pixel[0]].astype(float)
-               for c in (grey, white)]  # fmt: skip
+    painted = [
+        c.render([([TRUNK], [marker])], 0.0)[0][pixel[1], pixel[0]].astype(float)
+        for c in (grey, white)
+    ]
     np.testing.assert_allclose(painted[0], 0.6 * painted[1], atol=1.0)
     lit = SyntheticCamera(INTRINSICS, RenderEffects(uneven_light=0.4), seed=0)
     wall = lit.render([([], [])], 0.0)[0].astype(float).mean(axis=2)

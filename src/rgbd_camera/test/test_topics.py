@@ -14,8 +14,11 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
 def names(prefix=""):
-    return {k: v for k, v in vars(topics).items() if k.isupper() and isinstance(v, str)
-            and not k.endswith("SUFFIX") and v.startswith(prefix)}  # fmt: skip
+    return {
+        k: v
+        for k, v in vars(topics).items()
+        if k.isupper() and isinstance(v, str) and not k.endswith("SUFFIX") and v.startswith(prefix)
+    }
 
 
 def test_topics_are_relative_and_services_private():

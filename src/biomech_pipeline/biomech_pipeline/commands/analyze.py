@@ -77,8 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         mapping = SessionMapping.load(args.mapping) if args.mapping else SessionMapping.default()
-        topics = {"markers": args.markers_topic, "wrench": args.wrench_topic,
-                  "emg": args.emg_topic}  # fmt: skip
+        topics = {"markers": args.markers_topic, "wrench": args.wrench_topic, "emg": args.emg_topic}
         channels = tuple(c for c in args.force_channels.split(",") if c)
         session = open_session(args.session, mapping, topics, channels, args.start_ns)
         rate = args.rate or session.marker_rate_hz or 60.0  # RGBD camera default

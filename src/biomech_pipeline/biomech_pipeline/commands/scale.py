@@ -37,9 +37,11 @@ def table(result: FactorResult, placement: Placement | None = None) -> str:
         lines.append(f"  {name:13s} {value:7.3f}  {source}")
     if placement is not None:
         worst = max(placement.moved_m.items(), key=lambda item: item[1])
-        lines.append(f"  markers placed on the static pose: {len(placement.moved_m)} moved,"
-                     f" {placement.residual_m * 1e3:.1f} mm RMS before, largest {worst[0]}"
-                     f" {worst[1] * 1e3:.1f} mm")  # fmt: skip
+        lines.append(
+            f"  markers placed on the static pose: {len(placement.moved_m)} moved,"
+            f" {placement.residual_m * 1e3:.1f} mm RMS before, largest {worst[0]}"
+            f" {worst[1] * 1e3:.1f} mm"
+        )
     return "\n".join(lines)
 
 
@@ -60,8 +62,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--scaling", type=Path, default=None, help="scaling configuration YAML")
     parser.add_argument("--static-frames", default=None, help="START:STOP frames for placement")
-    parser.add_argument("--distance", type=_distance, action="append", default=[],
-                        help="caliper distance of a marker pair, A-B=METRES")  # fmt: skip
+    parser.add_argument(
+        "--distance",
+        type=_distance,
+        action="append",
+        default=[],
+        help="caliper distance of a marker pair, A-B=METRES",
+    )
     parser.add_argument("--c7-manubrium", type=float, default=None, help="caliper distance (m)")
     parser.add_argument("--markers-topic", default=in_root(MARKERS))
     parser.add_argument("--quiet", action="store_true", help="no factor table")
@@ -70,11 +77,24 @@ def main(argv: list[str] | None = None) -> int:
     if args.c7_manubrium is not None:
         distances[("C7", "ster")] = args.c7_manubrium
     try:
-        result, placement = scale_mapping(args.trial, args.mapping, args.out, args.scaling,
-                                          distances, args.static_frames,
-                                          args.markers_topic)  # fmt: skip
-    except (ScalingError, SessionError, MappingError, ModelError, ModelBuildError, OsimError,
-            OSError) as err:  # fmt: skip
+        result, placement = scale_mapping(
+            args.trial,
+            args.mapping,
+            args.out,
+            args.scaling,
+            distances,
+            args.static_frames,
+            args.markers_topic,
+        )
+    except (
+        ScalingError,
+        SessionError,
+        MappingError,
+        ModelError,
+        ModelBuildError,
+        OsimError,
+        OSError,
+    ) as err:
         print(f"scale: {err}", file=sys.stderr)
         return 2
     if not args.quiet:

@@ -19,8 +19,9 @@ from rgbd_camera import atomic
 
 def main(argv: list[str] | None = None) -> int:
     """The command line (see the module docstring)."""
-    parser = argparse.ArgumentParser(prog="python -m biomech_pipeline.commands.urdf",
-                                     description=__doc__.splitlines()[0])  # fmt: skip
+    parser = argparse.ArgumentParser(
+        prog="python -m biomech_pipeline.commands.urdf", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("model", type=Path, help="the bioMod (e.g. a scale command's model.bioMod)")
     parser.add_argument("--out", type=Path, required=True, help="the URDF to write")
     parser.add_argument("--name", default="arm", help="the robot's name")

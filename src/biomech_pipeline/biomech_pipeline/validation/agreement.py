@@ -140,8 +140,13 @@ class Agreement:
 
     def as_dict(self, scale: float = 1.0) -> dict[str, float]:
         """The statistics multiplied by `scale` (e.g. 1000 for mm), n unscaled."""
-        return {"bias": self.bias * scale, "sd": self.sd * scale, "loa_lower": self.lower * scale,
-                "loa_upper": self.upper * scale, "n": self.n}  # fmt: skip
+        return {
+            "bias": self.bias * scale,
+            "sd": self.sd * scale,
+            "loa_lower": self.lower * scale,
+            "loa_upper": self.upper * scale,
+            "n": self.n,
+        }
 
 
 def bland_altman(a: np.ndarray, b: np.ndarray) -> Agreement:
@@ -167,8 +172,11 @@ def distribution(values: list[float] | np.ndarray, unit: str = "") -> dict[str, 
     v = np.asarray(values, dtype=np.float64).reshape(-1)
     v = v[np.isfinite(v)]
     nan = float("nan")
-    median, p95, mean = ((float(np.median(v)), float(np.percentile(v, 95)), float(v.mean()))
-                         if v.size else (nan, nan, nan))  # fmt: skip
+    median, p95, mean = (
+        (float(np.median(v)), float(np.percentile(v, 95)), float(v.mean()))
+        if v.size
+        else (nan, nan, nan)
+    )
     return {f"median{unit}": median, f"p95{unit}": p95, f"mean{unit}": mean, "n": int(v.size)}
 
 

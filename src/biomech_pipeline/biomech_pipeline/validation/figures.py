@@ -16,8 +16,11 @@ from biomech_pipeline.validation.metrics import ReferenceComparison, wrapped
 from biomech_pipeline.validation.reading import CAMERA_RATE_HZ, QUANTITIES, Series
 
 AGREEMENT_FIGURE = "markers_agreement.png"
-CYCLE_FIGURES = {"q": "joint_angle_cycles.png", "tau": "joint_torque_cycles.png",
-                 "force": "muscle_force_cycles.png"}  # fmt: skip
+CYCLE_FIGURES = {
+    "q": "joint_angle_cycles.png",
+    "tau": "joint_torque_cycles.png",
+    "force": "muscle_force_cycles.png",
+}
 
 
 def _pyplot() -> object:
@@ -87,8 +90,9 @@ def cycle_figures(out: Path, series: list[Series], truth: Series | None) -> list
         names = rgbd.quantities[key][2]
         columns = min(len(names), 5)
         rows = -(-len(names) // columns)
-        fig, axes = plt.subplots(rows, columns, figsize=(3 * columns, 2.6 * rows + 0.6),
-                                 sharex=True, squeeze=False)  # fmt: skip
+        fig, axes = plt.subplots(
+            rows, columns, figsize=(3 * columns, 2.6 * rows + 0.6), sharex=True, squeeze=False
+        )
         phase = np.linspace(0, 100, 101)
         for index, s in enumerate(curves):
             if key not in s.quantities:
@@ -103,8 +107,13 @@ def cycle_figures(out: Path, series: list[Series], truth: Series | None) -> list
             style = {"color": "k", "ls": "--"} if s is truth else {"color": f"C{index}"}
             for k, ax in enumerate(axes.flat[: len(names)]):
                 if s is not truth:
-                    ax.fill_between(phase, mean[:, k] - sd[:, k], mean[:, k] + sd[:, k],
-                                    color=style["color"], alpha=0.2)  # fmt: skip
+                    ax.fill_between(
+                        phase,
+                        mean[:, k] - sd[:, k],
+                        mean[:, k] + sd[:, k],
+                        color=style["color"],
+                        alpha=0.2,
+                    )
                 ax.plot(phase, mean[:, k], label=s.name, **style)
                 ax.set_title(names[k], fontsize=9)
         for ax in axes.flat[len(names) :]:

@@ -51,8 +51,11 @@ class _Record:
     """`as_dict()`: the fields in their order, those marked `json=False` left out."""
 
     def as_dict(self) -> dict:
-        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)
-                if f.metadata.get("json", True)}  # fmt: skip
+        return {
+            f.name: _plain(getattr(self, f.name))
+            for f in fields(self)
+            if f.metadata.get("json", True)
+        }
 
 
 KEPT_OUT = {"json": False}  # field metadata: not in metrics.json (rows for a CSV, arrays)
@@ -144,8 +147,12 @@ class FrameCounts:
     processed: int
 
     def as_dict(self) -> dict[str, int]:
-        return {"in": self.frames_in, "tracked": self.tracked, "processed": self.processed,
-                "dropped": self.frames_in - self.tracked}  # fmt: skip
+        return {
+            "in": self.frames_in,
+            "tracked": self.tracked,
+            "processed": self.processed,
+            "dropped": self.frames_in - self.tracked,
+        }
 
 
 @dataclass(frozen=True)
@@ -165,8 +172,7 @@ class Metrics:
     @property
     def timing_ms(self) -> dict[str, dict[str, float]]:
         """The paper's stages (2D tracking, 3D correction, IK, ID, SO)."""
-        return {k: self.stage_timing_ms.get(v, distribution([]))
-                for k, v in TIMING_STAGES.items()}  # fmt: skip
+        return {k: self.stage_timing_ms.get(v, distribution([])) for k, v in TIMING_STAGES.items()}
 
     def as_dict(self, paper: dict) -> dict:
         """metrics.json's content, with the paper's figures (`report.paper_table()`)."""

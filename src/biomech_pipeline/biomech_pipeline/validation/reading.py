@@ -113,8 +113,10 @@ class RunData:
     def stamps_s(self, numbers: list[int] | np.ndarray, start_ns: int) -> np.ndarray:
         """The session's stamps of these frame numbers (s from `start_ns`), a frame the
         session does not have at the camera rate from the trigger."""
-        stamps = [self.frame_stamps.get(int(n), start_ns + round(n * 1e9 / CAMERA_RATE_HZ))
-                  for n in numbers]  # fmt: skip
+        stamps = [
+            self.frame_stamps.get(int(n), start_ns + round(n * 1e9 / CAMERA_RATE_HZ))
+            for n in numbers
+        ]
         return (np.array(stamps, dtype=np.float64) - start_ns) / 1e9
 
 
@@ -147,8 +149,11 @@ def series_from_run(run: RunData, start_ns: int) -> Series:
         if not numbers:
             continue
         values = np.array([getattr(samples[n], field_name) for n in numbers])
-        quantities[key] = (run.stamps_s(numbers, start_ns), values,
-                           tuple(samples[numbers[0]].names))  # fmt: skip
+        quantities[key] = (
+            run.stamps_s(numbers, start_ns),
+            values,
+            tuple(samples[numbers[0]].names),
+        )
     return Series("rgbd", quantities)
 
 
@@ -185,8 +190,7 @@ def truth_series(run: RunData, start_ns: int) -> Series | None:
         if numbers:
             stamps = np.array([samples[n].stamp_ns for n in numbers], dtype=np.float64)
             values = np.array([getattr(samples[n], field_name) for n in numbers])
-            quantities[key] = ((stamps - start_ns) / 1e9, values,
-                               tuple(samples[numbers[0]].names))  # fmt: skip
+            quantities[key] = ((stamps - start_ns) / 1e9, values, tuple(samples[numbers[0]].names))
     return Series("ground truth", quantities)
 
 
@@ -215,8 +219,11 @@ def scaling_records(scalings: dict[str, Path], info: dict) -> dict:
         if not path.exists():
             raise ValidationError(f"{folder} has no scaling.json (biomech_pipeline scale output)")
         record = json.loads(path.read_text(encoding="utf-8"))
-        table[name] = {"scales": record["scales"], "measured": record["measured"],
-                       "markers": len(record["markers"])}  # fmt: skip
+        table[name] = {
+            "scales": record["scales"],
+            "measured": record["measured"],
+            "markers": len(record["markers"]),
+        }
     return table
 
 

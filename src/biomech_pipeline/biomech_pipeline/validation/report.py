@@ -61,10 +61,13 @@ PAPER: dict[str, dict[str, PaperFigure]] = {
         "latency": PaperFigure(73.07, 4.04, "ms", "§3.4", "camera -> muscle forces"),
     },
 }
-COMPARISON_NAMES = {"rgbd vs vicon": "RGBD vs Vicon", "rgbd vs minimal": "RGBD vs minimal",
-                    "rgbd vs redundant": "RGBD vs redundant",
-                    "minimal vs redundant": "minimal vs redundant",
-                    "rgbd system": "RGBD system"}  # fmt: skip
+COMPARISON_NAMES = {
+    "rgbd vs vicon": "RGBD vs Vicon",
+    "rgbd vs minimal": "RGBD vs minimal",
+    "rgbd vs redundant": "RGBD vs redundant",
+    "minimal vs redundant": "minimal vs redundant",
+    "rgbd system": "RGBD system",
+}
 
 
 def paper(comparison: str, key: str, missing: str = "—") -> str:
@@ -86,13 +89,18 @@ def write_outputs(out: Path, metrics: Metrics, figures: list[str]) -> dict:
     _write_csv(out / "markers.csv", list(truth.rows) if truth else [])
     _write_csv(out / "joints.csv", list(joints.rows) if joints else [])
     _write_csv(out / "timing.csv", [{"stage": k, **v} for k, v in metrics.stage_timing_ms.items()])
-    _write_csv(out / "scaling_factors.csv", [
-        {"method": name, **entry["scales"]} for name, entry in metrics.scaling_factors.items()
-    ])  # fmt: skip
-    _write_csv(out / "method_comparison.csv", [
-        {"comparison": pair, **c.as_dict()} for pair, by_quantity
-        in metrics.method_comparison.pairs.items() for c in by_quantity.values()
-    ])  # fmt: skip
+    _write_csv(
+        out / "scaling_factors.csv",
+        [{"method": name, **entry["scales"]} for name, entry in metrics.scaling_factors.items()],
+    )
+    _write_csv(
+        out / "method_comparison.csv",
+        [
+            {"comparison": pair, **c.as_dict()}
+            for pair, by_quantity in metrics.method_comparison.pairs.items()
+            for c in by_quantity.values()
+        ],
+    )
     atomic.write_text(out / "report.md", report(metrics, figures))
     return content
 
@@ -133,13 +141,16 @@ def report(m: Metrics, figures: list[str]) -> str:
             f" / depth) | {_fmt(r['all'])} / {_fmt(r['image_plane'])} / {_fmt(r['depth'])} mm"
             f" | {paper('rgbd vs vicon', 'markers')} |"
         )
-        lines.append(f"| the same without the swapped positions | {_fmt(r['without_swaps'])}"
-                     " mm | — |")  # fmt: skip
+        lines.append(
+            f"| the same without the swapped positions | {_fmt(r['without_swaps'])} mm | — |"
+        )
         lines.append(f"| label swaps | {truth.label_swaps} | — |")
         rec = truth.recovery_frames
-        lines.append(f"| frames to re-find a marker back in view (median / p95 / max;"
-                     f" episodes, unrecovered) | {_fmt(rec.median)} / {_fmt(rec.p95)} /"
-                     f" {rec.max} ({rec.episodes}, {rec.unrecovered}) | — |")  # fmt: skip
+        lines.append(
+            f"| frames to re-find a marker back in view (median / p95 / max;"
+            f" episodes, unrecovered) | {_fmt(rec.median)} / {_fmt(rec.p95)} /"
+            f" {rec.max} ({rec.episodes}, {rec.unrecovered}) | — |"
+        )
     r = ref.rmse_mm
     lines.append(
         f"| marker RMSE vs reference C3D (all / image plane / depth) | {_fmt(r['all'])}"
@@ -159,8 +170,9 @@ def report(m: Metrics, figures: list[str]) -> str:
         if not pair.startswith("rgbd vs "):
             continue
         for key, c in by_quantity.items():
-            lines.append(f"| {c.quantity} RMSD, {pair} run | {_fmt(c.rmsd)} {c.unit} |"
-                         f" {paper(pair, key)} |")  # fmt: skip
+            lines.append(
+                f"| {c.quantity} RMSD, {pair} run | {_fmt(c.rmsd)} {c.unit} | {paper(pair, key)} |"
+            )
     if m.latency_ms:
         lat = m.latency_ms["muscle_forces"]
         lines.append(
@@ -213,15 +225,21 @@ def _ik_lines(table: dict[str, dict]) -> list[str]:
     """What the IK did in each offline run (the node graph's IK: the biomech node's log)."""
     if not table:
         return []
-    lines = ["", "## IK of the offline runs", "",
-             "| run | marker residual median / p95 mm | restarts | refits | outliers left out |"
-             " held DoF-frames | DoF-frames put on a range's bound |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "",
+        "## IK of the offline runs",
+        "",
+        "| run | marker residual median / p95 mm | restarts | refits | outliers left out |"
+        " held DoF-frames | DoF-frames put on a range's bound |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for name, ik in table.items():
-        lines.append(f"| {name} | {_fmt(ik['residual_median_mm'])} / {_fmt(ik['residual_p95_mm'])}"
-                     f" | {ik['restarts']} | {ik['refits']} | {ik['outliers']} |"
-                     f" {ik['held_frames']} |"
-                     f" {ik.get('at_bound_frames', 'n/a')} |")  # fmt: skip
+        lines.append(
+            f"| {name} | {_fmt(ik['residual_median_mm'])} / {_fmt(ik['residual_p95_mm'])}"
+            f" | {ik['restarts']} | {ik['refits']} | {ik['outliers']} |"
+            f" {ik['held_frames']} |"
+            f" {ik.get('at_bound_frames', 'n/a')} |"
+        )
     return lines
 
 
@@ -252,16 +270,25 @@ def _comparison_lines(methods: MethodComparison) -> list[str]:
     """Paper Table 2: RMSD, SD over DoFs / muscles, limits of agreement and bias."""
     if not methods.pairs and not methods.vs_ground_truth:
         return []
-    lines = ["", "## Runs compared (paper Table 2)", "",
-             "| quantity | comparison | RMSD | SD of DoF RMSDs | LOA lower | LOA upper | bias |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "",
+        "## Runs compared (paper Table 2)",
+        "",
+        "| quantity | comparison | RMSD | SD of DoF RMSDs | LOA lower | LOA upper | bias |",
+        "|---|---|---|---|---|---|---|",
+    ]
     rows = [(pair, c) for pair, by in methods.pairs.items() for c in by.values()]
-    rows += [(f"{name} vs ground truth", c) for name, by in methods.vs_ground_truth.items()
-             for c in by.values()]  # fmt: skip
+    rows += [
+        (f"{name} vs ground truth", c)
+        for name, by in methods.vs_ground_truth.items()
+        for c in by.values()
+    ]
     for pair, c in sorted(rows, key=lambda r: r[1].quantity):
-        lines.append(f"| {c.quantity} ({c.unit}) | {pair} | {_fmt(c.rmsd)} |"
-                     f" {_fmt(c.rmsd_sd)} | {_fmt(c.loa_lower)} | {_fmt(c.loa_upper)} |"
-                     f" {_fmt(c.bias)} |")  # fmt: skip
+        lines.append(
+            f"| {c.quantity} ({c.unit}) | {pair} | {_fmt(c.rmsd)} |"
+            f" {_fmt(c.rmsd_sd)} | {_fmt(c.loa_lower)} | {_fmt(c.loa_upper)} |"
+            f" {_fmt(c.bias)} |"
+        )
     return lines
 
 
@@ -273,41 +300,75 @@ def summary(m: Metrics) -> str:
     if truth:
         r, rec = truth.marker_rmse_3d_mm, truth.recovery_frames
         rows += [
-            ("marker 3D RMSE vs ground truth", _fmt(r["all"], " mm"),
-             paper("rgbd vs vicon", "markers")),
+            (
+                "marker 3D RMSE vs ground truth",
+                _fmt(r["all"], " mm"),
+                paper("rgbd vs vicon", "markers"),
+            ),
             ("  without the swapped positions", _fmt(r["without_swaps"], " mm"), ""),
             ("  image plane / depth", f"{_fmt(r['image_plane'])} / {_fmt(r['depth'])} mm", ""),
             ("label swaps", str(truth.label_swaps), ""),
             ("frames to re-find a marker (median / max)", f"{_fmt(rec.median)} / {rec.max}", ""),
-        ]  # fmt: skip
-    rows.append(("marker RMSE vs reference C3D", _fmt(ref.rmse_mm["all"], " mm"),
-                 paper("rgbd vs vicon", "markers")))  # fmt: skip
+        ]
+    rows.append(
+        (
+            "marker RMSE vs reference C3D",
+            _fmt(ref.rmse_mm["all"], " mm"),
+            paper("rgbd vs vicon", "markers"),
+        )
+    )
     if joints:
         rows += [
-            ("joint angle RMSD vs ground truth", _fmt(joints.joint_angle_rmsd_deg, " deg"),
-             paper("rgbd vs minimal", "q")),
-            ("joint torque RMSD vs ground truth", _fmt(joints.joint_torque_rmsd_nm, " N m"),
-             paper("rgbd vs minimal", "tau")),
-        ]  # fmt: skip
+            (
+                "joint angle RMSD vs ground truth",
+                _fmt(joints.joint_angle_rmsd_deg, " deg"),
+                paper("rgbd vs minimal", "q"),
+            ),
+            (
+                "joint torque RMSD vs ground truth",
+                _fmt(joints.joint_torque_rmsd_nm, " N m"),
+                paper("rgbd vs minimal", "tau"),
+            ),
+        ]
     methods = m.method_comparison
     for name, by_quantity in methods.vs_ground_truth.items():
         if name != "rgbd" and "q" in by_quantity:
-            rows.append((f"joint angles: {name} reference run vs truth",
-                         _fmt(by_quantity["q"].rmsd, " deg"), ""))  # fmt: skip
+            rows.append(
+                (
+                    f"joint angles: {name} reference run vs truth",
+                    _fmt(by_quantity["q"].rmsd, " deg"),
+                    "",
+                )
+            )
     for pair, by_quantity in methods.pairs.items():
         for key, c in by_quantity.items():
-            rows.append((f"{c.quantity}: {pair}", _fmt(c.rmsd, f" {c.unit}"),
-                         paper(pair, key, missing="")))  # fmt: skip
-    rows.append(("2D tracking per frame (median)", _fmt(t["tracking_2d"]["median"], " ms"),
-                 paper("rgbd system", "tracking")))  # fmt: skip
+            rows.append(
+                (f"{c.quantity}: {pair}", _fmt(c.rmsd, f" {c.unit}"), paper(pair, key, missing=""))
+            )
+    rows.append(
+        (
+            "2D tracking per frame (median)",
+            _fmt(t["tracking_2d"]["median"], " ms"),
+            paper("rgbd system", "tracking"),
+        )
+    )
     ik_id_so = sum(t[k]["median"] for k in ("ik", "id", "so"))
-    rows.append(("IK + ID + SO per frame (median)", _fmt(ik_id_so, " ms"),
-                 paper("rgbd system", "biomechanics")))  # fmt: skip
+    rows.append(
+        (
+            "IK + ID + SO per frame (median)",
+            _fmt(ik_id_so, " ms"),
+            paper("rgbd system", "biomechanics"),
+        )
+    )
     if m.latency_ms:
         lat = m.latency_ms["muscle_forces"]
-        rows.append(("camera -> muscle forces (median / p95)",
-                     f"{_fmt(lat['median'])} / {_fmt(lat['p95'])} ms",
-                     paper("rgbd system", "latency")))  # fmt: skip
+        rows.append(
+            (
+                "camera -> muscle forces (median / p95)",
+                f"{_fmt(lat['median'])} / {_fmt(lat['p95'])} ms",
+                paper("rgbd system", "latency"),
+            )
+        )
     width = max(len(r[0]) for r in rows)
     lines = ["", "RGBD upper-limb mocap - demo summary (node graph vs reference and truth)", ""]
     lines += [f"  {'':{width}s}  {'this run':>22s}  paper"]

@@ -39,8 +39,9 @@ def main(argv: list[str] | None = None) -> int:
     if (args.bag is None) == (not args.live):
         parser.error("give a BAG or --live (one of them)")
     try:
-        app = load_app(args.bag, args.out, args.config, args.labels,
-                       args.topic if args.live else None)  # fmt: skip
+        app = load_app(
+            args.bag, args.out, args.config, args.labels, args.topic if args.live else None
+        )
         server = make_server(app, args.host, args.port)
     except (SetupError, ConfigError, TrackingError, OSError) as err:
         print(f"setup_gui: {err}", file=sys.stderr)

@@ -33,36 +33,54 @@ def main(argv: list[str] | None = None) -> int:
     source.add_argument("--labels", type=Path, help="labels YAML")
     source.add_argument("--auto", action="store_true", help="label automatically")
     parser.add_argument("--out", type=Path, required=True, help="rosbag2 folder to create")
-    parser.add_argument("--annotate-every", type=int, default=0, metavar="N",
-                        help="write every Nth tracked frame annotated (0: none)")  # fmt: skip
-    parser.add_argument("--auto-filters", action="store_true",
-                        help="tune each area's filters on the labelled frame and the"
-                        f" {FOLLOWING_FRAMES} after it; the tuned configuration is written to"
-                        " OUT.tracker.yaml")  # fmt: skip
+    parser.add_argument(
+        "--annotate-every",
+        type=int,
+        default=0,
+        metavar="N",
+        help="write every Nth tracked frame annotated (0: none)",
+    )
+    parser.add_argument(
+        "--auto-filters",
+        action="store_true",
+        help="tune each area's filters on the labelled frame and the"
+        f" {FOLLOWING_FRAMES} after it; the tuned configuration is written to"
+        " OUT.tracker.yaml",
+    )
     parser.add_argument("--rgbd-topic", default=in_root(RGBD))
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     try:
         config = TrackerConfig.load(args.config)
         labels = None if args.auto else read_labels(args.labels, args.config)
-        counts, tracked = track_bag(args.bag, config, labels, args.out, args.rgbd_topic,
-                                    not args.quiet, args.annotate_every,
-                                    args.auto_filters)  # fmt: skip
+        counts, tracked = track_bag(
+            args.bag,
+            config,
+            labels,
+            args.out,
+            args.rgbd_topic,
+            not args.quiet,
+            args.annotate_every,
+            args.auto_filters,
+        )
         if args.auto_filters:
             written = _write_tuned(args.config, tracked, Path(f"{args.out}.tracker.yaml"))
     except (ConfigError, TrackingError, OSError) as err:
         print(f"track: {err}", file=sys.stderr)
         return 2
     how = "automatically" if args.auto else "from the labels"
-    print(f"track: {counts['frames_tracked']} of {counts['frames_in']} frames tracked"
-          f" ({counts['frames_skipped']} skipped, {counts['frames_before_labels']} before the"
-          f" labelled frame {counts['labelled_frame']}, labelled {how}, confidence"
-          f" {counts['label_confidence']:.2f}) -> {args.out}")  # fmt: skip
+    print(
+        f"track: {counts['frames_tracked']} of {counts['frames_in']} frames tracked"
+        f" ({counts['frames_skipped']} skipped, {counts['frames_before_labels']} before the"
+        f" labelled frame {counts['labelled_frame']}, labelled {how}, confidence"
+        f" {counts['label_confidence']:.2f}) -> {args.out}"
+    )
     print(f"track: {summary(counts)}")
     if args.auto_filters:
-        found = ", ".join(f"{a.name} {counts[f'tuning_{a.name}']} of"
-                          f" {counts[f'tuning_{a.name}_labelled']}"
-                          for a in tracked.areas)  # fmt: skip
+        found = ", ".join(
+            f"{a.name} {counts[f'tuning_{a.name}']} of {counts[f'tuning_{a.name}_labelled']}"
+            for a in tracked.areas
+        )
         print(f"track: filters tuned (labelled markers found: {found}) -> {written}")
     return 0
 

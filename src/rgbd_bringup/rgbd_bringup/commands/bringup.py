@@ -118,8 +118,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.session:
             specs = session_specs(args.session, args.record, args.rate, args.restamp, args.mapping)
         else:
-            specs = live_specs(args.tracker_config, args.labels, args.mapping, args.record,
-                               args.camera_source, args.camera_path, args.camera_rate)  # fmt: skip
+            specs = live_specs(
+                args.tracker_config,
+                args.labels,
+                args.mapping,
+                args.record,
+                args.camera_source,
+                args.camera_path,
+                args.camera_rate,
+            )
     except BringupError as err:
         print(f"bringup: {err}", file=sys.stderr)
         return 2

@@ -25,8 +25,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bag_info", description=__doc__.splitlines()[0])
     parser.add_argument("bag", type=Path, help="rosbag2 folder (or .mcap / .db3 file)")
     parser.add_argument("--decode", action="store_true", help="deserialize every message")
-    parser.add_argument("--repair", action="store_true",
-                        help="make the bag of a recorder killed hard readable first")  # fmt: skip
+    parser.add_argument(
+        "--repair",
+        action="store_true",
+        help="make the bag of a recorder killed hard readable first",
+    )
     args = parser.parse_args(argv)
     if not args.bag.exists():
         print(f"bag_info: {args.bag} does not exist", file=sys.stderr)
@@ -38,8 +41,10 @@ def main(argv: list[str] | None = None) -> int:
         except (RepairError, OSError) as err:
             print(f"bag_info: cannot repair {args.bag}: {err}", file=sys.stderr)
             return 2
-        print(f"bag_info: repaired {report.bag} ({report.cut_bytes} bytes of a cut record"
-              f" dropped; the original is {report.original})")  # fmt: skip
+        print(
+            f"bag_info: repaired {report.bag} ({report.cut_bytes} bytes of a cut record"
+            f" dropped; the original is {report.original})"
+        )
     try:
         summary = summarize(args.bag, decode=args.decode)
     except Exception as err:  # unreadable bag: report it, no traceback
