@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from scipy import signal
@@ -81,6 +82,30 @@ RHYTHM = {
 }
 GRIP_PRONATION_RAD = 1.2
 PRIMARY_DOFS = ("humerus_RotZ", "humerus_RotX", "humerus_RotY", "ulna_RotZ")
+
+
+class Motion(Protocol):
+    """What a session is written from: the subject's true motion over time (s), the hand's
+    target (lab frame, m) and the hand force (N, lab frame); `CyclingMotion` (the crank)
+    and `RecordedMotion` (a C3D's markers) are the two."""
+
+    has_crank: bool
+
+    def crank_angle(self, t_s: np.ndarray) -> np.ndarray:
+        """Crank angle (rad) at times t, the EMG pattern's phase."""
+        ...
+
+    def state(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qdot, qddot (n_t, nq) at times t."""
+        ...
+
+    def hand_target(self, t_s: np.ndarray) -> np.ndarray:
+        """Where the hand is held (n_t, 3) m, lab frame."""
+        ...
+
+    def hand_force(self, t_s: np.ndarray) -> np.ndarray:
+        """Force on the hand (n_t, 3) N, lab frame."""
+        ...
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,7 @@ from biomech_pipeline.model_data import RECORDED_MUSCLES, REFERENCE_MARKERS, RGB
 from biomech_pipeline.synthesis import (
     CyclingSettings,
     EmgSettings,
+    Motion,
     activation_pattern,
     cycling_motion,
     ground_truth_torques,
@@ -402,7 +403,7 @@ class SessionWriter:
         self._write_set_up_files(frames)
         return self._write_info(frames)
 
-    def _motion(self) -> object:
+    def _motion(self) -> Motion:
         """The cycling motion, or the recorded one of `motion_c3d` (long enough)."""
         s = self.settings
         if s.motion_c3d is None:
@@ -747,7 +748,7 @@ def _tracker_config(names: tuple[str, ...], pixels: np.ndarray) -> dict:
 def _write_reference_c3d(
     path: Path,
     model: BiomechModel,
-    motion: object,
+    motion: Motion,
     settings: SessionSettings,
     emg: np.ndarray,
     hand: HandForce,
