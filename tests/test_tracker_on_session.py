@@ -16,7 +16,8 @@ from rosbags.highlevel import AnyReader
 
 from biomech_pipeline.synthetic_session import SessionSettings, read_tracking_inputs, write_session
 from marker_tracker.config import TrackerConfig, TrackingSettings
-from marker_tracker.tracker import DEPTH_EDGE_M, MarkerTracker, TrackingError
+from marker_tracker.depth import DEPTH_EDGE_M
+from marker_tracker.tracker import MarkerTracker, TrackingError
 from marker_tracker.tracking_model import TrackingModelSettings
 from rgbd_camera.frames import MARKER_DETECTED, RgbdFrame
 from rgbd_camera.typestore import rgbd_typestore

@@ -133,7 +133,9 @@ class TrackingSettings:
     """lost_after: frames without a blob before a marker is LOST; LK window (px),
     pyramid levels and largest accepted LK error; depth window half-size (px) and
     largest accepted depth jump (m) per frame since the marker's last detected depth,
-    accepted anyway after max_rejected_depths frames;
+    accepted anyway after max_rejected_depths frames; partial_blob_share: a detected blob
+    under that share of its marker's usual area is a sliver at an occluder's rim (its depth
+    the farther surface at a depth edge, `marker_tracker.depth.depth_at`);
     3D correction: gate (px) of the second gating around model reprojections and
     largest distance (px) of a detected marker from the model's prediction (None: no
     such gating, the default, module docstring), the model-to-detection median
@@ -153,6 +155,7 @@ class TrackingSettings:
     depth_window_px: int = 3
     max_depth_jump_m: float = 0.08
     max_rejected_depths: int = 10
+    partial_blob_share: float = 0.5
     model_gate_px: float | None = None
     model_reject_px: float | None = None
     model_reset_distance_m: float = 0.03
@@ -175,6 +178,8 @@ class TrackingSettings:
         ]
         if not self.merged_blob_ratio > 1:
             bad.append("merged_blob_ratio")
+        if not 0 <= self.partial_blob_share <= 1:
+            bad.append("partial_blob_share")
         if self.flow_levels < 0 or self.max_rejected_depths < 0:
             bad.append("flow_levels / max_rejected_depths")
         if bad:

@@ -31,6 +31,8 @@ HOLE_AGREEMENT_M = 0.01
 # frames after which a marker's last detected depth no longer tells its surface at an
 # edge (a 60 rpm arm moves up to ~1.5 cm in depth per frame; docs/tracker.md, Depth)
 DEPTH_EXPECTATION_FRAMES = 4
+# valid pixels a depth window needs before it is used (one pixel cannot show an edge)
+MIN_WINDOW_PIXELS = 2
 
 
 def depth_at(
@@ -40,14 +42,22 @@ def depth_at(
     window_px: int,
     expected_m: float = float("nan"),
     in_hole: bool = False,
+    partial: bool = False,
 ) -> float:
     """Median of the valid depth pixels (m) around (u, v), the window growing from 3x3
-    up to (2 window_px + 1)^2; NaN outside the image or without valid pixels.
+    up to (2 window_px + 1)^2 until it holds MIN_WINDOW_PIXELS of them (a single pixel
+    cannot show an edge); NaN outside the image or without valid pixels.
 
     With an expected depth (m, e.g. the marker's last one): a window straddling a depth
     edge (valid depths spread over more than DEPTH_EDGE_M — an occluder's rim, a
     neighbour marker in front) keeps only the pixels within DEPTH_EDGE_M of it, when
     there are any, so the median is the marker's surface and not a mix of two.
+
+    With `partial` (the marker's blob this frame is a sliver of its usual area: the rest is
+    covered by an occluder in front) and an expected depth, only pixels within DEPTH_EDGE_M
+    of it count, the window growing until it holds some (else NaN), and at an edge the
+    farther half of them: the marker's surface is behind the occluder's rim (a median of
+    the window put such markers ~3 cm in front of themselves, on the occluder).
 
     With `in_hole` (a marker's own blob is at (u, v): a hole there is the marker's), a
     window without any valid pixel (a depth hole over the marker: reflective or dark
@@ -64,10 +74,12 @@ def depth_at(
     if not (0 <= cu < w and 0 <= cv < h):
         return float("nan")
     edge = DEPTH_EDGE_M / frame.depth_scale_m
+    if partial and np.isfinite(expected_m):
+        return _sliver_depth(frame, cu, cv, window_px, expected_m)
     for r in range(1, window_px + 1):
         window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
         valid = np.sort(window[window > 0])  # the median of a few values: sort beats np.median
-        if valid.size:
+        if valid.size >= MIN_WINDOW_PIXELS or (valid.size and r == window_px):
             if float(valid[-1]) - float(valid[0]) > edge and np.isfinite(expected_m):
                 near = valid[np.abs(valid - expected_m / frame.depth_scale_m) <= edge]
                 valid = near if near.size else valid
@@ -75,6 +87,23 @@ def depth_at(
     if not in_hole:
         return float("nan")
     return _surface_around(frame, u, v, window_px + HOLE_RING_PX, expected_m)
+
+
+def _sliver_depth(frame: RgbdFrame, cu: int, cv: int, window_px: int, expected_m: float) -> float:
+    """Depth (m) of a marker seen as a sliver (the rest behind an occluder): the pixels
+    within DEPTH_EDGE_M of its expected depth, the window growing until it holds some; at
+    an edge the farther half of them; NaN when the window holds none."""
+    edge = DEPTH_EDGE_M / frame.depth_scale_m
+    expected = expected_m / frame.depth_scale_m
+    for r in range(1, window_px + 1):
+        window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
+        valid = np.sort(window[window > 0])
+        near = valid[np.abs(valid - expected) <= edge]
+        if near.size >= MIN_WINDOW_PIXELS:
+            if float(valid[-1]) - float(valid[0]) > edge:
+                near = near[near.size // 2 :]
+            return _middle(near) * frame.depth_scale_m
+    return float("nan")
 
 
 def _surface_around(frame: RgbdFrame, u: float, v: float, r: int, expected_m: float) -> float:
@@ -154,6 +183,7 @@ class DepthMemory:
         pixels: np.ndarray,
         status: np.ndarray,
         which: np.ndarray | range | None = None,
+        partial: np.ndarray | None = None,
     ) -> np.ndarray:
         """Depth (n,) m at the markers' pixels (`which`, default all; `depth_at`, expecting
         a marker's last detected depth while it is at most DEPTH_EXPECTATION_FRAMES old);
@@ -171,7 +201,8 @@ class DepthMemory:
             detected = status[i] == MARKER_DETECTED
             # a hole under a marker's own blob only: at a predicted pixel, the surface
             # around may be an occluder's or a neighbour's
-            depth = depth_at(frame, u, v, s.depth_window_px, expected, in_hole=detected)
+            sliver = partial is not None and bool(partial[i])
+            depth = depth_at(frame, u, v, s.depth_window_px, expected, detected, sliver)
             if np.isnan(depth):
                 continue
             jump = not np.isnan(last) and abs(depth - last) > s.max_depth_jump_m * age

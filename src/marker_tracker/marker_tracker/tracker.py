@@ -225,6 +225,7 @@ class MarkerTracker:
         self._frame_number: int | None = None
         self._blob_id = np.full(n, -1)
         self._blob_area = np.full(n, np.nan)  # px, running mean of each marker's own blob
+        self._blob_share = np.full(n, np.nan)  # this frame's blob area over that mean
         self.merged_blobs = 0
         self._merged_ids: set[int] = set()
 
@@ -449,12 +450,18 @@ class MarkerTracker:
         """3D positions (n, 3) m of the markers' pixels from their depth, checked by the
         rigid groups, with markers found again among the free blobs (updates status)."""
         self._depth.advance(self._elapsed)
-        depth_m = self._depth.lookup(frame, self._pixels, status)
+        depth_m = self._depth.lookup(frame, self._pixels, status, partial=self._partial(status))
         positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
         if self._rigid is not None:
             positions = self._check_rigidity(frame, status, positions, flow, kalman, unseen_before)
             positions = self._reacquire(frame, blobs, global_id, status, positions)
         return positions
+
+    def _partial(self, status: np.ndarray) -> np.ndarray:
+        """Detected markers whose blob is under `partial_blob_share` of its usual area: a
+        sliver of a marker at an occluder's rim."""
+        share = self.settings.partial_blob_share
+        return (status == MARKER_DETECTED) & (self._blob_share < share)
 
     def _update_filters(self, status: np.ndarray) -> None:
         """The Kalman filters corrected with the detected pixels (and the model's, with
@@ -516,6 +523,7 @@ class MarkerTracker:
                 key = (int(members[k]), gid)
                 pairs[key] = min(pairs.get(key, np.inf), float(distances[k, index]))
         self._blob_id = np.full(n, -1)  # global id of each detected marker's blob
+        self._blob_share[:] = np.nan
         self._merged_ids = set()  # blobs of two markers merged: nobody's
         nearest: dict[int, tuple[float, int]] = {}
         for (i, gid), distance in pairs.items():
@@ -548,6 +556,7 @@ class MarkerTracker:
             i, gid = rows[r], columns[c]
             detected[i], estimate[i], self._blob_id[i] = True, center_of[gid], gid
             usual, area_px = self._blob_area[i], area_of_blob[gid]
+            self._blob_share[i] = area_px / usual
             self._blob_area[i] = (
                 area_px if np.isnan(usual) else usual + BLOB_AREA_SMOOTHING * (area_px - usual)
             )

@@ -236,3 +236,20 @@ def test_only_detections_renew_a_markers_reference_depth():
         else:
             assert markers.status[a] == MARKER_DETECTED
             np.testing.assert_allclose(markers.positions_m[a], truth[k][0], atol=0.003)
+
+
+def test_a_marker_seen_as_a_sliver_takes_its_own_surface_not_the_occluders():
+    """A marker whose blob is a sliver beside an occluder 4 cm in front (the marker's
+    own pixels a depth hole, its skin left of it): the window around its pixel holds only
+    the occluder, which the plain median takes; as a sliver (`partial`) with its expected
+    depth, the window grows until it holds its own surface; with nothing near the
+    expected depth within the window, NaN rather than the occluder."""
+    depth = np.zeros((480, 848), np.uint16)
+    depth[:, :399] = 980  # the skin around the marker, mm
+    depth[:, 401:] = 940  # the occluder, from column 401 on (columns 399-400: the hole)
+    frame = frame_of(np.zeros((480, 848, 3), np.uint8), depth)
+    assert depth_at(frame, 401, 240, 3, expected_m=0.98) == pytest.approx(0.94)
+    assert depth_at(frame, 401, 240, 3, expected_m=0.98, partial=True) == pytest.approx(0.98)
+    assert np.isnan(depth_at(frame, 403, 240, 1, expected_m=0.98, partial=True))
+    # no expectation: nothing tells the surfaces apart, the plain median
+    assert depth_at(frame, 401, 240, 3, partial=True) == pytest.approx(0.94)
