@@ -334,10 +334,14 @@ def test_the_graph_launch_files_are_the_ones_the_pip_only_ros2_runs():
 @pytest.mark.parametrize("path", NODE_LAUNCH_FILES, ids=lambda p: p.name)
 def test_launch_files_start_existing_executables_with_shipped_parameters(path):
     """Launch files (full Jazzy only) name executables and parameter files that exist."""
-    text = path.read_text(encoding="utf-8")
-    ast.parse(text)
-    nodes = re.findall(r'package="(\w+)", executable="(\w+)"', text)
-    assert nodes, f"{path} starts no node"
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    named = [
+        {k.arg: getattr(k.value, "value", None) for k in call.keywords}
+        for call in ast.walk(tree)
+        if isinstance(call, ast.Call) and getattr(call.func, "id", "") == "Node"
+    ]
+    nodes = [(n.get("package"), n.get("executable")) for n in named]
+    assert nodes and all(None not in n for n in nodes), f"{path} starts no node by name"
     for package, executable in nodes:
         assert executable in {e for e, _, _ in console_scripts(package)}, (package, executable)
         params = SRC / package / "config" / f"{executable}_params.yaml"
