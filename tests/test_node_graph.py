@@ -662,11 +662,33 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     node.destroy_node()
     assert tracker.process.poll() is None and biomech.process.poll() is None  # still running
     assert tracker.stop() == 0 and biomech.stop() == 0
-    assert "'bad_frame': 3" in tracker.output, tracker.output[-2000:]
-    assert "'out_of_order': 1" in tracker.output, tracker.output[-2000:]
+    # every frame the tracker received is counted: tracked, labelled or skipped with its
+    # reason; its camera subscription keeps only the newest frame, so on a starved machine
+    # a frame may be overwritten before the tracker takes it (never received, not hidden)
+    counts, problems = tracker_final_counts(tracker.output)
+    bad, out_of_order = problems.get("bad_frame", 0), problems.get("out_of_order", 0)
+    sent_bad, sent = 3, len(good) + 1 + 3
+    lost = sent - counts["received"]
+    assert 0 <= lost <= 1, (counts, tracker.output[-2000:])
+    worked = ("tracked", "labelled", "before_labels", "skipped", "dropped_behind", "left_at_stop")
+    assert counts["received"] == sum(counts[k] for k in worked), counts
+    assert counts["skipped"] == bad + out_of_order, (counts, problems)
+    assert sent_bad - lost <= bad <= sent_bad and 1 - lost <= out_of_order <= 1, problems
+    assert bad + out_of_order >= sent_bad + 1 - lost, (lost, problems)
     assert "'bad_markers': 2" in biomech.output, biomech.output[-2000:]
     assert "'bad_wrench': 1" in biomech.output, biomech.output[-2000:]
     assert "'out_of_order': 2" in biomech.output, biomech.output[-2000:]
+
+
+def tracker_final_counts(output: str) -> tuple[dict, dict]:
+    """The counts and problems dicts of the tracker's final log line."""
+    import ast
+    import re
+
+    line = next(x for x in output.splitlines() if "tracker counts: " in x)
+    counts = ast.literal_eval(re.search(r"counts: (\{[^}]*\})", line).group(1))
+    problems = ast.literal_eval(re.search(r"problems: (\{[^}]*\})", line).group(1))
+    return counts, problems
 
 
 def test_emg_blocks_are_mapped_by_channel_name_or_skipped(tmp_path, ros_context, start_executable):
