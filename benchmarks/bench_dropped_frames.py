@@ -12,8 +12,12 @@ value — and prints per largest gap, over the patterns (median and worst):
 - 3D positions published more than 3 cm from the truth (any status);
 - the tracker's time per frame (median, p95; ms).
 
+Then the same figures for one stall of the tracker (a node held up by the machine skips to
+the newest frame): `--stall` frames skipped at once, at --patterns places of the session.
+
 Usage (environment sourced): python benchmarks/bench_dropped_frames.py [--session DIR]
     [--preset easy] [--seed 7] [--duration 4] [--max-gap 1 2 3 4 6] [--patterns 6]
+    [--stall 4 8 12 20]
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -37,17 +42,31 @@ FAR_M = 0.03  # a published position farther than this from the truth is garbage
 
 def track_with_gaps(session: Path, max_gap: int, seed: int) -> dict[str, float]:
     """Track the session dropping frames at random (steps of 1..max_gap frames)."""
+    rng = np.random.default_rng(seed)
+    return track(session, lambda index: index + int(rng.integers(1, max_gap + 1)))
+
+
+def track_with_stall(session: Path, frames_skipped: int, at_share: float) -> dict[str, float]:
+    """Track every frame but for one stall: at `at_share` of the frames after the labelled
+    one, the next `frames_skipped` frames are never seen (a tracker node held up that
+    long takes the newest frame)."""
+    n_frames = len(read_tracking_inputs(session)[0])
+    stall = round(at_share * n_frames)
+    return track(session, lambda index: index + (frames_skipped + 1 if index == stall else 1))
+
+
+def track(session: Path, next_index: Callable[[int], int]) -> dict[str, float]:
+    """Track the session from its labelled frame over the frames `next_index` steps to."""
     frames, truth = read_tracking_inputs(session)
     config = TrackerConfig.load(session / "tracker.yaml")
     labels = yaml.safe_load((session / "labels.yaml").read_text(encoding="utf-8"))
     start = next(i for i, f in enumerate(frames) if f.frame_number == labels["frame_number"])
     tracker = MarkerTracker(config, frames[start].intrinsics)
     tracker.label(frames[start], labels["markers"])
-    rng = np.random.default_rng(seed)
     swaps = visible = on_own_blob = far = steps = 0
     times = []
     index = start
-    while (index := index + int(rng.integers(1, max_gap + 1))) < len(frames):
+    while (index := next_index(index)) < len(frames):
         t0 = time.perf_counter()
         markers, _ = tracker.step(frames[index])
         times.append((time.perf_counter() - t0) * 1e3)
@@ -77,6 +96,18 @@ def track_with_gaps(session: Path, max_gap: int, seed: int) -> dict[str, float]:
     }
 
 
+def outcome_cells(runs: list[dict[str, float]]) -> str:
+    """The swaps, availability and far-positions cells of a table row (median / worst)."""
+    swaps = [r["swaps"] for r in runs]
+    availability = [r["availability"] for r in runs]
+    far = [r["far"] for r in runs]
+    return (
+        f"{np.median(swaps):.0f} / {max(swaps)} |"
+        f" {np.median(availability):.3f} / {min(availability):.3f} |"
+        f" {np.median(far):.0f} / {max(far)} |"
+    )
+
+
 def main() -> None:
     """Run and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -86,6 +117,13 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=4.0)
     parser.add_argument("--max-gap", type=int, nargs="+", default=[1, 2, 3, 4, 6])
     parser.add_argument("--patterns", type=int, default=6)
+    parser.add_argument(
+        "--stall",
+        type=int,
+        nargs="*",
+        default=[4, 8, 12, 20],
+        help="frames skipped by one stall of the tracker, at --patterns places",
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         session = args.session
@@ -107,17 +145,22 @@ def main() -> None:
         for max_gap in args.max_gap:
             patterns = 1 if max_gap == 1 else args.patterns
             runs = [track_with_gaps(session, max_gap, seed) for seed in range(patterns)]
-            swaps = [r["swaps"] for r in runs]
-            availability = [r["availability"] for r in runs]
-            far = [r["far"] for r in runs]
             print(
                 f"| {max_gap} | {patterns} | {int(np.median([r['steps'] for r in runs]))} |"
-                f" {np.median(swaps):.0f} / {max(swaps)} |"
-                f" {np.median(availability):.3f} / {min(availability):.3f} |"
-                f" {np.median(far):.0f} / {max(far)} |"
+                f" {outcome_cells(runs)}"
                 f" {np.median([r['median_ms'] for r in runs]):.2f} /"
                 f" {np.median([r['p95_ms'] for r in runs]):.2f} |"
             )
+        if args.stall:
+            print(
+                "\n| one stall, frames skipped | places | label swaps, median / worst |"
+                " availability, median / worst | positions > 3 cm off, median / worst |"
+            )
+            print("|---|---|---|---|---|")
+        for skipped in args.stall:
+            places = np.linspace(0.2, 0.8, args.patterns)
+            runs = [track_with_stall(session, skipped, float(at)) for at in places]
+            print(f"| {skipped} | {len(runs)} | {outcome_cells(runs)}")
 
 
 if __name__ == "__main__":

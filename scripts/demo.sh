@@ -3,8 +3,10 @@
 #
 # 1. synthesize a hand-cycling session with ground truth (out/demo/session), its
 #    subject scaled away from the generic model;
-# 2. scale one model per method from its static trial: RGBD (the tracker on the
-#    camera's static trial), minimal and redundant reference marker sets (static.c3d);
+# 2. scale one model per method: RGBD (the tracker on the camera's 1 s calibration
+#    motion; also from its static trial, the paper's way, for the scaling table: one pose
+#    keeps each marker's centroid bias in it), minimal and redundant reference marker
+#    sets (static.c3d);
 # 3. replay the session through the real node graph with the pip-only bring-up
 #    (player -> tracker -> biomech, emg; each node its own process; live
 #    stamps; the RGBD-scaled model), recording every output (out/demo/results/graph);
@@ -37,11 +39,15 @@ python -m biomech_pipeline.commands.simulate --out "$S" --duration "$DURATION" -
 json_field() { python -c "import json, sys; print(json.load(open(sys.argv[1]))[sys.argv[2]])" "$@"; }
 START_NS=$(json_field "$S/session.json" start_ns)
 CALIPER=$(json_field "$S/session.json" caliper_c7_manubrium_m)
-echo "[demo] 2/5 scaling: RGBD static trial (tracked), minimal and redundant reference sets"
-python -m marker_tracker.commands.track "$S/static_rgbd" --config "$S/tracker.yaml" \
-    --labels "$S/static_labels.yaml" --out "$R/static_rgbd_markers" --quiet
-python -m biomech_pipeline.commands.scale "$R/static_rgbd_markers" --mapping "$S/mapping.yaml" \
+echo "[demo] 2/5 scaling: RGBD calibration motion and static trial (tracked), minimal and redundant reference sets"
+for TRIAL in calibration static; do
+    python -m marker_tracker.commands.track "$S/${TRIAL}_rgbd" --config "$S/tracker.yaml" \
+        --labels "$S/${TRIAL}_labels.yaml" --out "$R/${TRIAL}_rgbd_markers" --quiet
+done
+python -m biomech_pipeline.commands.scale "$R/calibration_rgbd_markers" --mapping "$S/mapping.yaml" \
     --c7-manubrium "$CALIPER" --out "$R/scaling/rgbd" --quiet
+python -m biomech_pipeline.commands.scale "$R/static_rgbd_markers" --mapping "$S/mapping.yaml" \
+    --c7-manubrium "$CALIPER" --out "$R/scaling/rgbd_static" --quiet
 python -m biomech_pipeline.commands.scale "$S/static.c3d" --mapping "$S/mapping.yaml" \
     --c7-manubrium "$CALIPER" --out "$R/scaling/minimal" --quiet
 python -m biomech_pipeline.commands.scale "$S/static.c3d" --mapping "$S/mapping_redundant.yaml" \
@@ -68,5 +74,5 @@ done
 echo "[demo] 5/5 validation against the reference, the other runs and the ground truth"
 python -m biomech_pipeline.commands.validate "$R/graph" --session "$S" --out "$OUT/report" \
     --run minimal="$R/minimal" --run redundant="$R/redundant" \
-    --scaling rgbd="$R/scaling/rgbd" --scaling minimal="$R/scaling/minimal" \
-    --scaling redundant="$R/scaling/redundant" --summary
+    --scaling rgbd="$R/scaling/rgbd" --scaling "rgbd static=$R/scaling/rgbd_static" \
+    --scaling minimal="$R/scaling/minimal" --scaling redundant="$R/scaling/redundant" --summary

@@ -1021,8 +1021,9 @@ def test_validation_of_the_recorded_run_agrees_with_an_independent_recount(
 
 
 def test_three_methods_scaling_and_comparison(session, graph_run, tmp_path):
-    """The paper's three methods: a model scaled per method (RGBD static trial through the
-    tracker; minimal and redundant reference sets from static.c3d), the pipeline on the
+    """The paper's three methods: a model scaled per method (RGBD: the calibration motion
+    through the tracker, and the paper's static trial for comparison; minimal and redundant
+    reference sets from static.c3d), the pipeline on the
     reference C3D with each reference set, and the validation's Tables 1 and 2; one
     comparison recomputed here from the analyze CSVs. (2 s: too short for cycle plots.)"""
     import csv
@@ -1034,24 +1035,18 @@ def test_three_methods_scaling_and_comparison(session, graph_run, tmp_path):
     _, record = graph_run
     info = json.loads((session / "session.json").read_text(encoding="utf-8"))
     caliper = str(info["caliper_c7_manubrium_m"])
-    static = tmp_path / "static_markers"
-    assert (
-        track.main(
-            [
-                str(session / "static_rgbd"),
-                "--config",
-                str(session / "tracker.yaml"),
-                "--labels",
-                str(session / "static_labels.yaml"),
-                "--out",
-                str(static),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    tracked = {}
+    for trial, labels in (
+        ("static_rgbd", "static_labels"),
+        ("calibration_rgbd", "calibration_labels"),
+    ):
+        tracked[trial] = tmp_path / f"{trial}_markers"
+        arguments = [str(session / trial), "--config", str(session / "tracker.yaml")]
+        arguments += ["--labels", str(session / f"{labels}.yaml"), "--out", str(tracked[trial])]
+        assert track.main([*arguments, "--quiet"]) == 0
     trials = {
-        "rgbd": (static, "mapping.yaml", ["--c7-manubrium", caliper]),
+        "rgbd": (tracked["calibration_rgbd"], "mapping.yaml", ["--c7-manubrium", caliper]),
+        "rgbd static": (tracked["static_rgbd"], "mapping.yaml", ["--c7-manubrium", caliper]),
         "minimal": (session / "static.c3d", "mapping.yaml", ["--c7-manubrium", caliper]),
         "redundant": (session / "static.c3d", "mapping_redundant.yaml", []),
     }
@@ -1116,8 +1111,20 @@ def test_three_methods_scaling_and_comparison(session, graph_run, tmp_path):
         if table["minimal"]["measured"][segment]:
             assert table["minimal"]["scales"][segment] == pytest.approx(value, rel=0.015)
         if table["rgbd"]["measured"][segment]:
-            # tracked markers: ~1 mm per marker (depth noise) on the same pairs
-            assert table["rgbd"]["scales"][segment] == pytest.approx(value, rel=0.04), segment
+            # tracked markers over a crank cycle's poses: ~1 mm per marker on the same pairs
+            assert table["rgbd"]["scales"][segment] == pytest.approx(value, rel=0.015), segment
+            # one pose keeps each marker's centroid bias in it (a marker cut by the
+            # limb's silhouette: ~1 px, ~3 mm): the paper's static trial scales worse
+            assert table["rgbd static"]["scales"][segment] == pytest.approx(value, rel=0.04)
+    errors = {
+        name: sum(
+            abs(np.log(table[name]["scales"][s] / v))
+            for s, v in SUBJECT.__dict__.items()
+            if table[name]["measured"][s]
+        )
+        for name in ("rgbd", "rgbd static")
+    }
+    assert errors["rgbd"] < errors["rgbd static"], errors
     assert not table["minimal"]["measured"]["scapula"] and table["redundant"]["measured"]["scapula"]
 
     pairs = metrics["method_comparison"]["pairs"]

@@ -157,7 +157,7 @@ def world(tmp_path_factory) -> dict[str, Path]:
     )
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     for bag, labels, out in (
-        ("static_rgbd", "static_labels.yaml", "tracked_static"),
+        ("calibration_rgbd", "calibration_labels.yaml", "tracked_calibration"),
         ("session", "labels.yaml", "tracked_session"),
     ):
         subprocess.run(
@@ -221,7 +221,7 @@ def readme_files(world: dict[str, Path]) -> dict[str, Path]:
         "sprint2.c3d": s / "mvc_2.c3d",
         "mvc1.c3d": s / "mvc_1.c3d",
         "mvc2.c3d": s / "mvc_2.c3d",
-        "tracked_static_bag": root / "tracked_static",
+        "tracked_calibration_bag": root / "tracked_calibration",
         "recorded_bag": root / "tracked_session",
         "recording_folder": root / "recording_folder",
         "tests/data": WORKSPACE / "tests" / "data",

@@ -334,3 +334,28 @@ def test_scaling_inputs_static_rgbd_trial_redundant_mapping_and_caliper(session)
     true_distance = np.linalg.norm(positions["C7"] - positions["ster"])
     assert abs(info["caliper_c7_manubrium_m"] - true_distance) < 0.005
     assert info["subject_scales"] == SessionSettings().subject_scales.__dict__
+
+
+def test_calibration_motion_trial_is_the_labelled_pose_moving(session):
+    """The calibration motion: 1 s of the subject cycling from the labelled pose, recorded
+    before the session; its frame 0 is labelled like the session's labelled frame, and the
+    arm really moves (a pose per frame, not a static trial)."""
+    from biomech_pipeline.synthetic_session import CALIBRATION_FRAMES
+
+    out, info = session
+    frames = [
+        conv.rgbd_from_msg(m) for m, _, _ in read_topic(out / "calibration_rgbd", "/camera/rgbd")
+    ]
+    labels = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    expected = min(CALIBRATION_FRAMES, info["frames"] - labels["frame_number"])
+    assert [f.frame_number for f in frames] == list(range(expected))
+    assert all(f.stamp_ns < info["start_ns"] for f in frames)
+    calibration = yaml.safe_load((out / "calibration_labels.yaml").read_text(encoding="utf-8"))
+    assert calibration == {"frame_number": 0, "markers": labels["markers"]}
+    # frame 0 is the labelled frame's pose: every labelled pixel is on a white marker
+    grey = frames[0].color.mean(axis=2)
+    for name, (u, v) in calibration["markers"].items():
+        assert grey[round(v), round(u)] > 200, name
+    # the last frame shows the arm elsewhere: many pixels changed by far more than noise
+    moved = np.abs(frames[-1].color.astype(int) - frames[0].color.astype(int)).max(axis=2)
+    assert (moved > 80).mean() > 0.01

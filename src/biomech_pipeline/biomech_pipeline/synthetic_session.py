@@ -16,7 +16,14 @@ DIR/ holds
 - `static.c3d` (anatomical pose for scaling, every marker), `mvc_1.c3d`,
   `mvc_2.c3d` (maximal-effort EMG);
 - `static_rgbd/`: an RGBD static trial (rosbag2, `/camera/rgbd`, 0.5 s in the
-  labelled frame's pose) with `static_labels.yaml`, to scale the RGBD model;
+  labelled frame's pose) with `static_labels.yaml` (the paper's way to scale the RGBD
+  model);
+- `calibration_rgbd/`: an RGBD calibration motion (rosbag2, `/camera/rgbd`, up to 1 s:
+  one crank cycle at 60 RPM from the labelled frame's pose, recorded before the session;
+  the poses of the session's frames from the labelled one, other sensor noise) with
+  `calibration_labels.yaml`: what the demo scales the RGBD model from (a pair's median
+  distance over many poses averages out the centroid bias a marker has in one pose;
+  docs/validation.md);
 - `labels.yaml` (pixel positions on the first frame showing every marker, and
   that frame's number: what a user clicks),
   `tracker.yaml` (areas around thorax / shoulder / arm with filter settings),
@@ -347,7 +354,7 @@ class SessionWriter:
     """One synthetic session (module docstring), written in steps: the sensor streams, the
     camera frames with their truth, the trials, the set-up files, `session.json`. The
     random draws keep one order (the subject's skin axes, dropped frames, EMG, the static
-    trial, MVC trials, the caliper), so a seed gives the same session."""
+    trial, the calibration motion, MVC trials, the caliper), so a seed gives the same session."""
 
     def __init__(self, out_dir: Path, settings: SessionSettings, progress: bool = True) -> None:
         self.out_dir = Path(out_dir)
@@ -559,6 +566,7 @@ class SessionWriter:
             frames.labels,
             self.settings.duration_s,
         )
+        self._write_calibration_rgbd(frames)
         _write_reference_c3d(
             self.out_dir / "reference.c3d",
             self.model,
@@ -577,6 +585,26 @@ class SessionWriter:
             _write_analog_c3d(
                 self.out_dir / f"mvc_{k}.c3d", self.channels, trial, self.emg_settings.rate_hz
             )
+
+    def _write_calibration_rgbd(self, frames: RenderedFrames) -> None:
+        """`calibration_rgbd/` (module docstring) and `calibration_labels.yaml`."""
+        from rgbd_camera.recording import BagRecorder
+
+        times = self.frame_times[frames.label_frame : frames.label_frame + CALIBRATION_FRAMES]
+        bag = BagRecorder(self.out_dir / "calibration_rgbd")
+        backend = conv.RosbagsBackend(bag.typestore)
+        bag.add_topic(in_root(RGBD), TYPES[RGBD])
+        start = START_NS - round(30e9)  # recorded half a minute before the session
+        for i, t_s in enumerate(times):
+            stamp = start + round(i * 1e9 / CAMERA_RATE_HZ)
+            color, depth, _ = self._render(t_s)
+            frame = RgbdFrame(stamp, i, color, depth, 0.001, self.intrinsics)
+            bag.write_message(in_root(RGBD), conv.rgbd_to_msg(frame, backend), stamp)
+        bag.close()
+        (self.out_dir / "calibration_labels.yaml").write_text(
+            yaml.safe_dump({"frame_number": 0, "markers": frames.labels}, sort_keys=False),
+            encoding="utf-8",
+        )
 
     def _write_set_up_files(self, frames: RenderedFrames) -> None:
         """labels.yaml, tracker.yaml, mapping.yaml and mapping_redundant.yaml."""
@@ -676,6 +704,7 @@ def read_tracking_inputs(out_dir: Path) -> tuple[list[RgbdFrame], dict[int, Labe
 
 
 STATIC_RGBD_FRAMES = 30
+CALIBRATION_FRAMES = round(CAMERA_RATE_HZ)  # 1 s: one crank cycle at the default 60 RPM
 
 
 def _write_static_rgbd(
