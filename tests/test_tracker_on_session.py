@@ -408,6 +408,41 @@ def test_frames_dropped_at_random_cost_no_identity(easy_session):
         assert on_own / visible >= 0.95, (seed, on_own / visible)
 
 
+def test_after_a_stall_a_group_on_wrong_blobs_is_placed_again(easy_session):
+    """A stall of the tracker (20 frames never seen, as a node held up by the machine skips
+    them) at a fifth of this session: the arm's markers come back on each other's blobs, a
+    wrong anchor keeps the lost ones from ever being found again, and without placing
+    stuck groups again the swaps last to the end (measured: 165 in all, 67 in the last
+    second). Placing them again from the groups' learned distances ends it: no swap in
+    the last second (measured: 11 in all, after two placements)."""
+    out, (frames, truth) = easy_session
+    config = TrackerConfig.load(out / "tracker.yaml")
+    content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    start = content["frame_number"]
+    stall = start + round(0.2 * (len(frames) - start))
+
+    def swaps_after_stall(every: int) -> tuple[int, int, int]:
+        settings = replace(config.tracking, place_stuck_every=every)
+        tracker = MarkerTracker(config, frames[0].intrinsics, settings)
+        tracker.label(frames[start], content["markers"])
+        index, swaps, late = start, 0, 0
+        while (index := index + (21 if index == stall else 1)) < len(frames):
+            markers, _ = tracker.step(frames[index])
+            true = truth[frames[index].frame_number]
+            order = [true.names.index(n) for n in markers.names]
+            shown = (markers.status == MARKER_DETECTED) & (true.status[order] == MARKER_DETECTED)
+            for i in np.flatnonzero(shown):
+                wrong = nearest_visible(true, order, markers.pixels[i]) != i
+                swaps += int(wrong)
+                late += int(wrong and index >= len(frames) - 60)
+        return swaps, late, tracker.counters()["groups_placed"]
+
+    _, late_without, _ = swaps_after_stall(0)
+    assert late_without > 0  # the stuck state this test is about
+    swaps, late, placed = swaps_after_stall(config.tracking.place_stuck_every)
+    assert placed >= 1 and late == 0, (swaps, late, placed)
+
+
 def test_an_8_s_session_has_no_label_swap_and_no_detection_far_off(tmp_path):
     """Every cycle the lateral epicondyle's blob and the forearm marker's, 11 cm nearer the
     camera, touch and merge: the merged centroid is neither marker's and its depth a mix of

@@ -146,7 +146,10 @@ class TrackingSettings:
     is believed only when another measured marker of its group agrees (else it stays
     PREDICTED: a lone marker coming back may have snapped onto a neighbour's blob);
     merged_blob_ratio: a blob two markers claim whose area (px) is at least this times
-    the larger of their usual blob areas is their two blobs merged, and neither's."""
+    the larger of their usual blob areas is their two blobs merged, and neither's;
+    place_stuck_every: with rigid groups, every this many frames a group with a LOST
+    member is placed again whole from its learned distances (0: never; tracker module
+    docstring)."""
 
     lost_after: int = 30
     flow_window_px: int = 15
@@ -162,6 +165,7 @@ class TrackingSettings:
     model_seeds_filters: bool = False
     confirm_after_unseen: int = 3
     merged_blob_ratio: float = 1.6
+    place_stuck_every: int = 10
 
     def __post_init__(self) -> None:
         counts = ("lost_after", "flow_window_px", "depth_window_px", "confirm_after_unseen")
@@ -182,6 +186,8 @@ class TrackingSettings:
             bad.append("partial_blob_share")
         if self.flow_levels < 0 or self.max_rejected_depths < 0:
             bad.append("flow_levels / max_rejected_depths")
+        if self.place_stuck_every < 0:
+            bad.append("place_stuck_every")
         if bad:
             raise ConfigError(f"tracking settings {bad} out of range")
 

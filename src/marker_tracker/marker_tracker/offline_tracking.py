@@ -187,6 +187,8 @@ def summary(counts: dict[str, int | float]) -> str:
         f" {counts['reacquired']} found again,"
         f" {counts['merged_blobs']} merged blobs left"
     )
+    if counts.get("groups_placed"):
+        line += f", {counts['groups_placed']} stuck groups placed again"
     if counts["model_calibrated"] or counts["model_resets"]:
         line += (
             f"; 3D model {'calibrated' if counts['model_calibrated'] else 'not calibrated'},"

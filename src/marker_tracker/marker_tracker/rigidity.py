@@ -100,3 +100,40 @@ class RigidGroups:
                 distances = np.linalg.norm(positions_m[group[others]] - point_m, axis=1)
                 worst = max(worst, float(np.abs(distances - reference[b, others]).max()))
         return worst
+
+
+def group_placements(
+    reference: np.ndarray,
+    choices: list[list[int]],
+    distances_m: np.ndarray,
+    tolerance_m: float,
+) -> list[tuple[float, tuple[int, ...]]]:
+    """Every placement of a whole group on distinct points that keeps each learned distance
+    within the tolerance, best first: (RMS distance error in m, the point of each member).
+
+    reference (k, k): the group's learned distances (m); choices[b]: the points member b
+    may take (its area's blobs); distances_m (n, n): between the points. A depth-first
+    search that drops a branch at the first broken distance: a few hundred leaves at most
+    for four members on a dozen blobs.
+    """
+    k = len(choices)
+    found: list[tuple[float, tuple[int, ...]]] = []
+    chosen: list[int] = []
+
+    def extend(b: int, squared: float) -> None:
+        if b == k:
+            pairs = k * (k - 1) / 2
+            found.append((float(np.sqrt(squared / pairs)), tuple(chosen)))
+            return
+        for point in choices[b]:
+            if point in chosen:
+                continue
+            errors = [abs(distances_m[point, chosen[o]] - reference[b, o]) for o in range(b)]
+            if errors and max(errors) > tolerance_m:
+                continue
+            chosen.append(point)
+            extend(b + 1, squared + sum(e * e for e in errors))
+            chosen.pop()
+
+    extend(0, 0.0)
+    return sorted(found)

@@ -31,7 +31,12 @@ group's 3D distances is refused, and a marker unseen for
 when another measured marker of its group agrees — alone, it may have
 snapped onto a neighbour's blob (e.g. the lateral forearm marker onto the
 ulnar styloid's after the forearm was hidden), so it stays PREDICTED until a
-witness is back. Lost markers are then searched among the free blobs.
+witness is back. Lost markers are then searched among the free blobs. A group can
+still end up on wrong blobs (after a stall of the tracker: markers back at once,
+each the other's only witness, on a neighbour pair whose distance matches theirs),
+and then a wrong anchor keeps its lost members from ever being found again: every
+`place_stuck_every` frames a group with a LOST member is placed again whole from its
+learned distances alone (`_place_stuck_groups`; docs/tracker.md, Dropped frames).
 
 3D correction (paper §2.2.4), when the configuration has a tracking model:
 the model is built from the first frame where every marker was detected
@@ -72,7 +77,7 @@ from scipy.optimize import linear_sum_assignment
 from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.depth import DepthMemory, blob_positions
 from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids
-from marker_tracker.rigidity import RigidGroups
+from marker_tracker.rigidity import RigidGroups, group_placements
 from marker_tracker.tracking_model import DETERMINED_MARKERS, TrackingModel
 from rgbd_camera.camera_model import deproject_pixels, project_points
 from rgbd_camera.frames import (
@@ -94,6 +99,12 @@ BLOB_AREA_SMOOTHING = 0.2
 MAX_ASSIGNMENTS = 256
 # cost of a marker-blob pair outside the gate in the joint assignment (px^2)
 UNASSIGNABLE = 1e12
+# Placing a stuck group again (`_place_stuck_groups`): the placements tried per group, the
+# residual noise alone gives (m) and the least confidence of the best placement over the
+# next one, as `marker_tracker.autolabel` rates its labellings.
+PLACEMENTS_PER_GROUP = 8
+PLACEMENT_NOISE_M = 0.003
+PLACEMENT_MIN_CONFIDENCE = 0.25
 
 
 class BlobCandidate(NamedTuple):
@@ -222,6 +233,8 @@ class MarkerTracker:
         self._last_positions = np.full((n, 3), np.nan)
         self.rigidity_refusals = 0
         self.reacquired = 0
+        self.groups_placed = 0
+        self._placement_due = 0  # frames until stuck groups are looked at again
         self._frame_number: int | None = None
         self._blob_id = np.full(n, -1)
         self._blob_area = np.full(n, np.nan)  # px, running mean of each marker's own blob
@@ -338,6 +351,7 @@ class MarkerTracker:
             "rigidity_refusals": self.rigidity_refusals,
             "merged_blobs": self.merged_blobs,
             "reacquired": self.reacquired,
+            "groups_placed": self.groups_placed,
             "model_resets": self.model_resets,
             "model_calibrated": int(self._model is not None and self._model.calibrated),
         }
@@ -455,6 +469,7 @@ class MarkerTracker:
         if self._rigid is not None:
             positions = self._check_rigidity(frame, status, positions, flow, kalman, unseen_before)
             positions = self._reacquire(frame, blobs, global_id, status, positions)
+            positions = self._place_stuck_groups(frame, blobs, global_id, status, positions)
         return positions
 
     def _partial(self, status: np.ndarray) -> np.ndarray:
@@ -753,17 +768,117 @@ class MarkerTracker:
             )
             best = self._best_assignment(reference, positions[group], found, missing, candidates)
             for b, candidate in best.items():
-                i = group[b]
                 claimed.add(candidate.blob_id)
-                self._blob_id[i] = candidate.blob_id
-                status[i] = MARKER_DETECTED
-                self._pixels[i] = candidate.pixel
-                self._kalman.reset(i, candidate.pixel)
-                self._unseen[i] = 0
-                self._depth.renew(i, candidate.depth_m)
-                positions[i] = candidate.point_m
-                self._last_positions[i] = candidate.point_m
+                self._put_on_blob(int(group[b]), candidate, status, positions)
                 self.reacquired += 1
+        return positions
+
+    def _put_on_blob(
+        self, i: int, candidate: BlobCandidate, status: np.ndarray, positions: np.ndarray
+    ) -> None:
+        """Marker i found on a blob by its group's geometry: DETECTED there, its filters
+        started again from it."""
+        self._blob_id[i] = candidate.blob_id
+        status[i] = MARKER_DETECTED
+        self._pixels[i] = candidate.pixel
+        self._kalman.reset(i, candidate.pixel)
+        self._unseen[i] = 0
+        self._depth.renew(i, candidate.depth_m)
+        positions[i] = candidate.point_m
+        self._last_positions[i] = candidate.point_m
+
+    def _place_stuck_groups(
+        self,
+        frame: RgbdFrame,
+        blobs: list[Blobs],
+        global_id: list[np.ndarray],
+        status: np.ndarray,
+        positions: np.ndarray,
+    ) -> np.ndarray:
+        """A way out of a wrong state: every `place_stuck_every` frames, the rigid groups with
+        a LOST member are placed again whole, from their learned distances alone. A wrong
+        anchor (a marker on a neighbour's blob after a stall) keeps `_reacquire` from
+        finding the group's lost members for good; here every placement of all of their
+        members on the blobs of their areas (those that markers of other groups sit on
+        left out) is searched, groups sharing a marker placed together, and the best one
+        taken when it is clearly better than the next (the confidence of
+        `marker_tracker.autolabel`); members already on their blob are left alone."""
+        every = self.settings.place_stuck_every
+        self._placement_due -= self._elapsed
+        lost = self._unseen > self.settings.lost_after
+        if not every or self._placement_due > 0 or not lost.any():
+            return positions
+        self._placement_due = every
+        rigid = self._rigid
+        stuck = [
+            k
+            for k, g in enumerate(rigid.groups)
+            if rigid.reference[k] is not None and len(g) >= 3 and lost[g].any()
+        ]
+        if not stuck:
+            return positions
+        members = sorted({int(m) for k in stuck for m in rigid.groups[k]})
+        others = np.setdiff1d(np.flatnonzero(status == MARKER_DETECTED), members)
+        taken = {int(g) for g in self._blob_id[others]} | self._merged_ids
+        pool: dict[int, BlobCandidate] = {}  # global blob id -> the blob, once per blob
+        area_of_blob: dict[int, set[int]] = {}
+        for area in sorted({self._area_of[m] for m in members}):
+            depth, points = blob_positions(
+                frame, blobs[area].centers, self.intrinsics, self.settings.depth_window_px
+            )
+            for index, center in enumerate(blobs[area].centers):
+                blob = int(global_id[area][index])
+                if blob in taken or not np.isfinite(depth[index]):
+                    continue
+                pool.setdefault(blob, BlobCandidate(blob, center, points[index], depth[index]))
+                area_of_blob.setdefault(blob, set()).add(area)
+        ids = list(pool)
+        if len(ids) < 3:
+            return positions
+        points = np.array([pool[b].point_m for b in ids])
+        distances = np.linalg.norm(points[:, None] - points[None], axis=2)
+        placements = {}  # the stuck groups that can be placed on this frame
+        for k in stuck:
+            choices = [
+                [j for j, b in enumerate(ids) if self._area_of[m] in area_of_blob[b]]
+                for m in rigid.groups[k]
+            ]
+            found = group_placements(rigid.reference[k], choices, distances, rigid.tolerance_m)
+            if found:
+                placements[k] = found[:PLACEMENTS_PER_GROUP]
+        stuck = list(placements)
+        if not stuck:
+            return positions
+        combined = []
+        for choice in itertools.product(*placements.values()):
+            blob_of: dict[int, int] = {}
+            for k, (_, where) in zip(stuck, choice, strict=True):
+                for m, j in zip(rigid.groups[k], where, strict=True):
+                    if blob_of.setdefault(int(m), j) != j:
+                        break
+                else:
+                    continue
+                break
+            else:
+                if len(set(blob_of.values())) == len(blob_of):
+                    combined.append((max(c for c, _ in choice), blob_of))
+        if not combined:
+            return positions
+        combined.sort(key=lambda item: item[0])
+        best, blob_of = combined[0]
+        if len(combined) > 1:
+            second = combined[1][0]
+            confidence = 1.0 - (best + PLACEMENT_NOISE_M) / (second + PLACEMENT_NOISE_M)
+            if confidence < PLACEMENT_MIN_CONFIDENCE:
+                return positions  # ambiguous: guessing could make it worse
+        moved = False
+        for m, j in blob_of.items():
+            candidate = pool[ids[j]]
+            if status[m] == MARKER_DETECTED and self._blob_id[m] == candidate.blob_id:
+                continue
+            moved = True
+            self._put_on_blob(m, candidate, status, positions)
+        self.groups_placed += int(moved)
         return positions
 
     def _free_blobs(

@@ -61,3 +61,34 @@ def test_a_marker_refused_in_one_group_is_no_witness_in_its_other_group():
     now[3] += [0.15, 0.0, 0.0]  # the second segment moved 15 cm since the last frame
     now[2] = TRIANGLE[0] + [0.06, 0.0, 0.0]  # marker 2 snapped onto another point, 6 cm off
     assert groups.violators(now, measured, TRIANGLE) == [2]
+
+
+def test_group_placements_find_the_group_among_other_blobs_best_first():
+    """A triangle of markers among five blobs: the one placement that keeps every learned
+    distance within the tolerance is found, whatever order the blobs come in; a blob a
+    member may not take (another area) is never used; with every point moved by 4 mm the
+    placement's error says so."""
+    from marker_tracker.rigidity import group_placements
+
+    rng = np.random.default_rng(3)
+    group = np.array([[0.0, 0.0, 1.0], [0.05, 0.0, 1.0], [0.0, 0.12, 1.02]])
+    reference = np.linalg.norm(group[:, None] - group[None], axis=2)
+    others = np.array([[0.3, 0.3, 1.1], [-0.2, 0.1, 0.9]])
+    points = np.vstack([others[:1], group[2], others[1:], group[0], group[1]])  # shuffled
+    distances = np.linalg.norm(points[:, None] - points[None], axis=2)
+    everywhere = [list(range(5))] * 3
+    found = group_placements(reference, everywhere, distances, 0.02)
+    assert found[0] == (0.0, (3, 4, 1))
+    assert all(cost > 0.02 / 3 for cost, _ in found[1:])  # any other placement breaks some
+    # member 0 may not take point 3 (it lies in another area): no full placement is left
+    assert all(
+        where[0] != 3
+        for _, where in group_placements(
+            reference, [[0, 1, 2, 4], *everywhere[1:]], distances, 0.02
+        )
+    )
+    moved = points + rng.normal(0.0, 0.004, points.shape)
+    noisy = group_placements(
+        reference, everywhere, np.linalg.norm(moved[:, None] - moved[None], axis=2), 0.02
+    )
+    assert noisy[0][1] == (3, 4, 1) and 0.0 < noisy[0][0] < 0.02
