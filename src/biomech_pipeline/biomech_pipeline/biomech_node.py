@@ -3,7 +3,9 @@
 Subscribes to `markers` (rgbd_msgs/MarkerArray, camera frame),
 `pedal/wrench` (geometry_msgs/WrenchStamped in the sensor frame, resampled
 to each marker frame's stamp) and `emg/activation`
-(rgbd_msgs/MuscleActivation, named by model muscle; the latest is used).
+(rgbd_msgs/MuscleActivation, named by model muscle; the latest is used); the force
+and the activations through a second node of the process, `biomech_inputs`, that no
+executor spins: the worker reads them at each marker frame (`_take_inputs`).
 Per marker frame it runs `biomech_pipeline.pipeline.BiomechPipeline` and
 publishes, stamped with the camera frame's stamp: `biomech/joint_states`
 (sensor_msgs/JointState: q, qdot, tau), `biomech/kinematics`,
@@ -41,7 +43,6 @@ the final log has the same over the whole run.
 
 from __future__ import annotations
 
-import threading
 import time
 from dataclasses import dataclass
 
@@ -77,8 +78,10 @@ from rgbd_camera.ros_node import (
     declare_parameters,
     log_final,
     message_class,
+    output_publisher,
     qos_profile,
     run_node,
+    take_waiting,
 )
 from rgbd_camera.settings import setting
 
@@ -110,6 +113,13 @@ class BiomechNodeSettings:
     scene_rate_hz: float = setting(
         15.0, "rate of the 3D scene on biomech/scene (visualization_msgs/MarkerArray); 0: none"
     )
+
+
+WRENCH_QUEUE = 200  # force samples held for the worker: 2 s at 100 Hz
+
+
+def _unused(_: object) -> None:
+    """The callback of a subscription no executor spins (read with `take_waiting`)."""
 
 
 class BiomechNode(Node):
@@ -154,7 +164,6 @@ class BiomechNode(Node):
             "dropped_behind": 0,
             "left_at_stop": 0,
         }
-        self._inputs_lock = threading.Lock()  # force and EMG: executor in, worker out
         self.order = InputOrder(self.problems, "marker frame")
         # residuals (m) per processed frame: of the period (the periodic IK log empties
         # it) and of the whole run in bounded memory (a node may run for days)
@@ -164,34 +173,35 @@ class BiomechNode(Node):
         if s.ik_log_period_s > 0:
             self.create_timer(s.ik_log_period_s, self._log_ik)
         reliable = qos_profile(QosSpec.named("DEFAULT"))
-        sensor = qos_profile(QosSpec.named("SENSOR_DATA"))
         self.pubs = {
-            name: self.create_publisher(message_class(topics.TYPES[name]), name, reliable)
+            name: output_publisher(self, message_class(topics.TYPES[name]), name, reliable)
             for name in (*topics.BIOMECH_OUTPUTS, topics.BIOMECH_TIMING)
         }
         pose_class = message_class("geometry_msgs/msg/PoseStamped")
         self.pose_pubs = {
-            n: self.create_publisher(pose_class, f"{topics.POSE_PREFIX}/{n}", reliable)
+            n: output_publisher(self, pose_class, f"{topics.POSE_PREFIX}/{n}", reliable)
             for n, _ in self.pose_segments
         }
         # the model as a robot (biomech_pipeline.urdf): robot_state_publisher and RViz show
         # the arm from /biomech/joint_states; latched, so a late subscriber gets it
         description = message_class("std_msgs/msg/String")
         latched = qos_profile(QosSpec.named("LATCHED"))
-        self.description_pub = self.create_publisher(description, topics.ROBOT_DESCRIPTION, latched)
+        self.description_pub = output_publisher(
+            self, description, topics.ROBOT_DESCRIPTION, latched
+        )
         robot = urdf_text(mapping.model, lab_frame=s.lab_frame)
         self.description_pub.publish(description(data=robot))
         self.tf_pub = None
         try:
             from tf2_msgs.msg import TFMessage
 
-            self.tf_pub = self.create_publisher(TFMessage, topics.TF, 100)
+            self.tf_pub = output_publisher(self, TFMessage, topics.TF, 100)
             self._tf_class = TFMessage
         except ImportError:
             self.get_logger().info("tf2_msgs is not installed: segment poses on biomech/pose only")
         self.scene = SceneBuilder(mapping.model, camera_to_lab) if s.scene_rate_hz > 0 else None
-        self.scene_pub = self.create_publisher(
-            message_class("visualization_msgs/msg/MarkerArray"), topics.SCENE, reliable
+        self.scene_pub = output_publisher(
+            self, message_class("visualization_msgs/msg/MarkerArray"), topics.SCENE, reliable
         )
         self._scene_due = 0.0  # perf_counter time of the next scene
         self.inbox = Inbox(self, self._work, s.max_backlog_frames, "pipeline")
@@ -200,17 +210,17 @@ class BiomechNode(Node):
         self.create_subscription(
             message_class("rgbd_msgs/msg/MarkerArray"), s.markers_topic, self._on_markers, deep
         )
-        self.create_subscription(
-            message_class("geometry_msgs/msg/WrenchStamped"),
-            s.wrench_topic,
-            self._on_wrench,
-            sensor,
+        # the force (100 Hz) and the activations on a node no executor spins, taken by the
+        # worker at each marker frame (`_take_inputs`): the executor wakes for the markers
+        # only, not ~160 more times a second, each wake rebuilding its wait set (~0.15 ms)
+        self.inputs = Node("biomech_inputs", context=self.context, start_parameter_services=False)
+        forces = qos_profile(QosSpec.named("SENSOR_DATA", depth=WRENCH_QUEUE))
+        newest = qos_profile(QosSpec.named("DEFAULT", depth=1))
+        self.wrench_sub = self.inputs.create_subscription(
+            message_class("geometry_msgs/msg/WrenchStamped"), s.wrench_topic, _unused, forces
         )
-        self.create_subscription(
-            message_class("rgbd_msgs/msg/MuscleActivation"),
-            s.activation_topic,
-            self._on_activation,
-            reliable,
+        self.activation_sub = self.inputs.create_subscription(
+            message_class("rgbd_msgs/msg/MuscleActivation"), s.activation_topic, _unused, newest
         )
         self.get_logger().info(
             f"model {mapping.model.path.name}: {mapping.model.nq} DoF, "
@@ -218,6 +228,13 @@ class BiomechNode(Node):
         )
 
     # ------------------------------------------------------------ inputs
+
+    def _take_inputs(self) -> None:
+        """The force samples and the newest activations that came since the last frame."""
+        for msg in take_waiting(self.wrench_sub):
+            self._on_wrench(msg)
+        for msg in take_waiting(self.activation_sub):
+            self._on_activation(msg)
 
     def _on_wrench(self, msg: object) -> None:
         try:
@@ -228,9 +245,7 @@ class BiomechNode(Node):
         if not np.isfinite(wrench.force_n).all():
             self.problems.report("bad_wrench", "wrench with NaN/inf skipped")
             return
-        force = self.mapping.hand.force_in_lab(wrench.force_n)
-        with self._inputs_lock:
-            self.resampler.add(wrench.stamp_ns, force)
+        self.resampler.add(wrench.stamp_ns, self.mapping.hand.force_in_lab(wrench.force_n))
 
     def _on_activation(self, msg: object) -> None:
         try:
@@ -265,8 +280,8 @@ class BiomechNode(Node):
             lab = self.mapping.lab_markers(
                 markers.names, markers.positions_m, measured, self.camera_to_lab
             )
-            with self._inputs_lock:
-                force = self.resampler.at(markers.stamp_ns)
+            self._take_inputs()
+            force = self.resampler.at(markers.stamp_ns)
             result = self.pipeline.step(
                 markers.frame_number, markers.stamp_ns, lab, force, self.activation
             )
@@ -348,6 +363,8 @@ class BiomechNode(Node):
         """Stop the worker, log the counts, then stop."""
         self.inbox.close()
         self.counts["left_at_stop"] = self.inbox.pending
+        self._take_inputs()  # what came after the last frame is counted too
+        self.inputs.destroy_node()
         ik = self.pipeline.ik
         run = ik_summary(ik.counters(), self.run_residuals, ik.marker_misfit_m())
         log_final(

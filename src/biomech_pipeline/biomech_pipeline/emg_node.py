@@ -42,6 +42,7 @@ from rgbd_camera.ros_node import (
     declare_parameters,
     log_final,
     message_class,
+    output_publisher,
     qos_profile,
     run_node,
 )
@@ -86,8 +87,8 @@ class EmgNode(Node):
         self.counts = {"blocks": 0, "published": 0, "skipped": 0}
         self.backend = conv.RclpyBackend()
         reliable = qos_profile(QosSpec.named("DEFAULT"))
-        self.pub = self.create_publisher(
-            message_class("rgbd_msgs/msg/MuscleActivation"), topics.EMG_ACTIVATION, reliable
+        self.pub = output_publisher(
+            self, message_class("rgbd_msgs/msg/MuscleActivation"), topics.EMG_ACTIVATION, reliable
         )
         self.create_subscription(
             message_class("rgbd_msgs/msg/EmgSamples"), s.raw_topic, self._on_block, reliable

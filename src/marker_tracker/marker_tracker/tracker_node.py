@@ -55,6 +55,7 @@ from rgbd_camera.ros_node import (
     declare_parameters,
     log_final,
     message_class,
+    output_publisher,
     qos_profile,
     run_node,
 )
@@ -120,16 +121,20 @@ class TrackerNode(Node):
         self._lock = threading.Lock()
         reliable = QosSpec.named("DEFAULT")
         sensor = QosSpec.named("SENSOR_DATA")
-        self.markers_pub = self.create_publisher(
-            message_class("rgbd_msgs/msg/MarkerArray"), topics.MARKERS, qos_profile(reliable)
+        self.markers_pub = output_publisher(
+            self, message_class("rgbd_msgs/msg/MarkerArray"), topics.MARKERS, qos_profile(reliable)
         )
-        self.timing_pub = self.create_publisher(
+        self.timing_pub = output_publisher(
+            self,
             message_class("rgbd_msgs/msg/StageTimings"),
             topics.TRACKER_TIMING,
             qos_profile(reliable),
         )
-        self.image_pub = self.create_publisher(
-            message_class("sensor_msgs/msg/Image"), topics.ANNOTATED_IMAGE, qos_profile(sensor)
+        self.image_pub = output_publisher(
+            self,
+            message_class("sensor_msgs/msg/Image"),
+            topics.ANNOTATED_IMAGE,
+            qos_profile(sensor),
         )
         if s.input_mode == "rgbd":  # serialized: only the frame that is tracked is decoded
             self._rgbd_class = message_class("rgbd_msgs/msg/RGBD")

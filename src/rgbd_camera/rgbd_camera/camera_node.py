@@ -44,6 +44,7 @@ from rgbd_camera.ros_node import (
     declare_parameters,
     log_final,
     message_class,
+    output_publisher,
     qos_profile,
     run_node,
 )
@@ -86,8 +87,8 @@ class CameraNode(Node):
             message_class("sensor_msgs/msg/Image"),
             message_class("sensor_msgs/msg/CameraInfo"),
         )
-        self.rgbd_pub = self.create_publisher(
-            message_class("rgbd_msgs/msg/RGBD"), topics.RGBD, color_qos
+        self.rgbd_pub = output_publisher(
+            self, message_class("rgbd_msgs/msg/RGBD"), topics.RGBD, color_qos
         )
         self.throttled = None
         if self.settings.throttle_rate_hz > 0:
@@ -101,10 +102,10 @@ class CameraNode(Node):
         self.compat_pubs = {}
         if self.compat:
             self.compat_pubs = {
-                "color": self.create_publisher(image, topics.COLOR_IMAGE, color_qos),
-                "color_info": self.create_publisher(info, topics.COLOR_INFO, color_qos),
-                "depth": self.create_publisher(image, topics.DEPTH_IMAGE, depth_qos),
-                "depth_info": self.create_publisher(info, topics.DEPTH_INFO, depth_qos),
+                "color": output_publisher(self, image, topics.COLOR_IMAGE, color_qos),
+                "color_info": output_publisher(self, info, topics.COLOR_INFO, color_qos),
+                "depth": output_publisher(self, image, topics.DEPTH_IMAGE, depth_qos),
+                "depth_info": output_publisher(self, info, topics.DEPTH_INFO, depth_qos),
             }
         outputs = {p.topic_name: p for p in (self.rgbd_pub, *self.compat_pubs.values())}
         try:

@@ -33,6 +33,7 @@ from rgbd_camera.ros_node import (
     declare_parameters,
     flush_outputs,
     message_class,
+    output_publisher,
     qos_profile,
     run_node,
 )
@@ -52,8 +53,8 @@ class PlayerNode(Node):
         except PlaybackError as err:
             raise NodeConfigError(str(err)) from err
         self.publishers_by_topic = {
-            t.name: self.create_publisher(
-                message_class(t.msgtype), relative(t.name), qos_profile(t.qos)
+            t.name: output_publisher(
+                self, message_class(t.msgtype), relative(t.name), qos_profile(t.qos)
             )
             for t in self.playback.topics
         }
@@ -72,7 +73,7 @@ class PlayerNode(Node):
         if self.settings.publish_clock:
             from rosgraph_msgs.msg import Clock
 
-            self.clock_publisher = self.create_publisher(Clock, "/clock", 10)
+            self.clock_publisher = output_publisher(self, Clock, "/clock", 10)
             self._clock_class = Clock
         self.published = dict.fromkeys(self.publishers_by_topic, 0)
         self._stop = threading.Event()

@@ -11,6 +11,12 @@
   dataclass's own checks run.
 - `qos_profile(spec)`: the rclpy profile of a `rgbd_camera.qos.QosSpec`
   (`QosSpec.from_profile` goes back).
+- `output_publisher(node, msg_type, topic, qos)`: a publisher without rclpy's default QoS
+  event handlers (two per publisher, which only log an incompatible or mistyped
+  subscriber): each is a waitable the executor builds into its wait set at every wake,
+  and the biomech node's wait went from 275 to 155 µs without its publishers' 20 (it
+  wakes ~220 times a second: markers, 100 Hz force, EMG). An incompatible subscriber is
+  still told by its own node (`ros2 topic echo` and RViz warn).
 - `message_class("pkg/msg/Name")`: the generated class, imported by name.
 - `log_final(node, text)`: a last log line that survives the context shutdown.
 - `ProblemLog`: counts bad inputs per kind and logs them throttled.
@@ -46,10 +52,12 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import InvalidHandle, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
@@ -221,6 +229,12 @@ def qos_profile(spec: QosSpec) -> QoSProfile:
     )
 
 
+def output_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile | int) -> Publisher:
+    """`node.create_publisher` without the default QoS event handlers (module docstring)."""
+    quiet = PublisherEventCallbacks(use_default_callbacks=False)
+    return node.create_publisher(msg_type, topic, qos, event_callbacks=quiet)
+
+
 def log_final(node: Node, text: str) -> None:
     """An INFO line at shutdown: through the node's logger while its context is up,
     else straight to stderr in the same format (rosout is gone after Ctrl-C)."""
@@ -360,7 +374,7 @@ class ThrottledCopy:
     def __init__(
         self, node: Node, msg_type: type, topic: str, qos: QoSProfile, rate_hz: float
     ) -> None:
-        self.publisher = node.create_publisher(msg_type, topic + THROTTLE_SUFFIX, qos)
+        self.publisher = output_publisher(node, msg_type, topic + THROTTLE_SUFFIX, qos)
         self.period_s = 1.0 / rate_hz
         self.published = 0
         self._due = 0.0
