@@ -363,7 +363,8 @@ class BiomechNode(Node):
         """Stop the worker, log the counts, then stop."""
         self.inbox.close()
         self.counts["left_at_stop"] = self.inbox.pending
-        self._take_inputs()  # what came after the last frame is counted too
+        if not self.inbox.thread.is_alive():  # the worker's subscriptions are free now
+            self._take_inputs()  # what came after the last frame is counted too
         self.inputs.destroy_node()
         ik = self.pipeline.ik
         run = ik_summary(ik.counters(), self.run_residuals, ik.marker_misfit_m())
