@@ -878,6 +878,13 @@ class MarkerTracker:
                 continue
             moved = True
             self._put_on_blob(m, candidate, status, positions)
+        # a marker of a group not placed on this frame that sat on a placed blob was on
+        # another's: it loses the blob (PREDICTED, no 3D position), as a wrong anchor should
+        placed = {pool[ids[j]].blob_id for j in blob_of.values()}
+        for i in np.flatnonzero(status == MARKER_DETECTED):
+            if int(i) not in blob_of and int(self._blob_id[i]) in placed:
+                status[i], positions[i], self._blob_id[i] = MARKER_PREDICTED, np.nan, -1
+                self._unseen[i] = self._elapsed
         self.groups_placed += int(moved)
         return positions
 
