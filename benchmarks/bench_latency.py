@@ -10,9 +10,15 @@ delay from a frame's stamp to the arrival of: the frame itself
 All traffic stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, a
 random ROS_DOMAIN_ID; the profile's UDP transport is restricted to 127.0.0.1).
 
-Also the CPU time of every node per camera frame (user + system once the graph is up,
-start-up left out, from bring-up's `CPU s per node` line: the kernel's accounting of
-each process, divided by the session's frames), median over the runs.
+Also the CPU time of every node per camera frame, two ways, median over the runs:
+- while frames flow (what a frame costs): the probe reads each node's CPU time (user +
+  system, /proc) at the 60th camera frame it receives and every 30 frames after; the
+  CPU used between the first and the last reading over the camera frames between them
+  (frame numbers), so the first second (first frames, the IK's start) and the stop
+  (draining, DDS and interpreter teardown) are left out;
+- over the whole run: bring-up's `CPU s per node` line once the graph is up (start-up
+  left out), divided by the session's frames; this includes the first second and the
+  stop, fixed costs a longer session spreads thinner.
 
 `--load N` runs N busy processes (`while 1: pass`) beside the graph, as other
 programs on a lab PC would (started before each bring-up, stopped after it).
@@ -105,6 +111,12 @@ def probe_run(
         line = next(x for x in result.stdout.splitlines() if "CPU s per node" in x)
         used = (part.split() for part in line.split("running): ")[1].split(", "))
         cpu = {name: float(seconds.split("+")[1]) for name, seconds in used}
+        readings = data["cpu_readings"]  # rows: camera frame number, then CPU s per node
+        names = [str(n) for n in data["cpu_names"]]
+        if len(readings) >= 2:
+            frames = readings[-1, 0] - readings[0, 0]
+            for i, name in enumerate(names):
+                cpu[f"steady {name}"] = float(readings[-1, i + 1] - readings[0, i + 1]) / frames
         up = next(x for x in result.stdout.splitlines() if x.startswith("bringup: graph up"))
         return latencies, cpu, float(up.split()[-2])
 
@@ -116,7 +128,8 @@ def probe(out: Path, scene: bool = False) -> None:
     from rclpy.executors import ExternalShutdownException
     from rclpy.qos import qos_profile_sensor_data
 
-    from rgbd_camera.conversions import RclpyBackend
+    from rgbd_bringup.supervisor import node_processes, process_cpu_s
+    from rgbd_camera.conversions import RclpyBackend, stamp_and_number_from_cdr
     from rgbd_camera.ros_node import keep_frames_in_heap
 
     keep_frames_in_heap()  # as the workspace's nodes do (a subscriber of 2 MB frames)
@@ -125,10 +138,29 @@ def probe(out: Path, scene: bool = False) -> None:
     latencies: dict[str, list[float]] = {t: [] for t in TOPICS}
     backend = RclpyBackend()
 
+    domain = os.environ.get("ROS_DOMAIN_ID", "0")
+    pids: dict[str, int] = {}
+    readings: list[list[float]] = []  # camera frame number, then CPU s per node of `pids`
+
+    def read_cpu(raw: bytes) -> None:
+        """At the 60th frame and every 30th after, each node's CPU time so far."""
+        count = len(latencies["/camera/rgbd"])
+        if count < 60 or count % 30:
+            return
+        if not pids:  # {executable: pid}; their argv runs .../lib/<package>/<executable>
+            for pid, argv in node_processes(domain).items():
+                paths = [a.split("/") for a in argv[:2]]
+                pids.update({parts[-1]: pid for parts in paths if parts[-3:-2] == ["lib"]})
+        used = [process_cpu_s(pid) for pid in pids.values()]
+        if None not in used:  # all still running
+            readings.append([stamp_and_number_from_cdr(raw)[1], *used])
+
     def recorder(topic: str) -> Callable[[bytes], None]:
         def record(raw: bytes) -> None:  # the header stamp follows the 4-byte CDR header
             sec, nanosec = struct.unpack_from("<iI", raw, 4)
             latencies[topic].append((time.time_ns() - sec * 1_000_000_000 - nanosec) / 1e6)
+            if topic == "/camera/rgbd":
+                read_cpu(raw)
 
         return record
 
@@ -148,7 +180,12 @@ def probe(out: Path, scene: bool = False) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        np.savez(out, **{t.strip("/").replace("/", "_"): np.array(v) for t, v in latencies.items()})
+        np.savez(
+            out,
+            cpu_readings=np.array(readings, dtype=np.float64).reshape(-1, len(pids) + 1),
+            cpu_names=np.array(list(pids)),
+            **{t.strip("/").replace("/", "_"): np.array(v) for t, v in latencies.items()},
+        )
         node.destroy_node()
         rclpy.try_shutdown()
 
@@ -196,11 +233,27 @@ def main() -> None:
                     f"{label:48s} {topic:24s} {v.size:5d} {np.median(v):10.2f}"
                     f" {np.percentile(v, 95):8.2f}"
                 )
-        print(f"\nCPU ms per camera frame ({frames} frames), median over the runs:")
+        print("\nCPU ms per camera frame, median over the runs:")
         for label, nodes in cpu.items():
-            per_frame = {n: 1000.0 * float(np.median(s)) / frames for n, s in nodes.items()}
-            parts = ", ".join(f"{n} {ms:.2f}" for n, ms in per_frame.items())
-            print(f"  {label}: {parts}; all {sum(per_frame.values()):.2f}")
+            steady = {
+                n.split()[1]: 1000.0 * float(np.median(s))
+                for n, s in nodes.items()
+                if n.startswith("steady ")
+            }
+            whole = {
+                n: 1000.0 * float(np.median(s)) / frames
+                for n, s in nodes.items()
+                if not n.startswith("steady ")
+            }
+            for kind, per_frame in (
+                ("while frames flow", steady),
+                (f"whole run ({frames} frames)", whole),
+            ):
+                if not per_frame:
+                    print(f"  {label}, {kind}: not measured (the probe got < 90 frames)")
+                    continue
+                parts = ", ".join(f"{n} {ms:.2f}" for n, ms in sorted(per_frame.items()))
+                print(f"  {label}, {kind}: {parts}; all {sum(per_frame.values()):.2f}")
 
 
 if __name__ == "__main__":

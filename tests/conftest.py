@@ -233,18 +233,9 @@ def start_executable(ros_env: dict[str, str]) -> Iterator[Callable[..., NodeProc
 def ros_processes(domain: int) -> dict[int, str]:
     """{pid: command line} of the running ROS node processes on `domain` (none must outlive
     a test)."""
-    found = {}
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            environ = (proc / "environ").read_bytes().split(b"\0")
-            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if f"ROS_DOMAIN_ID={domain}".encode() in environ and "--ros-args" in cmdline:
-            found[int(proc.name)] = cmdline
-    return found
+    from rgbd_bringup.supervisor import node_processes
+
+    return {pid: " ".join(argv) for pid, argv in node_processes(domain).items()}
 
 
 class Server(OutputProcess):

@@ -25,12 +25,13 @@ muscle's path coloured and widened by its force. All names are relative
 The model, marker/EMG names, force sensor and camera-to-lab transform come
 from `mapping_file` (biomech_pipeline.mapping); `camera_to_lab` (16 values,
 row-major 4x4, points camera -> lab) overrides the mapping's transform.
-Marker frames are worked in order on a worker thread from an inbox of
-`max_backlog_frames` (`rgbd_camera.ros_node.Inbox`): the executor takes
-every frame off DDS at once, and when the pipeline falls further behind
-than the inbox holds, the oldest frame is dropped and counted
-(`dropped_behind`; the IK predicts over the gap), so nothing is lost
-uncounted and the delay stays bounded. Frames before the IK starts are
+Marker frames are worked in order on a worker thread that takes them from DDS
+itself (`rgbd_camera.ros_node.InputLoop`, the markers subscription on
+`biomech_inputs` too; the executor serves the parameters and the IK log timer
+only): when the pipeline falls more than `max_backlog_frames` behind, the
+oldest frames are dropped and counted (`dropped_behind`; the IK predicts over
+the gap), so the delay stays bounded; the subscription holds MARKER_QUEUE
+frames, so nothing is lost uncounted short of a stall that long. Frames before the IK starts are
 counted; unusable frames are logged (throttled), counted and skipped, and so
 are frames not newer than the last one taken (an older or a duplicate frame
 number and stamp: `out_of_order`; a lower number with a newer stamp is a
@@ -57,7 +58,7 @@ from biomech_pipeline.pipeline import (
     BiomechPipeline,
     PipelineInputError,
     PipelineSettings,
-    result_messages,
+    result_cdr,
 )
 from biomech_pipeline.scene import SceneBuilder, scene_to_cdr
 from biomech_pipeline.static_optimization import OptimizationError, SoSettings
@@ -70,7 +71,7 @@ from rgbd_camera.frames import (
 )
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.ros_node import (
-    Inbox,
+    InputLoop,
     InputOrder,
     NodeConfigError,
     ProblemLog,
@@ -82,6 +83,7 @@ from rgbd_camera.ros_node import (
     qos_profile,
     run_node,
     take_waiting,
+    unused_callback,
 )
 from rgbd_camera.settings import setting
 
@@ -116,10 +118,7 @@ class BiomechNodeSettings:
 
 
 WRENCH_QUEUE = 200  # force samples held for the worker: 2 s at 100 Hz
-
-
-def _unused(_: object) -> None:
-    """The callback of a subscription no executor spins (read with `take_waiting`)."""
+MARKER_QUEUE = 300  # marker frames held for the worker: 5 s at 60 Hz
 
 
 class BiomechNode(Node):
@@ -204,23 +203,36 @@ class BiomechNode(Node):
             self, message_class("visualization_msgs/msg/MarkerArray"), topics.SCENE, reliable
         )
         self._scene_due = 0.0  # perf_counter time of the next scene
-        self.inbox = Inbox(self, self._work, s.max_backlog_frames, "pipeline")
-        self.workers, self.inboxes = [self.inbox.thread], [self.inbox]
-        deep = qos_profile(QosSpec.named("DEFAULT", depth=max(10, s.max_backlog_frames)))
-        self.create_subscription(
-            message_class("rgbd_msgs/msg/MarkerArray"), s.markers_topic, self._on_markers, deep
-        )
-        # the force (100 Hz) and the activations on a node no executor spins, taken by the
-        # worker at each marker frame (`_take_inputs`): the executor wakes for the markers
-        # only, not ~160 more times a second, each wake rebuilding its wait set (~0.15 ms)
+        if s.max_backlog_frames < 1:
+            raise NodeConfigError(f"max_backlog_frames is {s.max_backlog_frames}; at least 1")
+        # every input on a node no executor spins: the markers taken by the worker itself
+        # (`InputLoop`), the force (100 Hz) and the activations at each marker frame
+        # (`_take_inputs`); an executor would wake ~220 times a second, each wake
+        # rebuilding its wait set (~0.15 ms) and running a task per message
         self.inputs = Node("biomech_inputs", context=self.context, start_parameter_services=False)
+        deep = qos_profile(QosSpec.named("DEFAULT", depth=max(MARKER_QUEUE, s.max_backlog_frames)))
+        self.markers_sub = self.inputs.create_subscription(
+            message_class("rgbd_msgs/msg/MarkerArray"),
+            s.markers_topic,
+            unused_callback,
+            deep,
+            raw=True,  # read by `markers_from_cdr`
+        )
+        self.inbox = InputLoop(self, self.markers_sub, self._on_markers, "pipeline")
+        self.workers, self.inboxes = [self.inbox.thread], [self.inbox]
         forces = qos_profile(QosSpec.named("SENSOR_DATA", depth=WRENCH_QUEUE))
         newest = qos_profile(QosSpec.named("DEFAULT", depth=1))
         self.wrench_sub = self.inputs.create_subscription(
-            message_class("geometry_msgs/msg/WrenchStamped"), s.wrench_topic, _unused, forces
+            message_class("geometry_msgs/msg/WrenchStamped"),
+            s.wrench_topic,
+            unused_callback,
+            forces,
         )
         self.activation_sub = self.inputs.create_subscription(
-            message_class("rgbd_msgs/msg/MuscleActivation"), s.activation_topic, _unused, newest
+            message_class("rgbd_msgs/msg/MuscleActivation"),
+            s.activation_topic,
+            unused_callback,
+            newest,
         )
         self.get_logger().info(
             f"model {mapping.model.path.name}: {mapping.model.nq} DoF, "
@@ -256,23 +268,30 @@ class BiomechNode(Node):
             return
         self.activation = sample.activation[index]
 
-    def _on_markers(self, msg: object) -> None:
-        self.counts["frames_in"] += 1
-        if not self.inbox.put((msg, time.perf_counter())):
-            self.counts["dropped_behind"] += 1
-            behind = self.inbox.capacity
+    def _on_markers(self, batch: list[tuple[object, int]]) -> None:
+        """The marker frames that waited (the worker thread), worked in order; beyond
+        `max_backlog_frames`, the oldest are dropped."""
+        self.counts["frames_in"] += len(batch)
+        excess = len(batch) - self.settings.max_backlog_frames
+        if excess > 0:
+            self.counts["dropped_behind"] += excess
             self.problems.report(
                 "dropped_behind",
-                f"the pipeline fell {behind} frames behind: the oldest was dropped",
+                f"the pipeline fell {len(batch)} frames behind: the {excess} oldest dropped",
             )
+            batch = batch[excess:]
+        for item in batch:
+            self._work(item)
 
-    def _work(self, item: tuple[object, float]) -> None:
+    def _work(self, item: tuple[object, int]) -> None:
         """One marker frame through the pipeline (the worker thread); its timing message
-        says how long it waited in the inbox (`queued`) and how long it took (`total`)."""
-        msg, arrived = item
+        says how long it waited since DDS received it (`queued`) and how long it took
+        (`total`)."""
+        msg, received_ns = item
         start = time.perf_counter()
+        queued_ms = max(time.time_ns() - received_ns, 0) / 1e6
         try:
-            markers = conv.markers_from_msg(msg)
+            markers = conv.markers_from_cdr(msg)
             if self.order.check(markers.frame_number, markers.stamp_ns) == "stale":
                 self.counts["skipped"] += 1
                 return
@@ -293,7 +312,6 @@ class BiomechNode(Node):
         if result is None:
             self.counts["waiting_ik"] += 1
             return
-        queued_ms = (start - arrived) * 1e3
         self._publish(result, markers.frame_id, queued_ms, (time.perf_counter() - start) * 1e3)
         self.counts["processed"] += 1
         if self.scene is not None and time.perf_counter() >= self._scene_due:
@@ -318,16 +336,15 @@ class BiomechNode(Node):
     def _publish(
         self, result: object, camera_frame: str, queued_ms: float, total_ms: float
     ) -> None:
-        names, k, b = self.names, result.kinematics, self.backend
+        names, k = self.names, result.kinematics
         stamp, frame, lab = result.stamp_ns, result.frame_number, self.settings.lab_frame
-        messages = result_messages(result, names.dofs, names.muscles, lab, b)
-        for topic, msg in messages.items():
-            self.pubs[topic].publish(msg)
+        for topic, raw in result_cdr(result, names.dofs, names.muscles, lab).items():
+            self.pubs[topic].publish(raw)
         self._publish_poses(k.q, stamp)
         stages = (*result.timings_ms, "queued", "total")
         durations = np.array([*result.timings_ms.values(), queued_ms, total_ms])
         self.pubs[topics.BIOMECH_TIMING].publish(
-            conv.timing_to_msg(StageTiming(stamp, frame, stages, durations, camera_frame), b)
+            conv.timing_to_cdr(StageTiming(stamp, frame, stages, durations, camera_frame))
         )
 
     def _publish_scene(self, result: object, markers: object) -> None:
@@ -348,8 +365,9 @@ class BiomechNode(Node):
         transforms = []
         for name, index in self.pose_segments:
             matrix = model.segment_frame(q, index)
-            pose = conv.pose_to_msg(matrix, stamp_ns, self.settings.lab_frame, self.backend)
-            self.pose_pubs[name].publish(pose)
+            self.pose_pubs[name].publish(
+                conv.pose_to_cdr(matrix, stamp_ns, self.settings.lab_frame)
+            )
             if self.tf_pub is not None:
                 transforms.append(
                     conv.transform_stamped_to_msg(
@@ -362,8 +380,10 @@ class BiomechNode(Node):
     def destroy_node(self) -> None:
         """Stop the worker, log the counts, then stop."""
         self.inbox.close()
-        self.counts["left_at_stop"] = self.inbox.pending
         if not self.inbox.thread.is_alive():  # the worker's subscriptions are free now
+            left = self.inbox.discard_waiting()
+            self.counts["frames_in"] += left
+            self.counts["left_at_stop"] = left
             self._take_inputs()  # what came after the last frame is counted too
         self.inputs.destroy_node()
         ik = self.pipeline.ik

@@ -11,6 +11,9 @@ service `~/mvc_calibration` (rgbd_msgs/MvcCalibration: START collects
 raw EMG, STOP computes the MVC per channel as the mean of the highest
 envelope values over `mvc_window_s`, CANCEL discards). Without MVC values
 nothing is published (logged once). Names are relative (`rgbd_camera.topics`).
+The blocks are taken from DDS and worked in order by a worker thread
+(`rgbd_camera.ros_node.InputLoop`; EMG_QUEUE blocks may wait), the executor
+serving the MVC service and the parameters.
 
 Channels are taken by name in every block: a block whose channels come in
 another order, or with channels more, is mapped by its own names (a changed
@@ -22,6 +25,7 @@ state untouched. A change of sample rate restarts the filters.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +39,7 @@ from rgbd_camera import topics
 from rgbd_camera.frames import ActivationSample
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.ros_node import (
+    InputLoop,
     InputOrder,
     NodeConfigError,
     ProblemLog,
@@ -45,8 +50,11 @@ from rgbd_camera.ros_node import (
     output_publisher,
     qos_profile,
     run_node,
+    unused_callback,
 )
 from rgbd_camera.settings import setting
+
+EMG_QUEUE = 120  # blocks held for the worker: 2 s at 60 blocks a second
 
 
 @dataclass(frozen=True)
@@ -84,15 +92,25 @@ class EmgNode(Node):
         self._collecting: list[np.ndarray] | None = None
         self.problems = ProblemLog(self)
         self.order = InputOrder(self.problems, "EMG block stamp (ns)")
-        self.counts = {"blocks": 0, "published": 0, "skipped": 0}
-        self.backend = conv.RclpyBackend()
+        self.counts = {"blocks": 0, "published": 0, "skipped": 0, "left_at_stop": 0}
+        self._lock = threading.Lock()
         reliable = qos_profile(QosSpec.named("DEFAULT"))
         self.pub = output_publisher(
             self, message_class("rgbd_msgs/msg/MuscleActivation"), topics.EMG_ACTIVATION, reliable
         )
-        self.create_subscription(
-            message_class("rgbd_msgs/msg/EmgSamples"), s.raw_topic, self._on_block, reliable
+        # the blocks are taken by a worker thread itself (`InputLoop`), not through the
+        # executor (which serves the MVC service and the parameters); serialized, read by
+        # `emg_from_cdr`
+        self.inputs = Node("emg_inputs", context=self.context, start_parameter_services=False)
+        self.raw_sub = self.inputs.create_subscription(
+            message_class("rgbd_msgs/msg/EmgSamples"),
+            s.raw_topic,
+            unused_callback,
+            qos_profile(QosSpec.named("DEFAULT", depth=EMG_QUEUE)),
+            raw=True,
         )
+        self.inbox = InputLoop(self, self.raw_sub, self._on_blocks, "emg")
+        self.workers, self.inboxes = [self.inbox.thread], [self.inbox]
         self.create_service(
             message_class("rgbd_msgs/srv/MvcCalibration"), topics.MVC_CALIBRATION, self._on_mvc
         )
@@ -106,10 +124,17 @@ class EmgNode(Node):
                 " (START, STOP)"
             )
 
-    def _on_block(self, msg: object) -> None:
+    def _on_blocks(self, batch: list[tuple[bytes, int]]) -> None:
+        """The blocks that waited, in order (the worker thread; the MVC service, on the
+        executor, waits meanwhile)."""
+        for raw, _ in batch:
+            with self._lock:
+                self._on_block(raw)
+
+    def _on_block(self, raw: bytes) -> None:
         self.counts["blocks"] += 1
         try:
-            block = conv.emg_from_msg(msg)
+            block = conv.emg_from_cdr(raw)
             if self.order.check(block.stamp_ns, block.stamp_ns) == "stale":
                 self.counts["skipped"] += 1
                 return
@@ -142,11 +167,14 @@ class EmgNode(Node):
             return
         last_ns = block.stamp_ns + round((samples.shape[1] - 1) * 1e9 / block.sample_rate_hz)
         sample = ActivationSample(last_ns, self.muscles, activation, block.frame_id)
-        self.pub.publish(conv.activation_to_msg(sample, self.backend))
+        self.pub.publish(conv.activation_to_cdr(sample))
         self.counts["published"] += 1
 
     def _on_mvc(self, request: object, response: object) -> object:
-        command = int(request.command)
+        with self._lock:  # not while a block is worked on
+            return self._mvc_command(int(request.command), response)
+
+    def _mvc_command(self, command: int, response: object) -> object:
         response.success = True
         if command == 0:  # START
             self._collecting = []
@@ -180,7 +208,11 @@ class EmgNode(Node):
         return response
 
     def destroy_node(self) -> None:
-        """Log the counts, then stop."""
+        """Stop the worker, log the counts, then stop."""
+        self.inbox.close()
+        if not self.inbox.thread.is_alive():
+            self.counts["left_at_stop"] = self.inbox.discard_waiting()
+        self.inputs.destroy_node()
         log_final(self, f"emg counts: {self.counts}, problems: {self.problems.counts}")
         super().destroy_node()
 

@@ -38,7 +38,7 @@ from biomech_pipeline.pipeline import (
     FrameResult,
     PipelineInputError,
     PipelineSettings,
-    result_messages,
+    result_cdr,
 )
 from biomech_pipeline.validation.agreement import distribution
 from rgbd_camera import atomic
@@ -210,7 +210,6 @@ class OutputWriter:
     """The biomech bag, CSV tables and timing summary of one analysis."""
 
     def __init__(self, out_dir: Path, mapping: SessionMapping) -> None:
-        from rgbd_camera.conversions import RosbagsBackend
         from rgbd_camera.recording import BagRecorder
 
         self.out_dir = out_dir
@@ -221,7 +220,6 @@ class OutputWriter:
         self.bag = BagRecorder(bag_path)
         for topic in BIOMECH_OUTPUTS:  # named as a root graph's bag names them
             self.bag.add_topic(in_root(topic), TYPES[topic])
-        self.backend = RosbagsBackend(self.bag.typestore)
         self.mapping = mapping
         self.origin_ns: int | None = None  # time_s counts from the first written frame
         self.rows: dict[str, list[list[float]]] = {
@@ -234,9 +232,8 @@ class OutputWriter:
         names = self.mapping.model.names
         k, m = result.kinematics, result.muscles
         stamp, frame = result.stamp_ns, result.frame_number
-        messages = result_messages(result, names.dofs, names.muscles, "lab", self.backend)
-        for topic, msg in messages.items():
-            self.bag.write_message(in_root(topic), msg, stamp)
+        for topic, raw in result_cdr(result, names.dofs, names.muscles, "lab").items():
+            self.bag.write(in_root(topic), raw, stamp)
         if self.origin_ns is None:
             self.origin_ns = stamp
         time_s = (stamp - self.origin_ns) / 1e9

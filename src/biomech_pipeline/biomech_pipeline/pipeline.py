@@ -58,16 +58,12 @@ class FrameResult:
     timings_ms: dict[str, float]
 
 
-def result_messages(
-    result: FrameResult,
-    dofs: tuple[str, ...],
-    muscles: tuple[str, ...],
-    frame_id: str,
-    backend: object,
-) -> dict[str, object]:
-    """{topic: message} of one frame's results (topics.BIOMECH_OUTPUTS: relative names),
-    stamped with the camera frame's stamp; `backend` is an `rgbd_camera.conversions`
-    message backend (rclpy or rosbags)."""
+def result_cdr(
+    result: FrameResult, dofs: tuple[str, ...], muscles: tuple[str, ...], frame_id: str
+) -> dict[str, bytes]:
+    """{topic: serialized message} of one frame's results (topics.BIOMECH_OUTPUTS: relative
+    names), stamped with the camera frame's stamp: for the node to publish and a bag to
+    store, with no message objects (`rgbd_camera.conversions.*_to_cdr`)."""
     from rgbd_camera import conversions as conv
     from rgbd_camera import topics
     from rgbd_camera.frames import JointSample, KinematicsSample, MuscleSample, TorqueSample
@@ -75,16 +71,16 @@ def result_messages(
     k, m = result.kinematics, result.muscles
     stamp, frame = result.stamp_ns, result.frame_number
     return {
-        topics.JOINT_STATES: conv.joint_state_to_msg(
-            JointSample(stamp, dofs, k.q, k.qdot, result.torques, frame_id), backend
+        topics.JOINT_STATES: conv.joint_state_to_cdr(
+            JointSample(stamp, dofs, k.q, k.qdot, result.torques, frame_id)
         ),
-        topics.KINEMATICS: conv.kinematics_to_msg(
-            KinematicsSample(stamp, frame, dofs, k.q, k.qdot, k.qddot, frame_id), backend
+        topics.KINEMATICS: conv.kinematics_to_cdr(
+            KinematicsSample(stamp, frame, dofs, k.q, k.qdot, k.qddot, frame_id)
         ),
-        topics.JOINT_TORQUES: conv.torques_to_msg(
-            TorqueSample(stamp, frame, dofs, result.torques, m.residual, frame_id), backend
+        topics.JOINT_TORQUES: conv.torques_to_cdr(
+            TorqueSample(stamp, frame, dofs, result.torques, m.residual, frame_id)
         ),
-        topics.MUSCLE_FORCES: conv.muscles_to_msg(
+        topics.MUSCLE_FORCES: conv.muscles_to_cdr(
             MuscleSample(
                 stamp,
                 frame,
@@ -97,8 +93,7 @@ def result_messages(
                 m.cost,
                 m.iterations,
                 frame_id,
-            ),
-            backend,
+            )
         ),
     }
 

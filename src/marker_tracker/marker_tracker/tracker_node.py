@@ -19,9 +19,11 @@ reason of the refusal). `~/reset`
 (rgbd_msgs/ResetTracker) restarts tracking, keeping the labels (from the
 last positions) or not, on the next frame (labels and resets are applied by
 the tracking thread, between two frames). Frames are tracked on a worker
-thread from a one-frame mailbox (`rgbd_camera.ros_node.Inbox`): when
-tracking falls behind, the older frame is dropped and counted, so the node
-always works on the newest frame and never blocks the executor. Bad frames
+thread that takes them from DDS itself (`rgbd_camera.ros_node.InputLoop`; with
+`input_mode: separate`, from the pairer through a one-frame `Inbox`): when
+tracking falls behind, the older frames are dropped and counted
+(`dropped_behind`), so the node always works on the newest frame and never
+blocks the executor (which serves the services and parameters). Bad frames
 are logged (throttled), counted and skipped.
 """
 
@@ -34,7 +36,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 
 from marker_tracker.annotate import annotate_frame
 from marker_tracker.autolabel import AutoLabelError, auto_label
@@ -48,6 +49,7 @@ from rgbd_camera.pairing import StampPairer
 from rgbd_camera.qos import QosError, QosSpec
 from rgbd_camera.ros_node import (
     Inbox,
+    InputLoop,
     InputOrder,
     NodeConfigError,
     ProblemLog,
@@ -58,6 +60,7 @@ from rgbd_camera.ros_node import (
     output_publisher,
     qos_profile,
     run_node,
+    unused_callback,
 )
 from rgbd_camera.settings import setting
 
@@ -136,10 +139,18 @@ class TrackerNode(Node):
             topics.ANNOTATED_IMAGE,
             qos_profile(sensor),
         )
-        if s.input_mode == "rgbd":  # serialized: only the frame that is tracked is decoded
-            self._rgbd_class = message_class("rgbd_msgs/msg/RGBD")
-            self.create_subscription(
-                self._rgbd_class, s.rgbd_topic, self._on_frame, qos_profile(input_qos), raw=True
+        self.inputs: Node | None = None
+        if s.input_mode == "rgbd":  # serialized: only the frame that is tracked is read
+            # taken by the tracking thread itself (`InputLoop`), not through the executor
+            self.inputs = Node(
+                "tracker_inputs", context=self.context, start_parameter_services=False
+            )
+            self.frame_sub = self.inputs.create_subscription(
+                message_class("rgbd_msgs/msg/RGBD"),
+                s.rgbd_topic,
+                unused_callback,
+                qos_profile(input_qos),
+                raw=True,
             )
         elif s.input_mode == "separate":
             self.pairer = StampPairer()
@@ -163,7 +174,10 @@ class TrackerNode(Node):
         self.create_service(
             message_class("rgbd_msgs/srv/ResetTracker"), topics.RESET_TRACKER, self._on_reset
         )
-        self.inbox = Inbox(self, self._work, 1, "tracking")
+        if self.inputs is not None:
+            self.inbox = InputLoop(self, self.frame_sub, self._on_frames, "tracking")
+        else:
+            self.inbox = Inbox(self, self._work, 1, "tracking")
         self.workers, self.inboxes = [self.inbox.thread], [self.inbox]
         self.get_logger().info(
             f"tracking {len(self.config.marker_names)} markers from"
@@ -198,11 +212,17 @@ class TrackerNode(Node):
 
         return on_part
 
-    def _on_frame(self, msg: object) -> None:
-        """A frame (serialized RGBD bytes, or an RgbdFrame from the pairer) into the mailbox."""
+    def _on_frame(self, frame: RgbdFrame) -> None:
+        """A frame from the pairer into the mailbox."""
         self.counts["received"] += 1
-        if not self.inbox.put(msg):
+        if not self.inbox.put(frame):
             self.counts["dropped_behind"] += 1
+
+    def _on_frames(self, batch: list[tuple[bytes, int]]) -> None:
+        """The serialized frames that waited (the tracking thread): the newest is tracked."""
+        self.counts["received"] += len(batch)
+        self.counts["dropped_behind"] += len(batch) - 1
+        self._work(batch[-1][0])
 
     def _work(self, msg: object) -> None:
         try:
@@ -215,14 +235,7 @@ class TrackerNode(Node):
             self.problems.report("tracking_error", f"tracking failed on a frame: {err!r}")
 
     def _track(self, msg: object) -> None:
-        if isinstance(msg, RgbdFrame):
-            frame = msg
-        else:
-            try:
-                decoded = deserialize_message(msg, self._rgbd_class)
-            except Exception as err:  # rclpy raises bare errors for malformed CDR
-                raise conv.ConversionError(f"undecodable RGBD message: {err}") from err
-            frame = conv.rgbd_from_msg(decoded)
+        frame = msg if isinstance(msg, RgbdFrame) else conv.rgbd_from_cdr(msg)
         order = self.order.check(frame.frame_number, frame.stamp_ns)
         if order == "stale":
             self.counts["skipped"] += 1
@@ -273,11 +286,11 @@ class TrackerNode(Node):
         start = time.perf_counter()
         markers, timings = self.tracker.step(frame)
         total_ms = (time.perf_counter() - start) * 1e3
-        self.markers_pub.publish(conv.markers_to_msg(markers, self.backend))
+        self.markers_pub.publish(conv.markers_to_cdr(markers))
         stages = (*timings, "total")
         durations = np.array([*timings.values(), total_ms])
         timing = StageTiming(frame.stamp_ns, frame.frame_number, stages, durations, frame.frame_id)
-        self.timing_pub.publish(conv.timing_to_msg(timing, self.backend))
+        self.timing_pub.publish(conv.timing_to_cdr(timing))
         self.counts["tracked"] += 1
         s = self.settings
         if s.publish_annotated and self.counts["tracked"] % max(s.annotated_every, 1) == 0:
@@ -369,7 +382,12 @@ class TrackerNode(Node):
     def destroy_node(self) -> None:
         """Stop the worker, log the counts."""
         self.inbox.close()
-        self.counts["left_at_stop"] = self.inbox.pending
+        if isinstance(self.inbox, InputLoop):
+            self.counts["left_at_stop"] = self.inbox.discard_waiting()
+            self.counts["received"] += self.counts["left_at_stop"]  # taken only now
+            self.inputs.destroy_node()
+        else:
+            self.counts["left_at_stop"] = self.inbox.pending
         checks = self.tracker.counters() if self.tracker is not None else {}
         log_final(
             self,

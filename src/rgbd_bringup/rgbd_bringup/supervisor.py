@@ -29,6 +29,33 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PROFILE_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
 
 
+def process_cpu_s(pid: int) -> float | None:
+    """CPU time (s, user + system) a running process used so far (Linux /proc); None when
+    it is gone or there is no /proc."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def node_processes(domain: int | str) -> dict[int, list[str]]:
+    """{pid: argv} of the running ROS node processes (started with `--ros-args`) on ROS
+    domain `domain` (Linux /proc; empty without it)."""
+    found = {}
+    for entry in Path("/proc").iterdir() if Path("/proc").is_dir() else ():
+        if not entry.name.isdigit():
+            continue
+        try:
+            environ = (entry / "environ").read_bytes().split(b"\0")
+            argv = (entry / "cmdline").read_bytes().decode(errors="replace").split("\0")
+        except OSError:
+            continue
+        if f"ROS_DOMAIN_ID={domain}".encode() in environ and "--ros-args" in argv:
+            found[int(entry.name)] = [a for a in argv if a]
+    return found
+
+
 class NodeProcess:
     """A started node: its output is echoed with a prefix and kept for readiness checks;
     once it has exited, `cpu_s` is the CPU time (s, user + system) it used."""
@@ -55,11 +82,7 @@ class NodeProcess:
 
     def mark_started(self) -> None:
         """Note the CPU time used so far (start-up: imports, models; Linux /proc)."""
-        try:
-            fields = Path(f"/proc/{self.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            return
-        self.startup_cpu_s = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        self.startup_cpu_s = process_cpu_s(self.process.pid)
 
     def exited(self) -> bool:
         """Whether the process has exited (reaped with its resource usage: `cpu_s`)."""

@@ -10,6 +10,11 @@ field names:
 
 Readers (`*_from_msg`) accept either kind: they only read fields.
 Writers (`*_to_msg`) take a backend that builds the message objects.
+`*_from_cdr` / `*_to_cdr` read and write the serialized (CDR) bytes of the
+live graph's busiest messages straight from and to the arrays, with no message
+objects (a node publishes and subscribes the bytes; rclpy's conversions were
+most of what those messages cost): tested byte for byte against rosbags'
+serializer and decoded by rclpy's.
 Every failure raises `ConversionError` saying what was expected and received.
 
 Image layout: row-major, `step` bytes per row, `is_bigendian` for the byte
@@ -23,6 +28,7 @@ import array
 import importlib
 import sys
 from collections.abc import Sequence
+from types import SimpleNamespace
 from typing import Any, Protocol
 
 import numpy as np
@@ -336,6 +342,8 @@ class _CdrReader:
         self.order = "little" if cdr[1] == 1 else "big"
 
     def _take(self, size: int, align: int) -> memoryview:
+        if size == 0:  # an empty sequence's items: no alignment either
+            return self.cdr[self.position : self.position]
         start = 4 + -(-(self.position - 4) // align) * align
         if start + size > len(self.cdr):
             raise ConversionError(f"{len(self.cdr)} bytes end within the message (at {start})")
@@ -357,6 +365,42 @@ class _CdrReader:
         kind = ("<" if self.order == "little" else ">") + f"f{size}"
         return np.frombuffer(self._take(count * size, size), kind)
 
+    def sequence_length(self, item_bytes: int) -> int:
+        """The length of a sequence, checked against the bytes left."""
+        count = self.uint(4)
+        if count * item_bytes > len(self.cdr) - self.position:
+            raise ConversionError(f"a sequence of {count} items in {len(self.cdr)} bytes")
+        return count
+
+    def image(self) -> SimpleNamespace:
+        """A sensor_msgs/Image's fields (`image_from_msg` reads them); data a view, no copy."""
+        self.header()
+        height, width = self.uint(4), self.uint(4)
+        encoding = self.string()
+        is_bigendian = self.uint(1)
+        step = self.uint(4)
+        data = self._take(self.sequence_length(1), 1)
+        return SimpleNamespace(
+            height=height,
+            width=width,
+            encoding=encoding,
+            is_bigendian=is_bigendian,
+            step=step,
+            data=data,
+        )
+
+    def camera_info(self) -> SimpleNamespace:
+        """The fields of a sensor_msgs/CameraInfo that `intrinsics_from_camera_info` reads
+        (the rest of the message is left unread)."""
+        self.header()
+        height, width = self.uint(4), self.uint(4)
+        distortion_model = self.string()
+        d = self.floats(self.sequence_length(8), 8)
+        k = self.floats(9, 8)
+        return SimpleNamespace(
+            height=height, width=width, distortion_model=distortion_model, d=d, k=k
+        )
+
 
 class CdrWriter:
     """Sequential writes of little-endian CDR (XCDR1) data, aligned from the data's start:
@@ -377,8 +421,15 @@ class CdrWriter:
         self._align(4)
         self.buffer += int(value).to_bytes(4, "little", signed=True)
 
+    def uint64(self, value: int) -> None:
+        self._align(8)
+        self.buffer += int(value).to_bytes(8, "little")
+
     def boolean(self, value: bool) -> None:
         self.buffer += b"\x01" if value else b"\x00"
+
+    def uint8(self, value: int) -> None:
+        self.buffer += int(value).to_bytes(1, "little")
 
     def string(self, text: str) -> None:
         data = text.encode("utf-8") + b"\x00"
@@ -386,19 +437,44 @@ class CdrWriter:
         self.buffer += data
 
     def float64s(self, values: np.ndarray) -> None:
-        """Consecutive float64 (a fixed-size group such as a point, or a sequence's items)."""
-        self._align(8)
-        self.buffer += np.ascontiguousarray(values, dtype="<f8").tobytes()
+        """Consecutive float64 (a fixed-size group such as a point, or a sequence's items;
+        none: no alignment either)."""
+        data = np.ascontiguousarray(values, dtype="<f8").tobytes()
+        if data:
+            self._align(8)
+            self.buffer += data
 
     def float32s(self, values: np.ndarray) -> None:
-        self._align(4)
-        self.buffer += np.ascontiguousarray(values, dtype="<f4").tobytes()
+        data = np.ascontiguousarray(values, dtype="<f4").tobytes()
+        if data:
+            self._align(4)
+            self.buffer += data
 
     def header(self, stamp_ns: int, frame_id: str) -> None:
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
         self.int32(sec)
         self.uint32(nanosec)
         self.string(frame_id)
+
+    def strings(self, texts: Sequence[str]) -> None:
+        """A string[] field."""
+        self.uint32(len(texts))
+        for text in texts:
+            self.string(text)
+
+    def float64_sequence(self, values: np.ndarray) -> None:
+        """A float64[] field."""
+        values = np.asarray(values, dtype=np.float64).reshape(-1)
+        self.uint32(values.size)
+        self.float64s(values)
+
+    def stamped(
+        self, stamp_ns: int, frame_id: str, frame_number: int, names: Sequence[str]
+    ) -> None:
+        """The header, uint64 frame_number and string[] name that rgbd_msgs outputs begin with."""
+        self.header(stamp_ns, frame_id)
+        self.uint64(frame_number)
+        self.strings(names)
 
     def data(self) -> bytes:
         return bytes(self.buffer)
@@ -447,25 +523,53 @@ def rgbd_color_from_cdr(cdr: bytes) -> tuple[int, int, str, np.ndarray, str]:
     reader = _CdrReader(cdr)
     stamp_ns, frame_id = reader.header()
     number = reader.uint(8)
-    reader.header()  # the color image's own header
-    height, width = reader.uint(4), reader.uint(4)
-    encoding = reader.string()
-    reader.uint(1)  # is_bigendian
-    step = reader.uint(4)
-    data = reader._take(reader.uint(4), 1)
-    if encoding not in COLOR_ENCODINGS:
-        raise ConversionError(f"color encoding {encoding!r}; expected {', '.join(COLOR_ENCODINGS)}")
-    if step < 3 * width or len(data) != step * height:
-        raise ConversionError(f"color data of {len(data)} bytes, step {step}, for {width}x{height}")
-    rows = np.frombuffer(data, np.uint8).reshape(height, step)
-    return stamp_ns, number, frame_id, rows[:, : 3 * width].reshape(height, width, 3), encoding
+    color = reader.image()
+    pixels = image_from_msg(color, encodings=COLOR_ENCODINGS)
+    return stamp_ns, number, frame_id, pixels, color.encoding
+
+
+def rgbd_from_cdr(cdr: bytes) -> RgbdFrame:
+    """`rgbd_from_msg` of serialized rgbd_msgs/RGBD bytes, read straight from them: the
+    images are read-only views on `cdr` (rclpy's deserialization of a 2 MB frame took
+    2.6 ms, most of the tracker node's input cost; this takes ~0.05 ms)."""
+    reader = _CdrReader(cdr)
+    stamp_ns, frame_id = reader.header()
+    number = reader.uint(8)
+    color, depth = reader.image(), reader.image()
+    depth_scale = float(reader.floats(1, 8)[0])
+    info = reader.camera_info()
+    return _rgbd_frame(stamp_ns, frame_id, number, color, depth, depth_scale, info, copy=False)
 
 
 def rgbd_from_msg(msg: Any, *, copy: bool = False) -> RgbdFrame:
     """An `RgbdFrame` from an `rgbd_msgs/RGBD` message; checks sizes and encodings."""
-    intrinsics = intrinsics_from_camera_info(msg.camera_info)
-    color = image_from_msg(msg.color, encodings=COLOR_ENCODINGS, copy=copy)
-    depth = image_from_msg(msg.depth, encodings=DEPTH_ENCODINGS, copy=copy)
+    return _rgbd_frame(
+        stamp_from_msg(msg),
+        str(msg.header.frame_id),
+        int(msg.frame_number),
+        msg.color,
+        msg.depth,
+        float(msg.depth_scale),
+        msg.camera_info,
+        copy=copy,
+    )
+
+
+def _rgbd_frame(
+    stamp_ns: int,
+    frame_id: str,
+    frame_number: int,
+    color_msg: Any,
+    depth_msg: Any,
+    depth_scale_m: float,
+    info_msg: Any,
+    *,
+    copy: bool,
+) -> RgbdFrame:
+    """The checked frame of an RGBD message's parts (message objects or CDR fields)."""
+    intrinsics = intrinsics_from_camera_info(info_msg)
+    color = image_from_msg(color_msg, encodings=COLOR_ENCODINGS, copy=copy)
+    depth = image_from_msg(depth_msg, encodings=DEPTH_ENCODINGS, copy=copy)
     if color.shape[:2] != depth.shape:
         raise ConversionError(
             f"depth is {depth.shape}, color is {color.shape[:2]}; expected the same size"
@@ -473,14 +577,14 @@ def rgbd_from_msg(msg: Any, *, copy: bool = False) -> RgbdFrame:
         )
     try:
         return RgbdFrame(
-            stamp_ns=stamp_from_msg(msg),
-            frame_number=int(msg.frame_number),
+            stamp_ns=stamp_ns,
+            frame_number=frame_number,
             color=color,
             depth=depth,
-            depth_scale_m=float(msg.depth_scale),
+            depth_scale_m=depth_scale_m,
             intrinsics=intrinsics,
-            frame_id=str(msg.header.frame_id),
-            color_encoding=str(msg.color.encoding),
+            frame_id=frame_id,
+            color_encoding=str(color_msg.encoding),
         )
     except FrameError as err:
         raise ConversionError(f"invalid RGBD message: {err}") from err
@@ -513,6 +617,23 @@ def markers_to_msg(markers: LabelledMarkers, backend: MessageBackend) -> Any:
     )
 
 
+def markers_to_cdr(markers: LabelledMarkers) -> bytes:
+    """The serialized rgbd_msgs/MarkerArray of `markers_to_msg`, written straight from the
+    arrays (publish the bytes): a fifth of the cost of building the message objects and
+    having rclpy convert them (measured in the tracker node)."""
+    cdr = CdrWriter()
+    cdr.header(markers.stamp_ns, markers.frame_id)
+    cdr.uint64(markers.frame_number)
+    cdr.uint32(len(markers.names))
+    values = np.column_stack([markers.pixels, markers.positions_m]).astype("<f8")
+    for i, name in enumerate(markers.names):
+        cdr.string(name)
+        cdr.float64s(values[i])  # u, v, then the position's x, y, z
+        cdr.uint8(markers.status[i])
+        cdr.float32s(markers.confidence[i : i + 1])
+    return cdr.data()
+
+
 def markers_from_msg(msg: Any) -> LabelledMarkers:
     """`LabelledMarkers` from an `rgbd_msgs/MarkerArray` (an empty array is valid)."""
     items = list(msg.markers)
@@ -543,6 +664,16 @@ def joint_state_to_msg(sample: JointSample, backend: MessageBackend) -> Any:
         velocity=backend.float64_sequence(sample.velocity),
         effort=backend.float64_sequence(sample.effort),
     )
+
+
+def joint_state_to_cdr(sample: JointSample) -> bytes:
+    """The serialized `joint_state_to_msg`, written straight from the arrays."""
+    cdr = CdrWriter()
+    cdr.header(sample.stamp_ns, sample.frame_id)
+    cdr.strings(sample.names)
+    for values in (sample.position, sample.velocity, sample.effort):
+        cdr.float64_sequence(values)
+    return cdr.data()
 
 
 def joint_state_from_msg(msg: Any) -> JointSample:
@@ -607,9 +738,36 @@ def emg_to_msg(block: EmgBlock, backend: MessageBackend) -> Any:
 
 def emg_from_msg(msg: Any) -> EmgBlock:
     """An `EmgBlock` from `rgbd_msgs/EmgSamples`; checks the sample count."""
-    names = tuple(str(n) for n in msg.channel_names)
-    n_samples = int(msg.samples_per_channel)
-    samples = np.array(msg.samples, dtype=np.float64)
+    return _emg_block(
+        stamp_from_msg(msg),
+        str(msg.header.frame_id),
+        float(msg.sample_rate_hz),
+        tuple(str(n) for n in msg.channel_names),
+        int(msg.samples_per_channel),
+        np.array(msg.samples, dtype=np.float64),
+    )
+
+
+def emg_from_cdr(cdr: bytes) -> EmgBlock:
+    """`emg_from_msg` of serialized rgbd_msgs/EmgSamples bytes, read straight from them."""
+    reader = _CdrReader(cdr)
+    stamp_ns, frame_id = reader.header()
+    rate_hz = float(reader.floats(1, 8)[0])
+    names = tuple(reader.string() for _ in range(reader.sequence_length(5)))
+    n_samples = reader.uint(4)
+    samples = reader.floats(reader.sequence_length(8), 8).astype(np.float64)
+    return _emg_block(stamp_ns, frame_id, rate_hz, names, n_samples, samples)
+
+
+def _emg_block(
+    stamp_ns: int,
+    frame_id: str,
+    rate_hz: float,
+    names: tuple[str, ...],
+    n_samples: int,
+    samples: np.ndarray,
+) -> EmgBlock:
+    """The checked block of an EmgSamples message's fields."""
     if samples.size != len(names) * n_samples:
         raise ConversionError(
             f"EmgSamples has {samples.size} samples; expected {len(names)} channels x"
@@ -617,11 +775,11 @@ def emg_from_msg(msg: Any) -> EmgBlock:
         )
     try:
         return EmgBlock(
-            stamp_ns=stamp_from_msg(msg),
-            sample_rate_hz=float(msg.sample_rate_hz),
+            stamp_ns=stamp_ns,
+            sample_rate_hz=rate_hz,
             channel_names=names,
             samples_v=samples.reshape(len(names), n_samples),
-            frame_id=str(msg.header.frame_id),
+            frame_id=frame_id,
         )
     except FrameError as err:
         raise ConversionError(f"invalid EmgSamples: {err}") from err
@@ -641,6 +799,15 @@ def kinematics_to_msg(sample: KinematicsSample, backend: MessageBackend) -> Any:
         velocity=backend.float64_sequence(sample.qdot),
         acceleration=backend.float64_sequence(sample.qddot),
     )
+
+
+def kinematics_to_cdr(sample: KinematicsSample) -> bytes:
+    """The serialized `kinematics_to_msg`, written straight from the arrays."""
+    cdr = CdrWriter()
+    cdr.stamped(sample.stamp_ns, sample.frame_id, sample.frame_number, sample.names)
+    for values in (sample.q, sample.qdot, sample.qddot):
+        cdr.float64_sequence(values)
+    return cdr.data()
 
 
 def kinematics_from_msg(msg: Any) -> KinematicsSample:
@@ -669,6 +836,15 @@ def torques_to_msg(sample: TorqueSample, backend: MessageBackend) -> Any:
         effort=backend.float64_sequence(sample.effort),
         residual=backend.float64_sequence(sample.residual),
     )
+
+
+def torques_to_cdr(sample: TorqueSample) -> bytes:
+    """The serialized `torques_to_msg`, written straight from the arrays."""
+    cdr = CdrWriter()
+    cdr.stamped(sample.stamp_ns, sample.frame_id, sample.frame_number, sample.names)
+    cdr.float64_sequence(sample.effort)
+    cdr.float64_sequence(sample.residual)
+    return cdr.data()
 
 
 def torques_from_msg(msg: Any) -> TorqueSample:
@@ -703,6 +879,20 @@ def muscles_to_msg(sample: MuscleSample, backend: MessageBackend) -> Any:
     )
 
 
+def muscles_to_cdr(sample: MuscleSample) -> bytes:
+    """The serialized `muscles_to_msg`, written straight from the arrays."""
+    cdr = CdrWriter()
+    cdr.stamped(sample.stamp_ns, sample.frame_id, sample.frame_number, sample.names)
+    cdr.float64_sequence(sample.activation)
+    cdr.float64_sequence(sample.force_n)
+    cdr.strings(sample.dof_names)
+    cdr.float64_sequence(sample.residual)
+    cdr.uint8(sample.status)
+    cdr.float64s(np.array([sample.cost]))
+    cdr.uint32(sample.iterations)
+    return cdr.data()
+
+
 def muscles_from_msg(msg: Any) -> MuscleSample:
     """A `MuscleSample` from `rgbd_msgs/MuscleForces`; lengths are checked."""
     try:
@@ -733,6 +923,16 @@ def activation_to_msg(sample: ActivationSample, backend: MessageBackend) -> Any:
     )
 
 
+def activation_to_cdr(sample: ActivationSample) -> bytes:
+    """The serialized rgbd_msgs/MuscleActivation of `activation_to_msg`, written straight
+    from the arrays (publish the bytes)."""
+    cdr = CdrWriter()
+    cdr.header(sample.stamp_ns, sample.frame_id)
+    cdr.strings(sample.names)
+    cdr.float64_sequence(sample.activation)
+    return cdr.data()
+
+
 def activation_from_msg(msg: Any) -> ActivationSample:
     """An `ActivationSample` from `rgbd_msgs/MuscleActivation`; checks the lengths."""
     try:
@@ -755,6 +955,14 @@ def timing_to_msg(timing: StageTiming, backend: MessageBackend) -> Any:
         stage=list(timing.stages),
         duration_ms=backend.float64_sequence(timing.duration_ms),
     )
+
+
+def timing_to_cdr(timing: StageTiming) -> bytes:
+    """The serialized `timing_to_msg`, written straight from the arrays."""
+    cdr = CdrWriter()
+    cdr.stamped(timing.stamp_ns, timing.frame_id, timing.frame_number, timing.stages)
+    cdr.float64_sequence(timing.duration_ms)
+    return cdr.data()
 
 
 def timing_from_msg(msg: Any) -> StageTiming:
@@ -809,6 +1017,14 @@ def pose_to_msg(matrix: np.ndarray, stamp_ns: int, frame_id: str, backend: Messa
             orientation=backend.new("geometry_msgs/msg/Quaternion", x=x, y=y, z=z, w=w),
         ),
     )
+
+
+def pose_to_cdr(matrix: np.ndarray, stamp_ns: int, frame_id: str) -> bytes:
+    """The serialized `pose_to_msg`, written straight from the matrix."""
+    cdr = CdrWriter()
+    cdr.header(stamp_ns, frame_id)
+    cdr.float64s(np.concatenate([matrix[:3, 3], quaternion_from_matrix(matrix[:3, :3])]))
+    return cdr.data()
 
 
 def transform_stamped_to_msg(

@@ -3,21 +3,25 @@
 Subscribes (serialized, no deserialization) to each topic in `topics` as
 soon as discovery shows a publisher for it, with a QoS compatible with all
 its publishers (best effort if any publisher is best effort), and stores
-the received bytes with their receive time and the publishers' QoS (Jazzy
-metadata; the bag plays with `rgbd_camera player` and `ros2 bag play`).
-Ctrl-C or SIGTERM closes the bag properly, after writing what DDS had
-delivered and the executor not yet taken (`rgbd_camera.ros_node.finish`):
-nothing received is lost. Every `flush_period_s` what was written goes to
-disk, so a recorder killed hard (SIGKILL, power loss) leaves a bag that
-`python -m rgbd_camera.commands.bag_info BAG --repair` makes readable with every
-message written up to that period before the kill. Relative names in `topics` follow
-the node's namespace (`markers` under `__ns:=/station1` records /station1/markers); the
-bag keeps the full names.
+the received bytes with their receive time (DDS's reception stamp, system
+clock) and the publishers' QoS (Jazzy metadata; the bag plays with
+`rgbd_camera player` and `ros2 bag play`). The subscriptions belong to a second
+node, `recorder_inputs`, that no executor spins: every `poll_period_s` the
+recorder takes what each holds (its `depth` bounds what may wait) and writes it
+in reception order. A message that wakes a process costs more CPU on these
+machines than writing it (~0.1-0.2 ms after an idle 16 ms, ~0.01 ms warm), and the
+graph's outputs come at ~500 messages a second. Ctrl-C or SIGTERM closes the bag
+properly, after writing what DDS had delivered and was not yet taken
+(`rgbd_camera.ros_node.finish`): nothing received is lost. Every `flush_period_s`
+what was written goes to disk, so a recorder killed hard (SIGKILL, power loss)
+leaves a bag that `python -m rgbd_camera.commands.bag_info BAG --repair` makes
+readable with every message written up to that period before the kill. Relative
+names in `topics` follow the node's namespace (`markers` under `__ns:=/station1`
+records /station1/markers); the bag keeps the full names.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from rclpy.node import Node
@@ -32,6 +36,8 @@ from rgbd_camera.ros_node import (
     message_class,
     qos_profile,
     run_node,
+    take_waiting_received,
+    unused_callback,
 )
 from rgbd_camera.settings import setting
 from rgbd_camera.topics import THROTTLE_SUFFIX
@@ -53,7 +59,8 @@ class RecorderSettings:
     )
     storage: str = setting("mcap", "bag storage: mcap or sqlite3")
     discovery_period_s: float = setting(0.5, "how often to look for new publishers (s)")
-    depth: int = setting(100, "subscription queue depth (messages)")
+    depth: int = setting(100, "subscription queue depth (messages; hold a poll period's)")
+    poll_period_s: float = setting(0.05, "how often the messages that arrived are written (s)")
     flush_period_s: float = setting(
         0.5, "how often what was written is put on disk (s): a killed recorder loses at most this"
     )
@@ -86,9 +93,14 @@ class RecorderNode(Node):
             self.recorder = BagRecorder(self.settings.output, self.settings.storage)
         except RecordingError as err:
             raise NodeConfigError(str(err)) from err
+        if not 0 < self.settings.poll_period_s <= 1.0:
+            raise NodeConfigError(f"poll_period_s is {self.settings.poll_period_s}; 0 < it <= 1")
+        self.inputs = Node("recorder_inputs", context=self.context, start_parameter_services=False)
         self._recorded: dict[str, object] = {}
         self._discover()
         self.create_timer(self.settings.discovery_period_s, self._discover)
+        self.create_timer(self.settings.poll_period_s, self._write_waiting)
+        self.drains = [self._write_waiting]  # what arrives while it stops (`finish`)
         if self.settings.flush_period_s > 0:
             self.create_timer(self.settings.flush_period_s, self.recorder.flush)
         wanted = "every topic" if self.settings.all_topics else list(self.settings.topics)
@@ -118,20 +130,28 @@ class RecorderNode(Node):
                 "keep_last",
                 self.settings.depth,
             )
-            self._recorded[topic] = self.create_subscription(
-                message_class(msgtype), topic, self._writer_for(topic), qos_profile(qos), raw=True
+            self._recorded[topic] = self.inputs.create_subscription(
+                message_class(msgtype), topic, unused_callback, qos_profile(qos), raw=True
             )
             self.get_logger().info(f"recording {topic} ({msgtype}, {qos.reliability})")
 
-    def _writer_for(self, topic: str) -> Callable[[bytes], None]:
-        def write(raw: bytes) -> None:
-            self.recorder.write(topic, raw, self.get_clock().now().nanoseconds)
-
-        return write
+    def _write_waiting(self) -> int:
+        """Every message that arrived since the last poll, in reception order; how many."""
+        batch = [
+            (received_ns, topic, raw)
+            for topic, subscription in self._recorded.items()
+            if subscription is not None
+            for raw, received_ns in take_waiting_received(subscription)
+        ]
+        batch.sort(key=lambda item: item[0])
+        for received_ns, topic, raw in batch:
+            self.recorder.write(topic, raw, received_ns)
+        return len(batch)
 
     def destroy_node(self) -> None:
         """Close the bag, then the node."""
         self.recorder.close()
+        self.inputs.destroy_node()
         log_final(self, f"closed {self.settings.output}: {self.recorder.counts}")
         super().destroy_node()
 

@@ -26,6 +26,8 @@
   someone subscribes to it.
 - `GuardedThread`: a worker thread whose failure stops the node, said loudly.
 - `Inbox`: a bounded queue of inputs worked on a `GuardedThread`, drops counted.
+- `InputLoop`: a worker thread that waits for one subscription's messages itself (no
+  executor) and works them in batches: a node's main input without the executor's cost.
 - `finish(node)`: what a node stopped by Ctrl-C / SIGTERM does before it goes, so that
   nothing it received or sent is lost: the inputs DDS delivered and the executor has not
   taken yet run through their callbacks (`drain_inputs`), the inboxes are worked empty,
@@ -47,6 +49,7 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Sequence
+from contextlib import ExitStack
 from typing import Any
 
 import rclpy
@@ -55,6 +58,8 @@ from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import InvalidHandle, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
@@ -311,18 +316,23 @@ def take_waiting(subscription: Subscription) -> list:
     """Every message DDS holds for `subscription` (oldest first), taken now: for a
     subscription of a node that no executor spins, read when its owner wants (its queue
     depth bounds what waits; with depth 1, the newest message only)."""
+    return [message for message, _ in take_waiting_received(subscription)]
+
+
+def take_waiting_received(subscription: Subscription) -> list[tuple[Any, int]]:
+    """`take_waiting` with each message's reception time (ns, system clock, as DDS
+    stamped it on arrival; the time of the take where the middleware gives none)."""
     out = []
     while (taken := _take(subscription)) is not None:
-        out.append(taken[0])
+        out.append((taken[0], int(taken[1].get("received_timestamp", 0)) or time.time_ns()))
     return out
 
 
 def drain_inputs(node: Node, quiet_s: float = DRAIN_QUIET_S, limit_s: float = DRAIN_LIMIT_S) -> int:
     """Run the callbacks of every input DDS delivered to `node` and its executor has not
     taken yet, until none has arrived for `quiet_s` (at most `limit_s`); how many."""
-    taken, start = 0, time.monotonic()
-    last = start
-    while time.monotonic() - last < quiet_s and time.monotonic() - start < limit_s:
+
+    def run_callbacks() -> int:
         found = 0
         for subscription in list(node.subscriptions):
             while (taken_input := _take(subscription)) is not None:
@@ -332,6 +342,20 @@ def drain_inputs(node: Node, quiet_s: float = DRAIN_QUIET_S, limit_s: float = DR
                 else:
                     subscription.callback(message)
                 found += 1
+        return found
+
+    return drain(run_callbacks, quiet_s, limit_s)
+
+
+def drain(
+    work_waiting: Callable[[], int], quiet_s: float = DRAIN_QUIET_S, limit_s: float = DRAIN_LIMIT_S
+) -> int:
+    """Call `work_waiting` (it works the inputs that wait and says how many) until none has
+    come for `quiet_s` (at most `limit_s`); how many in all."""
+    taken, start = 0, time.monotonic()
+    last = start
+    while time.monotonic() - last < quiet_s and time.monotonic() - start < limit_s:
+        found = work_waiting()
         if found:
             taken, last = taken + found, time.monotonic()
         else:
@@ -354,8 +378,12 @@ def flush_outputs(node: Node, timeout_s: float = FLUSH_TIMEOUT_S) -> bool:
 
 def finish(node: Node) -> None:
     """A stopping node's last work (see the module docstring): inputs drained through the
-    callbacks, `node.inboxes` worked empty, reliable outputs acknowledged."""
+    callbacks and through each of `node.drains` (functions that work what waits on
+    subscriptions no executor spins and say how many), `node.inboxes` worked empty,
+    reliable outputs acknowledged."""
     drain_inputs(node)
+    for work_waiting in getattr(node, "drains", ()):
+        drain(work_waiting)
     for inbox in getattr(node, "inboxes", ()):
         inbox.finish()
     if not flush_outputs(node):
@@ -491,3 +519,84 @@ class Inbox:
                 with self._wake:
                     self._busy = False
                     self._wake.notify_all()
+
+
+def unused_callback(_: object) -> None:
+    """The callback of a subscription no executor spins (its messages are taken by
+    `take_waiting` or an `InputLoop`)."""
+
+
+class InputLoop:
+    """A node's main input worked on its own thread, straight from DDS.
+
+    `subscription` belongs to a node no executor spins (e.g. `Node(name + "_inputs",
+    context=..., start_parameter_services=False)`). The thread waits on a wait set of its
+    own holding just that subscription (what `rclpy.wait_for_message` does), takes every
+    message waiting and calls `handle(batch)`: (message, reception time) pairs of
+    `take_waiting_received`, oldest first, at least one. An executor
+    pays for each message a wait set rebuilt from every entity of the node, a task and
+    its callback-group checks, then a hand-over to the worker: ~0.5 ms of CPU per 60 Hz
+    frame in the tracker node, measured with py-spy. What waits while `handle` works is
+    kept by DDS (the subscription's KEEP_LAST depth bounds it: a longer backlog loses its
+    oldest messages there, uncounted, so give the subscription the depth the node may fall
+    behind by). The same `finish` / `close` / `thread` as an `Inbox` (list it in the node's
+    `inboxes` and `workers`); an exception `handle` lets out stops the node.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        subscription: Subscription,
+        handle: Callable[[list[tuple[Any, int]]], None],
+        name: str,
+    ) -> None:
+        self.subscription = subscription
+        self.handle = handle
+        self._context = node.context
+        self._guard = GuardCondition(None, None, context=node.context)  # wakes it to stop
+        self._wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, node.context.handle)
+        self._stop = self._finishing = False
+        self.thread = GuardedThread(node, self._work, name)
+        self.thread.start()
+
+    def _wait(self, timeout_s: float) -> None:
+        """Until a message waits, a wake or `timeout_s`."""
+        with ExitStack() as handles:
+            handles.enter_context(self.subscription.handle)
+            handles.enter_context(self._guard.handle)
+            wait_set = self._wait_set
+            wait_set.clear_entities()
+            wait_set.add_subscription(self.subscription.handle)
+            wait_set.add_guard_condition(self._guard.handle)
+            wait_set.wait(int(timeout_s * 1e9))
+
+    def _work(self) -> None:
+        while not self._stop and self._context.ok():
+            try:
+                batch = take_waiting_received(self.subscription)
+                if not batch:
+                    if self._finishing:
+                        return
+                    self._wait(SPIN_PERIOD_S)
+                    continue
+            except (InvalidHandle, RuntimeError):  # the context or the node went meanwhile
+                return
+            self.handle(batch)
+
+    def finish(self, timeout_s: float = 2.0) -> None:
+        """Work what waits (at most `timeout_s`), then stop."""
+        self._finishing = True
+        self._guard.trigger()
+        self.thread.join(timeout=timeout_s)
+        self.close()
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread once the batch in hand is worked (waits at most `timeout_s`)."""
+        self._stop = True
+        self._guard.trigger()
+        if self.thread.is_alive() and threading.current_thread() is not self.thread:
+            self.thread.join(timeout=timeout_s)
+
+    def discard_waiting(self) -> int:
+        """Take and drop what waits after the thread stopped; how many (`left_at_stop`)."""
+        return len(take_waiting(self.subscription))

@@ -10,6 +10,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from rgbd_camera import conversions as conv
 from rgbd_camera.frames import (
+    ActivationSample,
     CameraIntrinsics,
     EmgBlock,
     FrameError,
@@ -18,6 +19,7 @@ from rgbd_camera.frames import (
     LabelledMarkers,
     MuscleSample,
     RgbdFrame,
+    StageTiming,
     TorqueSample,
     Wrench,
 )
@@ -289,10 +291,11 @@ def test_stamp_and_frame_number_are_read_from_the_bytes(typestore, frame_id):
 
 @pytest.mark.parametrize("frame_id", ["", "cam", "camera_color_optical_frame", "x" * 13])
 @pytest.mark.parametrize("count", [0, 1, 13])
-def test_markers_are_read_from_the_bytes(typestore, frame_id, count):
+def test_markers_are_read_from_and_written_to_bytes(typestore, frame_id, count):
     """Every frame_id length and names of every length (every alignment padding), NaN
     positions and every status: the markers read from the CDR bytes equal those of the
-    deserialized message; bytes cut short anywhere are refused."""
+    deserialized message; bytes cut short anywhere are refused; the bytes written from
+    the arrays decode (rclpy, rosbags) to the message `markers_to_msg` builds."""
     backend = conv.RosbagsBackend(typestore)
     rng = np.random.default_rng(count)
     positions = rng.normal(size=(count, 3))
@@ -323,6 +326,21 @@ def test_markers_are_read_from_the_bytes(typestore, frame_id, count):
     for short in (raw[:3], raw[: len(raw) - 1] if count else raw[:20]):
         with pytest.raises(conv.ConversionError, match="bytes"):
             conv.markers_from_cdr(short)
+    # written from the arrays: rosbags' bytes, and rclpy decodes them to the same markers
+    from rclpy.serialization import deserialize_message
+
+    from rgbd_msgs.msg import MarkerArray
+
+    written = conv.markers_to_cdr(markers)
+    assert written == raw  # rosbags' serializer, byte for byte
+    decoded = conv.markers_from_msg(deserialize_message(written, MarkerArray))
+    assert (decoded.names, decoded.frame_number, decoded.frame_id) == (
+        markers.names,
+        markers.frame_number,
+        markers.frame_id,
+    )
+    for field in ("pixels", "positions_m", "status", "confidence"):
+        np.testing.assert_array_equal(getattr(decoded, field), getattr(markers, field))
 
 
 @pytest.mark.parametrize("frame_id", ["", "cam", "camera_color_optical_frame", "x" * 13])
@@ -347,6 +365,38 @@ def test_the_color_image_is_read_from_the_bytes(typestore, frame_id, encoding):
     for short in (raw[:3], raw[:20], raw[: end_of_color - 1]):
         with pytest.raises(conv.ConversionError, match="bytes"):
             conv.rgbd_color_from_cdr(short)
+
+
+@pytest.mark.parametrize("frame_id", ["", "cam", "x" * 13])
+@pytest.mark.parametrize("distortion", [(), (0.1, -0.2, 0.0, 0.001, 0.03)])
+def test_the_whole_frame_is_read_from_the_bytes(typestore, frame_id, distortion):
+    """`rgbd_from_cdr` gives the frame that rosbags' deserializer and `rgbd_from_msg` give,
+    for every padding (frame id lengths, an empty or a 5-value distortion sequence); its
+    images are read-only views; bytes cut short anywhere are refused."""
+    backend = conv.RosbagsBackend(typestore)
+    model = "plumb_bob" if distortion else ""
+    small = dataclasses.replace(
+        D455_COLOR, width=8, height=4, distortion_model=model, distortion_coeffs=distortion
+    )
+    frame = make_frame(np.random.default_rng(7), small, frame_id=frame_id)
+    raw = bytes(typestore.serialize_cdr(conv.rgbd_to_msg(frame, backend), "rgbd_msgs/msg/RGBD"))
+    got = conv.rgbd_from_cdr(raw)
+    want = conv.rgbd_from_msg(typestore.deserialize_cdr(raw, "rgbd_msgs/msg/RGBD"))
+    for field in ("stamp_ns", "frame_number", "depth_scale_m", "intrinsics", "frame_id"):
+        assert getattr(got, field) == getattr(want, field) == getattr(frame, field), field
+    assert got.color_encoding == want.color_encoding == "bgr8"
+    np.testing.assert_array_equal(got.color, frame.color)
+    np.testing.assert_array_equal(got.depth, frame.depth)
+    assert not got.color.flags.writeable and not got.depth.flags.writeable
+    end_of_k = raw.find(np.asarray(small.matrix, "<f8").tobytes()) + 72
+    for short in (
+        raw[:3],
+        raw[:20],
+        raw[: raw.find(frame.depth.tobytes()) + 5],
+        raw[: end_of_k - 1],
+    ):
+        with pytest.raises(conv.ConversionError, match="bytes"):
+            conv.rgbd_from_cdr(short)
 
 
 def test_color_bgr_reorders_rgb_frames_only():
@@ -521,6 +571,47 @@ def test_emg_rejects_wrong_sample_count(backend):
         conv.emg_from_msg(msg)
 
 
+@pytest.mark.parametrize("frame_id", ["", "emg", "x" * 13])
+@pytest.mark.parametrize("shape", [(8, 27), (3, 1), (2, 0), (0, 0)])
+def test_emg_is_read_from_the_bytes(typestore, frame_id, shape):
+    """Every padding (frame ids, channel names of every length, empty blocks): the block
+    read from the CDR bytes equals the one of the deserialized message; bytes cut short
+    are refused."""
+    rng = np.random.default_rng(shape[1])
+    names = tuple("c" * (i % 4) + str(i) for i in range(shape[0]))
+    block = EmgBlock(1_700_000_000_000_000_007, 2160.0, names, rng.normal(size=shape), frame_id)
+    msg = conv.emg_to_msg(block, conv.RosbagsBackend(typestore))
+    raw = bytes(typestore.serialize_cdr(msg, "rgbd_msgs/msg/EmgSamples"))
+    got = conv.emg_from_cdr(raw)
+    want = conv.emg_from_msg(typestore.deserialize_cdr(raw, "rgbd_msgs/msg/EmgSamples"))
+    for field in ("stamp_ns", "sample_rate_hz", "channel_names", "frame_id"):
+        assert getattr(got, field) == getattr(want, field) == getattr(block, field), field
+    np.testing.assert_array_equal(got.samples_v, block.samples_v)
+    assert got.samples_v.shape == shape and got.samples_v.flags.writeable
+    for short in (raw[:3], raw[:20], raw[: len(raw) - 1] if block.samples_v.size else raw[:9]):
+        with pytest.raises(conv.ConversionError, match="bytes"):
+            conv.emg_from_cdr(short)
+
+
+@pytest.mark.parametrize("frame_id", ["", "emg", "x" * 13])
+@pytest.mark.parametrize("count", [0, 1, 8])
+def test_activations_are_written_as_bytes(typestore, frame_id, count):
+    """The bytes written from the arrays are rosbags' serialization of `activation_to_msg`,
+    byte for byte, and rclpy decodes them to the same activations."""
+    from rclpy.serialization import deserialize_message
+
+    from rgbd_msgs.msg import MuscleActivation
+
+    names = tuple("m" * (i % 5) + str(i) for i in range(count))
+    sample = ActivationSample(1_700_000_000_000_000_009, names, np.linspace(0, 1, count), frame_id)
+    msg = conv.activation_to_msg(sample, conv.RosbagsBackend(typestore))
+    written = conv.activation_to_cdr(sample)
+    assert written == bytes(typestore.serialize_cdr(msg, "rgbd_msgs/msg/MuscleActivation"))
+    back = conv.activation_from_msg(deserialize_message(written, MuscleActivation))
+    assert (back.stamp_ns, back.names, back.frame_id) == (sample.stamp_ns, names, frame_id)
+    np.testing.assert_array_equal(back.activation, sample.activation)
+
+
 # ----------------------------------------------------------------- headers
 
 
@@ -590,6 +681,47 @@ def test_biomech_outputs_round_trip(index, to_msg, from_msg, type_name, backend,
                 np.testing.assert_array_equal(got, value)
             else:
                 assert got == value, field
+
+
+@pytest.mark.parametrize("frame_id", ["", "lab", "x" * 13])
+def test_biomech_outputs_are_written_as_bytes(typestore, frame_id):
+    """Joint states, kinematics, torques, muscle forces, stage timings and poses written
+    from the arrays are rosbags' serialization of the `*_to_msg` messages, byte for byte
+    (every padding: frame ids and names of every length, NaN, empty arrays)."""
+    backend = conv.RosbagsBackend(typestore)
+    kinematics, torques, muscles = (
+        dataclasses.replace(sample, frame_id=frame_id) for sample in biomech_samples()
+    )
+    names = kinematics.names
+    joints = JointSample(7, names, kinematics.q, kinematics.qdot, torques.effort, frame_id)
+    empty = JointSample(8, (), np.zeros(0), np.zeros(0), np.zeros(0), frame_id)
+    timing = StageTiming(9, 2**35, ("ik", "so", "total"), np.array([0.5, np.nan, 1.25]), frame_id)
+    axis, angle = np.array([0.3, -1.2, 2.0]) / np.linalg.norm([0.3, -1.2, 2.0]), 2.1
+    skew = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    pose = np.eye(4)  # Rodrigues' rotation formula
+    pose[:3, :3] = np.eye(3) + math.sin(angle) * skew + (1 - math.cos(angle)) * skew @ skew
+    pose[:3, 3] = (0.1, -2.0, 3.5)
+    cases = [
+        (conv.joint_state_to_cdr(joints), conv.joint_state_to_msg(joints, backend), "JointState"),
+        (conv.joint_state_to_cdr(empty), conv.joint_state_to_msg(empty, backend), "JointState"),
+        (conv.kinematics_to_cdr(kinematics), conv.kinematics_to_msg(kinematics, backend), "J"),
+        (conv.torques_to_cdr(torques), conv.torques_to_msg(torques, backend), "JointTorques"),
+        (conv.muscles_to_cdr(muscles), conv.muscles_to_msg(muscles, backend), "MuscleForces"),
+        (conv.timing_to_cdr(timing), conv.timing_to_msg(timing, backend), "StageTimings"),
+        (
+            conv.pose_to_cdr(pose, 10, frame_id),
+            conv.pose_to_msg(pose, 10, frame_id, backend),
+            "PoseStamped",
+        ),
+    ]
+    types = {
+        "JointState": "sensor_msgs/msg/JointState",
+        "J": "rgbd_msgs/msg/JointKinematics",
+        "PoseStamped": "geometry_msgs/msg/PoseStamped",
+    }
+    for written, msg, kind in cases:
+        type_name = types.get(kind, f"rgbd_msgs/msg/{kind}")
+        assert written == bytes(typestore.serialize_cdr(msg, type_name)), type_name
 
 
 def test_biomech_outputs_reject_length_mismatch(backend):
