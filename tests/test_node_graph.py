@@ -185,8 +185,10 @@ def test_emg_activation_per_block(session, graph_run):
 
 def test_recorder_stores_exactly_the_published_bytes(session, tmp_path, ros_env, start_executable):
     """player -> recorder: every recorded message is byte-identical to the bag's, and the
-    reliable topics arrive complete; the recorded bag plays again with the player."""
+    reliable topics arrive complete, each at its reception time (taken every poll period,
+    written in reception order); the recorded bag plays again with the player."""
     record = tmp_path / "copy"
+    started_ns = time.time_ns()
     topics = ["/pedal/wrench", "/emg/raw", "/camera/rgbd"]
     listed = f"[{','.join(topics)}]"
     recorder = start_executable(
@@ -215,7 +217,15 @@ def test_recorder_stores_exactly_the_published_bytes(session, tmp_path, ros_env,
     assert recorder.stop() == 0, recorder.output[-2000:]  # and the recorder drains its queues
     original = read_bag(session / "session", set(topics))
     copy = read_bag(record)
+    stopped_ns = time.time_ns()
     for topic in topics:
+        times = [t for t, _, _ in copy[topic]]
+        assert times == sorted(times) and started_ns < times[0] and times[-1] < stopped_ns, topic
+        # a message is received after the player sent it: its place in the replay
+        replay_s = [t - times[0] for t in times]
+        bag_s = [(t - original[topic][0][0]) / RATE for t, _, _ in original[topic]]
+        if topic != "/camera/rgbd":
+            assert max(abs(np.array(replay_s) - np.array(bag_s))) < 0.5e9, topic
         raw_original = [raw for _, raw, _ in original[topic]]
         raw_copy = [raw for _, raw, _ in copy[topic]]
         assert set(raw_copy) <= set(raw_original), topic

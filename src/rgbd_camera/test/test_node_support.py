@@ -253,6 +253,75 @@ def test_inbox_works_in_order_drops_the_oldest_and_a_failure_stops_the_node():
         context.try_shutdown()
 
 
+def test_input_loop_works_batches_in_order_finishes_and_a_failure_stops_the_node():
+    """Real messages over DDS (loopback, the test run's domain) to a subscription of a node
+    no executor spins: the loop's thread works every one in order, in batches when it falls
+    behind, each with a reception time; `finish` works what waits; what is left after
+    `close` is counted; an exception in the handler stops the node."""
+    import threading
+
+    import rclpy
+    from rclpy.context import Context
+    from std_msgs.msg import UInt32
+
+    from rgbd_camera.ros_node import InputLoop, output_publisher, unused_callback
+
+    context = Context()
+    rclpy.init(context=context)
+    sender = rclpy.create_node("loop_sender", context=context)
+    node = rclpy.create_node("loop_probe", context=context)
+    inputs = rclpy.create_node("loop_probe_inputs", context=context, start_parameter_services=False)
+    try:
+        publisher = output_publisher(sender, UInt32, "/loop_probe", 100)
+        subscription = inputs.create_subscription(UInt32, "/loop_probe", unused_callback, 100)
+        deadline = time.monotonic() + 10.0
+        while publisher.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        release, batches = threading.Event(), []
+
+        def handle(batch):
+            release.wait(5.0)  # busy on the first batch until released: the rest waits
+            batches.append([(m.data, received) for m, received in batch])
+            if any(m.data == 999 for m, _ in batch):
+                raise RuntimeError("broken input")
+
+        loop = InputLoop(node, subscription, handle, "probe")
+        sent_ns = time.time_ns()
+        for k in range(20):
+            publisher.publish(UInt32(data=k))
+        time.sleep(0.3)
+        release.set()
+        deadline = time.monotonic() + 5.0
+        while sum(map(len, batches)) < 20 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        values = [v for batch in batches for v, _ in batch]
+        assert values == list(range(20)) and len(batches) < 20  # in order, some batched
+        received = [r for batch in batches for _, r in batch]
+        assert all(0 <= r - sent_ns < 5e9 for r in received) and received == sorted(received)
+        assert context.ok() and loop.thread.error is None
+        release.clear()
+        threading.Timer(0.2, release.set).start()
+        for k in range(20, 25):
+            publisher.publish(UInt32(data=k))
+        time.sleep(0.1)
+        loop.finish()  # what waits is worked before the thread stops
+        assert [v for batch in batches for v, _ in batch][-5:] == list(range(20, 25))
+        assert not loop.thread.is_alive()
+        for k in range(3):  # after the thread stopped: counted as left
+            publisher.publish(UInt32(data=100 + k))
+        time.sleep(0.3)
+        assert loop.discard_waiting() == 3
+        failing = InputLoop(node, subscription, handle, "failing")
+        publisher.publish(UInt32(data=999))
+        failing.thread.join(5.0)
+        assert isinstance(failing.thread.error, RuntimeError) and not context.ok()
+        failing.close()
+    finally:
+        for each in (inputs, node, sender):
+            each.destroy_node()
+        context.try_shutdown()
+
+
 def test_recording_every_topic_leaves_out_the_graphs_own_and_the_live_view_copies():
     """`all_topics`: not /rosout, /parameter_events or a `*_throttle` copy of frames (it
     would store a quarter of the frames twice); listed topics are taken as listed."""
