@@ -468,8 +468,11 @@ class MarkerTracker:
         positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
         if self._rigid is not None:
             positions = self._check_rigidity(frame, status, positions, flow, kalman, unseen_before)
-            positions = self._reacquire(frame, blobs, global_id, status, positions)
-            positions = self._place_stuck_groups(frame, blobs, global_id, status, positions)
+            area_points: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per area, this frame
+            positions = self._reacquire(frame, blobs, global_id, status, positions, area_points)
+            positions = self._place_stuck_groups(
+                frame, blobs, global_id, status, positions, area_points
+            )
         return positions
 
     def _partial(self, status: np.ndarray) -> np.ndarray:
@@ -743,6 +746,7 @@ class MarkerTracker:
         global_id: list[np.ndarray],
         status: np.ndarray,
         positions: np.ndarray,
+        area_points: dict[int, tuple[np.ndarray, np.ndarray]],
     ) -> np.ndarray:
         """Markers of a rigid group without a blob this frame, found again among the free
         blobs of their areas: the assignment (markers -> distinct free blobs) that keeps
@@ -751,7 +755,6 @@ class MarkerTracker:
         distances; the most markers, then the smallest mean error, win."""
         rigid = self._rigid
         claimed: set[int] | None = None  # found once a group needs it: most frames do not
-        area_points: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per area, this frame
         for k, group in enumerate(rigid.groups):
             reference = rigid.reference[k]
             if reference is None or len(group) < 3:
@@ -794,6 +797,7 @@ class MarkerTracker:
         global_id: list[np.ndarray],
         status: np.ndarray,
         positions: np.ndarray,
+        area_points: dict[int, tuple[np.ndarray, np.ndarray]],
     ) -> np.ndarray:
         """A way out of a wrong state: every `place_stuck_every` frames, the rigid groups with
         a LOST member are placed again whole, from their learned distances alone. A wrong
@@ -823,9 +827,7 @@ class MarkerTracker:
         pool: dict[int, BlobCandidate] = {}  # global blob id -> the blob, once per blob
         area_of_blob: dict[int, set[int]] = {}
         for area in sorted({self._area_of[m] for m in members}):
-            depth, points = blob_positions(
-                frame, blobs[area].centers, self.intrinsics, self.settings.depth_window_px
-            )
+            depth, points = self._blob_points(frame, blobs, area, area_points)
             for index, center in enumerate(blobs[area].centers):
                 blob = int(global_id[area][index])
                 if blob in taken or not np.isfinite(depth[index]):
@@ -898,22 +900,32 @@ class MarkerTracker:
         missing: list[int],
         area_points: dict[int, tuple[np.ndarray, np.ndarray]],
     ) -> dict[int, list[BlobCandidate]]:
-        """For each missing marker, its area's free blobs with a depth; each area's blob
-        depths and points are computed once per frame (area_points)."""
+        """For each missing marker, its area's free blobs with a depth."""
         out: dict[int, list[BlobCandidate]] = {}
         for b in missing:
             area = self._area_of[group[b]]
-            if area not in area_points:
-                area_points[area] = blob_positions(
-                    frame, blobs[area].centers, self.intrinsics, self.settings.depth_window_px
-                )
-            depth, points = area_points[area]
+            depth, points = self._blob_points(frame, blobs, area, area_points)
             out[b] = [
                 BlobCandidate(int(global_id[area][index]), center, points[index], depth[index])
                 for index, center in enumerate(blobs[area].centers)
                 if int(global_id[area][index]) not in claimed and np.isfinite(depth[index])
             ]
         return out
+
+    def _blob_points(
+        self,
+        frame: RgbdFrame,
+        blobs: list[Blobs],
+        area: int,
+        area_points: dict[int, tuple[np.ndarray, np.ndarray]],
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(depth (k,), camera-frame points (k, 3)) m of an area's blobs (`blob_positions`),
+        computed once per frame: `area_points` is the frame's cache."""
+        if area not in area_points:
+            area_points[area] = blob_positions(
+                frame, blobs[area].centers, self.intrinsics, self.settings.depth_window_px
+            )
+        return area_points[area]
 
     def _best_assignment(
         self,
