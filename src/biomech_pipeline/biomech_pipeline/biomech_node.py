@@ -77,6 +77,7 @@ from rgbd_camera.ros_node import (
     ProblemLog,
     dataclass_parameters,
     declare_parameters,
+    inputs_node,
     log_final,
     message_class,
     output_publisher,
@@ -209,7 +210,7 @@ class BiomechNode(Node):
         # (`InputLoop`), the force (100 Hz) and the activations at each marker frame
         # (`_take_inputs`); an executor would wake ~220 times a second, each wake
         # rebuilding its wait set (~0.15 ms) and running a task per message
-        self.inputs = Node("biomech_inputs", context=self.context, start_parameter_services=False)
+        self.inputs = inputs_node(self)
         deep = qos_profile(QosSpec.named("DEFAULT", depth=max(MARKER_QUEUE, s.max_backlog_frames)))
         self.markers_sub = self.inputs.create_subscription(
             message_class("rgbd_msgs/msg/MarkerArray"),

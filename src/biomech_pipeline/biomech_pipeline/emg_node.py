@@ -45,6 +45,7 @@ from rgbd_camera.ros_node import (
     ProblemLog,
     dataclass_parameters,
     declare_parameters,
+    inputs_node,
     log_final,
     message_class,
     output_publisher,
@@ -101,7 +102,7 @@ class EmgNode(Node):
         # the blocks are taken by a worker thread itself (`InputLoop`), not through the
         # executor (which serves the MVC service and the parameters); serialized, read by
         # `emg_from_cdr`
-        self.inputs = Node("emg_inputs", context=self.context, start_parameter_services=False)
+        self.inputs = inputs_node(self)
         self.raw_sub = self.inputs.create_subscription(
             message_class("rgbd_msgs/msg/EmgSamples"),
             s.raw_topic,

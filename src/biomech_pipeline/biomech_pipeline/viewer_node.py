@@ -55,6 +55,7 @@ from rgbd_camera.ros_node import (
     ProblemLog,
     dataclass_parameters,
     declare_parameters,
+    inputs_node,
     log_final,
     message_class,
     qos_profile,
@@ -152,7 +153,7 @@ class ViewerNode(Node):
         self.problems = ProblemLog(self)
         self.counts = dict.fromkeys(CHANNELS, 0)
         # inputs on a node no executor spins: read at each send (take_waiting)
-        self.inputs = Node("viewer_inputs", context=self.context)
+        self.inputs = inputs_node(self)
         newest = qos_profile(QosSpec.named("SENSOR_DATA", depth=1))
         markers = qos_profile(QosSpec.named("DEFAULT", depth=MARKERS_QUEUE))
         results = qos_profile(QosSpec.named("DEFAULT", depth=NEWEST_QUEUE))

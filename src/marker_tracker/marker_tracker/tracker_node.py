@@ -55,6 +55,7 @@ from rgbd_camera.ros_node import (
     ProblemLog,
     dataclass_parameters,
     declare_parameters,
+    inputs_node,
     log_final,
     message_class,
     output_publisher,
@@ -142,9 +143,7 @@ class TrackerNode(Node):
         self.inputs: Node | None = None
         if s.input_mode == "rgbd":  # serialized: only the frame that is tracked is read
             # taken by the tracking thread itself (`InputLoop`), not through the executor
-            self.inputs = Node(
-                "tracker_inputs", context=self.context, start_parameter_services=False
-            )
+            self.inputs = inputs_node(self)
             self.frame_sub = self.inputs.create_subscription(
                 message_class("rgbd_msgs/msg/RGBD"),
                 s.rgbd_topic,

@@ -32,6 +32,7 @@ from rgbd_camera.ros_node import (
     NodeConfigError,
     dataclass_parameters,
     declare_parameters,
+    inputs_node,
     log_final,
     message_class,
     qos_profile,
@@ -95,7 +96,7 @@ class RecorderNode(Node):
             raise NodeConfigError(str(err)) from err
         if not 0 < self.settings.poll_period_s <= 1.0:
             raise NodeConfigError(f"poll_period_s is {self.settings.poll_period_s}; 0 < it <= 1")
-        self.inputs = Node("recorder_inputs", context=self.context, start_parameter_services=False)
+        self.inputs = inputs_node(self)
         self._recorded: dict[str, object] = {}
         self._discover()
         self.create_timer(self.settings.discovery_period_s, self._discover)

@@ -21,7 +21,8 @@
 - `log_final(node, text)`: a last log line that survives the context shutdown.
 - `ProblemLog`: counts bad inputs per kind and logs them throttled.
 - `InputOrder`: which inputs of a stream are newer than the last one taken.
-- `take_waiting(subscription)`: the messages waiting for a subscription no executor spins.
+- `take_waiting(subscription)`: the messages waiting for a subscription no executor spins
+  (on the node's `inputs_node`).
 - `ThrottledCopy`: a topic repeating another's messages at a lower rate, only while
   someone subscribes to it.
 - `GuardedThread`: a worker thread whose failure stops the node, said loudly.
@@ -521,6 +522,12 @@ class Inbox:
                     self._wake.notify_all()
 
 
+def inputs_node(node: Node) -> Node:
+    """A second node of `node`'s process, `<name>_inputs`, for subscriptions no executor
+    spins (read by `take_waiting` or an `InputLoop`); no parameter services of its own."""
+    return Node(f"{node.get_name()}_inputs", context=node.context, start_parameter_services=False)
+
+
 def unused_callback(_: object) -> None:
     """The callback of a subscription no executor spins (its messages are taken by
     `take_waiting` or an `InputLoop`)."""
@@ -529,10 +536,9 @@ def unused_callback(_: object) -> None:
 class InputLoop:
     """A node's main input worked on its own thread, straight from DDS.
 
-    `subscription` belongs to a node no executor spins (e.g. `Node(name + "_inputs",
-    context=..., start_parameter_services=False)`). The thread waits on a wait set of its
-    own holding just that subscription (what `rclpy.wait_for_message` does), takes every
-    message waiting and calls `handle(batch)`: (message, reception time) pairs of
+    `subscription` belongs to a node no executor spins (`inputs_node`). The thread waits
+    on a wait set of its own holding just that subscription (what `rclpy.wait_for_message`
+    does), takes every message waiting and calls `handle(batch)`: (message, reception time) pairs of
     `take_waiting_received`, oldest first, at least one. An executor
     pays for each message a wait set rebuilt from every entity of the node, a task and
     its callback-group checks, then a hand-over to the worker: ~0.5 ms of CPU per 60 Hz
