@@ -50,6 +50,7 @@ from rgbd_camera import topics
 from rgbd_camera.frames import LabelledMarkers
 from rgbd_camera.qos import QosSpec
 from rgbd_camera.ros_node import (
+    OPENCV_THREADS_HELP,
     GuardedThread,
     NodeConfigError,
     ProblemLog,
@@ -60,6 +61,7 @@ from rgbd_camera.ros_node import (
     message_class,
     qos_profile,
     run_node,
+    set_opencv_threads,
     take_waiting,
 )
 from rgbd_camera.settings import setting
@@ -106,6 +108,7 @@ class ViewerSettings:
     joint_states_topic: str = setting(topics.JOINT_STATES, "input sensor_msgs/JointState")
     muscle_forces_topic: str = setting(topics.MUSCLE_FORCES, "input rgbd_msgs/MuscleForces")
     lab_frame: str = setting("lab", "frame id of the scene")
+    opencv_threads: int = setting(1, OPENCV_THREADS_HELP)
 
 
 class ViewerNode(Node):
@@ -121,6 +124,7 @@ class ViewerNode(Node):
                 f" {s.jpeg_quality} within 0-100 and image_scale"
                 f" {s.image_scale} within (0, 1]"
             )
+        set_opencv_threads(s.opencv_threads)
         try:
             mapping = SessionMapping.load(s.mapping_file) if s.mapping_file else None
             mapping = mapping or SessionMapping.default()

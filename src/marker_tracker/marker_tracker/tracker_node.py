@@ -48,6 +48,7 @@ from rgbd_camera.frames import FrameError, RgbdFrame, StageTiming
 from rgbd_camera.pairing import StampPairer
 from rgbd_camera.qos import QosError, QosSpec
 from rgbd_camera.ros_node import (
+    OPENCV_THREADS_HELP,
     Inbox,
     InputLoop,
     InputOrder,
@@ -61,6 +62,7 @@ from rgbd_camera.ros_node import (
     output_publisher,
     qos_profile,
     run_node,
+    set_opencv_threads,
     unused_callback,
 )
 from rgbd_camera.settings import setting
@@ -83,6 +85,7 @@ class TrackerNodeSettings:
     input_qos: str = setting("SENSOR_DATA", "QoS profile of the input: SENSOR_DATA or DEFAULT")
     publish_annotated: bool = setting(True, "publish tracker/annotated_image")
     annotated_every: int = setting(6, "publish the annotated image every n-th frame")
+    opencv_threads: int = setting(1, OPENCV_THREADS_HELP)
 
 
 class TrackerNode(Node):
@@ -102,6 +105,7 @@ class TrackerNode(Node):
             input_qos = QosSpec.named(s.input_qos)
         except (ConfigError, TrackingError, QosError) as err:
             raise NodeConfigError(str(err)) from err
+        set_opencv_threads(s.opencv_threads)
         self.backend = conv.RclpyBackend()
         self.problems = ProblemLog(self)
         self.tracker: MarkerTracker | None = None

@@ -108,6 +108,30 @@ def keep_frames_in_heap() -> bool:
     return bool(heap and trim)
 
 
+OPENCV_THREADS_HELP = (
+    "OpenCV worker threads for the node's image work: 1 runs it on the node's own thread"
+    " (on a few cores the pool's spin-waits cost more CPU than they save time); 0: OpenCV's"
+    " default, one per core"
+)
+
+
+def set_opencv_threads(threads: int) -> int:
+    """OpenCV's worker threads for this process (`OPENCV_THREADS_HELP`; 0: its default);
+    returns how many it now uses.
+
+    With its default pool (one thread per core) every parallel call (resize, threshold,
+    optical flow) wakes the other threads, which spin before sleeping: the tracker's step
+    took 4.5-4.8 ms of process CPU for 2.6-3.1 ms on its own thread, and 2.8-3.2 ms with
+    one thread, its wall time within 0.25 ms (300 frames of the demo's session, 2 cores).
+    """
+    import cv2
+
+    if threads < 0:
+        raise NodeConfigError(f"opencv_threads {threads} must be >= 0 (0: OpenCV's default)")
+    cv2.setNumThreads(threads if threads > 0 else -1)
+    return cv2.getNumThreads()
+
+
 def run_node(
     factory: Callable[[], Node],
     description: str,

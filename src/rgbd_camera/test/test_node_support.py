@@ -154,6 +154,49 @@ print(libc.mallinfo2().hblks - before)
 """
 
 
+OPENCV_THREADS_PROBE = """
+import os, sys
+import cv2
+import numpy as np
+from rgbd_camera.ros_node import set_opencv_threads
+
+before = len(os.listdir("/proc/self/task"))
+print(set_opencv_threads(int(sys.argv[1])))
+image = np.random.default_rng(0).integers(0, 255, (960, 1696, 3), dtype=np.uint8)
+for _ in range(5):  # parallel calls: OpenCV starts its pool at the first
+    cv2.GaussianBlur(image, (9, 9), 0)
+    cv2.resize(image, (848, 480), interpolation=cv2.INTER_AREA)
+print(len(os.listdir("/proc/self/task")) - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="counts threads in /proc")
+def test_opencv_runs_on_the_nodes_own_thread_with_one_thread():
+    """set_opencv_threads(1) (the tracker's and viewer's default): OpenCV's parallel calls
+    start no thread of their own; 0 restores its pool (one thread per core, started by the
+    first parallel call); a negative count is refused."""
+    import os
+    import subprocess
+
+    from rgbd_camera.ros_node import NodeConfigError, set_opencv_threads
+
+    def run(threads):
+        out = subprocess.run(
+            [sys.executable, "-c", OPENCV_THREADS_PROBE, str(threads)],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.split()
+        return int(out[0]), int(out[1])
+
+    assert run(1) == (1, 0)
+    if (os.cpu_count() or 1) >= 2:
+        used, started = run(0)
+        assert used == os.cpu_count() and started >= 1, (used, started)
+    with pytest.raises(NodeConfigError, match="opencv_threads"):
+        set_opencv_threads(-1)
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt is Linux-only")
 def test_frames_are_kept_in_the_heap_not_mapped():
     """After keep_frames_in_heap a 2 MB buffer comes from the heap (no new mmapped block);
