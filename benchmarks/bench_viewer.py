@@ -6,10 +6,13 @@ The same session through the real node graph (`rgbd_bringup.commands.bringup --s
 (as the Foxglove app with an image, a 3D and two plot panels open); a ROS subscriber on
 `/biomech/scene` (as RViz; the biomech node builds its scene only while one listens).
 Per configuration, over the runs: camera -> muscle forces latency (median, p95 ms, from
-`bench_latency`'s probe), the CPU of every node, and the viewer's CPU as a share of one
-core (its CPU time once the graph was up / how long it was up, from bring-up's last
-lines: playback, its wait for subscribers and the graph's stop included) with the
-messages the client received per second of it.
+`bench_latency`'s probe), the CPU of every node per camera frame (while frames flow, ms,
+and over the whole run, s: `bench_latency`'s two measures), and the viewer's CPU as a
+share of one core two ways: while frames flow (its CPU per frame times the frame rate),
+and over the whole time the graph was up (from bring-up's last lines: its wait for
+subscribers, playback and the graph's stop included: idle seconds that make the share look
+smaller); with the rate at which the client received each channel while it was sent (its
+messages over the time from its first to its last).
 
 Targets (the live-view issue): latency median within 0.5 ms of the run without the view;
 the viewer <= 10 % of a core at 15 Hz.
@@ -49,6 +52,7 @@ class CountingClient(threading.Thread):
         super().__init__(daemon=True)
         self.port = port
         self.counts: dict[str, int] = {}
+        self.rates_hz: dict[str, float] = {}  # while sent: first to last message
 
     def run(self) -> None:
         from biomech_pipeline.view_snapshot import SnapshotError, collect
@@ -60,6 +64,11 @@ class CountingClient(threading.Thread):
         except SnapshotError:
             return  # no server or nothing sent: no counts
         self.counts = client.counts
+        self.rates_hz = {
+            topic: (client.counts[topic] - 1) / (last - first)
+            for topic, (first, last) in client.spans_s.items()
+            if last > first
+        }
 
 
 def main() -> None:
@@ -121,7 +130,7 @@ def main() -> None:
                 store.setdefault("up_s", []).append(up_s)
                 if client is not None:
                     client.join(timeout=30)
-                    store.setdefault("client", []).append(dict(client.counts))
+                    store.setdefault("client", []).append(dict(client.rates_hz))
                 print(
                     f"  run {run + 1}, {label}: camera -> muscle forces median"
                     f" {store['median_ms'][-1]:.2f} ms",
@@ -129,27 +138,37 @@ def main() -> None:
                 )
     print(
         f"\n{'configuration':28s} {'median ms':>10s} {'p95 ms':>8s} {'run medians':>22s}"
-        "  CPU s per node (median)"
+        "  CPU per node, median: while frames flow (ms per frame) | whole run (s)"
     )
     for label, store in results.items():
         v = np.array(store["forces_ms"])
         medians = ", ".join(f"{m:.2f}" for m in store["median_ms"])
         nodes = [k for k in store if k not in ("forces_ms", "median_ms", "client", "up_s")]
-        used = ", ".join(f"{n} {np.median(store[n]):.2f}" for n in nodes)
-        print(
-            f"{label:28s} {np.median(v):10.2f} {np.percentile(v, 95):8.2f} {medians:>22s}  {used}"
+        steady = ", ".join(
+            f"{n[7:]} {1e3 * np.median(store[n]):.2f}" for n in nodes if n.startswith("steady ")
         )
+        whole = ", ".join(
+            f"{n} {np.median(store[n]):.2f}" for n in nodes if not n.startswith("steady ")
+        )
+        print(
+            f"{label:28s} {np.median(v):10.2f} {np.percentile(v, 95):8.2f} {medians:>22s}"
+            f"  {steady or 'not measured'} | {whole}"
+        )
+    frames_per_s = 60.0 * args.rate
     for label in ("viewer + client", "both"):
-        up = np.array(results[label]["up_s"])
-        share = 100.0 * np.array(results[label]["viewer"]) / up
+        store = results[label]
+        flowing = 100.0 * np.array(store.get("steady viewer", [np.nan])) * frames_per_s
+        up = np.array(store["up_s"])
+        share = 100.0 * np.array(store["viewer"]) / up
         print(
-            f"\nviewer CPU ({label}): {np.median(share):.1f} % of a core (runs: "
-            f"{', '.join(f'{x:.1f}' for x in share)}), its CPU time over the"
-            f" {np.median(up):.1f} s the graph was up (median)"
+            f"\nviewer CPU ({label}): {np.median(flowing):.1f} % of a core while frames flow"
+            f" (runs: {', '.join(f'{x:.1f}' for x in flowing)}); {np.median(share):.1f} % over"
+            f" the {np.median(up):.1f} s the graph was up (runs:"
+            f" {', '.join(f'{x:.1f}' for x in share)})"
         )
-        for counts, up_s in zip(results[label]["client"], up, strict=True):
-            rates = ", ".join(f"{t} {n / up_s:.1f}/s" for t, n in sorted(counts.items()))
-            print(f"  the client received: {rates}")
+        for rates in store["client"]:
+            text = ", ".join(f"{t} {hz:.1f}/s" for t, hz in sorted(rates.items()))
+            print(f"  the client received, while each channel was sent: {text}")
 
 
 if __name__ == "__main__":

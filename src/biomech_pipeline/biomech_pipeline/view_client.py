@@ -4,7 +4,8 @@
 subscribes to every channel the server advertises and decodes each message with the
 schema the server sent with it (protobuf descriptors or JSON), independently of the
 Foxglove SDK that serves them: `messages[topic]` holds them in arrival order, `counts`
-and `received_bytes` what came per topic and in all (with `decode=False` only those,
+and `received_bytes` what came per topic and in all, `spans_s` when each topic's first
+and last message came (monotonic s: its rate while sent) (with `decode=False` only those,
 every channel subscribed: what a benchmark needs without the client's decoding cost).
 Used by `biomech_pipeline.view_snapshot`, the live view's tests and
 `benchmarks/bench_viewer.py`.
@@ -15,6 +16,7 @@ from __future__ import annotations
 import base64
 import json
 import struct
+import time
 from typing import Any
 
 SUBPROTOCOL = "foxglove.sdk.v1"
@@ -40,6 +42,7 @@ class ViewClient:
         self.decode = decode
         self.closed = False
         self.counts: dict[str, int] = {}  # messages received per topic
+        self.spans_s: dict[str, list[float]] = {}  # topic -> [first, last] arrival (monotonic s)
         self.received_bytes = 0  # binary frames, headers included
         self.server_info: dict = {}
         self.channels: dict[int, dict] = {}
@@ -65,6 +68,8 @@ class ViewClient:
             subscription, _log_time_ns = struct.unpack_from("<IQ", frame, 1)
             topic = self.subscribed[subscription]["topic"]
             self.counts[topic] = self.counts.get(topic, 0) + 1
+            now = time.monotonic()
+            self.spans_s.setdefault(topic, [now, now])[1] = now
             self.received_bytes += len(frame)
             if self.decode:
                 decode = self._decoders[self.subscribed[subscription]["id"]]
