@@ -543,6 +543,83 @@ def test_the_biomech_node_describes_its_model_as_a_robot(session, ros_context, s
     assert biomech.stop() == 0
 
 
+def test_segment_poses_are_the_models_frames_for_a_subscriber(
+    session, ros_context, start_executable
+):
+    """`biomech/pose/<segment>` (PoseStamped, lab frame), computed only while someone
+    subscribes: fed the session's true markers, each pose a subscriber gets is the model's
+    segment frame at the joint angles published with the same stamp (1e-9), for every
+    segment in `pose_segments`; a segment no one subscribes to still has its publisher."""
+    from biomech_pipeline.mapping import SessionMapping
+
+    mapping = session / "mapping.yaml"
+    biomech = start_executable(
+        "biomech_pipeline", "biomech", "--ros-args", "-p", f"mapping_file:={mapping}"
+    )
+    node = Node("pose_viewer", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    backend = conv.RclpyBackend()
+    poses: dict[str, dict[int, object]] = {"thorax": {}, "radius": {}}
+    joints: dict[int, object] = {}
+    for segment, received in poses.items():
+        node.create_subscription(
+            backend.message_class("geometry_msgs/msg/PoseStamped"),
+            f"/biomech/pose/{segment}",
+            lambda msg, received=received: received.setdefault(conv.stamp_from_msg(msg), msg),
+            100,
+        )
+    node.create_subscription(
+        backend.message_class("sensor_msgs/msg/JointState"),
+        "/biomech/joint_states",
+        lambda msg: joints.setdefault(conv.stamp_from_msg(msg), msg),
+        100,
+    )
+    markers = node.create_publisher(
+        backend.message_class("rgbd_msgs/msg/MarkerArray"), "/markers", 100
+    )
+    assert spin_until(
+        executor,
+        lambda: (
+            markers.get_subscription_count() > 0
+            and all(node.count_publishers(f"/biomech/pose/{s}") > 0 for s in poses)
+        ),
+        30.0,
+    )
+    assert node.count_publishers("/biomech/pose/humerus") > 0  # nobody listens to it here
+    with AnyReader([session / "session"], default_typestore=rgbd_typestore()) as reader:
+        truth = [c for c in reader.connections if c.topic == "/ground_truth/markers"]
+        frames = [bytes(raw) for _, _, raw in reader.messages(connections=truth)][:40]
+    for raw in frames:  # the true markers, as a tracker would publish them (camera frame)
+        markers.publish(raw)
+        spin_until(executor, lambda: False, 0.02)
+    assert spin_until(
+        executor, lambda: all(len(r) >= 20 for r in poses.values()) and len(joints) >= 20, 30.0
+    ), ({s: len(r) for s, r in poses.items()}, len(joints))
+    executor.shutdown()
+    node.destroy_node()
+    assert biomech.stop() == 0
+    from scipy.spatial.transform import Rotation
+
+    model = SessionMapping.load(mapping).model.biorbd  # biorbd's own frames
+    segments = [model.segment(i).name().to_string() for i in range(model.nbSegment())]
+    for segment, received in poses.items():
+        stamps = sorted(set(received) & set(joints))
+        assert len(stamps) >= 20, segment
+        for stamp in stamps:
+            q = np.array(joints[stamp].position)
+            expected = model.globalJCS(q, segments.index(segment)).to_array()
+            pose = received[stamp]
+            assert pose.header.frame_id == "lab"
+            position = pose.pose.position
+            np.testing.assert_allclose(
+                [position.x, position.y, position.z], expected[:3, 3], atol=1e-9
+            )
+            o = pose.pose.orientation
+            rotation = Rotation.from_quat([o.x, o.y, o.z, o.w]).as_matrix()
+            np.testing.assert_allclose(rotation, expected[:3, :3], atol=1e-9)
+
+
 def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, start_executable):
     """Malformed frames, duplicate frame numbers, empty and NaN marker arrays, NaN wrenches:
     logged and counted; the nodes then still process good input and exit cleanly."""

@@ -12,7 +12,8 @@ publishes, stamped with the camera frame's stamp: `biomech/joint_states`
 `biomech/joint_torques`, `biomech/muscle_forces`, `biomech/timing`,
 and for robots the lab-frame pose of each segment in `pose_segments` on
 `biomech/pose/<segment>` (geometry_msgs/PoseStamped) and on `tf` where
-tf2_msgs is installed (a full Jazzy install; not on PyPI). The model as a
+tf2_msgs is installed (a full Jazzy install; not on PyPI), each computed and published
+only while someone subscribes to it. The model as a
 robot (`biomech_pipeline.urdf`, joints named as the joint states) is on
 `robot_description` (std_msgs/String, transient local): robot_state_publisher
 and RViz show the arm with no other set-up. At `scene_rate_hz` (15 Hz), after a
@@ -362,20 +363,25 @@ class BiomechNode(Node):
         self.scene_pub.publish(scene_to_cdr(scene, self.settings.lab_frame))
 
     def _publish_poses(self, q: np.ndarray, stamp_ns: int) -> None:
+        """The segments' lab-frame poses to those who subscribe (PoseStamped, tf)."""
         model = self.mapping.model
+        to_tf = self.tf_pub is not None and self.tf_pub.get_subscription_count() > 0
         transforms = []
         for name, index in self.pose_segments:
+            publisher = self.pose_pubs[name]
+            to_pose = publisher.get_subscription_count() > 0
+            if not (to_pose or to_tf):
+                continue
             matrix = model.segment_frame(q, index)
-            self.pose_pubs[name].publish(
-                conv.pose_to_cdr(matrix, stamp_ns, self.settings.lab_frame)
-            )
-            if self.tf_pub is not None:
+            if to_pose:
+                publisher.publish(conv.pose_to_cdr(matrix, stamp_ns, self.settings.lab_frame))
+            if to_tf:
                 transforms.append(
                     conv.transform_stamped_to_msg(
                         matrix, stamp_ns, self.settings.lab_frame, name, self.backend
                     )
                 )
-        if self.tf_pub is not None and transforms:
+        if transforms:
             self.tf_pub.publish(self._tf_class(transforms=transforms))
 
     def destroy_node(self) -> None:
