@@ -506,6 +506,17 @@ def bad_rgbd_messages(template):
     return [wrong_encoding, truncated, no_scale]
 
 
+def biomech_and_a_node(mapping, name, ros_context, start_executable):
+    """The biomech node started on `mapping`, and a test node `name` with its executor."""
+    biomech = start_executable(
+        "biomech_pipeline", "biomech", "--ros-args", "-p", f"mapping_file:={mapping}"
+    )
+    node = Node(name, context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    return biomech, node, executor
+
+
 def test_the_biomech_node_describes_its_model_as_a_robot(session, ros_context, start_executable):
     """A subscriber that comes after the node started still gets `robot_description`
     (transient local): the URDF of the session's model, its joints named as the
@@ -516,12 +527,9 @@ def test_the_biomech_node_describes_its_model_as_a_robot(session, ros_context, s
     from biomech_pipeline.urdf import urdf_text
 
     mapping = session / "mapping.yaml"
-    biomech = start_executable(
-        "biomech_pipeline", "biomech", "--ros-args", "-p", f"mapping_file:={mapping}"
+    biomech, node, executor = biomech_and_a_node(
+        mapping, "robot_viewer", ros_context, start_executable
     )
-    node = Node("robot_viewer", context=ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(node)
     assert spin_until(
         executor, lambda: "/biomech/joint_states" in dict(node.get_topic_names_and_types()), 30.0
     )
@@ -553,12 +561,9 @@ def test_segment_poses_are_the_models_frames_for_a_subscriber(
     from biomech_pipeline.mapping import SessionMapping
 
     mapping = session / "mapping.yaml"
-    biomech = start_executable(
-        "biomech_pipeline", "biomech", "--ros-args", "-p", f"mapping_file:={mapping}"
+    biomech, node, executor = biomech_and_a_node(
+        mapping, "pose_viewer", ros_context, start_executable
     )
-    node = Node("pose_viewer", context=ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(node)
     backend = conv.RclpyBackend()
     poses: dict[str, dict[int, object]] = {"thorax": {}, "radius": {}}
     joints: dict[int, object] = {}
