@@ -87,7 +87,9 @@ def test_restamp_sets_only_the_header_stamp(bag):
 def test_set_header_stamp_handles_both_byte_orders():
     little = b"\x00\x01\x00\x00" + struct.pack("<iI", 3, 999_999_999) + b"rest"
     stamped = set_header_stamp(little, 4_000_000_001)
+    assert type(stamped) is bytes  # what rclpy publishes as serialized bytes
     assert struct.unpack_from("<iI", stamped, 4) == (4, 1) and stamped.endswith(b"rest")
+    assert set_header_stamp(memoryview(little), 4_000_000_001) == stamped
     big = b"\x00\x00\x00\x00" + struct.pack(">iI", 3, 5)
     assert struct.unpack_from(">iI", set_header_stamp(big, 3_000_000_000), 4) == (3, 0)
     with pytest.raises(PlaybackError, match="negative"):
