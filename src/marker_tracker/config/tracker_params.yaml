@@ -15,3 +15,4 @@ tracker:
     input_qos: SENSOR_DATA  # QoS profile of the input: SENSOR_DATA or DEFAULT
     publish_annotated: true  # publish /tracker/annotated_image
     annotated_every: 6  # publish the annotated image every n-th frame
+    opencv_threads: 1  # OpenCV worker threads for the node's image work: 1 runs it on the node's own thread (on a few cores the pool's spin-waits cost more CPU than they save time); 0: OpenCV's default, one per core

@@ -121,7 +121,7 @@ def set_opencv_threads(threads: int) -> int:
 
     With its default pool (one thread per core) every parallel call (resize, threshold,
     optical flow) wakes the other threads, which spin before sleeping: the tracker's step
-    took 4.5-4.8 ms of process CPU for 2.6-3.1 ms on its own thread, and 2.8-3.2 ms with
+    took 4.1-4.8 ms of process CPU for 2.5-3.1 ms on its own thread, and 2.8-3.2 ms with
     one thread, its wall time within 0.25 ms (300 frames of the demo's session, 2 cores).
     """
     import cv2
