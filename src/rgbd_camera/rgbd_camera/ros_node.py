@@ -5,6 +5,8 @@
   exit on Ctrl-C, and exit code 2 when the node refuses its configuration.
 - `keep_frames_in_heap()`: glibc keeps frame-sized blocks for reuse (called
   by `run_node`; measured below).
+- `set_opencv_threads(n)`: OpenCV on the node's own thread (n = 1, the tracker's and
+  viewer's `opencv_threads` default) or its pool (0).
 - `declare_parameters(node, defaults)`: one ROS parameter per field of a
   frozen settings dataclass (same names, types and defaults, a descriptor
   with the field's description), read once into a new instance so the
@@ -21,6 +23,8 @@
 - `log_final(node, text)`: a last log line that survives the context shutdown.
 - `ProblemLog`: counts bad inputs per kind and logs them throttled.
 - `InputOrder`: which inputs of a stream are newer than the last one taken.
+- `inputs_node(node)`: a second node for subscriptions no executor spins
+  (`unused_callback` as their callback).
 - `take_waiting(subscription)`: the messages waiting for a subscription no executor spins
   (on the node's `inputs_node`).
 - `ThrottledCopy`: a topic repeating another's messages at a lower rate, only while
