@@ -34,11 +34,12 @@ def tracked_markers(bag):
         ]
 
 
-def availability(session, markers):
-    """DETECTED marker-frames within 3 px of their truth / marker-frames visible in the
-    truth (computed from the renderer's own visibility, not the tracker's)."""
+def availability_and_swaps(session, markers):
+    """(DETECTED marker-frames within 3 px of their truth / marker-frames visible in the
+    truth, label swaps: DETECTED markers whose nearest visible true marker is another),
+    from the renderer's own visibility and pixels, not the tracker's."""
     _, truth = read_tracking_inputs(session)
-    visible = found = 0
+    visible = found = swaps = 0
     for m in markers:
         true = truth[m.frame_number]
         order = [true.names.index(n) for n in m.names]
@@ -46,7 +47,11 @@ def availability(session, markers):
         near = np.linalg.norm(m.pixels - true.pixels[order], axis=1) < 3.0
         visible += int(seen.sum())
         found += int((seen & near & (m.status == MARKER_DETECTED)).sum())
-    return found / visible
+        pixels = true.pixels[order]
+        for i in np.flatnonzero((m.status == MARKER_DETECTED) & seen):
+            distance = np.where(seen, np.linalg.norm(pixels - m.pixels[i], axis=1), np.inf)
+            swaps += int(np.argmin(distance) != i)
+    return found / visible, swaps
 
 
 def test_tuned_filters_find_the_markers_the_default_ones_miss(session, tmp_path, capsys):
@@ -62,9 +67,9 @@ def test_tuned_filters_find_the_markers_the_default_ones_miss(session, tmp_path,
     assert track.main([*common, "--out", str(tmp_path / "tuned"), "--auto-filters"]) == 0
     printed = capsys.readouterr().out
     assert "filters tuned (labelled markers found: thorax 3 of 3, shoulder 4 of 4" in printed
-    given = availability(session, tracked_markers(tmp_path / "given"))
-    tuned = availability(session, tracked_markers(tmp_path / "tuned"))
-    assert given < 0.05 and tuned > 0.8, (given, tuned)
+    given, _ = availability_and_swaps(session, tracked_markers(tmp_path / "given"))
+    tuned, swaps = availability_and_swaps(session, tracked_markers(tmp_path / "tuned"))
+    assert given < 0.05 and tuned > 0.9 and swaps == 0, (given, tuned, swaps)
     written = tmp_path / "tuned.tracker.yaml"
     config = TrackerConfig.load(written)  # the tuned configuration, as the tracker reads it
     source = yaml.safe_load((session / "tracker.yaml").read_text(encoding="utf-8"))

@@ -243,10 +243,11 @@ def test_filters_tuned_on_the_page_find_the_markers_of_a_low_contrast_session(
     page.click("#tune")
     assert shows(page, "filters tuned", timeout_ms=60000)
     found = page.inner_text("#messages").split("placed markers found: ")[1].split(")")[0]
-    after = []
+    after, least = [], []
     for k in range(count):
         page.locator("#area-list li").nth(k).click()
         after.append(blob_count(page))
+        least.append(page.is_checked("#f-least-channel"))
     page.click("#save")
     page.wait_for_function("document.getElementById('status').textContent === 'saved'")
     page.close()
@@ -259,6 +260,8 @@ def test_filters_tuned_on_the_page_find_the_markers_of_a_low_contrast_session(
         f"{a.name} {len(a.markers)} of {len(a.markers)}" for a in config.areas
     )
     assert any(a.filters.local_contrast_px for a in config.areas)
+    # the page shows the tuned channel, and grey markers on skin chose the least one
+    assert least == [a.filters.least_channel for a in config.areas] and any(least)
     counts, _ = track_bag(
         session / "session",
         config,
@@ -267,7 +270,7 @@ def test_filters_tuned_on_the_page_find_the_markers_of_a_low_contrast_session(
         progress=False,
     )
     detected = counts["markers_detected"] / (counts["frames_tracked"] * len(config.marker_names))
-    assert detected > 0.7, detected
+    assert detected > 0.85, detected
 
 
 def test_live_frames_from_a_running_camera(

@@ -6,6 +6,8 @@
         markers: [xiph, ster, clavsc]              # names of the markers inside
         filters:
           threshold: [150, 255]                    # grey levels kept as "white"
+          least_channel: false                     # grey: the least colour channel (true)
+                                                   # or the luminance (false)
           local_contrast_px: 0                     # and, with a window (px; 0: off), at
           min_contrast: 0                          # least this many levels above the
                                                    # local background
@@ -67,7 +69,10 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class AreaFilters:
-    """Image filters of one area (see the module docstring for units)."""
+    """Image filters of one area (see the module docstring for units). least_channel: the
+    grey image is the least of the three colour channels, not the luminance: a white or
+    grey marker is about as bright in all three, lit skin is not (its blue far below its
+    red), so a grey marker on skin stands out where the luminance leaves ~10 levels."""
 
     threshold: tuple[int, int] = (150, 255)
     blob_area_px: tuple[float, float] = (8.0, 200.0)
@@ -79,6 +84,7 @@ class AreaFilters:
     blur_kernel_px: int = 3
     local_contrast_px: int = 0
     min_contrast: int = 0
+    least_channel: bool = False
 
     def __post_init__(self) -> None:
         low, high = self.threshold
@@ -96,6 +102,8 @@ class AreaFilters:
             raise ConfigError("clahe_tile must be >= 1 and clahe_clip >= 0")
         if self.local_contrast_px < 0 or (self.local_contrast_px and self.local_contrast_px < 3):
             raise ConfigError(f"local_contrast_px = {self.local_contrast_px}; expected 0 or >= 3")
+        if not isinstance(self.least_channel, bool):
+            raise ConfigError(f"least_channel = {self.least_channel!r}; expected true or false")
         if bool(self.local_contrast_px) != bool(self.min_contrast) or self.min_contrast < 0:
             raise ConfigError(
                 f"local_contrast_px = {self.local_contrast_px}, min_contrast ="

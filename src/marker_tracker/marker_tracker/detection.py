@@ -1,7 +1,8 @@
 """Blob detection of the white markers in one area of an RGBD frame.
 
 Per area: pixels whose aligned depth is outside the area's depth range are
-background (pixels without depth are kept); the grey image is blurred,
+background (pixels without depth are kept); the grey image (the luminance, or the
+least colour channel: `grey_image`) is blurred,
 contrast-equalized (CLAHE) and thresholded, and with `local_contrast_px` a pixel
 must also stand `min_contrast` grey levels above its local background (a white
 top-hat: the image minus its grey opening by a disc of that diameter, which keeps
@@ -72,6 +73,15 @@ class FilteredArea:
     y0: int
 
 
+def grey_image(color: np.ndarray, least_channel: bool, encoding: str = "bgr8") -> np.ndarray:
+    """The grey image detection works on: the least of the three channels of a colour
+    image (h, w, 3), or its luminance (bgr8 or rgb8 order)."""
+    if least_channel:
+        return cv2.min(cv2.min(color[:, :, 0], color[:, :, 1]), color[:, :, 2])
+    code = cv2.COLOR_BGR2GRAY if encoding == "bgr8" else cv2.COLOR_RGB2GRAY
+    return cv2.cvtColor(color, code)
+
+
 def filter_area(
     image: np.ndarray,
     depth: np.ndarray,
@@ -82,15 +92,16 @@ def filter_area(
     """The area's crop through depth range, blur, CLAHE and local contrast (what every
     threshold level of these filters starts from).
 
-    image: bgr8 color (h, w, 3) or its grey image (h, w), whose pixel [0, 0] is full-image
-    pixel origin_px (a window of the frame); depth: the whole aligned depth image.
+    image: bgr8 color (h, w, 3) or its grey image (h, w; `grey_image` with the area's
+    `least_channel`), whose pixel [0, 0] is full-image pixel origin_px (a window of the
+    frame); depth: the whole aligned depth image.
     """
     f = area.filters
     x0, y0, x1, y1 = _window(image.shape, origin_px, depth.shape, area)
     if x1 <= x0 or y1 <= y0:
         return FilteredArea(np.zeros((0, 0), np.uint8), None, x0, y0)
     crop = image[y0 - origin_px[1] : y1 - origin_px[1], x0 - origin_px[0] : x1 - origin_px[0]]
-    gray = crop if crop.ndim == 2 else cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
+    gray = crop if crop.ndim == 2 else grey_image(crop, f.least_channel)
     depth_crop = depth[y0:y1, x0:x1]
     near, far = (int(d / depth_scale_m) for d in f.depth_range_m)
     # pixels without depth (0) are unknown, not background: a marker keeps its dropouts

@@ -55,7 +55,8 @@ by default (docs/tracker.md):
 prediction while another detected marker of its segment agrees with the model;
 `model_gate_px` snaps the reprojection of a hidden marker to a free blob within that
 radius (DETECTED again). Detected markers without a
-valid depth take the model's depth along their ray. If the model drifts from
+valid depth take the model's depth along their ray where that point keeps their rigid
+groups' distances within half the tolerance (else NaN). If the model drifts from
 a segment's detected markers (median distance above `model_reset_distance_m`)
 its EKF restarts from a least-squares fit.
 
@@ -76,7 +77,7 @@ from scipy.optimize import linear_sum_assignment
 
 from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.depth import DepthMemory, blob_positions
-from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids
+from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids, grey_image
 from marker_tracker.rigidity import RigidGroups, group_placements
 from marker_tracker.tracking_model import DETERMINED_MARKERS, TrackingModel
 from rgbd_camera.camera_model import deproject_pixels, project_points
@@ -105,6 +106,11 @@ UNASSIGNABLE = 1e12
 PLACEMENTS_PER_GROUP = 8
 PLACEMENT_NOISE_M = 0.003
 PLACEMENT_MIN_CONFIDENCE = 0.25
+# A detected marker without a depth takes the model's depth along its ray only where that
+# point keeps its rigid groups' distances within this share of their tolerance: a DETECTED
+# position is read as a measurement (the full tolerance let 86 such points 15-20 mm off
+# through on a low-contrast session)
+MODEL_DEPTH_TOLERANCE = 0.5
 
 
 class BlobCandidate(NamedTuple):
@@ -245,10 +251,21 @@ class MarkerTracker:
     # ------------------------------------------------------------ helpers
 
     def _blobs(self, frame: RgbdFrame, gray: np.ndarray) -> list[Blobs]:
-        """Every area's blobs, from the grey image of the flow window (`_gray_image`)."""
+        """Every area's blobs, from the grey image of the flow window (`_gray_image`), or
+        its least colour channel for the areas that ask for it."""
         origin = self._flow_rect[:2]
+        least = None
+        if any(a.filters.least_channel for a in self.config.areas):
+            x0, y0, x1, y1 = self._flow_rect
+            least = grey_image(frame.color[y0:y1, x0:x1], True)
         return [
-            detect_blobs(gray, frame.depth, frame.depth_scale_m, a, origin)
+            detect_blobs(
+                least if a.filters.least_channel else gray,
+                frame.depth,
+                frame.depth_scale_m,
+                a,
+                origin,
+            )
             for a in self.config.areas
         ]
 
@@ -269,8 +286,7 @@ class MarkerTracker:
         """Grey image of the flow window (`flow_window`): the areas' bounding box grown by
         what LK's pyramid can reach, so the flow never works on the rest of the image."""
         x0, y0, x1, y1 = self._flow_rect
-        code = cv2.COLOR_BGR2GRAY if frame.color_encoding == "bgr8" else cv2.COLOR_RGB2GRAY
-        return cv2.cvtColor(frame.color[y0:y1, x0:x1], code)
+        return grey_image(frame.color[y0:y1, x0:x1], False, frame.color_encoding)
 
     def _check(self, frame: RgbdFrame) -> None:
         if (frame.intrinsics.width, frame.intrinsics.height) != (
@@ -732,11 +748,17 @@ class MarkerTracker:
             positions[refound] = deproject_pixels(
                 self._pixels[refound], depth_m[refound], self.intrinsics
             )
-        # detected markers without a usable depth: the model's depth along their ray
-        if no_depth.any():
-            positions[no_depth] = deproject_pixels(
-                self._pixels[no_depth], fk[no_depth, 2], self.intrinsics
-            )
+        # detected markers without a usable depth: the model's depth along their ray, where
+        # it keeps the marker's rigid groups (a model centimetres off would be taken for a
+        # measurement: NaN instead)
+        along = deproject_pixels(self._pixels[no_depth], fk[no_depth, 2], self.intrinsics)
+        for i, point in zip(np.flatnonzero(no_depth), along, strict=True):
+            if (
+                self._rigid is None
+                or self._rigid.deviation(int(i), point, positions, detected_3d)
+                <= MODEL_DEPTH_TOLERANCE * self._rigid.tolerance_m
+            ):
+                positions[i] = point
         return positions
 
     def _reacquire(
@@ -761,7 +783,9 @@ class MarkerTracker:
                 continue
             usable = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
             found = [b for b, j in enumerate(group) if usable[j]]
-            missing = [b for b in range(len(group)) if b not in found]
+            # a marker on its own blob without a depth (a hole) is not missing: moved to
+            # another blob whose depth fits, it would take a neighbour's
+            missing = [b for b, j in enumerate(group) if status[j] != MARKER_DETECTED]
             if not missing:
                 continue
             if claimed is None:

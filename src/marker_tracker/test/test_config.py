@@ -89,6 +89,7 @@ def test_original_project_json(tmp_path):
         (lambda c: c["areas"][1].update(markers=["xiph"]), r"\['xiph'\] are listed in several"),
         (lambda c: c["areas"][0]["filters"].update(threshold=[250, 200]), "low < high"),
         (lambda c: c["areas"][0]["filters"].update(blur_kernel_px=4), "expected 0 or odd"),
+        (lambda c: c["areas"][0]["filters"].update(least_channel="yes"), "expected true or false"),
         (lambda c: c["areas"][0].pop("markers"), "invalid tracker configuration"),
         (lambda c: c.update(tracking_model={}), r"tracking_model markers \['M1'"),
         (

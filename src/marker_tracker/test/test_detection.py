@@ -94,6 +94,24 @@ def test_an_area_of_noise_with_more_components_than_16_bit_labels():
     np.testing.assert_allclose(blobs.centers, [[104.5, 104.5]], atol=0.05)
 
 
+def grey_markers_on_skin(centers: np.ndarray):
+    """Grey markers (72 % of white) at `centers` (m) on a skin-coloured limb across the
+    image under a lamp's falloff, facing away from the limb's axis: (color, depth, their
+    projections, an area holding them named "0", "1", ...)."""
+    from rgbd_camera.synthetic import RenderEffects
+
+    skin = Capsule(np.array([-0.25, -0.2, 1.0]), np.array([0.25, 0.2, 1.0]), 0.16)
+    normals = centers - np.array([[0.0, 0.0, 1.0]])
+    markers = [
+        MarkerPatch(str(i), c, n / np.linalg.norm(n))
+        for i, (c, n) in enumerate(zip(centers, normals, strict=True))
+    ]
+    effects = RenderEffects(color_noise=2.0, marker_grey=0.72, uneven_light=0.35)
+    color, depth = SyntheticCamera(INTRINSICS, effects, seed=2).render([([skin], markers)], 0.0)
+    area = Area("trunk", (150, 20, 700, 460), tuple(m.name for m in markers), FILTERS)
+    return color, depth, project_points(centers, INTRINSICS), area
+
+
 def test_grey_markers_on_skin_under_uneven_light_are_found_by_local_contrast():
     """Grey markers (72 % of white) on a skin-coloured limb across the image under a
     lamp's falloff (markers at grey 124-158, the skin up to 149): no global grey
@@ -102,9 +120,6 @@ def test_grey_markers_on_skin_under_uneven_light_are_found_by_local_contrast():
     with a loose grey level finds exactly the markers, at their projections."""
     from dataclasses import replace
 
-    from rgbd_camera.synthetic import RenderEffects
-
-    skin = Capsule(np.array([-0.25, -0.2, 1.0]), np.array([0.25, 0.2, 1.0]), 0.16)
     centers = np.array(
         [
             [-0.25, -0.2, 0.85],
@@ -114,15 +129,8 @@ def test_grey_markers_on_skin_under_uneven_light_are_found_by_local_contrast():
             [-0.1, -0.1, 0.845],
         ]
     )
-    normals = centers - np.array([[0.0, 0.0, 1.0]])
-    markers = [
-        MarkerPatch(str(i), c, n / np.linalg.norm(n))
-        for i, (c, n) in enumerate(zip(centers, normals, strict=True))
-    ]
-    effects = RenderEffects(color_noise=2.0, marker_grey=0.72, uneven_light=0.35)
-    color, depth = SyntheticCamera(INTRINSICS, effects, seed=2).render([([skin], markers)], 0.0)
-    expected = project_points(centers, INTRINSICS)
-    area = Area("trunk", (150, 20, 700, 460), tuple(m.name for m in markers), FILTERS)
+    color, depth, expected, area = grey_markers_on_skin(centers)
+    markers = area.markers
 
     def found(filters):
         blobs = detect_blobs(color, depth, 0.001, replace(area, filters=filters))
@@ -138,3 +146,38 @@ def test_grey_markers_on_skin_under_uneven_light_are_found_by_local_contrast():
         assert hits < len(markers) or extra > 0, level
     local = replace(FILTERS, threshold=(100, 255), local_contrast_px=19, min_contrast=16)
     assert found(local) == (len(markers), 0)
+
+
+def test_the_least_colour_channel_lifts_grey_markers_off_skin():
+    """The same grey markers on lit skin, seen in the least of the three colour channels
+    (`least_channel`): skin's blue is below its red while a grey marker's channels are
+    equal, so each marker stands 1.5x as far above its local background as in the
+    luminance, and a least contrast of 32 levels still finds exactly the three markers
+    where the luminance keeps one of them."""
+    from dataclasses import replace
+
+    from marker_tracker.detection import filter_area, grey_image
+
+    centers = np.array([[-0.25, -0.2, 0.85], [0.0, 0.0, 0.842], [0.2, 0.16, 0.855]])
+    color, depth, expected, area = grey_markers_on_skin(centers)
+    markers = area.markers
+    local = replace(FILTERS, threshold=(60, 255), local_contrast_px=19, min_contrast=32)
+
+    def contrast_and_hits(least: bool) -> tuple[np.ndarray, int, int]:
+        filters = replace(local, least_channel=least)
+        filtered = filter_area(color, depth, 0.001, replace(area, filters=filters))
+        at = np.round(expected - [filtered.x0, filtered.y0]).astype(int)
+        blobs = detect_blobs(color, depth, 0.001, replace(area, filters=filters))
+        hits = sum(
+            len(blobs.centers) > 0 and np.linalg.norm(blobs.centers - e, axis=1).min() < 0.5
+            for e in expected
+        )
+        return filtered.contrast[at[:, 1], at[:, 0]].astype(float), hits, len(blobs.centers)
+
+    luminance, lum_hits, _ = contrast_and_hits(False)
+    least, hits, blobs = contrast_and_hits(True)
+    assert (least >= 1.5 * luminance).all(), (least, luminance)
+    assert lum_hits < len(markers) and (hits, blobs) == (len(markers), len(markers))
+    # the channel order does not matter; the luminance's does
+    np.testing.assert_array_equal(grey_image(color, True), grey_image(color[..., ::-1], True))
+    assert not np.array_equal(grey_image(color, False), grey_image(color, False, "rgb8"))

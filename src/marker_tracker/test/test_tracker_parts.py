@@ -253,3 +253,45 @@ def test_a_marker_seen_as_a_sliver_takes_its_own_surface_not_the_occluders():
     assert np.isnan(depth_at(frame, 403, 240, 1, expected_m=0.98, partial=True))
     # no expectation: nothing tells the surfaces apart, the plain median
     assert depth_at(frame, 401, 240, 3, partial=True) == pytest.approx(0.94)
+
+
+def test_a_marker_on_its_blob_without_a_depth_keeps_its_blob():
+    """A rigid group of three markers on a chest, and an unlabelled blob where the third
+    one's mirror image across the other two would be (the same distances to both). When
+    the depth camera returns nothing around the third marker, it is still on its own blob
+    (DETECTED at its pixel, no 3D position), not moved to the free blob whose depth fits
+    its group's distances (which took a neighbour's blob on low-contrast sessions)."""
+    trunk = Capsule(np.array([0.0, -0.25, 1.0]), np.array([0.0, 0.25, 1.0]), 0.13)
+    centers = np.array([[-0.05, 0.0, 0.87], [0.05, 0.0, 0.87], [0.0, 0.05, 0.88]])
+    mirror = centers[2] * np.array([1.0, -1.0, 1.0])
+    names = ("a", "b", "c")
+    config = TrackerConfig(
+        (
+            Area(
+                "thorax",
+                (300, 100, 550, 400),
+                names,
+                AreaFilters(
+                    threshold=(215, 255), blob_area_px=(3, 400), clahe_clip=0.0, blur_kernel_px=0
+                ),
+            ),
+        ),
+        rigid_groups=(names,),
+    )
+    camera = SyntheticCamera(INTRINSICS, EFFECT_PRESETS["ideal"], seed=1)
+    patches = [MarkerPatch(n, c, FACING) for n, c in zip(names, centers, strict=True)]
+    patches.append(MarkerPatch("free", mirror, FACING))
+    color, depth = camera.render([([trunk], patches)], 0.0)
+    pixels = project_points(centers, INTRINSICS)
+    u, v = np.round(pixels[2]).astype(int)
+    holed = depth.copy()
+    holed[v - 25 : v + 26, u - 25 : u + 26] = 0  # nothing around the third marker
+    frames = [frame_of(color, depth, k) for k in range(4)] + [frame_of(color, holed, 4)]
+    tracker = MarkerTracker(config, INTRINSICS)
+    tracker.label(frames[0], {n: tuple(p) for n, p in zip(names, pixels, strict=True)})
+    for frame in frames[1:]:
+        markers, _ = tracker.step(frame)
+    assert (markers.status == MARKER_DETECTED).all()
+    np.testing.assert_allclose(markers.pixels[2], pixels[2], atol=0.3)
+    assert np.isnan(markers.positions_m[2]).all()
+    np.testing.assert_allclose(markers.positions_m[:2], centers[:2], atol=0.003)
