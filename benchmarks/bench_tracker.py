@@ -7,7 +7,12 @@ cv2.SimpleBlobDetector (same threshold / area / circularity / convexity criteria
 on the same depth-masked grey areas): time per frame, and the distance of the
 blob centres to the true marker pixels (visible markers within 2 px).
 
+With --auto-filters, each area's filters are first tuned on the labelled frame and the
+30 after it (`marker_tracker.tuning`, what `track --auto-filters` does; the filters a
+low-contrast session gets: local contrast, the least colour channel).
+
 Usage (environment sourced): python benchmarks/bench_tracker.py [--preset easy] [--runs 5]
+    [--auto-filters]
 """
 
 from __future__ import annotations
@@ -25,9 +30,10 @@ from machine import describe
 
 from biomech_pipeline.synthetic_session import SessionSettings, read_tracking_inputs, write_session
 from marker_tracker.config import Area, TrackerConfig
-from marker_tracker.detection import area_mask, detect_blobs
+from marker_tracker.detection import area_mask, detect_blobs, grey_image
 from marker_tracker.tracker import MarkerTracker
 from marker_tracker.tracking_model import TrackingModelSettings
+from marker_tracker.tuning import FOLLOWING_FRAMES, tune_filters
 from rgbd_camera.frames import MARKER_DETECTED
 
 
@@ -57,6 +63,7 @@ def main() -> None:
         help="also with the 3D correction (the paper's four segments), runs"
         " interleaved with the tracker without it",
     )
+    parser.add_argument("--auto-filters", action="store_true", help="tune the filters first")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder)
@@ -71,6 +78,9 @@ def main() -> None:
         config = TrackerConfig.load(out / "tracker.yaml")
         content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
     start = content["frame_number"]
+    if args.auto_filters:
+        following = frames[start + 1 : start + 1 + FOLLOWING_FRAMES]
+        config, _ = tune_filters(config, frames[start], content["markers"], following)
     frames = frames[start:]
     variants = {"off": config}
     if args.tracking_model:  # both, run after run, so that the VM's drifts hit both alike
@@ -97,14 +107,15 @@ def main() -> None:
     times: dict[str, list[float]] = {"ours": [], "opencv": []}
     errors: dict[str, list[float]] = {"ours": [], "opencv": []}
     for frame in frames[1:]:
-        gray = cv2.cvtColor(frame.color, cv2.COLOR_BGR2GRAY)
+        grays = [grey_image(frame.color, a.filters.least_channel) for a in config.areas]
         t0 = time.perf_counter()
         ours = [
-            detect_blobs(gray, frame.depth, frame.depth_scale_m, a).centers for a in config.areas
+            detect_blobs(g, frame.depth, frame.depth_scale_m, a).centers
+            for g, a in zip(grays, config.areas, strict=True)
         ]
         t1 = time.perf_counter()
         opencv = []
-        for area, detector in zip(config.areas, detectors, strict=True):
+        for area, detector, gray in zip(config.areas, detectors, grays, strict=True):
             masked, _, x0, y0 = area_mask(gray, frame.depth, frame.depth_scale_m, area)
             points = [k.pt for k in detector.detect(masked)]
             opencv.append(np.array(points).reshape(-1, 2) + np.array([x0, y0]))
@@ -122,6 +133,7 @@ def main() -> None:
     print(
         f"preset {args.preset}, {len(frames) - 1} frames x {args.runs} runs, 848x480, "
         f"{len(config.marker_names)} markers in {len(config.areas)} areas"
+        + (", filters tuned on the labelled frame" if args.auto_filters else "")
     )
     for name, table in stages.items():
         print(f"\n3D correction {name}\n{'stage':12s} {'median ms':>10s} {'p95 ms':>8s}")
