@@ -498,3 +498,50 @@ def test_a_predicted_marker_has_no_3d_position_and_confidence_is_what_it_says(tr
     ranked = sorted(sampled, key=lambda s: -CONFIDENCE[s])
     medians = [np.median(sampled[s]) for s in ranked]
     assert medians == sorted(medians), dict(zip(ranked, medians, strict=True))
+
+
+def erased(frame: RgbdFrame, pixel: np.ndarray, radius_px: int = 7) -> RgbdFrame:
+    """The frame with the marker at `pixel` painted over in the median colour of the ring
+    around it (no blob left there; the depth stays)."""
+    color = frame.color.copy()
+    v, u = np.mgrid[: color.shape[0], : color.shape[1]]
+    distance = np.hypot(u - pixel[0], v - pixel[1])
+    ring = (distance > radius_px + 2) & (distance < radius_px + 5)
+    color[distance <= radius_px] = np.median(color[ring], axis=0).astype(color.dtype)
+    return replace(frame, color=color)
+
+
+def test_the_3d_model_starts_without_a_frame_showing_every_marker(easy_session):
+    """The xiphoid marker painted over on even frames and the deltoid's on odd ones: no
+    frame shows all 13 markers (the model used to wait for one, and never started), but
+    each segment is whole on every other frame. The model starts within frames of the
+    labels and places the painted-over markers where they are (model error: under 3 cm
+    RMS)."""
+    out, (frames, truth) = easy_session
+    config = replace(
+        TrackerConfig.load(out / "tracker.yaml"), tracking_model=TrackingModelSettings()
+    )
+    painted = []
+    for frame in frames:
+        true = truth[frame.frame_number]
+        name = "xiph" if frame.frame_number % 2 == 0 else "delt"
+        painted.append((erased(frame, true.pixels[true.names.index(name)]), name))
+    content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    start = content["frame_number"]
+    tracker = MarkerTracker(config, frames[0].intrinsics)
+    tracker.label(painted[start][0], content["markers"])
+    started, errors = None, []
+    for k, (frame, name) in enumerate(painted[start + 1 :]):
+        markers, _ = tracker.step(frame)
+        if tracker.model is not None and started is None:
+            started = k
+        i = markers.names.index(name)
+        assert markers.status[i] != MARKER_DETECTED, (frame.frame_number, name)
+        if markers.status[i] == 3:  # MODEL_CORRECTED
+            true = truth[frame.frame_number]
+            errors.append(
+                np.linalg.norm(markers.positions_m[i] - true.positions_m[true.names.index(name)])
+            )
+    assert started is not None and started <= 5, started
+    assert len(errors) > 100, len(errors)
+    assert np.sqrt(np.mean(np.square(errors))) < 0.03, np.sqrt(np.mean(np.square(errors)))

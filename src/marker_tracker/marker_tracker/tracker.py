@@ -39,8 +39,9 @@ and then a wrong anchor keeps its lost members from ever being found again: ever
 learned distances alone (`_place_stuck_groups`; docs/tracker.md, Dropped frames).
 
 3D correction (paper §2.2.4), when the configuration has a tracking model:
-the model is built from the first frame where every marker was detected
-with a depth (it then calibrates its joint centres, `tracking_model`); every
+the model is built once every segment has been seen whole, each in a frame of its
+own (`tracking_model.ReferenceAssembly`: no frame need show all markers; it then
+calibrates its joint centres, `tracking_model`); every
 frame its EKF takes the detected markers' 3D positions and forward
 kinematics gives all markers. A hidden marker whose segment has at least two
 detected markers (a determined pose, with the joint) and whose model position
@@ -54,9 +55,9 @@ by default (docs/tracker.md):
 `model_reject_px` refuses a detection farther than that from the model's
 prediction while another detected marker of its segment agrees with the model;
 `model_gate_px` snaps the reprojection of a hidden marker to a free blob within that
-radius (DETECTED again). Detected markers without a
-valid depth take the model's depth along their ray where that point keeps their rigid
-groups' distances within half the tolerance (else NaN). If the model drifts from
+radius (DETECTED again). A detected marker without a valid depth stays without a
+3D position: the model's depth along its ray, tried before, put such markers 15-20 mm
+off on low-contrast sessions as measurements (docs/tracker.md). If the model drifts from
 a segment's detected markers (median distance above `model_reset_distance_m`)
 its EKF restarts from a least-squares fit.
 
@@ -79,7 +80,7 @@ from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.depth import DepthMemory, blob_positions
 from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids, grey_image
 from marker_tracker.rigidity import RigidGroups, group_placements
-from marker_tracker.tracking_model import DETERMINED_MARKERS, TrackingModel
+from marker_tracker.tracking_model import DETERMINED_MARKERS, ReferenceAssembly, TrackingModel
 from rgbd_camera.camera_model import deproject_pixels, project_points
 from rgbd_camera.frames import (
     MARKER_DETECTED,
@@ -106,11 +107,6 @@ UNASSIGNABLE = 1e12
 PLACEMENTS_PER_GROUP = 8
 PLACEMENT_NOISE_M = 0.003
 PLACEMENT_MIN_CONFIDENCE = 0.25
-# A detected marker without a depth takes the model's depth along its ray only where that
-# point keeps its rigid groups' distances within this share of their tolerance: a DETECTED
-# position is read as a measurement (the full tolerance let 86 such points 15-20 mm off
-# through on a low-contrast session)
-MODEL_DEPTH_TOLERANCE = 0.5
 
 
 class BlobCandidate(NamedTuple):
@@ -222,6 +218,7 @@ class MarkerTracker:
         self.labelled = False
         spec = config.tracking_model
         self._model: TrackingModel | None = None
+        self._assembly = ReferenceAssembly(spec) if spec else None
         self._model_order = (
             np.array([self.names.index(m) for m in spec.marker_names]) if spec else None
         )
@@ -306,7 +303,7 @@ class MarkerTracker:
         Every marker of the configuration needs a position; one that finds no
         blob within the gate keeps the given position (status PREDICTED next frame).
         The tracking model is built from this frame when every marker found a
-        blob with a depth, otherwise from the first frame where all are detected.
+        blob with a depth, otherwise once every segment has been seen whole.
         """
         self._check(frame)
         missing = [n for n in self.names if n not in positions]
@@ -328,15 +325,25 @@ class MarkerTracker:
         self._forget_rigidity()
         self._frame_number = frame.frame_number
         self.labelled = True
-        if self._model_order is not None:  # the tracking model from this frame, if complete
+        if self._model_order is not None:  # the model's configuration starts from here
+            self._assembly = ReferenceAssembly(self.config.tracking_model)
             status = np.where(self._unseen == 0, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
             depth_m = self._depth.lookup(frame, self._pixels, status)
             positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
-            if np.isfinite(positions[self._model_order]).all():
-                self._model = TrackingModel(
-                    self.config.tracking_model, positions[self._model_order]
-                )
+            self._build_model(positions[self._model_order])
         return self._pixels.copy()
+
+    def _build_model(self, measured_m: np.ndarray) -> None:
+        """The tracking model, once every segment has been seen whole
+        (`tracking_model.ReferenceAssembly`); measured_m: this frame's model markers (k, 3),
+        NaN where not measured. A configuration assembled from earlier frames is not this
+        frame's pose: the filter then starts from a least-squares fit to this frame."""
+        reference = self._assembly.add(measured_m)
+        if reference is None:
+            return
+        self._model = TrackingModel(self.config.tracking_model, reference)
+        if not np.isfinite(measured_m).all():
+            self._model.restart(measured_m)
 
     def _forget_rigidity(self) -> None:
         if self._rigid is not None:
@@ -663,8 +670,7 @@ class MarkerTracker:
         measured = positions.copy()
         measured[status != MARKER_DETECTED] = np.nan
         if self._model is None:
-            if np.isfinite(measured[order]).all():
-                self._model = TrackingModel(self.config.tracking_model, measured[order])
+            self._build_model(measured[order])
             return positions
         gating = s.model_reject_px is not None or s.model_gate_px is not None
         claimed = self._claimed_blobs(status) if gating else set()
@@ -701,8 +707,7 @@ class MarkerTracker:
         for members in self._segment_members:
             if valid[members].sum() >= DETERMINED_MARKERS:
                 placed[members] = True
-        no_depth = self._in_model & (status == MARKER_DETECTED) & np.isnan(positions).any(axis=1)
-        wanted = bool((placed & (status != MARKER_DETECTED)).any() or no_depth.any())
+        wanted = bool((placed & (status != MARKER_DETECTED)).any())
         fk_model, updated = self._model.step(measured[order], refine=wanted)
         if not updated:
             return positions
@@ -748,17 +753,6 @@ class MarkerTracker:
             positions[refound] = deproject_pixels(
                 self._pixels[refound], depth_m[refound], self.intrinsics
             )
-        # detected markers without a usable depth: the model's depth along their ray, where
-        # it keeps the marker's rigid groups (a model centimetres off would be taken for a
-        # measurement: NaN instead)
-        along = deproject_pixels(self._pixels[no_depth], fk[no_depth, 2], self.intrinsics)
-        for i, point in zip(np.flatnonzero(no_depth), along, strict=True):
-            if (
-                self._rigid is None
-                or self._rigid.deviation(int(i), point, positions, detected_3d)
-                <= MODEL_DEPTH_TOLERANCE * self._rigid.tolerance_m
-            ):
-                positions[i] = point
         return positions
 
     def _reacquire(

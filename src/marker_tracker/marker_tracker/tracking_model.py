@@ -316,6 +316,71 @@ class JointCalibration:
         return out
 
 
+class ReferenceAssembly:
+    """The model's build configuration from what a session shows: each segment's markers
+    from a frame where all of them were measured, not one frame with every marker (a real
+    session may have none: the deltoid marker seen 15 % of the time). The root keeps its
+    markers where they were; a segment turning about all three axes at an ancestor's
+    marker (`joint_at`) is placed by its markers' offsets from that marker in their frame
+    (the model starts with its joint there anyway), any other segment by the rigid motion
+    of its parent's markers between its frame and the parent's placed ones (which needs
+    three of them in that frame). The segments' relative orientations are those of their
+    frames; the joints turn them to every later pose."""
+
+    def __init__(self, settings: TrackingModelSettings) -> None:
+        self.settings = settings
+        self._members = settings.segment_indices()
+        names = settings.marker_names
+        index = {s.name: k for k, s in enumerate(settings.segments)}
+        self._parent = [index.get(s.parent) for s in settings.segments]
+        self._joint = [
+            names.index(s.joint_at)
+            if s.joint_at is not None and s.parent is not None and len(s.rotations) == 3
+            else None
+            for s in settings.segments
+        ]
+        self._parts: list[np.ndarray | None] = [None] * len(settings.segments)
+
+    @property
+    def missing(self) -> list[str]:
+        """The segments no frame has shown whole yet."""
+        return [
+            s.name for s, p in zip(self.settings.segments, self._parts, strict=True) if p is None
+        ]
+
+    def add(self, measured_m: np.ndarray) -> np.ndarray | None:
+        """One frame's markers (n, 3) m, `marker_names` order, NaN = not measured. Returns
+        the assembled configuration (n, 3) once every segment has been seen, else None."""
+        valid = np.isfinite(measured_m).all(axis=1)
+        for k, members in enumerate(self._members):
+            if self._parts[k] is not None or not valid[members].all():
+                continue
+            parent, joint = self._parent[k], self._joint[k]
+            if parent is None or (joint is not None and valid[joint]):
+                self._parts[k] = measured_m.copy()  # the frame: placed when assembling
+            elif joint is None and valid[self._members[parent]].sum() >= 3:
+                self._parts[k] = measured_m.copy()
+        if any(p is None for p in self._parts):
+            return None
+        return self._assemble()
+
+    def _assemble(self) -> np.ndarray:
+        out = np.full((len(self.settings.marker_names), 3), np.nan)
+        for k, members in enumerate(self._members):  # parents before children
+            frame, parent, joint = self._parts[k], self._parent[k], self._joint[k]
+            if parent is None:
+                out[members] = frame[members]
+            elif joint is not None:
+                out[members] = frame[members] - frame[joint] + out[joint]
+            else:
+                shared = self._members[parent][
+                    np.isfinite(frame[self._members[parent]]).all(axis=1)
+                ]
+                rotation, translation = rigid_fit(frame[shared], out[shared])
+                out[members] = frame[members] @ rotation.T + translation
+        return out
+
+
 class TrackingModel:
     """The EKF on one built model; markers in `settings.marker_names` order.
 

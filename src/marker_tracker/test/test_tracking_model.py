@@ -218,3 +218,52 @@ def test_forward_kinematics_matches_biorbd_marker_by_marker(settings):
         q = rng.uniform(-1.0, 1.0, model.nq)
         expected = np.array([m.to_array() for m in model.biorbd.markers(q)])
         np.testing.assert_allclose(model.markers(q), expected, atol=1e-12)
+
+
+def test_the_model_is_assembled_from_frames_that_each_show_some_segments(settings):
+    """Frames of a moving arm (FK of a model built on FIRST_FRAME, at poses turned up to
+    ~0.6 rad per joint) where every frame hides a marker: no frame shows all 13, but each
+    segment is whole in one of them. The assembly waits until the last segment has been
+    seen, then gives a configuration whose model reproduces every pose of the motion,
+    hidden markers included, within 1e-6 m (the generating model's kinematics, found
+    again), and a filter started from the last frame sits on its measured markers."""
+    from marker_tracker.tracking_model import ReferenceAssembly
+
+    truth_model = TrackingModel(settings, first_frame(settings))
+    names = settings.marker_names
+    rng = np.random.default_rng(5)
+    poses = [rng.uniform(-0.6, 0.6, truth_model.nq) for _ in range(4)]
+    # every frame hides a marker: the forearm is whole only in the last one, where the
+    # thorax is not; the other segments come from the first frame, in another pose
+    hidden = ["styl_u", "styl_r", "epic_l", "xiph"]
+    assembly = ReferenceAssembly(settings)
+    results = []
+    for q, name in zip(poses, hidden, strict=True):
+        measured = truth_model.markers(q)
+        measured[names.index(name)] = np.nan
+        results.append(assembly.add(measured))
+    assert [r is None for r in results] == [True, True, True, False]
+    assert assembly.missing == []
+    model = TrackingModel(settings, results[-1])
+    for q in [*poses, rng.uniform(-0.6, 0.6, truth_model.nq)]:
+        truth = truth_model.markers(q)
+        _, fitted = model.fit(truth, iterations=100)
+        np.testing.assert_allclose(fitted, truth, atol=1e-6)
+    measured = truth_model.markers(poses[-1])  # the frame it completed on, xiph hidden
+    measured[names.index("xiph")] = np.nan  # (and undetermined: two thorax markers left)
+    model.restart(measured)
+    seen = np.isfinite(measured).all(axis=1)
+    np.testing.assert_allclose(model.markers()[seen], measured[seen], atol=1e-5)
+
+
+def test_an_assembly_waits_for_a_segment_with_its_joint_marker(settings):
+    """A forearm seen whole but never with the epicondyle it turns about cannot be placed:
+    the assembly says which segment it still waits for."""
+    from marker_tracker.tracking_model import ReferenceAssembly
+
+    names = settings.marker_names
+    assembly = ReferenceAssembly(settings)
+    frame = first_frame(settings)
+    frame[names.index("epic_l")] = np.nan
+    assert assembly.add(frame) is None
+    assert assembly.missing == ["arm", "forearm"]
