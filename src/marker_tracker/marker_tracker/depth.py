@@ -28,6 +28,10 @@ HOLE_SURFACE_RMS_M = 0.006
 # depth at most DEPTH_EXPECTATION_FRAMES old): motion since then and a thin marker's
 # standoff
 HOLE_AGREEMENT_M = 0.01
+# largest angle (rad) around the marker's pixel without any of those pixels: a hole at a
+# limb's rim has its surface on one side only, and a plane extrapolated from there put
+# markers 16-18 mm in front of themselves (a steep rim; docs/tracker.md, Depth holes)
+HOLE_LARGEST_GAP_RAD = 2 * np.pi / 3
 # frames after which a marker's last detected depth no longer tells its surface at an
 # edge (a 60 rpm arm moves up to ~1.5 cm in depth per frame; docs/tracker.md, Depth)
 DEPTH_EXPECTATION_FRAMES = 4
@@ -61,10 +65,13 @@ def depth_at(
 
     With `in_hole` (a marker's own blob is at (u, v): a hole there is the marker's), a
     window without any valid pixel (a depth hole over the marker: reflective or dark
-    patches return nothing to active stereo) takes the surface around the hole, with an
+    patches return nothing to active stereo), or with one more than HOLE_AGREEMENT_M from
+    the expected depth (the hole's rim: 3 cm off at a limb's edge), takes the surface
+    around the hole, with an
     expected depth only: a plane fitted to the valid pixels within DEPTH_EDGE_M of the
     expected depth in the ring up to HOLE_RING_PX beyond the window (the skin the flat
-    marker is stuck on, seen obliquely), at the marker's pixel, when they lie on it
+    marker is stuck on, seen obliquely), at the marker's pixel, when they surround it (no
+    angle around it wider than HOLE_LARGEST_GAP_RAD without any), lie on the plane
     within HOLE_SURFACE_RMS_M and it is within HOLE_AGREEMENT_M of the expected depth
     (a marker standing off the skin, a cluster's, has a surface centimetres behind it:
     NaN); otherwise NaN, never the background behind a limb's edge.
@@ -79,7 +86,10 @@ def depth_at(
     for r in range(1, window_px + 1):
         window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
         valid = np.sort(window[window > 0])  # the median of a few values: sort beats np.median
-        if valid.size >= MIN_WINDOW_PIXELS or (valid.size and r == window_px):
+        lone = valid.size == 1 and r == window_px
+        if lone and in_hole and np.isfinite(expected_m):  # a hole's rim, or the marker's?
+            lone = abs(float(valid[0]) * frame.depth_scale_m - expected_m) <= HOLE_AGREEMENT_M
+        if valid.size >= MIN_WINDOW_PIXELS or lone:
             if float(valid[-1]) - float(valid[0]) > edge and np.isfinite(expected_m):
                 near = valid[np.abs(valid - expected_m / frame.depth_scale_m) <= edge]
                 valid = near if near.size else valid
@@ -120,7 +130,12 @@ def _surface_around(frame: RgbdFrame, u: float, v: float, r: int, expected_m: fl
     rows, cols, z = rows[keep], cols[keep], z[keep]
     if z.size < 12:
         return float("nan")
-    design = np.column_stack([cols + u0 - u, rows + v0 - v, np.ones(z.size)])
+    du, dv = cols + u0 - u, rows + v0 - v
+    angles = np.sort(np.arctan2(dv, du))
+    gaps = np.diff(np.concatenate([angles, angles[:1] + 2 * np.pi]))
+    if gaps.max() > HOLE_LARGEST_GAP_RAD:
+        return float("nan")  # the surface on one side only: a plane extrapolated to it
+    design = np.column_stack([du, dv, np.ones(z.size)])
     plane, *_ = np.linalg.lstsq(design, z, rcond=None)
     misfit = np.sqrt(np.mean((design @ plane - z) ** 2))
     depth = float(plane[2])

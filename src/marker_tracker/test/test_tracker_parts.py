@@ -295,3 +295,32 @@ def test_a_marker_on_its_blob_without_a_depth_keeps_its_blob():
     np.testing.assert_allclose(markers.pixels[2], pixels[2], atol=0.3)
     assert np.isnan(markers.positions_m[2]).all()
     np.testing.assert_allclose(markers.positions_m[:2], centers[:2], atol=0.003)
+
+
+def test_a_hole_is_filled_only_from_a_surface_around_it():
+    """Depth holes drawn on a sloped surface (2 mm per pixel, 1 m away): with the surface
+    on every side, the hole takes the plane's depth at its centre (within 1 mm). At a
+    limb's rim, the surface on one side only and a wall 2.4 m behind on the other, it is
+    NaN: a plane extrapolated across the hole is exact on this flat surface but not on a
+    limb (on the low_contrast session, 24 of 100 such fills were more than 10 mm off,
+    against 5 of 96 fills from a surface around the hole). A lone valid pixel at the
+    window's edge 3 cm off the expected depth is the hole's rim, not the marker: the
+    surface around is taken instead."""
+    h, w, (u0, v0) = INTRINSICS.height, INTRINSICS.width, (424, 240)
+    v, u = np.mgrid[:h, :w]
+    surface_mm = 1000.0 + 2.0 * (u - u0)
+    hole = np.hypot(u - u0, v - v0) <= 6
+    truth_m = 1.0
+
+    def lookup(depth_mm, expected_m=truth_m + 0.004):
+        frame = frame_of(np.zeros((h, w, 3), np.uint8), depth_mm.astype(np.uint16))
+        return depth_at(frame, u0, v0, 3, expected_m=expected_m, in_hole=True)
+
+    around = np.where(hole, 0, surface_mm)
+    assert abs(lookup(around) - truth_m) < 0.001
+    rim = np.where(u < u0 - 1, 2400, around)  # the limb ends at the hole's left edge
+    rim[hole] = 0
+    assert np.isnan(lookup(rim))
+    lone = around.copy()
+    lone[v0, u0 + 3] = 970  # one pixel 3 cm in front, at the edge of the 7x7 window
+    assert abs(lookup(lone) - truth_m) < 0.001
