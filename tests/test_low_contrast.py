@@ -36,10 +36,12 @@ def tracked_markers(bag):
 
 def availability_and_swaps(session, markers):
     """(DETECTED marker-frames within 3 px of their truth / marker-frames visible in the
-    truth, label swaps: DETECTED markers whose nearest visible true marker is another),
-    from the renderer's own visibility and pixels, not the tracker's."""
+    truth, label swaps: DETECTED markers whose nearest visible true marker is another,
+    3D errors (m) of the visible DETECTED markers with a position), from the renderer's
+    own visibility, pixels and positions, not the tracker's."""
     _, truth = read_tracking_inputs(session)
     visible = found = swaps = 0
+    errors = []
     for m in markers:
         true = truth[m.frame_number]
         order = [true.names.index(n) for n in m.names]
@@ -51,7 +53,9 @@ def availability_and_swaps(session, markers):
         for i in np.flatnonzero((m.status == MARKER_DETECTED) & seen):
             distance = np.where(seen, np.linalg.norm(pixels - m.pixels[i], axis=1), np.inf)
             swaps += int(np.argmin(distance) != i)
-    return found / visible, swaps
+            if np.isfinite(m.positions_m[i]).all():
+                errors.append(np.linalg.norm(m.positions_m[i] - true.positions_m[order][i]))
+    return found / visible, swaps, np.array(errors)
 
 
 def test_tuned_filters_find_the_markers_the_default_ones_miss(session, tmp_path, capsys):
@@ -67,9 +71,11 @@ def test_tuned_filters_find_the_markers_the_default_ones_miss(session, tmp_path,
     assert track.main([*common, "--out", str(tmp_path / "tuned"), "--auto-filters"]) == 0
     printed = capsys.readouterr().out
     assert "filters tuned (labelled markers found: thorax 3 of 3, shoulder 4 of 4" in printed
-    given, _ = availability_and_swaps(session, tracked_markers(tmp_path / "given"))
-    tuned, swaps = availability_and_swaps(session, tracked_markers(tmp_path / "tuned"))
+    given, _, _ = availability_and_swaps(session, tracked_markers(tmp_path / "given"))
+    tuned, swaps, errors = availability_and_swaps(session, tracked_markers(tmp_path / "tuned"))
     assert given < 0.05 and tuned > 0.9 and swaps == 0, (given, tuned, swaps)
+    rmse = np.sqrt(np.mean(errors**2))
+    assert errors.size > 1000 and rmse < 0.0025, (errors.size, rmse)  # issue 16: 2.5 mm
     written = tmp_path / "tuned.tracker.yaml"
     config = TrackerConfig.load(written)  # the tuned configuration, as the tracker reads it
     source = yaml.safe_load((session / "tracker.yaml").read_text(encoding="utf-8"))

@@ -35,6 +35,12 @@ HOLE_LARGEST_GAP_RAD = 2 * np.pi / 3
 # frames after which a marker's last detected depth no longer tells its surface at an
 # edge (a 60 rpm arm moves up to ~1.5 cm in depth per frame; docs/tracker.md, Depth)
 DEPTH_EXPECTATION_FRAMES = 4
+# fastest a marker comes nearer the camera (m per frame: a 60 rpm arm, ~1.5 cm): a depth
+# more than DEPTH_EDGE_M plus that (per frame since the expected depth) in front of it is
+# an occluder's rim around a hole over the marker (on low_contrast sessions such depths
+# one frame after a detection were 3-18 cm in front of the marker, every one of them;
+# two or more frames after, the ones within this bound were the marker's own)
+DEPTH_SPEED_M = 0.015
 # valid pixels a depth window needs before it is used (one pixel cannot show an edge)
 MIN_WINDOW_PIXELS = 2
 
@@ -169,6 +175,7 @@ class DepthMemory:
         self.depth = np.full(n, np.nan)
         self.age = np.zeros(n, dtype=int)
         self._rejected = np.zeros(n, dtype=int)
+        self.implausible = np.zeros(n, dtype=bool)  # this frame's depth: nearer than it can be
         self._before = (self.depth.copy(), self.age.copy())
 
     def forget(self) -> None:
@@ -191,6 +198,7 @@ class DepthMemory:
     def renew(self, i: int, depth_m: float) -> None:
         """Marker i measured on its blob at `depth_m` this frame."""
         self.depth[i], self.age[i], self._rejected[i] = depth_m, 0, 0
+        self.implausible[i] = False
 
     def lookup(
         self,
@@ -203,11 +211,15 @@ class DepthMemory:
         """Depth (n,) m at the markers' pixels (`which`, default all; `depth_at`, expecting
         a marker's last detected depth while it is at most DEPTH_EXPECTATION_FRAMES old);
         NaN without one or after a jump of more than `max_depth_jump_m` per frame since
-        that depth (at most `max_rejected_depths` in a row). DETECTED markers renew their
-        depth."""
+        that depth (at most `max_rejected_depths` in a row). A detected marker's depth
+        farther in front of that expectation than it can have come (DEPTH_SPEED_M) is
+        returned but flagged `implausible` and renews nothing: the rigid groups judge the
+        blob with it, and the tracker then gives the marker no 3D position. DETECTED
+        markers renew their depth."""
         s = self.settings
         out = np.full(len(self.depth), np.nan)
         for i in range(len(self.depth)) if which is None else which:
+            self.implausible[i] = False
             u, v = pixels[i]
             if status[i] == MARKER_LOST or np.isnan(u):
                 continue
@@ -219,6 +231,13 @@ class DepthMemory:
             sliver = partial is not None and bool(partial[i])
             depth = depth_at(frame, u, v, s.depth_window_px, expected, detected, sliver)
             if np.isnan(depth):
+                continue
+            if detected and expected - depth > DEPTH_EDGE_M + DEPTH_SPEED_M * (age - 1):
+                # an occluder's rim in front of a marker whose own depth is a hole, or
+                # another marker's blob: returned for the rigid groups to judge the blob,
+                # never the marker's position nor its reference
+                self.implausible[i] = True
+                out[i] = depth
                 continue
             jump = not np.isnan(last) and abs(depth - last) > s.max_depth_jump_m * age
             if jump and self._rejected[i] < s.max_rejected_depths:

@@ -496,6 +496,8 @@ class MarkerTracker:
             positions = self._place_stuck_groups(
                 frame, blobs, global_id, status, positions, area_points
             )
+        # a depth nearer than the marker can have come is no position (`DepthMemory`)
+        positions[(status == MARKER_DETECTED) & self._depth.implausible] = np.nan
         return positions
 
     def _partial(self, status: np.ndarray) -> np.ndarray:
@@ -622,7 +624,8 @@ class MarkerTracker:
         """Refuse detections that break their rigid group's 3D distances, and markers back
         from an occlusion that no measured group member confirms (module doc)."""
         measured = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
-        self._rigid.learn(positions, measured)
+        implausible = self._depth.implausible
+        self._rigid.learn(positions, measured & ~implausible)
         refused = self._rigid.violators(positions, measured, self._last_positions)
         kept = measured.copy()
         kept[refused] = False
@@ -647,6 +650,7 @@ class MarkerTracker:
             self._depth.restore(which)
             depth = self._depth.lookup(frame, self._pixels, status, which)
             positions[which] = deproject_pixels(self._pixels[which], depth[which], self.intrinsics)
+        kept &= ~implausible
         self._last_positions[kept] = positions[kept]
         return positions
 
@@ -776,6 +780,7 @@ class MarkerTracker:
             if reference is None or len(group) < 3:
                 continue
             usable = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
+            usable &= ~self._depth.implausible
             found = [b for b, j in enumerate(group) if usable[j]]
             # a marker on its own blob without a depth (a hole) is not missing: moved to
             # another blob whose depth fits, it would take a neighbour's

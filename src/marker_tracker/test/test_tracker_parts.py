@@ -124,14 +124,14 @@ def test_a_marker_in_a_depth_hole_takes_its_skin_or_nan_never_the_background():
 
 def test_depth_memory_renews_on_detections_and_refuses_jumps():
     """Two markers on a flat 0.98 m surface: detected, they remember 0.98 m; the surface
-    then jumps to 0.70 m (an occluder): refused (NaN) for `max_rejected_depths` frames in
-    a row and then taken; a PREDICTED marker measures but never renews; `restore` puts a
-    marker back to its depth before the frame."""
+    then jumps to 1.26 m (the wall behind): refused (NaN) for `max_rejected_depths` frames
+    in a row and then taken; a PREDICTED marker measures but never renews; `restore` puts
+    a marker back to its depth before the frame."""
     settings = TrackingSettings(max_depth_jump_m=0.05, max_rejected_depths=2)
     memory = DepthMemory(2, settings)
     pixels = np.array([[200.0, 240.0], [300.0, 240.0]])
     black = np.zeros((480, 848, 3), np.uint8)
-    near, far = (np.full((480, 848), mm, np.uint16) for mm in (980, 700))
+    near, far = (np.full((480, 848), mm, np.uint16) for mm in (980, 1260))
     detected = np.array([MARKER_DETECTED, MARKER_DETECTED], np.uint8)
     memory.advance(1)
     np.testing.assert_allclose(memory.lookup(frame_of(black, near), pixels, detected), 0.98)
@@ -143,9 +143,9 @@ def test_depth_memory_renews_on_detections_and_refuses_jumps():
         assert np.isnan(memory.lookup(frame_of(black, far), pixels, mixed)).all()
     memory.advance(1)
     found = memory.lookup(frame_of(black, far), pixels, mixed)
-    assert found[0] == pytest.approx(0.70) and np.isnan(found[1])  # the detection's third: taken
+    assert found[0] == pytest.approx(1.26) and np.isnan(found[1])  # the detection's third: taken
     assert (
-        memory.depth[0] == pytest.approx(0.70)
+        memory.depth[0] == pytest.approx(1.26)
         and memory.depth[1] == pytest.approx(0.98)
         and memory.age[1] == 3
     )
@@ -153,6 +153,28 @@ def test_depth_memory_renews_on_detections_and_refuses_jumps():
     memory.renew(1, 0.71)
     memory.restore(np.array([1]))
     assert memory.depth[1] == pytest.approx(0.98) and memory.age[1] == 4
+
+
+def test_a_depth_nearer_than_a_marker_can_have_come_is_an_occluders():
+    """A detected marker last measured at 1.00 m whose window now holds only pixels 5 cm
+    in front (an occluder's rim around a hole over the marker): one frame later that is
+    farther than it can have come (3 cm plus 1.5 cm per frame since): flagged
+    implausible (the tracker judges the blob with it, then gives no position) and no
+    renewal; three frames after its last depth, 5 cm is within reach and taken."""
+    memory = DepthMemory(1, TrackingSettings())
+    pixel = np.array([[200.0, 240.0]])
+    black = np.zeros((480, 848, 3), np.uint8)
+    at, nearer = (np.full((480, 848), mm, np.uint16) for mm in (1000, 950))
+    detected = np.array([MARKER_DETECTED], np.uint8)
+    memory.advance(1)
+    assert memory.lookup(frame_of(black, at), pixel, detected)[0] == pytest.approx(1.0)
+    memory.advance(1)
+    assert memory.lookup(frame_of(black, nearer), pixel, detected)[0] == pytest.approx(0.95)
+    assert memory.implausible[0]
+    assert memory.depth[0] == pytest.approx(1.0) and memory.age[0] == 1
+    memory.advance(2)
+    assert memory.lookup(frame_of(black, nearer), pixel, detected)[0] == pytest.approx(0.95)
+    assert not memory.implausible[0] and memory.depth[0] == pytest.approx(0.95)
 
 
 def test_depth_at_a_depth_edge_is_the_expected_surface():
