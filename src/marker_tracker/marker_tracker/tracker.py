@@ -491,13 +491,15 @@ class MarkerTracker:
         positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
         if self._rigid is not None:
             positions = self._check_rigidity(frame, status, positions, flow, kalman, unseen_before)
+        # a depth nearer than the marker can have come is no position (`DepthMemory`): the
+        # rigid groups have judged the blob with it, nothing after uses it
+        positions[(status == MARKER_DETECTED) & self._depth.implausible] = np.nan
+        if self._rigid is not None:
             area_points: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per area, this frame
             positions = self._reacquire(frame, blobs, global_id, status, positions, area_points)
             positions = self._place_stuck_groups(
                 frame, blobs, global_id, status, positions, area_points
             )
-        # a depth nearer than the marker can have come is no position (`DepthMemory`)
-        positions[(status == MARKER_DETECTED) & self._depth.implausible] = np.nan
         return positions
 
     def _partial(self, status: np.ndarray) -> np.ndarray:
@@ -780,7 +782,6 @@ class MarkerTracker:
             if reference is None or len(group) < 3:
                 continue
             usable = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
-            usable &= ~self._depth.implausible
             found = [b for b, j in enumerate(group) if usable[j]]
             # a marker on its own blob without a depth (a hole) is not missing: moved to
             # another blob whose depth fits, it would take a neighbour's
