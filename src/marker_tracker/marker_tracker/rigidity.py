@@ -5,16 +5,19 @@ wrong body point; in 3D that breaks the distances to the other markers of its
 segment. `RigidGroups(groups, tolerance_m)` learns each group's pairwise
 distances from the first frame where all its markers are measured, then
 `violators(positions_m, measured, last_m)` returns the markers to refuse this
-frame: repeatedly the marker breaking the most distances (by more than the
-tolerance) among the measured ones of its group; when two measured markers
-only disagree with each other, the one that jumped farther from its last
-accepted position; a marker refused in one group (a marker may be in two) no longer
-counts as measured in the others. `confirmed(i, measured)`: whether a marker has another
-measured marker in one of its learned groups (what a marker coming back
-after an occlusion needs before it is believed). `deviation(i, point_m,
-positions_m, measured)`: how far (m) a candidate position of marker i breaks its
-learned distances to the measured markers (what an estimate of a hidden marker
-must keep). Positions in metres, camera frame; NaN = not measured.
+frame: per group, the measured members outside its largest subset whose
+distances and triangle heights all hold within the tolerance (ties: the
+smallest distance errors, then those most constraints of all their groups
+confirm, then the slowest since their last accepted positions, else only what
+the tied subsets share is kept); a marker refused in one group (a marker may be
+in two) no longer counts as measured in the others.
+`confirmed(i, measured, steady)`: whether a marker coming back after an
+occlusion has witnesses in its learned groups (one marker tracked all along, or
+two measured ones) to be believed. `deviation(i, point_m, positions_m, measured)`: how far
+(m) a candidate position of marker i breaks its learned distances to the
+measured markers (what an estimate of a hidden marker must keep).
+`shape_kept`: the heights of a marker's triangles, what the distances miss of a
+group nearly on a line. Positions in metres, camera frame; NaN = not measured.
 """
 
 from __future__ import annotations
@@ -22,6 +25,15 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+
+# a last accepted position older than this (frames) says nothing of a marker's speed
+RECENT_FRAMES = 3
+# a triangle's robust height (its apex over its longest side) is a sideways offset, with
+# less of the depth noise a distance carries: on correctly detected markers it stays
+# within 8 mm of the learned one in 99.9 % of triangles, 14.5 mm at most (6437 triangles
+# of three sessions with dropped frames, docs/tracker.md); held to this share of the
+# distance tolerance
+HEIGHT_TOLERANCE_SHARE = 0.75
 
 
 class RigidGroups:
@@ -31,6 +43,13 @@ class RigidGroups:
         self.groups = [np.asarray(g, dtype=int) for g in groups if len(g) >= 2]
         self.tolerance_m = tolerance_m
         self.reference: list[np.ndarray | None] = [None] * len(self.groups)
+        # per group: its pairs (p, 2) and triangles (t, 3) of member indices
+        self._pairs = [_combinations(len(g), 2) for g in self.groups]
+        self._triangles = [_combinations(len(g), 3) for g in self.groups]
+        # per learned group: each triangle's vertex facing its longest side, and its
+        # learned height over that side
+        self._apex: list[np.ndarray | None] = [None] * len(self.groups)
+        self._heights: list[np.ndarray | None] = [None] * len(self.groups)
 
     def learn(self, positions_m: np.ndarray, measured: np.ndarray) -> None:
         """Store the distances of every group not learned yet whose markers are all measured."""
@@ -38,43 +57,156 @@ class RigidGroups:
             if self.reference[k] is None and measured[group].all():
                 p = positions_m[group]
                 self.reference[k] = np.linalg.norm(p[:, None] - p[None, :], axis=2)
+                triangles = self._triangles[k]
+                a, b, c = triangles.T
+                sides = np.stack([self.reference[k][b, c], self.reference[k][c, a]], axis=1)
+                sides = np.column_stack([sides, self.reference[k][a, b]])  # facing a, b, c
+                self._apex[k] = np.argmax(sides, axis=1)
+                heights = triangle_heights(self.reference[k], triangles)
+                self._heights[k] = heights[np.arange(len(triangles)), self._apex[k]]
 
     def violators(
-        self, positions_m: np.ndarray, measured: np.ndarray, last_m: np.ndarray
+        self,
+        positions_m: np.ndarray,
+        measured: np.ndarray,
+        last_m: np.ndarray,
+        last_age: np.ndarray | None = None,
     ) -> list[int]:
-        """Indices of measured markers inconsistent with their group (see module doc)."""
+        """Indices of measured markers inconsistent with their group (module doc).
+
+        Per group, its largest subset of measured members whose distances and triangle
+        heights all hold is kept, the others refused. Of equally large subsets: the one
+        with the smallest sum of distance errors, then the one whose markers more
+        constraints of all their groups confirm, then the one whose markers moved
+        slowest since their last accepted positions last_m (n, 3), `last_age` (n,)
+        frames ago (1 when not given; older than RECENT_FRAMES: unknown). Subsets still
+        tied (two lone markers disagreeing, nothing else known) keep only what they
+        share: a guess would be a coin toss.
+        """
         refused: list[int] = []
-        for k, group in enumerate(self.groups):
-            reference = self.reference[k]
-            if reference is None:
-                continue
+        checks = self._checks(positions_m, measured)
+        if not any(p.any() or t.any() for p, t, _ in checks.values()):
+            return refused
+        support = np.zeros(len(positions_m), dtype=int)
+        for k, (pair_broken, triangle_broken, _) in checks.items():
+            holding = self._counts(k, ~pair_broken, ~triangle_broken, measured[self.groups[k]])
+            np.add.at(support, self.groups[k], holding)
+        age = np.ones(len(positions_m)) if last_age is None else np.maximum(last_age, 1)
+        speed = np.linalg.norm(positions_m - last_m, axis=1) / age
+        speed[~np.isfinite(speed) | (age > RECENT_FRAMES)] = np.inf
+        for k, check in checks.items():
+            group = self.groups[k]
             # a marker refused in one group (the epicondyle is in two) is no witness here
-            active = [
-                a for a in range(len(group)) if measured[group[a]] and int(group[a]) not in refused
-            ]
-            while len(active) >= 2:
-                broken = {a: 0 for a in active}
-                for a, b in itertools.combinations(active, 2):
-                    d = np.linalg.norm(positions_m[group[a]] - positions_m[group[b]])
-                    if abs(d - reference[a, b]) > self.tolerance_m:
-                        broken[a] += 1
-                        broken[b] += 1
-                worst = max(broken.values())
-                if worst == 0:
-                    break
-                candidates = [a for a in active if broken[a] == worst]
-                jumps = [
-                    np.linalg.norm(positions_m[group[a]] - last_m[group[a]]) for a in candidates
-                ]
-                jumps = [j if np.isfinite(j) else np.inf for j in jumps]
-                culprit = candidates[int(np.argmax(jumps))]
-                refused.append(int(group[culprit]))
-                active.remove(culprit)
+            active = np.flatnonzero(measured[group] & ~np.isin(group, refused))
+            kept = self._largest_consistent(k, active, check, speed[group], support[group])
+            refused.extend(int(group[a]) for a in active if a not in kept)
         return refused
 
-    def confirmed(self, index: int, measured: np.ndarray) -> bool | None:
-        """True when another measured marker shares a learned group with `index` (its
-        distances were just checked by `violators`), False when none does, None when
+    def _largest_consistent(
+        self,
+        k: int,
+        active: np.ndarray,
+        check: tuple[np.ndarray, np.ndarray, np.ndarray],
+        speed: np.ndarray,
+        support: np.ndarray,
+    ) -> set[int]:
+        """The members of group k to keep (see `violators`); speed and support per member."""
+        pair_broken, triangle_broken, pair_error = check
+        pair_index = {tuple(pair): i for i, pair in enumerate(self._pairs[k].tolist())}
+        triangle_index = {tuple(t): i for i, t in enumerate(self._triangles[k].tolist())}
+        for size in range(len(active), 0, -1):
+            options = []
+            for subset in itertools.combinations(active.tolist(), size):
+                pairs = [pair_index[p] for p in itertools.combinations(subset, 2)]
+                triangles = [triangle_index[t] for t in itertools.combinations(subset, 3)]
+                if pair_broken[pairs].any() or triangle_broken[triangles].any():
+                    continue
+                members = list(subset)
+                key = (
+                    round(float(pair_error[pairs].sum()), 4),  # to 0.1 mm
+                    -int(support[members].sum()),
+                    float(speed[members].max()),
+                )
+                options.append((key, set(subset)))
+            if options:
+                best = min(key for key, _ in options)
+                return set.intersection(*(kept for key, kept in options if key == best))
+        return set()
+
+    def _checks(
+        self, positions_m: np.ndarray, measured: np.ndarray
+    ) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per learned group: which of its pairs of measured markers break their
+        distance, which of its triangles of measured markers break a height, and each
+        pair's |distance error| (m)."""
+        out = {}
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for k, group in enumerate(self.groups):
+                reference = self.reference[k]
+                if reference is None:
+                    continue
+                p = positions_m[group]
+                distances = np.linalg.norm(p[:, None] - p[None, :], axis=2)
+                a, b = self._pairs[k].T
+                pair_error = np.abs(distances[a, b] - reference[a, b])
+                both = measured[group][self._pairs[k]].all(axis=1)
+                heights = triangle_heights(distances, self._triangles[k])
+                apex = heights[np.arange(len(heights)), self._apex[k]]
+                off = np.abs(apex - self._heights[k]) > HEIGHT_TOLERANCE_SHARE * self.tolerance_m
+                all_three = measured[group][self._triangles[k]].all(axis=1)
+                out[k] = ((pair_error > self.tolerance_m) & both, off & all_three, pair_error)
+        return out
+
+    def _counts(
+        self, k: int, pairs: np.ndarray, triangles: np.ndarray, active: np.ndarray
+    ) -> np.ndarray:
+        """Per member of group k, how many of the flagged pairs and triangles among active
+        members it is in."""
+        n = len(self.groups[k])
+        pair_members = self._pairs[k][pairs & active[self._pairs[k]].all(axis=1)]
+        triangle_members = self._triangles[k][triangles & active[self._triangles[k]].all(axis=1)]
+        return np.bincount(pair_members.ravel(), minlength=n) + np.bincount(
+            triangle_members.ravel(), minlength=n
+        )
+
+    def accomplices(
+        self, refused: list[int], positions_m: np.ndarray, measured: np.ndarray
+    ) -> list[int]:
+        """Measured markers, not refused, that keep their learned distance to a refused
+        one and have no other measured witness: two markers that swapped blobs keep
+        their mutual distance, so the one left alone in its group is as wrong."""
+        out: list[int] = []
+        if not refused:
+            return out
+        kept = measured.copy()
+        kept[refused] = False
+        for i in np.flatnonzero(kept):
+            agreed, witnessed = False, False
+            for group, reference in zip(self.groups, self.reference, strict=True):
+                if reference is None or i not in group:
+                    continue
+                b = int(np.flatnonzero(group == i)[0])
+                for o, m in enumerate(group):
+                    if o == b or not measured[m]:
+                        continue
+                    if kept[m]:
+                        witnessed = True
+                    elif m in refused:
+                        d = np.linalg.norm(positions_m[i] - positions_m[m])
+                        agreed |= bool(abs(d - reference[b, o]) <= self.tolerance_m)
+            if agreed and not witnessed:
+                out.append(int(i))
+        return out
+
+    def confirmed(
+        self, index: int, measured: np.ndarray, steady: np.ndarray | None = None
+    ) -> bool | None:
+        """True when a marker back after an occlusion has witnesses among the measured
+        markers of its learned groups (its distances to them were just checked by
+        `violators`): one `steady` marker (tracked all along, not back itself), else
+        two (one distance alone lets a neighbour's blob at about the same range pass;
+        two markers back at once may be each other's only witness on a neighbour pair),
+        or the one other member of a pair group; False when it has fewer; None when
         `index` is in no learned group (nothing to check it against)."""
         groups = [
             g
@@ -83,7 +215,10 @@ class RigidGroups:
         ]
         if not groups:
             return None
-        return any(measured[m] for g in groups for m in g if m != index)
+        others = [int(m) for m in {int(m) for g in groups for m in g} if m != index]
+        if steady is not None and steady[others].any():
+            return True
+        return int(measured[others].sum()) >= min(2, len(others))
 
     def deviation(
         self, index: int, point_m: np.ndarray, positions_m: np.ndarray, measured: np.ndarray
@@ -100,6 +235,58 @@ class RigidGroups:
                 distances = np.linalg.norm(positions_m[group[others]] - point_m, axis=1)
                 worst = max(worst, float(np.abs(distances - reference[b, others]).max()))
         return worst
+
+
+def _combinations(n: int, r: int) -> np.ndarray:
+    """The r-member subsets of range(n), (c, r) int."""
+    return np.array(list(itertools.combinations(range(n), r)), dtype=int).reshape(-1, r)
+
+
+def triangle_heights(distances_m: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Heights (t, 3) m of triangles (t, 3) of point indices, from the points' distances
+    (n, n): column j the height of vertex j over the opposite side (Heron's formula; 0
+    for a degenerate triangle, NaN where a distance is)."""
+    a, b, c = triangles.T
+    side_bc, side_ca, side_ab = distances_m[b, c], distances_m[c, a], distances_m[a, b]
+    s = 0.5 * (side_bc + side_ca + side_ab)
+    area = np.sqrt(np.maximum(s * (s - side_bc) * (s - side_ca) * (s - side_ab), 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return 2.0 * area[:, None] / np.stack([side_bc, side_ca, side_ab], axis=1)
+
+
+def shape_kept(
+    reference: np.ndarray,
+    distances_m: np.ndarray,
+    member: int,
+    anchors: list[int],
+    tolerance_m: float,
+) -> bool:
+    """Whether `member`'s height over the line through each pair of its `anchors` is its
+    learned one within the tolerance (indices into the group; both matrices (k, k), m).
+
+    The distances alone are loose where a group's markers stand nearly on a line (the
+    deltoid, lateral arm and epicondyle markers): a point off the line by `h` changes its
+    distances only by about h^2 / (2 d), so a neighbour's blob 7 cm to the side keeps a
+    2 cm tolerance. Every height is held, also over a short side, where the anchors'
+    noise tilts the line: stricter than `violators`, for a blob taken on geometry alone.
+    """
+    pairs = list(itertools.combinations(anchors, 2))
+    if not pairs:
+        return True
+    triangles = np.array([(member, o1, o2) for o1, o2 in pairs], dtype=int)
+    height = triangle_heights(distances_m, triangles)[:, 0]
+    learned = triangle_heights(reference, triangles)[:, 0]
+    return bool((np.abs(height - learned) <= tolerance_m).all())
+
+
+def has_shape(reference: np.ndarray, members: list[int], tolerance_m: float) -> bool:
+    """Whether some three of `members` (indices into the group) stand, by the learned
+    distances (k, k) m, on a triangle none of whose heights is within the tolerance: a
+    shape to recognise. Markers nearly on a line (the arm's) match any row of blobs
+    with about their spacing, found again from nothing."""
+    triangles = np.array(list(itertools.combinations(members, 3)), dtype=int).reshape(-1, 3)
+    heights = triangle_heights(reference, triangles)
+    return bool((heights.min(axis=1, initial=np.inf) > tolerance_m).any())
 
 
 def group_placements(
