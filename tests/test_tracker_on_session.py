@@ -377,70 +377,108 @@ def test_markers_are_found_again_within_frames_of_reappearing(easy_session):
     assert recovery.median <= 1 and recovery.max <= 10, recovery
 
 
+def track_with_steps(session, largest_step: int, seed: int) -> dict[str, float]:
+    """The session tracked from its labels with each step advancing 1 to `largest_step`
+    frames at random: steps, label swaps (visible DETECTED markers nearer another visible
+    marker), positions more than 3 cm from the truth, visible markers on their own blob
+    per visible marker."""
+    out, (frames, truth) = session
+    config = TrackerConfig.load(out / "tracker.yaml")
+    content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
+    start = content["frame_number"]
+    rng = np.random.default_rng(seed)
+    tracker = MarkerTracker(config, frames[0].intrinsics)
+    tracker.label(frames[start], content["markers"])
+    index, steps, swaps, far, on_own, visible = start, 0, 0, 0, 0, 0
+    while (index := index + int(rng.integers(1, largest_step + 1))) < len(frames):
+        markers, _ = tracker.step(frames[index])
+        true = truth[frames[index].frame_number]
+        order = [true.names.index(n) for n in markers.names]
+        seen = true.status[order] == MARKER_DETECTED
+        visible += int(seen.sum())
+        steps += 1
+        for i in np.flatnonzero(seen & (markers.status == MARKER_DETECTED)):
+            own = nearest_visible(true, order, markers.pixels[i]) == i
+            on_own, swaps = on_own + int(own), swaps + int(not own)
+        off = np.linalg.norm(markers.positions_m - true.positions_m[order], axis=1)
+        far += int((off > 0.03).sum())  # NaN (no position) is never off
+    share = steps / (len(frames) - start)
+    return {"steps": share, "swaps": swaps, "far": far, "measured": on_own / visible}
+
+
 def test_frames_dropped_at_random_cost_no_identity(easy_session):
     """A loaded tracker node skips to the newest frame: it sees the session with gaps.
     Three patterns of steps of 1 to 3 frames (a third of the frames or more dropped):
     no visible DETECTED marker nearer another visible marker, and the visible markers
-    on their own blobs as often as without gaps (measured: 0 swaps, 0.985-0.987, as
+    on their own blobs as often as without gaps (measured: 0 swaps, 0.982-0.985, as
     every frame gives 0.986; the former nearest-claim rule and counts per step instead
     of per frame: 55, 90 and 3 swaps, availability 0.71-0.98)."""
-    out, (frames, truth) = easy_session
-    config = TrackerConfig.load(out / "tracker.yaml")
-    content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
-    start = content["frame_number"]
     for seed in range(3):
-        rng = np.random.default_rng(seed)
-        tracker = MarkerTracker(config, frames[0].intrinsics)
-        tracker.label(frames[start], content["markers"])
-        index, steps, swaps, on_own, visible = start, 0, 0, 0, 0
-        while (index := index + int(rng.integers(1, 4))) < len(frames):
-            markers, _ = tracker.step(frames[index])
-            true = truth[frames[index].frame_number]
-            order = [true.names.index(n) for n in markers.names]
-            seen = true.status[order] == MARKER_DETECTED
-            visible += int(seen.sum())
-            steps += 1
-            for i in np.flatnonzero(seen & (markers.status == MARKER_DETECTED)):
-                own = nearest_visible(true, order, markers.pixels[i]) == i
-                on_own, swaps = on_own + int(own), swaps + int(not own)
-        assert steps < 0.6 * (len(frames) - start)  # frames were dropped
-        assert swaps == 0, (seed, swaps)
-        assert on_own / visible >= 0.95, (seed, on_own / visible)
+        run = track_with_steps(easy_session, 3, seed)
+        assert run["steps"] < 0.6  # frames were dropped
+        assert run["swaps"] == 0, (seed, run)
+        assert run["measured"] >= 0.95, (seed, run)
 
 
-def test_after_a_stall_a_group_on_wrong_blobs_is_placed_again(easy_session):
+def test_longer_gaps_cost_measured_markers_not_identities(easy_session):
+    """Steps of 1 to 6 frames (up to 5 dropped in a row): markers are lost more often,
+    but none is DETECTED on another's blob and no published position is more than 3 cm
+    from the truth (measured, three patterns: 0 and 0; the rules before the triangle
+    heights, the two witnesses and the re-check after re-acquisition: up to 7 swaps and
+    15 positions off); the visible markers measured stay above 0.7 (measured 0.78-0.81)."""
+    for seed in range(3):
+        run = track_with_steps(easy_session, 6, seed)
+        assert run["swaps"] == 0 and run["far"] == 0, (seed, run)
+        assert run["measured"] > 0.7, (seed, run)
+
+
+def test_after_a_stall_nothing_is_guessed_and_lost_groups_are_placed_again(easy_session):
     """A stall of the tracker (20 frames never seen, as a node held up by the machine skips
-    them) at a fifth of this session: the arm's markers come back on each other's blobs, a
-    wrong anchor keeps the lost ones from ever being found again, and without placing
-    stuck groups again the swaps last to the end (measured: 165 in all, 67 in the last
-    second). Placing them again from the groups' learned distances ends it: no swap in
-    the last second (measured: 11 in all, after two placements)."""
+    them) at a fifth and at half of this session: every marker is back from 20 unseen
+    frames and none is believed on a blob that two witnesses of its rigid groups (or one
+    tracked all along) do not confirm: no label swap, with or without placing groups
+    again (measured before those rules: 6-10 swaps and up to 21 positions more than 3 cm
+    off after one stall). The groups left without a confirmed member stay lost unless
+    placed again whole from their learned distances: visible markers measured on their
+    own blob in the last second, measured 0.62 without, 0.98 with. At most one position
+    is more than 3 cm off: a partly hidden styloid's depth, the same with or without."""
     out, (frames, truth) = easy_session
     config = TrackerConfig.load(out / "tracker.yaml")
     content = yaml.safe_load((out / "labels.yaml").read_text(encoding="utf-8"))
     start = content["frame_number"]
-    stall = start + round(0.2 * (len(frames) - start))
 
-    def swaps_after_stall(every: int) -> tuple[int, int, int]:
+    def after_stall(share: float, every: int) -> tuple[int, int, float, int]:
         settings = replace(config.tracking, place_stuck_every=every)
         tracker = MarkerTracker(config, frames[0].intrinsics, settings)
         tracker.label(frames[start], content["markers"])
-        index, swaps, late = start, 0, 0
+        stall = start + round(share * (len(frames) - start))
+        index, swaps, far, late_visible, late_own = start, 0, 0, 0, 0
         while (index := index + (21 if index == stall else 1)) < len(frames):
             markers, _ = tracker.step(frames[index])
             true = truth[frames[index].frame_number]
             order = [true.names.index(n) for n in markers.names]
-            shown = (markers.status == MARKER_DETECTED) & (true.status[order] == MARKER_DETECTED)
-            for i in np.flatnonzero(shown):
-                wrong = nearest_visible(true, order, markers.pixels[i]) != i
-                swaps += int(wrong)
-                late += int(wrong and index >= len(frames) - 60)
-        return swaps, late, tracker.counters()["groups_placed"]
+            visible = true.status[order] == MARKER_DETECTED
+            late = index >= len(frames) - 60
+            late_visible += int(visible.sum()) if late else 0
+            for i in np.flatnonzero(visible & (markers.status == MARKER_DETECTED)):
+                own = nearest_visible(true, order, markers.pixels[i]) == i
+                swaps += int(not own)
+                late_own += int(own and late)
+            off = np.linalg.norm(markers.positions_m - true.positions_m[order], axis=1)
+            far += int((off > 0.03).sum())  # NaN (no position) is never off
+        return swaps, far, late_own / late_visible, tracker.counters()["groups_placed"]
 
-    _, late_without, _ = swaps_after_stall(0)
-    assert late_without > 0  # the stuck state this test is about
-    swaps, late, placed = swaps_after_stall(config.tracking.place_stuck_every)
-    assert placed >= 1 and late == 0, (swaps, late, placed)
+    for share in (0.2, 0.5):
+        swaps, far, late_without, _ = after_stall(share, 0)
+        assert swaps == 0 and far <= 1, (share, swaps, far)
+        swaps, far, late, placed = after_stall(share, config.tracking.place_stuck_every)
+        assert swaps == 0 and far <= 1, (share, swaps, far)
+        assert placed >= 1 and late >= 0.9 and late_without < late - 0.15, (
+            share,
+            late_without,
+            late,
+            placed,
+        )
 
 
 def test_an_8_s_session_has_no_label_swap_and_no_detection_far_off(tmp_path):

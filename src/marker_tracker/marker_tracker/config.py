@@ -150,9 +150,10 @@ class TrackingSettings:
     distance (m) of a segment that restarts the EKF, model_seeds_filters: the model's
     reprojections of hidden markers also seed the Kalman filters and the optical flow
     (the paper's choice; off by default, module docstring); confirm_after_unseen:
-    with rigid groups, a marker unseen for this many frames that snaps onto a blob again
-    is believed only when another measured marker of its group agrees (else it stays
-    PREDICTED: a lone marker coming back may have snapped onto a neighbour's blob);
+    with rigid groups, a marker unseen for this many frames (dropped frames and refusals
+    count) that snaps onto a blob again is believed only when its groups witness it: one
+    marker tracked all along or two measured ones agree (else it stays PREDICTED: a
+    marker coming back alone or with one other may have snapped onto a neighbour's blob);
     merged_blob_ratio: a blob two markers claim whose area (px) is at least this times
     the larger of their usual blob areas is their two blobs merged, and neither's;
     place_stuck_every: with rigid groups, every this many frames a group with a LOST

@@ -25,18 +25,24 @@
   depth, `lost_after`, `confirm_after_unseen` — is in frames, not steps; the gate
   stays (growing it with the gap swapped more: docs/tracker.md, Dropped frames).
 
-With rigid groups (`marker_tracker.rigidity`): a detection that breaks its
-group's 3D distances is refused, and a marker unseen for
-`confirm_after_unseen` frames that snaps onto a blob again is believed only
-when another measured marker of its group agrees — alone, it may have
-snapped onto a neighbour's blob (e.g. the lateral forearm marker onto the
-ulnar styloid's after the forearm was hidden), so it stays PREDICTED until a
-witness is back. Lost markers are then searched among the free blobs. A group can
-still end up on wrong blobs (after a stall of the tracker: markers back at once,
-each the other's only witness, on a neighbour pair whose distance matches theirs),
-and then a wrong anchor keeps its lost members from ever being found again: every
-`place_stuck_every` frames a group with a LOST member is placed again whole from its
-learned distances alone (`_place_stuck_groups`; docs/tracker.md, Dropped frames).
+With rigid groups (`marker_tracker.rigidity`), learned from the labelled frame
+(else the first frame showing a group whole): a detection that breaks its group's
+3D distances or triangle heights is refused (of markers that disagree, the group's
+largest consistent subset is kept; two lone markers disagreeing with nothing else
+known are both refused, and a marker whose only witness was refused while agreeing
+with it goes too: swapped markers keep their mutual distance). A marker unseen for
+`confirm_after_unseen` frames — those dropped since the last step count, so after a
+stall every marker is back from one, and refusals count as unseen — that snaps onto a
+blob again is believed only when its groups witness it: one marker tracked all along,
+or two measured ones (alone, or with one other marker back with it, it may have
+snapped onto a neighbour's blob, e.g. the lateral forearm marker onto the ulnar
+styloid's), so it stays PREDICTED until witnesses are back. Lost markers are then
+searched among the free blobs (every height of their triangles held; a group with no
+detected member only when its markers are not on a line: the arm's match any row of
+blobs with their spacing), and the groups judged again with the markers found.
+Markers a group cannot confirm stay lost: every `place_stuck_every` frames a group
+with a LOST member is placed again whole from its learned distances alone
+(`_place_stuck_groups`; docs/tracker.md, Dropped frames).
 
 3D correction (paper §2.2.4), when the configuration has a tracking model:
 the model is built once every segment has been seen whole, each in a frame of its
@@ -79,7 +85,7 @@ from scipy.optimize import linear_sum_assignment
 from marker_tracker.config import TrackerConfig, TrackingSettings
 from marker_tracker.depth import DepthMemory, blob_positions
 from marker_tracker.detection import Blobs, detect_blobs, global_blob_ids, grey_image
-from marker_tracker.rigidity import RigidGroups, group_placements
+from marker_tracker.rigidity import RigidGroups, group_placements, has_shape, shape_kept
 from marker_tracker.tracking_model import DETERMINED_MARKERS, ReferenceAssembly, TrackingModel
 from rgbd_camera.camera_model import deproject_pixels, project_points
 from rgbd_camera.frames import (
@@ -234,6 +240,7 @@ class MarkerTracker:
         groups = [np.array([self.names.index(m) for m in g]) for g in config.rigid_groups]
         self._rigid = RigidGroups(groups, config.rigid_tolerance_m) if groups else None
         self._last_positions = np.full((n, 3), np.nan)
+        self._last_accepted = np.zeros(n, dtype=np.int64)  # frame number of those positions
         self.rigidity_refusals = 0
         self.reacquired = 0
         self.groups_placed = 0
@@ -325,11 +332,18 @@ class MarkerTracker:
         self._forget_rigidity()
         self._frame_number = frame.frame_number
         self.labelled = True
+        # the labelled markers, placed by the user, are the first 3D reference: of the
+        # rigid groups (all of whose markers are on blobs with a depth) and of the model
+        status = np.where(self._unseen == 0, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
+        depth_m = self._depth.lookup(frame, self._pixels, status)
+        positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
+        if self._rigid is not None:
+            measured = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
+            self._rigid.learn(positions, measured)
+            self._last_positions[measured] = positions[measured]
+            self._last_accepted[measured] = frame.frame_number
         if self._model_order is not None:  # the model's configuration starts from here
             self._assembly = ReferenceAssembly(self.config.tracking_model)
-            status = np.where(self._unseen == 0, MARKER_DETECTED, MARKER_LOST).astype(np.uint8)
-            depth_m = self._depth.lookup(frame, self._pixels, status)
-            positions = deproject_pixels(self._pixels, depth_m, self.intrinsics)
             self._build_model(positions[self._model_order])
         return self._pixels.copy()
 
@@ -496,10 +510,16 @@ class MarkerTracker:
         positions[(status == MARKER_DETECTED) & self._depth.implausible] = np.nan
         if self._rigid is not None:
             area_points: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per area, this frame
+            before = status == MARKER_DETECTED
             positions = self._reacquire(frame, blobs, global_id, status, positions, area_points)
             positions = self._place_stuck_groups(
                 frame, blobs, global_id, status, positions, area_points
             )
+            if ((status == MARKER_DETECTED) & ~before).any():
+                self._recheck_rigidity(status, positions, flow, kalman, unseen_before)
+            accepted = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
+            self._last_positions[accepted] = positions[accepted]
+            self._last_accepted[accepted] = frame.frame_number
         return positions
 
     def _partial(self, status: np.ndarray) -> np.ndarray:
@@ -628,33 +648,70 @@ class MarkerTracker:
         measured = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
         implausible = self._depth.implausible
         self._rigid.learn(positions, measured & ~implausible)
-        refused = self._rigid.violators(positions, measured, self._last_positions)
+        refused = self._rigid.violators(
+            positions, measured, self._last_positions, self._frame_number - self._last_accepted
+        )
+        refused += self._rigid.accomplices(refused, positions, measured)
         kept = measured.copy()
         kept[refused] = False
+        # frames without a sight of the marker: those it was not found on, and those
+        # dropped since the last step (after a stall every marker is back from one)
         returning = (status == MARKER_DETECTED) & (
-            unseen_before >= self.settings.confirm_after_unseen
+            unseen_before + self._elapsed - 1 >= self.settings.confirm_after_unseen
         )
         returning[refused] = False
+        steady = kept & ~returning
         unconfirmed = []
         for i in np.flatnonzero(returning):
-            verdict = self._rigid.confirmed(int(i), kept)
+            verdict = self._rigid.confirmed(int(i), kept, steady)
             if verdict is not None and not (kept[i] and verdict):  # no depth, or no witness
                 unconfirmed.append(int(i))
         kept[unconfirmed] = False
-        for i in refused + unconfirmed:
-            status[i] = MARKER_PREDICTED
-            self._unseen[i] = self._elapsed + (unseen_before[i] if i in unconfirmed else 0)
-            self._pixels[i] = flow[i] if np.isfinite(flow[i]).all() else kalman[i]
-            self.rigidity_refusals += 1
         if refused or unconfirmed:
             which = np.array(refused + unconfirmed)
-            # a refused detection's depth is no reference: back to the previous one
-            self._depth.restore(which)
+            self._refuse(which, status, flow, kalman, unseen_before)
             depth = self._depth.lookup(frame, self._pixels, status, which)
             positions[which] = deproject_pixels(self._pixels[which], depth[which], self.intrinsics)
-        kept &= ~implausible
-        self._last_positions[kept] = positions[kept]
         return positions
+
+    def _recheck_rigidity(
+        self,
+        status: np.ndarray,
+        positions: np.ndarray,
+        flow: np.ndarray,
+        kalman: np.ndarray,
+        unseen_before: np.ndarray,
+    ) -> None:
+        """The rigid groups judged again once markers were found again: a marker back on
+        its blob is a witness the first check lacked (a neighbour's marker that took its
+        blob while it was gone now breaks its distances); the refused lose their 3D
+        position."""
+        measured = (status == MARKER_DETECTED) & np.isfinite(positions).all(axis=1)
+        age = self._frame_number - self._last_accepted
+        refused = np.array(self._rigid.violators(positions, measured, self._last_positions, age))
+        if refused.size:
+            self._refuse(refused, status, flow, kalman, unseen_before)
+            positions[refused] = np.nan
+
+    def _refuse(
+        self,
+        which: np.ndarray,
+        status: np.ndarray,
+        flow: np.ndarray,
+        kalman: np.ndarray,
+        unseen_before: np.ndarray,
+    ) -> None:
+        """Detections the rigid groups refuse: PREDICTED, back on their prediction (the
+        flow's, else the Kalman's), their depth memory back to the previous frame's (a
+        refused detection's depth is no reference), unseen on their own blob since
+        before (a marker refused frame after frame is coming back when it passes, and
+        needs its witnesses then)."""
+        status[which] = MARKER_PREDICTED
+        self._unseen[which] = unseen_before[which] + self._elapsed
+        for i in which:
+            self._pixels[i] = flow[i] if np.isfinite(flow[i]).all() else kalman[i]
+        self.rigidity_refusals += len(which)
+        self._depth.restore(which)
 
     def _claimed_blobs(self, status: np.ndarray) -> set[int]:
         """Global ids of the blobs the detected markers sit on, and of the merged ones."""
@@ -774,7 +831,9 @@ class MarkerTracker:
         blobs of their areas: the assignment (markers -> distinct free blobs) that keeps
         every learned distance to the group's detected markers and between the assigned
         ones within the tolerance, each assigned marker anchored by at least two such
-        distances; the most markers, then the smallest mean error, win."""
+        distances and keeping every height over its anchors (`rigidity.shape_kept`);
+        with no detected member, only a shape (`rigidity.has_shape`) identifies the
+        markers; the most markers, then the smallest mean error, win."""
         rigid = self._rigid
         claimed: set[int] | None = None  # found once a group needs it: most frames do not
         for k, group in enumerate(rigid.groups):
@@ -812,7 +871,6 @@ class MarkerTracker:
         self._unseen[i] = 0
         self._depth.renew(i, candidate.depth_m)
         positions[i] = candidate.point_m
-        self._last_positions[i] = candidate.point_m
 
     def _place_stuck_groups(
         self,
@@ -975,6 +1033,7 @@ class MarkerTracker:
             return {}  # too ambiguous this frame: leave the markers as they are
         best: dict[int, BlobCandidate] = {}
         best_key = (0, 0.0)
+        shaped: dict[tuple[int, ...], bool] = {}  # has_shape per set of picked members
         for choice in itertools.product(*(options[b] for b in missing)):
             picked = {b: c for b, c in zip(missing, choice, strict=True) if c is not None}
             if len(picked) < best_key[0]:
@@ -982,17 +1041,27 @@ class MarkerTracker:
             ids = [c.blob_id for c in picked.values()]
             if not picked or len(set(ids)) != len(ids):
                 continue
+            if not found:  # from nothing, only a shape identifies the markers
+                members = tuple(picked)
+                if members not in shaped:
+                    shaped[members] = has_shape(reference, list(members), tolerance)
+                if not shaped[members]:
+                    continue
             points = {b: group_positions[b] for b in found} | {
                 b: c.point_m for b, c in picked.items()
             }
+            distances = np.zeros_like(reference)
+            for a, o in itertools.combinations(points, 2):
+                distances[a, o] = distances[o, a] = np.linalg.norm(points[a] - points[o])
             errors, consistent = [], True
             for b in picked:
-                anchors = [
-                    abs(np.linalg.norm(points[b] - points[o]) - reference[b, o])
-                    for o in points
-                    if o != b
-                ]
-                if len(anchors) < 2 or max(anchors) > tolerance:
+                others = [o for o in points if o != b]
+                anchors = [abs(distances[b, o] - reference[b, o]) for o in others]
+                if (
+                    len(anchors) < 2
+                    or max(anchors) > tolerance
+                    or not shape_kept(reference, distances, b, others, tolerance)
+                ):
                     consistent = False
                     break
                 errors.extend(anchors)
