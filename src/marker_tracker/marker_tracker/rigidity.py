@@ -46,24 +46,18 @@ class RigidGroups:
         # per group: its pairs (p, 2) and triangles (t, 3) of member indices
         self._pairs = [_combinations(len(g), 2) for g in self.groups]
         self._triangles = [_combinations(len(g), 3) for g in self.groups]
-        # per learned group: each triangle's vertex facing its longest side, and its
-        # learned height over that side
-        self._apex: list[np.ndarray | None] = [None] * len(self.groups)
-        self._heights: list[np.ndarray | None] = [None] * len(self.groups)
+        self._flat: _FlatChecks | None = None  # the learned groups' checks, all at once
 
     def learn(self, positions_m: np.ndarray, measured: np.ndarray) -> None:
         """Store the distances of every group not learned yet whose markers are all measured."""
+        learned = False
         for k, group in enumerate(self.groups):
             if self.reference[k] is None and measured[group].all():
                 p = positions_m[group]
                 self.reference[k] = np.linalg.norm(p[:, None] - p[None, :], axis=2)
-                triangles = self._triangles[k]
-                a, b, c = triangles.T
-                sides = np.stack([self.reference[k][b, c], self.reference[k][c, a]], axis=1)
-                sides = np.column_stack([sides, self.reference[k][a, b]])  # facing a, b, c
-                self._apex[k] = np.argmax(sides, axis=1)
-                heights = triangle_heights(self.reference[k], triangles)
-                self._heights[k] = heights[np.arange(len(triangles)), self._apex[k]]
+                learned = True
+        if learned:
+            self._flat = _FlatChecks(self)
 
     def violators(
         self,
@@ -137,25 +131,24 @@ class RigidGroups:
         self, positions_m: np.ndarray, measured: np.ndarray
     ) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Per learned group: which of its pairs of measured markers break their
-        distance, which of its triangles of measured markers break a height, and each
-        pair's |distance error| (m)."""
-        out = {}
+        distance, which of its triangles of measured markers break their robust height
+        (over the longest side, learned), and each pair's |distance error| (m)."""
+        flat = self._flat
+        if flat is None:
+            return {}
         with np.errstate(invalid="ignore", divide="ignore"):
-            for k, group in enumerate(self.groups):
-                reference = self.reference[k]
-                if reference is None:
-                    continue
-                p = positions_m[group]
-                distances = np.linalg.norm(p[:, None] - p[None, :], axis=2)
-                a, b = self._pairs[k].T
-                pair_error = np.abs(distances[a, b] - reference[a, b])
-                both = measured[group][self._pairs[k]].all(axis=1)
-                heights = triangle_heights(distances, self._triangles[k])
-                apex = heights[np.arange(len(heights)), self._apex[k]]
-                off = np.abs(apex - self._heights[k]) > HEIGHT_TOLERANCE_SHARE * self.tolerance_m
-                all_three = measured[group][self._triangles[k]].all(axis=1)
-                out[k] = ((pair_error > self.tolerance_m) & both, off & all_three, pair_error)
-        return out
+            p = positions_m
+            error = np.abs(np.linalg.norm(p[flat.i] - p[flat.j], axis=1) - flat.distance)
+            pair_broken = (error > self.tolerance_m) & measured[flat.i] & measured[flat.j]
+            base = p[flat.c] - p[flat.b]
+            cross = np.cross(p[flat.b] - p[flat.apex], p[flat.c] - p[flat.apex])
+            height = np.linalg.norm(cross, axis=1) / np.linalg.norm(base, axis=1)
+            off = np.abs(height - flat.height) > HEIGHT_TOLERANCE_SHARE * self.tolerance_m
+            triangle_broken = off & measured[flat.apex] & measured[flat.b] & measured[flat.c]
+        return {
+            k: (pair_broken[ps], triangle_broken[ts], error[ps])
+            for k, ps, ts in zip(flat.groups, flat.pair_slices, flat.triangle_slices, strict=True)
+        }
 
     def _counts(
         self, k: int, pairs: np.ndarray, triangles: np.ndarray, active: np.ndarray
@@ -235,6 +228,43 @@ class RigidGroups:
                 distances = np.linalg.norm(positions_m[group[others]] - point_m, axis=1)
                 worst = max(worst, float(np.abs(distances - reference[b, others]).max()))
         return worst
+
+
+class _FlatChecks:
+    """The learned groups' pairs and triangles as flat arrays of marker indices, to check
+    them all with a few array operations per frame: pairs (i, j) with their learned
+    distance, triangles (apex, b, c) — the apex the vertex facing the longest learned
+    side b-c — with the apex's learned height over it (m); per group its slices."""
+
+    def __init__(self, rigid: RigidGroups) -> None:
+        self.groups: list[int] = []
+        self.pair_slices: list[slice] = []
+        self.triangle_slices: list[slice] = []
+        i, j, distance, apex, b, c, height = [], [], [], [], [], [], []
+        for k, group in enumerate(rigid.groups):
+            reference = rigid.reference[k]
+            if reference is None:
+                continue
+            self.groups.append(k)
+            pairs, triangles = rigid._pairs[k], rigid._triangles[k]
+            self.pair_slices.append(slice(len(i), len(i) + len(pairs)))
+            i.extend(group[pairs[:, 0]])
+            j.extend(group[pairs[:, 1]])
+            distance.extend(reference[pairs[:, 0], pairs[:, 1]])
+            self.triangle_slices.append(slice(len(apex), len(apex) + len(triangles)))
+            heights = triangle_heights(reference, triangles)
+            for t, members in enumerate(triangles):
+                x, y, z = members
+                facing = [reference[y, z], reference[z, x], reference[x, y]]
+                top = int(np.argmax(facing))  # the vertex facing the longest side
+                apex.append(group[members[top]])
+                b.append(group[members[(top + 1) % 3]])
+                c.append(group[members[(top + 2) % 3]])
+                height.append(heights[t, top])
+        self.i, self.j = np.array(i, dtype=int), np.array(j, dtype=int)
+        self.distance = np.array(distance, dtype=float)
+        self.apex, self.b, self.c = (np.array(v, dtype=int) for v in (apex, b, c))
+        self.height = np.array(height, dtype=float)
 
 
 def _combinations(n: int, r: int) -> np.ndarray:
