@@ -46,6 +46,11 @@ class RigidGroups:
         # per group: its pairs (p, 2) and triangles (t, 3) of member indices
         self._pairs = [_combinations(len(g), 2) for g in self.groups]
         self._triangles = [_combinations(len(g), 3) for g in self.groups]
+        # per group: where a pair or triangle of members (ascending) is in those lists
+        self._pair_index = [{tuple(x): i for i, x in enumerate(p.tolist())} for p in self._pairs]
+        self._triangle_index = [
+            {tuple(x): i for i, x in enumerate(t.tolist())} for t in self._triangles
+        ]
         self._flat: _FlatChecks | None = None  # the learned groups' checks, all at once
 
     def learn(self, positions_m: np.ndarray, measured: np.ndarray) -> None:
@@ -106,8 +111,7 @@ class RigidGroups:
     ) -> set[int]:
         """The members of group k to keep (see `violators`); speed and support per member."""
         pair_broken, triangle_broken, pair_error = check
-        pair_index = {tuple(pair): i for i, pair in enumerate(self._pairs[k].tolist())}
-        triangle_index = {tuple(t): i for i, t in enumerate(self._triangles[k].tolist())}
+        pair_index, triangle_index = self._pair_index[k], self._triangle_index[k]
         for size in range(len(active), 0, -1):
             options = []
             for subset in itertools.combinations(active.tolist(), size):
@@ -208,7 +212,7 @@ class RigidGroups:
         ]
         if not groups:
             return None
-        others = [int(m) for m in {int(m) for g in groups for m in g} if m != index]
+        others = sorted({int(m) for g in groups for m in g} - {index})
         if steady is not None and steady[others].any():
             return True
         return int(measured[others].sum()) >= min(2, len(others))
