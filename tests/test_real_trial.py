@@ -119,20 +119,42 @@ def steps_by_dof(out):
     return [header[i] for i in rotation], steps, q[:, rotation]
 
 
+def both_forearm_markers_missing() -> np.ndarray:
+    """Per frame, whether the trial lacks both the lateral forearm and the ulnar styloid
+    marker (the radial styloid alone on the forearm)."""
+    import ezc3d
+
+    c3d = ezc3d.c3d(str(TRIAL))
+    labels = list(c3d["parameters"]["POINT"]["LABELS"]["value"])
+    points = c3d["data"]["points"][
+        :3, [labels.index("Daphnee:LARMl"), labels.index("Daphnee:STYLu")]
+    ]
+    return (~np.isfinite(points) | (points == 0)).any(axis=0).all(axis=0)
+
+
 def test_the_angles_are_continuous(unscaled):
     """No step of a turn (before: 360 deg steps at restarts) and no restart at all: the
     markers move smoothly. The one DoF that steps is pronation: the lateral forearm and
-    ulnar styloid markers come and go between frames 125 and 175, and the radial styloid
-    alone, 36 mm from an unscaled model, cannot say where pronation is (it steps by ~60 deg
-    when they return for a frame; OpenSim's IK on the same model steps 19 times, see
+    ulnar styloid markers come and go between frames 125 and 175; the radial styloid alone
+    (frames 137-168, 1.2-1.7 cm/rad, against 2.3 with the ulnar one) cannot say where
+    pronation is on a model 36 mm off: it is held from the third such frame in a row
+    (before: the misfit turned it by 60 deg, and it stepped back by 60 when the ulnar
+    styloid returned). What is left: 3 steps above 10 deg, at most 20 deg, where the
+    markers come back (OpenSim's IK on the same model steps 19 times, see
     benchmarks/bench_opensim_ik.py). Every other DoF stays below 10 deg per frame."""
     out, _ = unscaled
-    names, steps, _ = steps_by_dof(out)
-    assert steps.max() < 90.0, steps.max()
+    names, steps, q = steps_by_dof(out)
     pronation = names.index("radius_RotY")
+    assert steps[:, pronation].max() < 25.0, steps[:, pronation].max()
     others = np.delete(steps, pronation, axis=1)
     assert others.max() < 10.0, names[int(np.argmax(others.max(axis=0)))]
-    assert (steps[:, pronation] > 10.0).sum() <= 5
+    assert (steps[:, pronation] > 10.0).sum() <= 3
+    header, ik = table(out / "ik.csv")
+    held = ik[:, header.index("held_dofs")] > 0
+    alone = both_forearm_markers_missing()
+    third = alone & np.roll(alone, 1) & np.roll(alone, 2)
+    assert third.sum() >= 20 and held[third].all()
+    assert (np.diff(q[:, pronation])[third[1:] & np.roll(third, 1)[1:]] == 0).all()
     timing = json.loads((out / "timing.json").read_text(encoding="utf-8"))
     assert timing["ik"]["restarts"] == 0
 
@@ -181,7 +203,7 @@ def test_the_scaled_model_fits_the_subject_better(unscaled, scaled):
             assert gap[0] <= k + 1 < gap[1], (k + 1, names[j])
         else:
             assert names[j] == "radius_RotY", (k + 1, names[j])
-    assert (steps[:, names.index("radius_RotY")] > 10.0).sum() <= 5
+    assert (steps[:, names.index("radius_RotY")] > 10.0).sum() <= 1  # 2 before the hold
     timing = json.loads((scaled[0] / "timing.json").read_text(encoding="utf-8"))
     assert timing["ik"]["restarts"] == 0 and timing["frames_processed"] == FRAMES
 

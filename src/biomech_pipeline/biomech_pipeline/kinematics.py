@@ -36,9 +36,14 @@ frames: no marker on its segment or the segments it carries (pronation while
 the radial styloid is hidden), or markers that cannot tell it apart from the
 other DoFs (its identifiability below `observable_m_per_rad`: the radial
 styloid alone, both ulna markers hidden, cannot say how much pronation and how
-much elbow flexion it sees; on the real trial the EKF let pronation drift by
-60 deg there). The EKF alone would extrapolate or drift through the whole
-occlusion (counted: `held_frames`, DoF-frames).
+much elbow flexion it sees), or markers the model misfits that see it far less
+well than all markers do (`observable_share`, `misfit_angle_rad`: on the real
+trial the misfit of the radial styloid alone turned pronation by 60 deg). The EKF
+alone would extrapolate or drift through the whole occlusion (counted:
+`held_frames`, DoF-frames). From its first unobserved frame a DoF is left to the
+filter's prediction (`MarkerEkf.update`'s consider update: the markers do not
+pull it), once held the filter holds it too, and it stays unobserved until a
+marker comes back.
 
 Joint ranges: `fit_pose` keeps a pose within the model's ranges (the scale
 tool's static pose, and every fit of the IK: its start, restarts and refits),
@@ -197,7 +202,10 @@ class IkSettings:
     baseline_frames: frames of the running mean of the post-update residual (the baseline);
     fit_max_evaluations: residual evaluations of a restart's or refit's least squares;
     hold_after_frames: frames without an observing marker before a DoF is held;
-    observable_m_per_rad: least identifiability (m/rad, or m/m) of an observed DoF.
+    observable_m_per_rad: least identifiability (m/rad, or m/m) of an observed DoF;
+    observable_share, misfit_angle_rad: a DoF the seen markers identify less than
+    observable_share as well as all markers do is unobserved where their median misfit
+    (m) exceeds misfit_angle_rad (rad) times its identifiability.
 
     noise_factor 1e-8 gave the lowest angle error on 60 RPM motion with 2 mm
     marker noise (mean RMSE 1.2 deg vs 1.4 at 1e-10, 2.0 at 1e-7, 4.7 at 1e-6):
@@ -216,6 +224,8 @@ class IkSettings:
     fit_max_evaluations: int = 60
     hold_after_frames: int = 3
     observable_m_per_rad: float = 0.01
+    observable_share: float = 0.75
+    misfit_angle_rad: float = 0.35
 
     def __post_init__(self) -> None:
         if self.rate_hz <= 0 or self.noise_factor <= 0 or self.error_factor <= 0:
@@ -269,6 +279,7 @@ class MarkerIK:
         self._observers = _dof_observers(model)
         self._unobserved = np.zeros(model.nq, dtype=int)
         self._ever_seen = np.zeros(len(model.names.technical_markers), dtype=bool)
+        self._seen_last = self._ever_seen  # the markers of the previous update
         self._held = np.zeros(model.nq)
         self.outliers = 0
         self.restarts = 0
@@ -350,7 +361,15 @@ class MarkerIK:
         if self._kalman is not None and self._last_frame is not None:
             self._refit_returning(markers_m)
             markers_m = self._without_outliers(markers_m)
-        self._kalman.update(markers_m)
+        seen = ~np.isnan(markers_m[:, 0])
+        self._ever_seen |= seen
+        if (seen == self._ever_seen).all():  # the usual frame: every marker there is
+            self._unobserved.fill(0)
+        else:
+            observed = self._observed(seen, self._kalman.q)
+            self._unobserved = np.where(observed, 0, self._unobserved + 1)
+        self._seen_last = seen
+        self._kalman.update(markers_m, self._unobserved > 0)
         at_bound = int(self._kalman.constrain(self.model.q_lower, self.model.q_upper).sum())
         self._last_frame = frame_number
         modelled = self.model.technical_markers(self._kalman.q)  # at the filter's pose
@@ -366,18 +385,11 @@ class MarkerIK:
         self.frames += 1
         self.at_bound_frames += at_bound
         q, qdot, qddot = self._kalman.q, self._kalman.qdot, self._kalman.qddot
-        seen = ~np.isnan(markers_m[:, 0])
-        hold = None
-        self._ever_seen |= seen
-        if (seen == self._ever_seen).all():  # the usual frame: every marker there is
-            self._unobserved.fill(0)
-        else:
-            observed = self._observed(seen, q)
-            self._unobserved = np.where(observed, 0, self._unobserved + 1)
-            hold = self._unobserved >= self.settings.hold_after_frames
+        hold = self._unobserved >= self.settings.hold_after_frames
         held = 0
-        if hold is not None and hold.any():
+        if hold.any():
             q[hold], qdot[hold], qddot[hold] = self._held[hold], 0.0, 0.0
+            self._kalman.set_state(q, qdot, qddot)  # the filter holds them too
             held = int(hold.sum())
             self.held_frames += held
         self._held = q.copy()
@@ -409,16 +421,32 @@ class MarkerIK:
         cannot say how much pronation and how much elbow or humeral rotation it sees.
         Only the markers' absence makes a DoF unobserved: one the markers seen so far
         cannot tell apart either (two rotation axes aligned in a gimbal lock, the humerus
-        near 90 deg of adduction) is not held, its EKF estimate is what there is."""
+        near 90 deg of adduction) is not held, its EKF estimate is what there is.
+
+        Weakly observed counts as unobserved where the model's misfit of the markers
+        (the median of their running misfits) exceeds `misfit_angle_rad` times the
+        identifiability, i.e. the misfit alone could move the DoF that far, and the seen
+        markers give less than `observable_share` of what all markers seen so far give:
+        on the real trial, the radial styloid alone (1.2-1.7 cm/rad, with the ulnar one
+        2.3-2.9) let the model's misfit of it turn pronation by 60 deg within 12 frames;
+        on markers the model fits (the misfit their noise) nothing changes. A DoF once
+        unobserved stays so until a marker comes back (no toggling while the same markers
+        are seen, as the misfit or the pose drift)."""
         carried = self._observers @ seen > 0
         if (seen == self._ever_seen).all():
             return carried
+        if not (seen & ~self._seen_last).any():
+            carried &= self._unobserved == 0
         jacobian = self.model.technical_markers_jacobian(q)
-        threshold = self.settings.observable_m_per_rad
-        lost = (_identifiability(jacobian[seen]) < threshold) & (
-            _identifiability(jacobian[self._ever_seen]) >= threshold
-        )
-        return carried & ~lost
+        s = self.settings
+        full = _identifiability(jacobian[self._ever_seen])
+        now = _identifiability(jacobian[seen])
+        lost = now < s.observable_m_per_rad
+        misfit = self._misfit_m[seen & np.isfinite(self._misfit_m)]
+        if misfit.size:  # the model's misfit of these markers moves a weak DoF far
+            swayed = np.median(misfit) > s.misfit_angle_rad * now
+            lost |= swayed & (now < s.observable_share * full)
+        return carried & ~(lost & (full >= s.observable_m_per_rad))
 
     def _residual(self, markers_m: np.ndarray, q: np.ndarray | None = None) -> float:
         """RMS distance (m) of the measured markers from the model's at pose q (default:

@@ -90,9 +90,14 @@ class MarkerEkf:
                 self._transition @ self._covariance @ self._transition.T + self._process_noise
             )
 
-    def update(self, markers_m: np.ndarray) -> None:
+    def update(self, markers_m: np.ndarray, unobserved: np.ndarray | None = None) -> None:
         """One frame: prediction, then correction by the measured markers (n_technical, 3;
-        NaN rows not measured; none measured: prediction only)."""
+        NaN rows not measured; none measured: prediction only). DoFs in `unobserved`
+        (mask, nq) are left to the prediction: their rows of the gain (q, qdot, qddot) are
+        zero, the Schmidt-Kalman "consider" update (Schmidt 1966; the other rows are the
+        full filter's, the Joseph form keeps the covariance exact for any gain), so markers
+        that cannot tell such a DoF from the others do not pull it where the model's misfit
+        of them is least."""
         self.predict()
         seen = ~np.isnan(markers_m).any(axis=1)
         if not seen.any():
@@ -107,6 +112,8 @@ class MarkerEkf:
         p_q = covariance[:, :n]
         normal = jacobian.T @ jacobian @ p_q[:n] + self.noise_factor * np.eye(n)
         gain = p_q @ np.linalg.solve(normal, jacobian.T)
+        if unobserved is not None and unobserved.any():
+            gain[np.tile(unobserved, 3)] = 0.0
         self._x = self._x + gain @ innovation
         # Joseph form: (I - K H) P (I - K H)^T + r K K^T
         keep = np.eye(3 * n)

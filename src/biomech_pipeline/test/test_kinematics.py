@@ -333,8 +333,49 @@ def test_a_dof_the_seen_markers_cannot_tell_apart_is_held(right_model):
     assert all(s.q[pronation] == states[82].q[pronation] for s in held)
     errors = np.degrees([abs(states[i].q[elbow] - q_true[i, elbow]) for i in range(83, 100)])
     assert errors.max() < 5.0
-    assert rotation_steps_deg(states[60:], right_model).max() < 5.0
+    # no flip: every step within what 2 mm noise on the one styloid gives the elbow
+    # (measured 5.7 deg; 4.9 when the two frames before the hold were updated rather than
+    # predicted: pronation then held 1 deg nearer)
+    assert rotation_steps_deg(states[60:], right_model).max() < 7.0
     assert all(not s.diagnostics.held_dofs for s in states[60:80])  # all markers: none held
+
+
+def forearm_hidden_run(model, offsets_m, settings):
+    """The motion with humeral rotation constant, markers `offsets_m` (13, 3) from the
+    model's (a subject unlike the model) plus noise, the forearm hidden on frames 80-109:
+    (humeral rotation error deg, held DoFs) per frame."""
+    axial = DOF_NAMES_ARM.index("humerus_RotY")
+    q_true, _ = motion(200)
+    q_true[:, axial] = q_true[0, axial]
+    rng = np.random.default_rng(12)
+    ik = MarkerIK(model, settings)
+    errors, held = [], []
+    for i, q in enumerate(q_true):
+        markers = model.technical_markers(q) + offsets_m + rng.normal(0, NOISE_M, (13, 3))
+        if 80 <= i < 110:
+            markers[list(FOREARM)] = np.nan
+        state = ik.step(markers, i)
+        errors.append(np.degrees(state.q[axial] - q[axial]))
+        held.append(state.diagnostics.held_dofs)
+    return np.array(errors), np.array(held)
+
+
+def test_a_dof_the_models_misfit_would_turn_is_held(right_model):
+    """The forearm hidden: the arm's markers alone see humeral rotation at 1.5 cm/rad, 0.42
+    of what the forearm's add. On a subject ~14 mm per marker unlike the model the misfit
+    turned it by 34 deg within the occlusion (the former rule, `observable_share` 0); now
+    it is held with elbow and pronation. On markers the model fits, it is not held (its
+    estimate from the arm's markers stays within a few degrees: the refit test above)."""
+    offsets = np.random.default_rng(11).normal(0, 0.008, (13, 3))
+    settings = IkSettings(rate_hz=RATE_HZ)
+    errors, held = forearm_hidden_run(right_model, offsets, settings)
+    drift = np.abs(errors[82:110] - errors[81])
+    assert (held[82:110] == 3).all() and drift.max() < 1e-9
+    former = IkSettings(rate_hz=RATE_HZ, observable_share=0.0)
+    errors, former_held = forearm_hidden_run(right_model, offsets, former)
+    assert (former_held[82:110] == 2).all() and np.abs(errors[82:110] - errors[81]).max() > 20
+    _, fitting_held = forearm_hidden_run(right_model, np.zeros((13, 3)), settings)
+    assert (fitting_held[82:110] == 2).all()
 
 
 def test_fit_pose_stays_within_the_joint_ranges(right_model):

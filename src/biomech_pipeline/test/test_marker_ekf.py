@@ -87,3 +87,48 @@ def test_the_projection_onto_the_ranges_is_weighted_by_the_covariance(right_mode
     assert ekf.q[0] == upper[0] and ekf.q[5] == lower[5]
     np.testing.assert_allclose(ekf._x, expected, atol=1e-6)
     assert np.abs(ekf.q - start[:n])[1:5].max() > 1e-3  # correlated DoFs moved too
+
+
+def test_dofs_left_to_the_prediction_are_not_updated_and_the_rest_are(right_model):
+    """The Schmidt-Kalman "consider" update, computed here densely from the documented
+    model (constant acceleration, white-jerk process noise, H = [J 0 0], r I): the gain's
+    rows of the unobserved DoFs (q, qdot, qddot) zero, the others the full filter's, the
+    covariance by the Joseph form; the unobserved DoFs equal the prediction."""
+    n, period, r = right_model.nq, 1.0 / RATE_HZ, 1e-8
+    rng = np.random.default_rng(4)
+    start = np.array(REFERENCE_POSE_ARM)
+    ekf = MarkerEkf(right_model, RATE_HZ, r, 1e-5, start)
+    for i in range(5):  # a covariance with correlations
+        pose = start + 0.01 * i
+        ekf.update(right_model.technical_markers(pose) + rng.normal(0, 0.002, (13, 3)))
+    x, p = np.concatenate([ekf.q, ekf.qdot, ekf.qddot]), ekf._covariance.copy()
+    eye = np.eye(n)
+    f = np.block(
+        [
+            [eye, period * eye, 0.5 * period**2 * eye],
+            [0 * eye, eye, period * eye],
+            [0 * eye, 0 * eye, eye],
+        ]
+    )
+    jerk = [[period**5 / 20, period**4 / 8, period**3 / 6]]
+    jerk += [[period**4 / 8, period**3 / 3, period**2 / 2], [period**3 / 6, period**2 / 2, period]]
+    x, p = f @ x, f @ p @ f.T + np.kron(np.array(jerk), eye)
+    markers = right_model.technical_markers(start + 0.06)
+    markers[[10, 12]] = np.nan
+    seen = ~np.isnan(markers[:, 0])
+    jacobian = right_model.technical_markers_jacobian(x[:n])[seen].reshape(-1, n)
+    h = np.hstack([jacobian, np.zeros((len(jacobian), 2 * n))])
+    innovation = (markers[seen] - right_model.technical_markers(x[:n])[seen]).reshape(-1)
+    gain = p @ h.T @ np.linalg.inv(h @ p @ h.T + r * np.eye(len(innovation)))
+    unobserved = np.zeros(n, dtype=bool)
+    unobserved[[7, 9]] = True  # humeral rotation, pronation
+    gain[np.tile(unobserved, 3)] = 0.0
+    expected = x + gain @ innovation
+    keep = np.eye(3 * n) - gain @ h
+    expected_p = keep @ p @ keep.T + r * gain @ gain.T
+    ekf.update(markers, unobserved)
+    state = np.concatenate([ekf.q, ekf.qdot, ekf.qddot])
+    assert np.allclose(state, expected, atol=1e-9, rtol=0)
+    assert np.allclose(ekf._covariance, expected_p, atol=1e-12, rtol=1e-6)
+    assert (state[np.tile(unobserved, 3)] == x[np.tile(unobserved, 3)]).all()
+    assert np.abs(state - x)[np.tile(~unobserved, 3)].max() > 1e-3  # the others moved
