@@ -58,6 +58,22 @@ def availability_and_swaps(session, markers):
     return found / visible, swaps, np.array(errors)
 
 
+def far_positions(session, markers, limit_m=0.03):
+    """(frame, marker, error m) of every published 3D position, of a marker visible in the
+    truth or not, farther than `limit_m` from its truth."""
+    _, truth = read_tracking_inputs(session)
+    far = []
+    for m in markers:
+        true = truth[m.frame_number]
+        points = true.positions_m[[true.names.index(n) for n in m.names]]
+        error = np.linalg.norm(m.positions_m - points, axis=1)
+        far += [
+            (m.frame_number, m.names[i], round(float(error[i]), 3))
+            for i in np.flatnonzero(error > limit_m)
+        ]  # NaN compares False
+    return far
+
+
 def test_tuned_filters_find_the_markers_the_default_ones_miss(session, tmp_path, capsys):
     common = [
         str(session / "session"),
@@ -76,6 +92,10 @@ def test_tuned_filters_find_the_markers_the_default_ones_miss(session, tmp_path,
     assert given < 0.05 and tuned > 0.9 and swaps == 0, (given, tuned, swaps)
     rmse = np.sqrt(np.mean(errors**2))
     assert errors.size > 1000 and rmse < 0.0025, (errors.size, rmse)  # issue 16: 2.5 mm
+    # a marker partly behind the shoulder, its own pixels a depth hole, took the shoulder's
+    # rim 3 cm in front of it (before the rim rules of marker_tracker.depth)
+    far = far_positions(session, tracked_markers(tmp_path / "tuned"))
+    assert not far, far
     written = tmp_path / "tuned.tracker.yaml"
     config = TrackerConfig.load(written)  # the tuned configuration, as the tracker reads it
     source = yaml.safe_load((session / "tracker.yaml").read_text(encoding="utf-8"))

@@ -87,14 +87,24 @@ def depth_at(
     if not (0 <= cu < w and 0 <= cv < h):
         return float("nan")
     edge = DEPTH_EDGE_M / frame.depth_scale_m
+    centre = frame.depth[max(cv - 1, 0) : cv + 2, max(cu - 1, 0) : cu + 2]
+    if in_hole and np.count_nonzero(centre) < MIN_WINDOW_PIXELS:
+        if not np.isfinite(expected_m):
+            return float("nan")  # the hole's rim, an occluder's or the skin's: no telling
+        partial = False  # a sliver over a hole: what shows of it has no depth of its own
     if partial and np.isfinite(expected_m):
         return _sliver_depth(frame, cu, cv, window_px, expected_m)
     for r in range(1, window_px + 1):
         window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
         valid = np.sort(window[window > 0])  # the median of a few values: sort beats np.median
         lone = valid.size == 1 and r == window_px
-        if lone and in_hole and np.isfinite(expected_m):  # a hole's rim, or the marker's?
-            lone = abs(float(valid[0]) * frame.depth_scale_m - expected_m) <= HOLE_AGREEMENT_M
+        rim = r > 1 and in_hole and np.isfinite(expected_m)  # the centre a hole
+        if (lone or rim) and in_hole and np.isfinite(expected_m) and valid.size:
+            # a hole's rim, or the marker's? (the rim of a hole in front of it: an occluder)
+            agree = abs(_middle(valid) * frame.depth_scale_m - expected_m) <= HOLE_AGREEMENT_M
+            if rim and not agree and valid.size >= MIN_WINDOW_PIXELS:
+                break
+            lone = lone and agree
         if valid.size >= MIN_WINDOW_PIXELS or lone:
             if float(valid[-1]) - float(valid[0]) > edge and np.isfinite(expected_m):
                 near = valid[np.abs(valid - expected_m / frame.depth_scale_m) <= edge]
@@ -118,7 +128,9 @@ def _sliver_depth(frame: RgbdFrame, cu: int, cv: int, window_px: int, expected_m
         if near.size >= MIN_WINDOW_PIXELS:
             if float(valid[-1]) - float(valid[0]) > edge:
                 near = near[near.size // 2 :]
-            return _middle(near) * frame.depth_scale_m
+            depth = _middle(near) * frame.depth_scale_m
+            # in front of the marker by more than it can come in a frame: the occluder's
+            return depth if expected_m - depth <= DEPTH_SPEED_M else float("nan")
     return float("nan")
 
 
@@ -159,8 +171,9 @@ def blob_positions(
     frame: RgbdFrame, centers: np.ndarray, intrinsics: CameraIntrinsics, window_px: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """Depth (n,) m and 3D position (n, 3) m, camera frame, of blob centres (n, 2) px:
-    `depth_at` each, deprojected with the color intrinsics; NaN without depth."""
-    depth = np.array([depth_at(frame, u, v, window_px) for u, v in centers])
+    `depth_at` each (a blob is a marker's: a hole at its centre is the marker's, NaN),
+    deprojected with the color intrinsics; NaN without depth."""
+    depth = np.array([depth_at(frame, u, v, window_px, in_hole=True) for u, v in centers])
     if not depth.size:
         return np.zeros(0), np.zeros((0, 3))
     return depth, deproject_pixels(centers, depth, intrinsics).reshape(-1, 3)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from marker_tracker.config import Area, AreaFilters, TrackerConfig, TrackingSettings
-from marker_tracker.depth import DepthMemory, depth_at
+from marker_tracker.depth import DepthMemory, blob_positions, depth_at
 from marker_tracker.detection import detect_blobs
 from marker_tracker.tracker import MarkerTracker, _PixelKalman, flow_window
 from rgbd_camera.camera_model import project_points
@@ -275,6 +275,45 @@ def test_a_marker_seen_as_a_sliver_takes_its_own_surface_not_the_occluders():
     assert np.isnan(depth_at(frame, 403, 240, 1, expected_m=0.98, partial=True))
     # no expectation: nothing tells the surfaces apart, the plain median
     assert depth_at(frame, 401, 240, 3, partial=True) == pytest.approx(0.94)
+
+
+def test_the_rim_of_a_hole_over_a_marker_is_its_depth_only_where_it_expects_it():
+    """A marker's own pixels a depth hole and everything around at one depth (a flat
+    surface): the rim is the marker's skin when within 1 cm of the marker's expected
+    depth, and an occluder's when 2.6 cm in front (on low_contrast seed 3 the scapula
+    marker, partly behind the shoulder, took such rims and then kept them as its
+    expectation: 30 mm in front for frames). Without an expectation, or for a blob's own
+    depth (`blob_positions`, what re-acquisition judges a blob by), a hole at the centre
+    has no depth of its own: NaN. A marker not on its own blob (`in_hole` False) still
+    reads the window."""
+    h, w, (u0, v0) = INTRINSICS.height, INTRINSICS.width, (424, 240)
+    v, u = np.mgrid[:h, :w]
+    hole = np.hypot(u - u0, v - v0) <= 5
+
+    def frame_at(surface_mm):
+        depth = np.where(hole, 0, surface_mm).astype(np.uint16)
+        return frame_of(np.zeros((h, w, 3), np.uint8), depth)
+
+    occluded, skin = frame_at(983), frame_at(1005)
+    expected = 1.009
+    assert np.isnan(depth_at(occluded, u0, v0, 6, expected_m=expected, in_hole=True))
+    assert depth_at(skin, u0, v0, 6, expected_m=expected, in_hole=True) == pytest.approx(1.005)
+    assert np.isnan(depth_at(skin, u0, v0, 6, in_hole=True))
+    assert depth_at(occluded, u0, v0, 6, expected_m=expected) == pytest.approx(0.983)
+    depths, points = blob_positions(skin, np.array([[u0, v0], [u0 + 20, v0]]), INTRINSICS, 6)
+    assert np.isnan(depths[0]) and np.isnan(points[0]).all()
+    assert depths[1] == pytest.approx(1.005)  # a blob whose centre has a depth
+
+
+def test_a_sliver_in_front_of_where_its_marker_was_is_the_occluders():
+    """A marker seen as a sliver (`partial`) whose window holds only a surface 2 cm in
+    front of its expected depth (within the 3 cm an edge keeps, but nearer than it can
+    come in a frame): that is the occluder, NaN; 1 cm behind, the marker's own."""
+    for surface_mm, expected in ((960, float("nan")), (990, 0.99)):
+        depth = np.full((480, 848), surface_mm, np.uint16)
+        frame = frame_of(np.zeros((480, 848, 3), np.uint8), depth)
+        found = depth_at(frame, 401, 240, 3, expected_m=0.98, partial=True)
+        assert found == pytest.approx(expected, nan_ok=True), surface_mm
 
 
 def test_a_marker_on_its_blob_without_a_depth_keeps_its_blob():
