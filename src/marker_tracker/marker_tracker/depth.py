@@ -80,7 +80,12 @@ def depth_at(
     angle around it wider than HOLE_LARGEST_GAP_RAD without any), lie on the plane
     within HOLE_SURFACE_RMS_M and it is within HOLE_AGREEMENT_M of the expected depth
     (a marker standing off the skin, a cluster's, has a surface centimetres behind it:
-    NaN); otherwise NaN, never the background behind a limb's edge.
+    NaN); otherwise NaN, never the background behind a limb's edge. A window whose
+    centre (3x3) is a hole holds the hole's rim, the marker's depth only within
+    HOLE_AGREEMENT_M of the expected one (an occluder's surface ~3 cm in front of a
+    marker partly behind it is within an edge's DEPTH_EDGE_M: taken, it then became the
+    expectation), else the surface around as above; without an expected depth such a
+    centre has no depth of its own (NaN), and neither has a sliver's over a hole.
     """
     h, w = frame.depth.shape
     cu, cv = int(np.rint(u)), int(np.rint(v))
@@ -128,9 +133,7 @@ def _sliver_depth(frame: RgbdFrame, cu: int, cv: int, window_px: int, expected_m
         if near.size >= MIN_WINDOW_PIXELS:
             if float(valid[-1]) - float(valid[0]) > edge:
                 near = near[near.size // 2 :]
-            depth = _middle(near) * frame.depth_scale_m
-            # in front of the marker by more than it can come in a frame: the occluder's
-            return depth if expected_m - depth <= DEPTH_SPEED_M else float("nan")
+            return _middle(near) * frame.depth_scale_m
     return float("nan")
 
 

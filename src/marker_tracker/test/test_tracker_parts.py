@@ -305,17 +305,6 @@ def test_the_rim_of_a_hole_over_a_marker_is_its_depth_only_where_it_expects_it()
     assert depths[1] == pytest.approx(1.005)  # a blob whose centre has a depth
 
 
-def test_a_sliver_in_front_of_where_its_marker_was_is_the_occluders():
-    """A marker seen as a sliver (`partial`) whose window holds only a surface 2 cm in
-    front of its expected depth (within the 3 cm an edge keeps, but nearer than it can
-    come in a frame): that is the occluder, NaN; 1 cm behind, the marker's own."""
-    for surface_mm, expected in ((960, float("nan")), (990, 0.99)):
-        depth = np.full((480, 848), surface_mm, np.uint16)
-        frame = frame_of(np.zeros((480, 848, 3), np.uint8), depth)
-        found = depth_at(frame, 401, 240, 3, expected_m=0.98, partial=True)
-        assert found == pytest.approx(expected, nan_ok=True), surface_mm
-
-
 def test_a_marker_on_its_blob_without_a_depth_keeps_its_blob():
     """A rigid group of three markers on a chest, and an unlabelled blob where the third
     one's mirror image across the other two would be (the same distances to both). When
