@@ -7,6 +7,7 @@ Expected values come from the input bag (frame numbers, stamps, counts).
 """
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -122,6 +123,9 @@ def test_bringup_exits_cleanly(graph_run):
     assert 0.0 < float(up.split()[-2]) < 600.0, up
     # no live view here: the player's copy of frames for one was never sent
     assert "for live views {'/camera/rgbd_throttle': 0}" in result.stdout
+    # the EMG node's activations reach the biomech node in time for every frame
+    final = next(x for x in result.stdout.splitlines() if "biomech counts: " in x)
+    assert "stale_emg" not in final, final
 
 
 def test_every_output_topic_arrives_with_its_type(graph_run):
@@ -770,6 +774,10 @@ def test_bad_input_is_counted_and_the_nodes_keep_running(session, ros_context, s
     assert "'bad_markers': 2" in biomech.output, biomech.output[-2000:]
     assert "'bad_wrench': 1" in biomech.output, biomech.output[-2000:]
     assert "'out_of_order': 2" in biomech.output, biomech.output[-2000:]
+    # no EMG was sent to this EMG-informed node: every frame's forces are counted as such
+    stale = re.search(r"'stale_emg': (\d+)", biomech.output)
+    assert stale and int(stale.group(1)) >= 8, biomech.output[-2000:]
+    assert "muscle forces of a frame with no EMG activation yet" in biomech.output
 
 
 def tracker_final_counts(output: str) -> tuple[dict, dict]:

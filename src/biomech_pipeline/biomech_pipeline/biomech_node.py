@@ -117,6 +117,9 @@ class BiomechNodeSettings:
     scene_rate_hz: float = setting(
         15.0, "rate of the 3D scene on biomech/scene (visualization_msgs/MarkerArray); 0: none"
     )
+    max_activation_age_ms: float = setting(
+        100.0, "oldest EMG activation (ms before a marker frame) not counted as stale_emg"
+    )
 
 
 WRENCH_QUEUE = 200  # force samples held for the worker: 2 s at 100 Hz
@@ -165,6 +168,7 @@ class BiomechNode(Node):
             "dropped_behind": 0,
             "left_at_stop": 0,
         }
+        self.activation_stamp_ns: int | None = None
         self.order = InputOrder(self.problems, "marker frame")
         # residuals (m) per processed frame: of the period (the periodic IK log empties
         # it) and of the whole run in bounded memory (a node may run for days)
@@ -269,6 +273,7 @@ class BiomechNode(Node):
             self.problems.report("bad_activation", f"activation skipped: {err}")
             return
         self.activation = sample.activation[index]
+        self.activation_stamp_ns = sample.stamp_ns
 
     def _on_markers(self, batch: list[tuple[object, int]]) -> None:
         """The marker frames that waited (the worker thread), worked in order; beyond
@@ -316,6 +321,8 @@ class BiomechNode(Node):
             return
         self._publish(result, markers.frame_id, queued_ms, (time.perf_counter() - start) * 1e3)
         self.counts["processed"] += 1
+        if self.informed:
+            self._check_activation_age(markers.stamp_ns)
         if self.scene is not None and time.perf_counter() >= self._scene_due:
             self._scene_due = time.perf_counter() + 1.0 / self.settings.scene_rate_hz
             if self.scene_pub.get_subscription_count() > 0:  # asked at the scene rate only
@@ -334,6 +341,20 @@ class BiomechNode(Node):
         self._logged = counters
 
     # ----------------------------------------------------------- outputs
+
+    def _check_activation_age(self, stamp_ns: int) -> None:
+        """Count (problem `stale_emg`) and log a frame whose EMG-informed optimization had
+        no activation, or one older than `max_activation_age_ms`: its forces are not the
+        EMG-informed ones of that moment (an EMG stream late, stopped or never started)."""
+        limit_ns = self.settings.max_activation_age_ms * 1e6
+        if self.activation_stamp_ns is None:
+            reason = "no EMG activation yet"
+        elif stamp_ns - self.activation_stamp_ns > limit_ns:
+            age_ms = (stamp_ns - self.activation_stamp_ns) / 1e6
+            reason = f"the newest EMG activation is {age_ms:.0f} ms older than the frame"
+        else:
+            return
+        self.problems.report("stale_emg", f"muscle forces of a frame with {reason}")
 
     def _publish(
         self, result: object, camera_frame: str, queued_ms: float, total_ms: float
