@@ -103,11 +103,11 @@ def depth_at(
         window = frame.depth[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1]
         valid = np.sort(window[window > 0])  # the median of a few values: sort beats np.median
         lone = valid.size == 1 and r == window_px
-        rim = r > 1 and in_hole and np.isfinite(expected_m)  # the centre a hole
-        if (lone or rim) and in_hole and np.isfinite(expected_m) and valid.size:
-            # a hole's rim, or the marker's? (the rim of a hole in front of it: an occluder)
+        if in_hole and np.isfinite(expected_m) and valid.size and (lone or r > 1):
+            # the centre a hole: its rim, or the marker's? (a hole's rim in front of the
+            # marker is an occluder's)
             agree = abs(_middle(valid) * frame.depth_scale_m - expected_m) <= HOLE_AGREEMENT_M
-            if rim and not agree and valid.size >= MIN_WINDOW_PIXELS:
+            if r > 1 and not agree and valid.size >= MIN_WINDOW_PIXELS:
                 break
             lone = lone and agree
         if valid.size >= MIN_WINDOW_PIXELS or lone:
